@@ -22,7 +22,7 @@ The authors' code also min-max normalizes features to ``[-1, 1]`` and uses ``sig
 feature_dim`` (:func:`rbf_sigma2`); App. B.6 sweeps ``sigma^2`` and reports 0.02 as robust.
 
 Wasserstein distance (Eq. 8), ``wd_intrinsic_reward(..., form=...)``, from a critic ``f``
-(:class:`WassersteinCritic`), the dual potential of the 1-Wasserstein distance (Kantorovich-Rubinstein;
+(:class:`WassersteinCritic`; K of them batched in :class:`WassersteinCritics`), the dual potential of the 1-Wasserstein distance (Kantorovich-Rubinstein;
 WGAN, Arjovsky et al. 2017), kept Lipschitz by clipping its weights to ``[-0.01, 0.01]``
 (:func:`clip_critic_weights_`) and trained by ascent on ``mean f(current) - mean f(archive)``
 (:func:`wasserstein_critic_loss`, Alg. 1 line 25):
@@ -279,32 +279,83 @@ def rbf_sigma2(feature_dim: int, *, gamma: float = RBF_SIGMA2_PER_DIM) -> float:
     return float(gamma) * feature_dim
 
 
-class WassersteinCritic(torch.nn.Module):
-    """``f_phi: R^d -> R``, the dual potential of the 1-Wasserstein distance in Eq. 8.
+class WassersteinCritics(torch.nn.Module):
+    """``K`` independent critics ``f_1..f_K: R^d -> R``, the dual potentials of Eq. 8, one per archive.
 
-    A ReLU MLP (``hidden`` widths, default ``(64, 64)``) with a scalar head. The Lipschitz constraint of
-    the dual (``||f||_L <= 1``) is enforced WGAN-style by clipping every weight after each optimizer step
-    (:func:`clip_critic_weights_`, Alg. 1 line 26); call it once after construction too, since the
-    default initialization exceeds ``WD_WEIGHT_CLIP``.
+    Each critic is a ReLU MLP (``hidden`` widths, default ``(64, 64)``) with a scalar head. The ``K``
+    critics are stored as stacked weights ``(K, d_in, d_out)`` and evaluated together with one batched
+    matrix multiply per layer, so SIPO-WD with ``K`` archives costs a few kernel launches per minibatch
+    instead of ``K`` separate networks (issue "Performance": the critic updates must not dominate).
+    Critics share no parameters; each layer is initialized like ``torch.nn.Linear`` (uniform in
+    ``+-1/sqrt(d_in)``).
+
+    The Lipschitz constraint of the dual (``||f||_L <= 1``) is enforced WGAN-style by clipping every
+    weight after each optimizer step (:func:`clip_critic_weights_`, Alg. 1 line 26); call it once after
+    construction too, since the default initialization exceeds ``WD_WEIGHT_CLIP``.
     """
 
-    def __init__(self, feature_dim: int, hidden: Sequence[int] = (64, 64)):
+    def __init__(self, num_critics: int, feature_dim: int, hidden: Sequence[int] = (64, 64)):
         super().__init__()
-        if isinstance(feature_dim, bool) or not isinstance(feature_dim, int) or feature_dim < 1:
-            raise ValueError(f"feature_dim must be an int >= 1, got {feature_dim!r}; pass the feature width.")
-        widths = [feature_dim, *hidden]
+        for value, name in ((num_critics, "num_critics"), (feature_dim, "feature_dim")):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {value!r}; pass the number of archives / feature width.")
         if any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in hidden):
             raise ValueError(f"hidden must be positive ints, got {tuple(hidden)!r}; e.g. hidden=(64, 64).")
-        layers: list[torch.nn.Module] = []
-        for width_in, width_out in zip(widths[:-1], widths[1:]):
-            layers += [torch.nn.Linear(width_in, width_out), torch.nn.ReLU()]
-        layers.append(torch.nn.Linear(widths[-1], 1))
-        self.net = torch.nn.Sequential(*layers)
+        widths = [feature_dim, *hidden, 1]
+        self.weights = torch.nn.ParameterList(
+            torch.nn.Parameter(torch.empty(num_critics, w_in, w_out)) for w_in, w_out in zip(widths[:-1], widths[1:])
+        )
+        self.biases = torch.nn.ParameterList(torch.nn.Parameter(torch.empty(num_critics, 1, w)) for w in widths[1:])
+        self.num_critics = num_critics
         self.feature_dim = feature_dim
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        with torch.no_grad():
+            for weight, bias in zip(self.weights, self.biases):
+                bound = 1.0 / math.sqrt(weight.shape[1])
+                weight.uniform_(-bound, bound)
+                bias.uniform_(-bound, bound)
+
+    @property
+    def layer_widths(self) -> list[int]:
+        """``[d, *hidden, 1]``."""
+        return [self.feature_dim] + [w.shape[2] for w in self.weights]
+
+    def forward(self, states: Tensor) -> Tensor:
+        """Scores, shape ``(K, N)``.
+
+        ``states`` of shape ``(N, d)`` are scored by every critic; ``(K, N, d)`` gives critic ``j`` its
+        own states ``states[j]`` (e.g. a sample of archive ``j``).
+        """
+        x = states.unsqueeze(0).expand(self.num_critics, -1, -1) if states.dim() == 2 else states
+        last = len(self.weights) - 1
+        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+            x = torch.baddbmm(bias, x, weight)
+            if layer < last:
+                x = torch.relu(x)
+        return x.squeeze(-1)
+
+    def score(self, index: int, states: Tensor) -> Tensor:
+        """Critic ``index`` alone on ``states`` of shape ``(N, d)``: shape ``(N,)`` (archives of any size)."""
+        x = states
+        last = len(self.weights) - 1
+        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases)):
+            x = torch.addmm(bias[index], x, weight[index])
+            if layer < last:
+                x = torch.relu(x)
+        return x.squeeze(-1)
+
+
+class WassersteinCritic(WassersteinCritics):
+    """One critic ``f_phi: R^d -> R`` (a :class:`WassersteinCritics` of size 1): scores shape ``(N,)``."""
+
+    def __init__(self, feature_dim: int, hidden: Sequence[int] = (64, 64)):
+        super().__init__(1, feature_dim, hidden)
 
     def forward(self, states: Tensor) -> Tensor:
         """Scores ``f(s)``: shape ``(N,)`` for ``states`` of shape ``(N, d)``."""
-        return self.net(states).squeeze(-1)
+        return self.score(0, states)
 
 
 def clip_critic_weights_(critic: torch.nn.Module, clip: float) -> None:
@@ -316,12 +367,14 @@ def clip_critic_weights_(critic: torch.nn.Module, clip: float) -> None:
 
 
 def wasserstein_critic_loss(critic: torch.nn.Module, states: Tensor, archive_states: Tensor) -> Tensor:
-    """Scalar to minimize: ``-(mean f(states) - mean f(archive_states))``.
+    """To minimize: ``-(mean f(states) - mean f(archive_states))``, per critic.
 
     Minimizing it is gradient ascent on the dual objective of Eq. 8 (Alg. 1 line 25): the critic learns
     to score the current policy's states above the archive, so its gap estimates the distance.
+    A scalar for a :class:`WassersteinCritic`; for :class:`WassersteinCritics` with ``states`` ``(N, d)``
+    and per-critic archive samples ``(K, n, d)``, a ``(K,)`` vector (sum it for one backward pass).
     """
-    return critic(archive_states).mean() - critic(states).mean()
+    return critic(archive_states).mean(dim=-1) - critic(states).mean(dim=-1)
 
 
 def wd_intrinsic_reward(

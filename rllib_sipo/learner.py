@@ -70,8 +70,7 @@ class SIPOTorchLearner(PPOTorchLearner):
             if archive_states:
                 module.set_feature_bounds(low, high)
             if module.wd_critics is not None:
-                for critic in module.wd_critics:
-                    clip_critic_weights_(critic, config.wd_clip)
+                clip_critic_weights_(module.wd_critics, config.wd_clip)
 
         pipeline = self._learner_connector
         if pipeline is None or not config.add_default_connectors_to_learner_pipeline:
@@ -149,29 +148,31 @@ class SIPOTorchLearner(PPOTorchLearner):
         return total_loss
 
     def _wd_critic_loss(self, module_id, module, batch) -> torch.Tensor:
-        """Sum over archives of the critics' loss on this minibatch's scored states vs archive states."""
+        """Sum over archives of the critics' loss on this minibatch's scored states vs archive states.
+
+        All K critics run as one batched network: every critic scores the same policy states, and
+        critic ``j`` scores as many states drawn (with replacement) from archive ``j``.
+        """
         scored = batch[C.SCORED_MASK].reshape(-1).bool()
         if Columns.LOSS_MASK in batch:
             scored = scored & batch[Columns.LOSS_MASK].reshape(-1).bool()
         states = batch[C.FEATURES].reshape(-1, batch[C.FEATURES].shape[-1])[scored]
+        critics = module.wd_critics
+        if len(states) == 0:
+            return sum(p.sum() for p in critics.parameters()) * 0.0  # keeps every grad defined
         archives = self._sipo_intrinsic.normalized_archives(module_id, module)
-        loss = sum(p.sum() for p in module.wd_critics.parameters()) * 0.0  # keeps every grad defined
-        for j, (critic, archive) in enumerate(zip(module.wd_critics, archives)):
-            if len(states) == 0:
-                continue
-            sample = archive[torch.randint(len(archive), (min(len(states), len(archive)),), device=archive.device)]
-            critic_loss = wasserstein_critic_loss(critic, states, sample)
-            self.metrics.log_value((module_id, C.per_archive_key(C.WD_CRITIC_LOSS, j + 1)), critic_loss.detach(), window=1)
-            loss = loss + critic_loss
-        return loss
+        samples = torch.stack([a[torch.randint(len(a), (len(states),), device=a.device)] for a in archives])
+        losses = wasserstein_critic_loss(critics, states, samples)
+        for j, loss in enumerate(losses.detach()):
+            self.metrics.log_value((module_id, C.per_archive_key(C.WD_CRITIC_LOSS, j + 1)), loss, window=1)
+        return losses.sum()
 
     @override(PPOTorchLearner)
     def apply_gradients(self, gradients_dict) -> None:
         super().apply_gradients(gradients_dict)
         for module in self._sipo_modules().values():
             if module.wd_critics is not None:
-                for critic in module.wd_critics:
-                    clip_critic_weights_(critic, self.config.wd_clip)
+                clip_critic_weights_(module.wd_critics, self.config.wd_clip)
 
     def get_lambdas(self) -> Dict[str, List[float]]:
         return {mid: m.lambdas.cpu().tolist() for mid, m in self._sipo_modules().items()}

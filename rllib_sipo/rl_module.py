@@ -11,7 +11,7 @@ accurate baseline. The module also owns everything SIPO must checkpoint with the
   implementation includes, App. D.2): archive heads predict *normalized* values, because intrinsic
   returns can be orders of magnitude larger than env returns and PPO's ``vf_clip_param`` (tuned
   for env returns) would otherwise silence their value loss;
-* ``sipo_wd_critics`` (ModuleList of K :class:`~rllib_sipo.diversity.WassersteinCritic`, SIPO-WD only).
+* ``sipo_wd_critics`` (:class:`~rllib_sipo.diversity.WassersteinCritics`, K critics batched, SIPO-WD only).
 
 Buffers and submodules are part of ``state_dict``, so ``save_to_path``/``from_checkpoint`` restore
 them exactly. The critics are training-only (``get_non_inference_attributes``) and never shipped to
@@ -32,7 +32,7 @@ from ray.rllib.core.models.configs import RecurrentEncoderConfig
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo import constants as C
-from rllib_sipo.diversity import WassersteinCritic
+from rllib_sipo.diversity import WassersteinCritics
 
 
 class SIPOCatalog(PPOCatalog):
@@ -79,18 +79,14 @@ class SIPOTorchRLModule(DefaultPPOTorchRLModule):
         self.register_buffer(C.MODULE_VALUE_DEBIAS, torch.zeros(()))
         if not self.inference_only and self.model_config.get(C.MODEL_USE_WD) and num_archives:
             hidden = tuple(self.model_config.get(C.MODEL_WD_HIDDEN, (64, 64)))
-            setattr(
-                self,
-                C.MODULE_WD_CRITICS,
-                torch.nn.ModuleList(WassersteinCritic(feature_dim, hidden) for _ in range(num_archives)),
-            )
+            setattr(self, C.MODULE_WD_CRITICS, WassersteinCritics(num_archives, feature_dim, hidden))
 
     @property
     def num_archives(self) -> int:
         return int(self.model_config.get(C.MODEL_NUM_ARCHIVES, 0))
 
     @property
-    def wd_critics(self) -> Optional[torch.nn.ModuleList]:
+    def wd_critics(self) -> Optional[WassersteinCritics]:
         return getattr(self, C.MODULE_WD_CRITICS, None)
 
     @property

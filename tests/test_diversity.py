@@ -10,6 +10,7 @@ from rllib_sipo.diversity import (
     WD_REWARD_FORMS,
     WD_WEIGHT_CLIP,
     WassersteinCritic,
+    WassersteinCritics,
     clip_critic_weights_,
     rbf_intrinsic_reward,
     rbf_log_mean_kernel,
@@ -241,11 +242,48 @@ def test_form_constants():
 
 def test_critic_shapes_and_architecture():
     critic = WassersteinCritic(6, hidden=(8, 4))
-    linears = [m for m in critic.modules() if isinstance(m, torch.nn.Linear)]
-    assert [(m.in_features, m.out_features) for m in linears] == [(6, 8), (8, 4), (4, 1)]
+    assert [tuple(w.shape) for w in critic.weights] == [(1, 6, 8), (1, 8, 4), (1, 4, 1)]
+    assert critic.layer_widths == [6, 8, 4, 1]
     assert critic(torch.zeros(10, 6)).shape == (10,)
-    default = WassersteinCritic(3)
-    assert [m.out_features for m in default.modules() if isinstance(m, torch.nn.Linear)] == [64, 64, 1]
+    assert WassersteinCritic(3).layer_widths == [3, 64, 64, 1]
+    with pytest.raises(ValueError, match="num_critics"):
+        WassersteinCritics(0, 3)
+    with pytest.raises(ValueError, match="hidden"):
+        WassersteinCritics(2, 3, hidden=(8, 0))
+
+
+def _as_linear_stack(critics: WassersteinCritics, index: int) -> torch.nn.Sequential:
+    """Critic ``index`` rebuilt from plain ``torch.nn.Linear`` layers (the brute-force reference)."""
+    layers = []
+    for weight, bias in zip(critics.weights, critics.biases):
+        linear = torch.nn.Linear(weight.shape[1], weight.shape[2])
+        with torch.no_grad():
+            linear.weight.copy_(weight[index].T)
+            linear.bias.copy_(bias[index, 0])
+        layers += [linear, torch.nn.ReLU()]
+    return torch.nn.Sequential(*layers[:-1])
+
+
+def test_batched_critics_match_independent_mlps():
+    torch.manual_seed(0)
+    critics = WassersteinCritics(3, 5, hidden=(16, 8))
+    references = [_as_linear_stack(critics, j) for j in range(3)]
+    states = torch.randn(40, 5)
+    per_critic = torch.randn(3, 12, 5)
+    with torch.no_grad():
+        expected_shared = torch.stack([ref(states).squeeze(-1) for ref in references])
+        expected_own = torch.stack([ref(per_critic[j]).squeeze(-1) for j, ref in enumerate(references)])
+        torch.testing.assert_close(critics(states), expected_shared)
+        torch.testing.assert_close(critics(per_critic), expected_own)
+        for j in range(3):
+            torch.testing.assert_close(critics.score(j, states), expected_shared[j])
+    # The critics are independent: the loss of critic 1 has no gradient on critic 0's or 2's weights.
+    losses = wasserstein_critic_loss(critics, states, per_critic)
+    assert losses.shape == (3,)
+    losses[1].backward()
+    for weight in critics.weights:
+        assert weight.grad[[0, 2]].abs().sum().item() == 0.0
+        assert weight.grad[1].abs().sum().item() > 0.0
 
 
 def test_clip_critic_weights():

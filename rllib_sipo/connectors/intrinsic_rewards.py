@@ -85,24 +85,23 @@ class IntrinsicRewards(ConnectorV2):
     def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
         """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD)."""
         archives = self.normalized_archives(module_id, module)
-        columns = []
         with torch.no_grad():
-            for j, archive in enumerate(archives):
-                if self.diversity_measure == "rbf":
-                    columns.append(
-                        rbf_intrinsic_reward(
-                            states, archive, sigma2=self.rbf_sigma2, form=self.rbf_reward_form,
-                            horizon=self.horizon, chunk_size=self.rbf_chunk_size,
-                        )
-                    )
-                else:
-                    critic = module.wd_critics[j]
-                    columns.append(
-                        wd_intrinsic_reward(
-                            critic(states), critic(prev_states), critic(archive).mean(),
-                            form=self.wd_reward_form, horizon=self.horizon,
-                        )
-                    )
+            if self.diversity_measure == "wd":
+                # All K critics at once: scores (K, N) -> rewards (N, K).
+                critics = module.wd_critics
+                archive_means = torch.stack([critics.score(j, archive).mean() for j, archive in enumerate(archives)])
+                prev_scores = critics(prev_states).T if self.wd_reward_form == "td" else None
+                return wd_intrinsic_reward(
+                    critics(states).T, prev_scores, archive_means,
+                    form=self.wd_reward_form, horizon=self.horizon,
+                )
+            columns = [
+                rbf_intrinsic_reward(
+                    states, archive, sigma2=self.rbf_sigma2, form=self.rbf_reward_form,
+                    horizon=self.horizon, chunk_size=self.rbf_chunk_size,
+                )
+                for archive in archives
+            ]
         return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
 
     @override(ConnectorV2)

@@ -58,3 +58,40 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
     finally:
         algo.stop()
 
+
+
+@pytest.mark.parametrize("form", ["paper", "td"])
+def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form):
+    """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j (Eq. 8) or s_t (TD form)."""
+    import torch
+
+    config = tiny_config(diversity_measure="wd", delta=1.0, archives=two_archives, wd_reward_form=form, archive_max_states=None)
+    algo = config.build_algo()
+    try:
+        episodes = algo.env_runner.sample(num_timesteps=120, explore=True)
+        learner = algo.learner_group._learner
+        module = learner.module[DEFAULT_MODULE_ID].unwrapped()
+        batch = learner._learner_connector(
+            rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={}, metrics=learner.metrics
+        )[DEFAULT_MODULE_ID]
+        rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy()
+        mask = batch["loss_mask"].cpu().numpy().astype(bool)
+        archives = [read_archive(p).features for p in two_archives]
+        low, high = minmax_bounds(archives)
+        expected_rows = []
+        with torch.no_grad():
+            for episode in episodes:
+                states = minmax_normalize(episode_state_features(episode, FeatureSpec([0, 1]), 4), low, high)
+                states = torch.as_tensor(states, dtype=torch.float32)
+                columns = []
+                for j, archive in enumerate(archives):
+                    score = lambda x: module.wd_critics.score(j, torch.as_tensor(x, dtype=torch.float32))  # noqa: E731
+                    if form == "paper":
+                        columns.append(score(states[1:]) - score(minmax_normalize(archive, low, high)).mean())
+                    else:
+                        columns.append(score(states[1:]) - score(states[:-1]))
+                expected_rows.append(torch.stack(columns, dim=1).numpy())
+        np.testing.assert_allclose(rewards[mask], np.concatenate(expected_rows), rtol=1e-4, atol=1e-5)
+        assert np.all(rewards[~mask] == 0.0)
+    finally:
+        algo.stop()
