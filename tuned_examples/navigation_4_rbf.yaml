@@ -16,7 +16,8 @@
 #   lambda_init 10, alpha 0.3, entropy_coeff 0.01: ours, measured with benchmarks/landmarks.py; with
 #     lambda_init 0 the new policy first converges to the nearest (possibly archived) landmark and
 #     rarely leaves it; alpha * lambda_max * delta ~ 4.5 x the env return (App. B.6: same order).
-#   num_envs_per_env_runner 16: speed only (benchmarks/overhead.py).
+#   num_envs_per_env_runner 32: speed only (benchmarks/overhead.py --population).
+#   fcnet_hiddens [64, 64]: App. D.2 (hidden size 64); 2.7x faster updates than RLlib's [256, 256].
 #   stop 160000 env steps per policy: half the authors' 320k budget.
 navigation-4-rbf:
   run: SIPO
@@ -28,7 +29,9 @@ navigation-4-rbf:
       num_landmarks: 4
     seed: 0
     num_env_runners: 0
-    num_envs_per_env_runner: 16
+    num_envs_per_env_runner: 32
+    model_config:
+      fcnet_hiddens: [64, 64]
     train_batch_size_per_learner: 4000
     minibatch_size: 500
     num_epochs: 10

@@ -3,7 +3,8 @@
 # Reward form: Eq. 8 as written ("paper"): f(s_T) - mean f(archive final states), for the episode's
 # final agent position (App. D.1), with a weight-clipped critic (WGAN) trained by RMSprop.
 # Where each non-default value comes from:
-#   PPO settings, lambda_max, features, state_stack, normalization, lambda_init, entropy: as in
+#   PPO settings, envs, model width, lambda_max, features, state_stack, normalization, lambda_init,
+#     entropy: as in
 #     navigation_4_rbf.yaml (Table 10 and ours).
 #   wd_clip 0.1: ours. The paper's 0.01 (for 72-dim GRF features) bounds a 2 -> 64 -> 64 -> 1 critic's
 #     Lipschitz constant so tightly that D_j ~ 1e-3 on this 2-D task (measured); 0.1 gives D_j ~ 1 for
@@ -21,7 +22,9 @@ navigation-4-wd:
       num_landmarks: 4
     seed: 0
     num_env_runners: 0
-    num_envs_per_env_runner: 16
+    num_envs_per_env_runner: 32
+    model_config:
+      fcnet_hiddens: [64, 64]
     train_batch_size_per_learner: 4000
     minibatch_size: 500
     num_epochs: 10

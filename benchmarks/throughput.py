@@ -1,0 +1,152 @@
+"""Env steps per second of our navigation training and of a whole population (issue "Performance").
+
+Two measurements, both on Navigation2D with 4 landmarks and PPO's 4000-step batches:
+
+1. ``settings``: one PPO training iteration (sampling + 10 epochs of updates) under the RLlib
+   settings that matter on this small env: vectorized envs per env runner and the model width. The
+   variants run alternately, one iteration each per round, and the table reports medians, so machine
+   load hits every variant alike. The tuned navigation examples use the last row's settings.
+2. ``population``: the end-to-end wall time of the tuned SIPO-RBF population
+   (``tuned_examples/navigation_4_rbf.yaml``, 4 policies) at the authors' budget of 320k env steps per
+   policy, with everything the driver does (Tune trial start, checkpoints, archive rollouts), its
+   env steps/s, and the landmarks it found. Reference: the authors' single-file script trains the same
+   4 x 320k population in about 8.5 minutes on one core of this machine (~2,500 env steps/s).
+
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py                 # both parts
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings --rounds 5
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py --part population --steps 320000
+
+``OMP_NUM_THREADS=1`` pins torch to one thread per process: for these tiny networks, threads only add
+synchronization, and the authors' figure is for one core too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+from ray.rllib.algorithms.ppo import PPOConfig
+
+import rllib_sipo  # noqa: F401  (registers the environments)
+from rllib_sipo.progress import markdown_table
+
+AUTHORS_POPULATION_S = 8.5 * 60  # issue "Performance": authors' script, 4 x 320k env steps, one core
+BATCH = 4000
+
+#: (label, envs per env runner, hidden layers); the last row is what the tuned examples use.
+SETTINGS = [
+    ("RLlib defaults: 1 env, [256, 256]", 1, [256, 256]),
+    ("16 envs, [256, 256] (before)", 16, [256, 256]),
+    ("32 envs, [256, 256]", 32, [256, 256]),
+    ("32 envs, [64, 64] (tuned examples)", 32, [64, 64]),
+]
+
+
+def settings_config(num_envs: int, hidden) -> PPOConfig:
+    """Navigation PPO as in the tuned examples (Table 10), varying only the speed settings."""
+    return (
+        PPOConfig()
+        .environment("Navigation2D", env_config={"num_landmarks": 4})
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=num_envs)
+        .training(train_batch_size_per_learner=BATCH, minibatch_size=500, num_epochs=10, gamma=0.997, lr=3e-4)
+        .rl_module(model_config={"fcnet_hiddens": list(hidden)})
+        .debugging(seed=0)
+    )
+
+
+def measure_settings(rounds: int) -> pd.DataFrame:
+    algos = {label: settings_config(envs, hidden).build_algo() for label, envs, hidden in SETTINGS}
+    times = {label: [] for label in algos}
+    try:
+        for algo in algos.values():
+            algo.train()  # warm-up
+        for _ in range(rounds):
+            for label, algo in algos.items():
+                start = time.perf_counter()
+                result = algo.train()
+                times[label].append(time.perf_counter() - start)
+                steps = result["env_runners"]["num_env_steps_sampled"]
+                assert steps >= BATCH, f"{label}: sampled {steps} < {BATCH} env steps in one iteration"
+    finally:
+        for algo in algos.values():
+            algo.stop()
+    baseline = statistics.median(times[SETTINGS[0][0]])
+    return pd.DataFrame(
+        [
+            {
+                "settings": label,
+                "median_s_per_iter": round(statistics.median(t), 3),
+                "min_s": round(min(t), 3),
+                "env_steps_per_s": round(BATCH / statistics.median(t)),
+                "speedup_vs_defaults": round(baseline / statistics.median(t), 2),
+            }
+            for label, t in times.items()
+        ]
+    )
+
+
+def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
+    from benchmarks.landmarks import run_population
+
+    row = run_population("rbf", 4, seed, steps, out)
+    total_steps = row["env_steps_per_policy"] * len(row["policy_landmarks"].split())
+    return pd.DataFrame(
+        [
+            {
+                "population": f"SIPO-RBF, 4 landmarks, seed {seed}",
+                "policies": len(row["policy_landmarks"].split()),
+                "env_steps_per_policy": row["env_steps_per_policy"],
+                # Sum of the manifest's per-policy wall times (trial start to archive written), so a
+                # resumed run dir reports the time its policies took, not this call's.
+                "wall_s": row["population_wall_s"],
+                "env_steps_per_s": round(total_steps / row["population_wall_s"]),
+                "authors_wall_s": AUTHORS_POPULATION_S,
+                "ratio_to_authors": round(row["population_wall_s"] / AUTHORS_POPULATION_S, 2),
+                "distinct_landmarks": row["distinct_landmarks"],
+            }
+        ]
+    )
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--part", choices=["settings", "population", "both"], default="both")
+    parser.add_argument("--rounds", type=int, default=5, help="timed iterations per settings variant")
+    parser.add_argument("--steps", type=int, default=320_000, help="env steps per policy for --part population")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="run dir for the population (default: a temp dir)")
+    parser.add_argument("--markdown", type=Path)
+    args = parser.parse_args(argv)
+
+    import ray
+
+    ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
+    sections = []
+    threads = os.environ.get("OMP_NUM_THREADS", "unset")
+    if args.part in ("settings", "both"):
+        table = measure_settings(args.rounds)
+        sections.append(
+            f"PPO iteration on Navigation2D (4 landmarks), batch {BATCH}, minibatch 500, 10 epochs, "
+            f"{args.rounds} alternating rounds (medians), OMP_NUM_THREADS={threads}\n\n"
+            + markdown_table(list(table.columns), table.astype(str).values.tolist())
+        )
+        print(sections[-1], flush=True)
+    if args.part in ("population", "both"):
+        with tempfile.TemporaryDirectory() as tmp:
+            table = measure_population(args.steps, args.seed, args.out or Path(tmp))
+        sections.append(
+            f"End-to-end population (driver, Tune, checkpoints, archives included), OMP_NUM_THREADS={threads}\n\n"
+            + markdown_table(list(table.columns), table.astype(str).values.tolist())
+        )
+        print(sections[-1], flush=True)
+    if args.markdown:
+        args.markdown.write_text("\n\n".join(sections) + "\n")
+
+
+if __name__ == "__main__":
+    main()
