@@ -4,8 +4,7 @@
 # final agent position (App. D.1), with a weight-clipped critic (WGAN) trained by RMSprop.
 # Where each non-default value comes from:
 #   PPO settings, envs, model width, lambda_max, features, state_stack, normalization, lambda_init,
-#     entropy: as in
-#     navigation_4_rbf.yaml (Table 10 and ours).
+#     entropy: as in navigation_4_rbf.yaml (Table 10 and ours).
 #   wd_clip 0.1: ours. The paper's 0.01 (for 72-dim GRF features) bounds a 2 -> 64 -> 64 -> 1 critic's
 #     Lipschitz constant so tightly that D_j ~ 1e-3 on this 2-D task (measured); 0.1 gives D_j ~ 1 for
 #     landmarks 0.6+ apart. The scale of D_j only sets the scale of delta.
