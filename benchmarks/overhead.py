@@ -10,6 +10,7 @@ pays for the full archive size (``archive_max_states`` is lifted).
     python benchmarks/overhead.py                      # full table (a few minutes on 2 cores)
     python benchmarks/overhead.py --quick              # K in {0, 3}, 3 rounds
     python benchmarks/overhead.py --markdown out.md --csv out.csv
+    python benchmarks/overhead.py --hidden 64 64 --num-envs 32   # the tuned navigation examples' model
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ def common(config, args):
         .env_runners(num_env_runners=0, num_envs_per_env_runner=args.num_envs)
         .training(train_batch_size_per_learner=args.batch, minibatch_size=args.minibatch, num_epochs=args.epochs,
                   gamma=0.997, lr=3e-4, entropy_coeff=0.0)
+        .rl_module(model_config={"fcnet_hiddens": list(args.hidden)})
         .debugging(seed=0)
     )
 
@@ -87,6 +89,8 @@ def main(argv=None) -> pd.DataFrame:
     parser.add_argument("--minibatch", type=int, default=500)
     parser.add_argument("--epochs", type=int, default=10, help="PPO epochs (Table 10: 10)")
     parser.add_argument("--num-envs", type=int, default=8, help="vectorized envs in the env runner")
+    parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256],
+                        help="policy/value layers (RLlib's default [256, 256]; the tuned navigation examples use 64 64)")
     parser.add_argument("--quick", action="store_true", help="K in {0, 3}, RBF only, 3 rounds")
     parser.add_argument("--markdown", type=Path)
     parser.add_argument("--csv", type=Path)
@@ -123,7 +127,7 @@ def main(argv=None) -> pd.DataFrame:
     table = pd.DataFrame(rows)
     header = (
         f"Navigation2D (4 landmarks), batch {args.batch}, minibatch {args.minibatch}, {args.epochs} epochs, "
-        f"{args.num_envs} envs, archives of {args.archive_states} states x {STATE_STACK * len(FEATURES)} dims, "
+        f"{args.num_envs} envs, layers {args.hidden}, archives of {args.archive_states} states x {STATE_STACK * len(FEATURES)} dims, "
         f"{args.rounds} alternating rounds (medians)"
     )
     markdown = header + "\n\n" + markdown_table(list(table.columns), table.astype(str).values.tolist())

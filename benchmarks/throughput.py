@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -91,6 +92,7 @@ def measure_settings(rounds: int) -> pd.DataFrame:
 
 
 def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
     from benchmarks.landmarks import run_population
 
     row = run_population("rbf", 4, seed, steps, out)
