@@ -5,6 +5,7 @@
 | `Navigation2D` | `SIPO/Navigation2D-v0` | `"Navigation2D"` | Sec. 4.1, App. C.1 |
 | `GridWorld` | `SIPO/GridWorld-v0` | `"GridWorld"` | Sec. 4.2, Fig. 3 |
 | `CooperativeLandmarks` (PettingZoo `ParallelEnv`) | - | `"CooperativeLandmarks"` | Sec. 5.2 (multi-agent, global state) |
+| gymnasium's `Humanoid-v5` / `-v4` (`humanoid.make_humanoid`, extra `mujoco`) | - | `"SIPOHumanoid"` | Sec. 6, App. C.2 |
 
 The RLlib names take the env config dict as keyword arguments, e.g.
 ``config.environment("Navigation2D", env_config={"num_landmarks": 5})``.

@@ -8,6 +8,7 @@ GRID_WORLD_GYM_ID = "SIPO/GridWorld-v0"
 NAVIGATION_2D_RLLIB_NAME = "Navigation2D"
 GRID_WORLD_RLLIB_NAME = "GridWorld"
 COOPERATIVE_LANDMARKS_RLLIB_NAME = "CooperativeLandmarks"
+HUMANOID_RLLIB_NAME = "SIPOHumanoid"
 
 
 def _make_cooperative_landmarks(env_config):
@@ -16,6 +17,12 @@ def _make_cooperative_landmarks(env_config):
     from rllib_sipo.envs.multi_agent import CooperativeLandmarks
 
     return ParallelPettingZooEnv(CooperativeLandmarks(**dict(env_config or {})))
+
+
+def _make_humanoid(env_config):
+    from rllib_sipo.envs.humanoid import make_humanoid
+
+    return make_humanoid(env_config)
 
 
 def _make_navigation(env_config):
@@ -41,3 +48,4 @@ def register_envs() -> None:
     register_env(NAVIGATION_2D_RLLIB_NAME, _make_navigation)
     register_env(GRID_WORLD_RLLIB_NAME, _make_grid_world)
     register_env(COOPERATIVE_LANDMARKS_RLLIB_NAME, _make_cooperative_landmarks)
+    register_env(HUMANOID_RLLIB_NAME, _make_humanoid)
