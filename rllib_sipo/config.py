@@ -167,7 +167,16 @@ class SIPOConfig(PPOConfig):
         """Metadata of every archive (reads only the Parquet footers: milliseconds)."""
         from rllib_sipo.archive import read_archive_metadata
 
-        return [read_archive_metadata(p) for p in self.archives]
+        try:
+            return [read_archive_metadata(p) for p in self.archives]
+        except FileNotFoundError as error:
+            raise FileNotFoundError(
+                f"{error} The config (or the checkpoint being restored) lists archives={list(self.archives)!r}. "
+                "If the run directory was moved, rebuild the algorithm with the archives' new paths and restore "
+                "the checkpoint into it: config = rllib_sipo.evaluation.checkpoint_config(checkpoint, "
+                "archives=[...]); algo = config.build_algo(); algo.restore_from_path(checkpoint) "
+                "('rllib-sipo evaluate' does this from the run directory's manifest)."
+            ) from None
 
     def stacked_feature_dim(self) -> int:
         """Dimension of one (stacked) feature vector, from the archives; 0 without archives."""

@@ -53,3 +53,42 @@ def test_restore_is_exact(two_archives, tmp_path):
         assert result["sipo"]["lambda_1"] >= lambdas[0].item()
     finally:
         restored.stop()
+
+
+def test_moved_archives_fail_clearly_and_restore_with_new_paths(two_archives, tmp_path):
+    """A checkpoint whose archives moved: a clear error with the fix, and the fix restores exactly."""
+    import shutil
+
+    import pytest
+
+    from rllib_sipo.evaluation import checkpoint_config
+
+    originals = []
+    for i, path in enumerate(two_archives):
+        copy = tmp_path / f"original_{i}.parquet"
+        shutil.copy(path, copy)
+        originals.append(str(copy))
+    algo = tiny_config(diversity_measure="wd", delta=1.0, archives=originals).build_algo()
+    try:
+        algo.train()
+        module_state, _ = _sipo_state(algo)
+        checkpoint = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    moved = []
+    for i, path in enumerate(originals):
+        moved.append(str(tmp_path / f"moved_{i}.parquet"))
+        shutil.move(path, moved[-1])
+
+    with pytest.raises(FileNotFoundError, match=r"checkpoint_config\(checkpoint, archives="):
+        Algorithm.from_checkpoint(checkpoint)
+
+    restored = checkpoint_config(checkpoint, archives=moved).build_algo()
+    try:
+        restored.restore_from_path(checkpoint)
+        new_state, _ = _sipo_state(restored)
+        for key, value in module_state.items():
+            torch.testing.assert_close(new_state[key], value, rtol=0, atol=0, msg=key)
+        restored.train()
+    finally:
+        restored.stop()
