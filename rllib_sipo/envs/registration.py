@@ -9,6 +9,7 @@ NAVIGATION_2D_RLLIB_NAME = "Navigation2D"
 GRID_WORLD_RLLIB_NAME = "GridWorld"
 COOPERATIVE_LANDMARKS_RLLIB_NAME = "CooperativeLandmarks"
 HUMANOID_RLLIB_NAME = "SIPOHumanoid"
+FOOTBALL_RLLIB_NAME = "Football"
 
 
 def _make_cooperative_landmarks(env_config):
@@ -17,6 +18,15 @@ def _make_cooperative_landmarks(env_config):
     from rllib_sipo.envs.multi_agent import CooperativeLandmarks
 
     return ParallelPettingZooEnv(CooperativeLandmarks(**dict(env_config or {})))
+
+
+def _make_football(env_config):
+    """GRF as an RLlib multi-agent env; gfootball is imported only here (optional extra ``football``)."""
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    from rllib_sipo.envs.football import Football
+
+    return ParallelPettingZooEnv(Football(**dict(env_config or {})))
 
 
 def _make_humanoid(env_config):
@@ -49,3 +59,4 @@ def register_envs() -> None:
     register_env(GRID_WORLD_RLLIB_NAME, _make_grid_world)
     register_env(COOPERATIVE_LANDMARKS_RLLIB_NAME, _make_cooperative_landmarks)
     register_env(HUMANOID_RLLIB_NAME, _make_humanoid)
+    register_env(FOOTBALL_RLLIB_NAME, _make_football)
