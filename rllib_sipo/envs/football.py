@@ -10,9 +10,10 @@ Scenarios and agents
     left-team player, with the player counts of MAPPO (Yu et al., 2021, "The Surprising Effectiveness of
     PPO in Cooperative Multi-Agent Games", whose GRF scripts the paper's implementation follows,
     Sec. 5.2 / App. D.2): 3 in 3v1, 4 in CA, 10 in corner (:data:`SCENARIOS`). The built-in AI plays
-    every other player. Which player an agent moves is chosen by the GRF engine and may switch during an
-    episode in CA (the engine hands control to the players near the ball); ``info["active_player"]``
-    says which one. In 3v1 and corner every outfield player is controlled, so it never switches.
+    every other player. Which player an agent moves is chosen by the GRF engine and switches during an
+    episode, as a human player's control does (in 3v1 the goalkeeper is sometimes one of the three);
+    ``info["active_player"]`` says which one. The global state below is therefore indexed by the
+    players' fixed left-team positions, never by agent.
 
 Observation of agent ``k`` (float32, ``115 + n`` numbers)
     GRF's "simple115v2" vector of that agent (App. C.2), computed by gfootball's own
@@ -27,10 +28,11 @@ Action of each agent
     ``Discrete(19)``: GRF's default action set (idle, 8 moves, passes, shot, sprint, dribble, ...).
 
 Reward (App. C.2: "scoring" and "checkpoint" rewards, "shared across all agents")
-    gfootball gives each controlled player its own reward (+1 per goal, plus 0.1 per newly collected
-    checkpoint zone with ``rewards="scoring,checkpoints"``). Every agent receives the team reward, the
-    SUM of those per-player rewards, as MAPPO's GRF wrapper does with its default ``share_reward``.
-    ``info["player_reward"]`` keeps each agent's own gfootball reward.
+    gfootball gives each agent its own reward: +1 for a goal scored (-1 conceded), and with
+    ``rewards="scoring,checkpoints"`` 0.1 for each of 10 distance-to-goal zones the ball carrier's
+    agent reaches for the first time (all its remaining zones on a goal). Every agent receives the team
+    reward, the SUM of those per-agent rewards, as MAPPO's GRF wrapper does with its default
+    ``share_reward``. ``info["player_reward"]`` keeps each agent's own gfootball reward.
 
 Episode end
     The academy scenarios end on a goal, when the ball goes out of play, on a change of possession
@@ -50,7 +52,7 @@ Global state: SIPO's diversity features (App. C.2: "the position and velocity of
 Seeding
     ``reset(seed=s)`` seeds the env's generator, which draws the GRF engine seed of this and every later
     episode (``reset()`` without a seed continues the sequence), so equal seeds and equal actions replay
-    equal episodes.
+    equal episodes. :attr:`Football.engine_seed` is the current episode's engine seed.
 
 Info keys (every agent, after ``reset`` and after every ``step``)
     ``"global_state"`` (float32 copy of ``state()``), ``"active_player"`` (left-team index of the player
@@ -87,14 +89,16 @@ class FootballScenario:
     short_name: str
     num_agents: int
     """Controlled left-team players, as in MAPPO's GRF scripts (Yu et al., 2021)."""
+    left_players: int
+    """Left-team size, goalkeeper included: the most players the agents can control."""
 
 
 SCENARIOS = {
     s.level: s
     for s in (
-        FootballScenario("academy_3_vs_1_with_keeper", "3v1", 3),
-        FootballScenario("academy_counterattack_easy", "CA", 4),
-        FootballScenario("academy_corner", "corner", 10),
+        FootballScenario("academy_3_vs_1_with_keeper", "3v1", 3, 4),
+        FootballScenario("academy_counterattack_easy", "CA", 4, 11),
+        FootballScenario("academy_corner", "corner", 10, 11),
     )
 }
 DEFAULT_SCENARIO = "academy_3_vs_1_with_keeper"
@@ -165,6 +169,11 @@ class Football(ParallelEnv):
                              f"pass rewards={DEFAULT_REWARDS!r} (paper App. C.2).")
         self.scenario = SCENARIOS[scenario]
         self.team_size = require_int("num_agents", self.scenario.num_agents if num_agents is None else num_agents, 1)
+        if self.team_size > self.scenario.left_players:
+            raise ValueError(f"num_agents={num_agents!r} is invalid for scenario {scenario!r}: its left team has "
+                             f"{self.scenario.left_players} players, so at most {self.scenario.left_players} can be "
+                             f"controlled. Fix: pass num_agents <= {self.scenario.left_players}, or leave it unset "
+                             f"for MAPPO's {self.scenario.num_agents}.")
         self.rewards = rewards
         football_env, wrappers = import_gfootball()
         self._to_simple115 = wrappers.Simple115StateWrapper.convert_observation
@@ -176,10 +185,8 @@ class Football(ParallelEnv):
         )
         # The construction already reset the engine once (gfootball does so in its constructor).
         raw = self._env.unwrapped.observation()
-        if len(raw) != self.team_size:
-            raise ValueError(f"num_agents={num_agents!r} is invalid for scenario {scenario!r}: gfootball gave "
-                             f"{len(raw)} observations for {self.team_size} controlled players. Fix: pass at "
-                             f"most the scenario's outfield players, e.g. num_agents={self.scenario.num_agents}.")
+        assert len(raw) == self.team_size, f"gfootball gave {len(raw)} observations for {self.team_size} agents"
+        assert len(raw[0]["left_team"]) == self.scenario.left_players, "SCENARIOS disagrees with gfootball"
         roles = np.asarray(raw[0]["left_team_roles"])
         self.attacker_indices = tuple(int(i) for i in np.flatnonzero(roles != GOALKEEPER_ROLE))
 
@@ -195,6 +202,7 @@ class Football(ParallelEnv):
         state_dim = 4 * len(self.attacker_indices) + 6
         self.state_space = gym.spaces.Box(-np.inf, np.inf, shape=(state_dim,), dtype=np.float32)
         self._rng = np.random.default_rng()
+        self.engine_seed: Optional[int] = None  # set by reset()
         self._raw = raw
 
     def observation_space(self, agent: str) -> gym.spaces.Box:
@@ -216,11 +224,11 @@ class Football(ParallelEnv):
         """Starts an episode whose GRF engine seed is drawn from the env's generator (seeded by ``seed``)."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        engine_seed = int(self._rng.integers(0, ENGINE_SEED_HIGH))
+        self.engine_seed = int(self._rng.integers(0, ENGINE_SEED_HIGH))
         config = self._env.unwrapped._config  # gfootball 2.10.2 reads the episode's seed from its config
-        config["game_engine_random_seed"] = engine_seed
-        # gfootball fixes this once per process from the first seed's parity; per episode is reproducible.
-        config["reverse_team_processing"] = bool(engine_seed % 2)
+        config["game_engine_random_seed"] = self.engine_seed
+        # gfootball fixes this once per env from its first seed's parity; per episode is reproducible.
+        config["reverse_team_processing"] = bool(self.engine_seed % 2)
         self._raw = self._env.reset()
         self.agents = list(self.possible_agents)
         zeros = np.zeros(self.team_size, dtype=np.float32)
