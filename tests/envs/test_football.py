@@ -279,3 +279,50 @@ def test_registered_rllib_creator_wraps_the_env_with_its_config(gfootball):
     assert infos["agent_3"]["global_state"].shape == (46,)
     observations, rewards, terminateds, truncateds, infos = env.step({a: 0 for a in observations})
     assert "__all__" in terminateds and set(rewards) == set(observations)
+
+
+# --- With gfootball: a short SIPO run with the tuned examples' settings. ---------------------------------
+
+def tuned_example_config(name, **training):
+    """The tuned example's config (GRU model, shared policy, global-state features), at a tiny budget."""
+    from rllib_sipo.experiment import build_sipo_config, load_experiment_file
+
+    spec = load_experiment_file(os.path.join(REPO, "tuned_examples", name))
+    config = build_sipo_config(spec.config).env_runners(num_env_runners=0).debugging(seed=3)
+    return config.training(train_batch_size_per_learner=400, minibatch_size=200, num_epochs=1, **training)
+
+
+@pytest.mark.parametrize("example", ["football_3v1_wd.yaml", "football_3v1_rbf.yaml"])
+def test_sipo_trains_the_shared_policy_against_two_global_state_archives(gfootball, ray_session, tmp_path, example):
+    from rllib_sipo.archive import collect_archive, read_archive
+
+    first = tuned_example_config(example).build_algo()
+    try:
+        assert first.train()["env_runners"]["num_env_steps_sampled"] >= 400
+        paths = [str(tmp_path / f"archive_{i}.parquet") for i in (1, 2)]
+        for i, path in enumerate(paths, start=1):
+            collect_archive(first, path, num_episodes=2, policy_index=i)
+    finally:
+        first.stop()
+    archive = read_archive(paths[0])
+    assert archive.metadata.feature_dim == 18 and archive.metadata.stacked_dim == 72  # 3 attackers + ball, x4
+    assert set(archive.table.column("agent_id").to_pylist()) == {"agent_0", "agent_1", "agent_2"}
+    # The newest state of every stacked row is the global state, read back from the stored observation.
+    observations = np.stack(archive.table.column("observation").to_pylist())
+    from_observation = np.concatenate(
+        [observations[:, 2:8], observations[:, 24:30], observations[:, 88:94]], axis=1)  # players 1-3, ball
+    np.testing.assert_allclose(archive.features[:, -18:], from_observation, atol=1e-6)
+
+    algo = tuned_example_config(example, archives=paths, delta=1e6, lambda_init=0.1, lambda_lr=1e-7).build_algo()
+    try:
+        results = [algo.train() for _ in range(2)]
+        sipo = results[-1]["sipo"]
+        assert sipo["num_archives"] == 2
+        for j in (1, 2):
+            assert math.isfinite(sipo[f"D_{j}"]) and sipo[f"D_{j}"] < 1e6
+            assert sipo[f"lambda_{j}"] > results[0]["sipo"][f"lambda_{j}"] > 0.1  # violated -> up
+        assert "shared" in results[-1]["learners"]
+        module = algo.get_module("shared")
+        assert "GRU" in type(module.encoder.actor_encoder).__name__.upper()  # App. D.2's GRU of 64
+    finally:
+        algo.stop()
