@@ -2,11 +2,11 @@
 #   rllib-sipo train file tuned_examples/football_3v1_rbf.yaml
 # Needs the optional gfootball package: see docs/football.md for the install command.
 # Env (rllib_sipo.envs.football, App. C.2): simple115v2 observations plus a one-hot agent id, "scoring,
-# checkpoints" rewards summed over the agents and shared by all of them, 3 agents (the three attackers;
-# MAPPO's count, Yu et al. 2021). One policy shared by every agent (shared_policy, Sec. 5.2); diversity
-# features = info["global_state"]: the 3 attackers' positions and velocities and the ball's position
-# and velocity, 18 numbers, 4 states stacked (Sec. 5.2) = 72, min-max normalized to [-1, 1] from the
-# archives (authors' code).
+# checkpoints" rewards summed over the agents and shared by all of them, 3 agents (MAPPO's count, Yu et
+# al. 2021; the GRF engine picks, and switches, which 3 of the 4 left players they move). One policy
+# shared by every agent (shared_policy, Sec. 5.2); diversity features = info["global_state"]: the 3
+# attackers' positions and velocities and the ball's position and velocity, 18 numbers, 4 states stacked
+# (Sec. 5.2) = 72, min-max normalized to [-1, 1] from the archives (authors' code).
 # Reward form: the authors' log-form RBF novelty, -log(mean kernel + 1e-8), at every step, with
 # sigma^2 = 0.02 per normalized dimension (rbf_gamma, the default: 0.02 x 72 = 1.44; Table 9, Sec. 5.2).
 # Where each non-default value comes from:
@@ -23,7 +23,8 @@
 #   lambda_max 1, lambda_lr 0.1: Table 12.
 #   stop 20M env steps per policy: Fig. 6 ("each iteration runs for 20 million environment frames").
 #   num_policies 4: Table 4 (M = 4).
-#   num_env_runners 2: speed only (~200 env steps/s per runner here; use one per free core).
+#   num_env_runners 2: speed only (the bare env runs ~300 env steps/s per core here,
+#     docs/football.md; use one runner per free core).
 football-3v1-rbf:
   run: SIPO
   env: Football

@@ -2,12 +2,13 @@
 #   rllib-sipo train file tuned_examples/football_3v1_wd.yaml
 # Needs the optional gfootball package: see docs/football.md for the install command.
 # Env (rllib_sipo.envs.football, App. C.2): simple115v2 observations plus a one-hot agent id, "scoring,
-# checkpoints" rewards summed over the agents and shared by all of them, 3 agents (the three attackers;
-# MAPPO's count, Yu et al. 2021). One policy shared by every agent (shared_policy, Sec. 5.2); diversity
-# features = info["global_state"]: the 3 attackers' positions and velocities and the ball's position
-# and velocity, 18 numbers, 4 states stacked (Sec. 5.2) = 72, min-max normalized from the archives.
-# Reward form: the authors' temporal-difference WD reward f(s_{t+1}) - f(s_t) ("td"; DESIGN.md), the
-# code Table 9's numbers were tuned with.
+# checkpoints" rewards summed over the agents and shared by all of them, 3 agents (MAPPO's count, Yu et
+# al. 2021; the GRF engine picks, and switches, which 3 of the 4 left players they move). One policy
+# shared by every agent (shared_policy, Sec. 5.2); diversity features = info["global_state"]: the 3
+# attackers' positions and velocities and the ball's position and velocity, 18 numbers, 4 states stacked
+# (Sec. 5.2) = 72, min-max normalized from the archives.
+# Reward form: the temporal-difference WD reward f(s_{t+1}) - f(s_t) of the authors' code ("td";
+# DESIGN.md); the paper does not say which form its Table 9 delta was set for.
 # Where each non-default value comes from:
 #   gamma 0.99, GAE 0.95, clip 0.2, entropy 0.01, batch 9600: Table 11 (GRF).
 #   lr 5e-4: Table 11's actor lr. RLlib trains actor and critic with one Adam and one lr, so the
@@ -21,7 +22,8 @@
 #   lambda_max 1, wd_critic_lr 1e-4 (discriminator lr), lambda_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2.
 #   stop 20M env steps per policy: Fig. 6 ("each iteration runs for 20 million environment frames").
 #   num_policies 4: Table 4 (M = 4).
-#   num_env_runners 2: speed only (~200 env steps/s per runner here; use one per free core).
+#   num_env_runners 2: speed only (the bare env runs ~300 env steps/s per core here,
+#     docs/football.md; use one runner per free core).
 football-3v1-wd:
   run: SIPO
   env: Football

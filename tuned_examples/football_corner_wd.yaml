@@ -2,13 +2,13 @@
 #   rllib-sipo train file tuned_examples/football_corner_wd.yaml
 # Needs the optional gfootball package: see docs/football.md for the install command.
 # Env (rllib_sipo.envs.football, App. C.2): simple115v2 observations plus a one-hot agent id, "scoring,
-# checkpoints" rewards summed over the agents and shared by all of them, 10 agents (every left outfield player;
-# MAPPO's count, Yu et al. 2021). One policy shared by every agent (shared_policy, Sec. 5.2); diversity
-# features = info["global_state"]: the 10 left outfield players' positions and
-# velocities and the ball's position and velocity, 46 numbers, 4 states stacked (Sec. 5.2) = 184, min-max
-# normalized from the archives.
-# Reward form: the authors' temporal-difference WD reward f(s_{t+1}) - f(s_t) ("td"; DESIGN.md), the
-# code Table 9's numbers were tuned with.
+# checkpoints" rewards summed over the agents and shared by all of them, 10 agents (MAPPO's count, Yu
+# et al. 2021; the GRF engine picks, and switches, which 10 of the 11 left players they move). One
+# policy shared by every agent (shared_policy, Sec. 5.2); diversity features = info["global_state"]:
+# the 10 left outfield players' positions and velocities and the ball's position and velocity, 46
+# numbers, 4 states stacked (Sec. 5.2) = 184, min-max normalized from the archives.
+# Reward form: the temporal-difference WD reward f(s_{t+1}) - f(s_t) of the authors' code ("td";
+# DESIGN.md); the paper does not say which form its Table 9 delta was set for.
 # Where each non-default value comes from:
 #   gamma 0.99, GAE 0.95, clip 0.2, entropy 0.01, batch 9600: Table 11 (GRF).
 #   lr 5e-4: Table 11's actor lr. RLlib trains actor and critic with one Adam and one lr, so the
@@ -23,7 +23,8 @@
 #   stop 50,000,000 env steps per policy: MAPPO's GRF script for this scenario (the paper gives no
 #     budget for corner; Fig. 6 uses 20M for 3v1).
 #   num_policies 4: Table 4 (M = 4).
-#   num_env_runners 2: speed only (~200 env steps/s per runner for 3v1, fewer with 22 players; use one per free core).
+#   num_env_runners 2: speed only (the bare env runs ~130-160 env steps/s per core here,
+#     docs/football.md; use one runner per free core).
 football-corner-wd:
   run: SIPO
   env: Football
