@@ -6,14 +6,14 @@ Without it the constructor raises an ``ImportError`` naming the package and the 
 
 Scenarios and agents
     ``academy_3_vs_1_with_keeper`` (3v1), ``academy_counterattack_easy`` (CA) and ``academy_corner``
-    (corner), the three GRF scenarios of the paper (Sec. 5.3, Table 4). One agent per controlled
-    left-team player, with the player counts of MAPPO (Yu et al., 2021, "The Surprising Effectiveness of
-    PPO in Cooperative Multi-Agent Games", whose GRF scripts the paper's implementation follows,
-    Sec. 5.2 / App. D.2): 3 in 3v1, 4 in CA, 10 in corner (:data:`SCENARIOS`). The built-in AI plays
-    every other player. Which player an agent moves is chosen by the GRF engine and switches during an
-    episode, as a human player's control does (in 3v1 the goalkeeper is sometimes one of the three);
-    ``info["active_player"]`` says which one. The global state below is therefore indexed by the
-    players' fixed left-team positions, never by agent.
+    (corner), the three GRF scenarios of the paper (Sec. 5.3, Table 4). Each agent controls one
+    left-team player; the number of agents is MAPPO's (Yu et al., 2021, "The Surprising Effectiveness
+    of PPO in Cooperative Multi-Agent Games", whose GRF scripts (``--num_agents``) the paper's
+    implementation follows, Sec. 5.2 / App. D.2): 3 in 3v1, 4 in CA, 10 in corner (:data:`SCENARIOS`).
+    The built-in AI plays every other player. Which player an agent moves is chosen by the GRF engine
+    and switches during an episode, as a human player's control does (in 3v1 the goalkeeper is
+    sometimes one of the three); ``info["active_player"]`` says which one. The global state below is
+    therefore indexed by the players' fixed left-team positions, never by agent.
 
 Observation of agent ``k`` (float32, ``115 + n`` numbers)
     GRF's "simple115v2" vector of that agent (App. C.2), computed by gfootball's own
@@ -36,8 +36,9 @@ Reward (App. C.2: "scoring" and "checkpoint" rewards, "shared across all agents"
 
 Episode end
     The academy scenarios end on a goal, when the ball goes out of play, on a change of possession
-    (except corner) or after 400 steps (``game_duration``). The first three are terminations; the step
-    limit (``steps_left == 0``) is a truncation. Every agent ends together; ``agents`` is then empty and
+    (except corner) or when time runs out (``game_duration = 400``: the 401st step reaches
+    ``steps_left == 0``). The first three are terminations, the time limit is a truncation (also when a
+    goal falls on that very step). Every agent ends together; ``agents`` is then empty and
     ``step`` raises ``RuntimeError`` until ``reset``.
 
 Global state: SIPO's diversity features (App. C.2: "the position and velocity of all attackers and the ball")
