@@ -79,7 +79,7 @@ INSTALL_HINT = (
     "pip install psutil setuptools wheel && "
     'pip install --no-build-isolation gfootball==2.10.2 "gym==0.25.2" six'
 )
-"""The install command that works here (gfootball builds its C++ engine from source, ~5 minutes)."""
+"""The install command that works here (gfootball builds its C++ engine from source: 5-30 minutes)."""
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,7 @@ SCENARIOS = {
     )
 }
 DEFAULT_SCENARIO = "academy_3_vs_1_with_keeper"
-REPRESENTATION = "simple115v2"  # App. C.2
-SIMPLE115_DIM = 115
+SIMPLE115_DIM = 115  # GRF's "simple115v2" observation (App. C.2)
 REWARD_CHOICES = ("scoring", "scoring,checkpoints")
 DEFAULT_REWARDS = "scoring,checkpoints"  # App. C.2
 NUM_ACTIONS = 19  # gfootball's default action set
@@ -127,7 +126,8 @@ def import_gfootball():
         raise ImportError(
             f"The Football env needs the optional package '{GFOOTBALL_PACKAGE}' (Google Research Football), "
             f"which could not be imported ({error}). Fix: install it with\n    {INSTALL_HINT}\n"
-            "(see docs/football.md)."
+            "or, in a checkout of rllib-sipo, with the same first two steps and then "
+            "`pip install --no-build-isolation -e \".[football]\"` (see docs/football.md)."
         ) from error
     return football_env, wrappers
 
