@@ -55,7 +55,7 @@ class SIPOSettings:
     #: code, -log(mean exp(...) + eps) (a positive novelty, delta > 0).
     rbf_reward_form: str = "log"
     #: Archive chunk size of the vectorized RBF computation (bounds memory to chunk x batch).
-    rbf_chunk_size: int = 4096
+    rbf_chunk_size: int = 1024
     #: Wasserstein critic learning rate (Table 12: discriminator lr 1e-4); RMSprop as in WGAN.
     wd_critic_lr: float = 1e-4
     #: Weight clip of the WD critics (Sec. 5.2: [-0.01, 0.01], following Arjovsky et al. 2017).
@@ -251,7 +251,7 @@ class SIPOConfig(PPOConfig):
         if self.rbf_sigma2 is not None:
             positive("rbf_sigma2")
         if not isinstance(self.rbf_chunk_size, int) or self.rbf_chunk_size < 1:
-            fail("rbf_chunk_size", "it must be an int >= 1", "pass e.g. 4096")
+            fail("rbf_chunk_size", "it must be an int >= 1", "pass e.g. 1024")
         if not isinstance(self.state_stack, int) or self.state_stack < 1:
             fail("state_stack", "it must be an int >= 1 (1 = no stacking)", "pass e.g. 4 (paper Sec. 5.2)")
         if self.episode_lookback_horizon < self.state_stack - 1:

@@ -150,8 +150,8 @@ def rbf_log_mean_kernel(
     archive_states,
     *,
     sigma2: float,
-    chunk_size: int = 4096,
-    state_chunk_size: int | None = 1024,
+    chunk_size: int = 1024,
+    state_chunk_size: int | None = 512,
 ) -> Tensor:
     """``log(mean_x exp(-||s - x||^2 / (2 sigma2)))`` for every row ``s`` of ``states`` (shape ``(N,)``).
 
@@ -182,8 +182,9 @@ def rbf_log_mean_kernel(
         sigma2: kernel variance ``sigma^2 > 0`` (see :func:`rbf_sigma2`).
         chunk_size: archive rows per block.
         state_chunk_size: state rows per block, or None for all states in one block. The defaults make a
-            block 1024 x 4096 (16 MiB in float32) whatever the batch size, at no cost in speed measured on
-            CPU; see ``benchmarks/intrinsic_reward.py``.
+            block 512 x 1024 (2 MiB in float32) whatever the batch size: small enough that the clamp, exp
+            and row-sum passes stay in cache. Measured on this project's CPU against the earlier 1024 x 4096:
+            15% faster at d = 8, 5% at d = 72, on one and on two threads (issue "Performance").
     """
     states, archive = _check_states_and_archive(states, archive_states)
     _check_positive(sigma2, "sigma2", "pass a positive kernel variance, e.g. sigma2=rbf_sigma2(feature_dim).")
@@ -234,8 +235,8 @@ def rbf_intrinsic_reward(
     form: str,
     horizon: float = 1.0,
     eps: float = RBF_LOG_EPS,
-    chunk_size: int = 4096,
-    state_chunk_size: int | None = 1024,
+    chunk_size: int = 1024,
+    state_chunk_size: int | None = 512,
 ) -> Tensor:
     """RBF intrinsic reward (Eq. 7, Alg. 1 line 16) of each row of ``states`` against one archive; shape ``(N,)``.
 
