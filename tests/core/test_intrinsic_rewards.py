@@ -20,16 +20,22 @@ def _brute_force_log_rbf(states, archive, sigma2, eps=1e-8):
     return out
 
 
+def _through_learner_pipeline(algo):
+    """Samples 120 env steps and runs them through the learner connector: (episodes, batch, module)."""
+    episodes = algo.env_runner.sample(num_timesteps=120, explore=True)
+    learner = algo.learner_group._learner
+    batch = learner._learner_connector(
+        rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={}, metrics=learner.metrics
+    )[DEFAULT_MODULE_ID]
+    return episodes, batch, learner.module[DEFAULT_MODULE_ID].unwrapped()
+
+
 @pytest.mark.parametrize("reward_at", ["every_step", "episode_end"])
 def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at):
     config = tiny_config(diversity_measure="rbf", delta=1.0, archives=two_archives, intrinsic_reward_at=reward_at, archive_max_states=None)
     algo = config.build_algo()
     try:
-        episodes = algo.env_runner.sample(num_timesteps=120, explore=True)
-        learner = algo.learner_group._learner
-        batch = learner._learner_connector(
-            rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={}, metrics=learner.metrics
-        )[DEFAULT_MODULE_ID]
+        episodes, batch, _ = _through_learner_pipeline(algo)
         rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy()
         mask = batch["loss_mask"].cpu().numpy().astype(bool)
         loaded = [read_archive(p) for p in two_archives]
@@ -68,12 +74,7 @@ def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, fo
     config = tiny_config(diversity_measure="wd", delta=1.0, archives=two_archives, wd_reward_form=form, archive_max_states=None)
     algo = config.build_algo()
     try:
-        episodes = algo.env_runner.sample(num_timesteps=120, explore=True)
-        learner = algo.learner_group._learner
-        module = learner.module[DEFAULT_MODULE_ID].unwrapped()
-        batch = learner._learner_connector(
-            rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={}, metrics=learner.metrics
-        )[DEFAULT_MODULE_ID]
+        episodes, batch, module = _through_learner_pipeline(algo)
         rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy()
         mask = batch["loss_mask"].cpu().numpy().astype(bool)
         archives = [read_archive(p).features for p in two_archives]
