@@ -330,19 +330,17 @@ class WassersteinCritics(torch.nn.Module):
         own states ``states[j]`` (e.g. a sample of archive ``j``).
         """
         x = states.unsqueeze(0).expand(self.num_critics, -1, -1) if states.dim() == 2 else states
-        last = len(self.weights) - 1
-        for layer, (weight, bias) in enumerate(zip(self.weights, self.biases)):
-            x = torch.baddbmm(bias, x, weight)
-            if layer < last:
-                x = torch.relu(x)
-        return x.squeeze(-1)
+        return self._scores(x, slice(None))
 
     def score(self, index: int, states: Tensor) -> Tensor:
         """Critic ``index`` alone on ``states`` of shape ``(N, d)``: shape ``(N,)`` (archives of any size)."""
-        x = states
+        return self._scores(states.unsqueeze(0), slice(index, index + 1))[0]
+
+    def _scores(self, x: Tensor, critics: slice) -> Tensor:
+        """The MLP of the ``critics`` (a slice of the K) on ``x`` of shape ``(len(critics), N, d)``."""
         last = len(self.weights) - 1
         for layer, (weight, bias) in enumerate(zip(self.weights, self.biases)):
-            x = torch.addmm(bias[index], x, weight[index])
+            x = torch.baddbmm(bias[critics], x, weight[critics])
             if layer < last:
                 x = torch.relu(x)
         return x.squeeze(-1)
