@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from rllib_sipo.envs.football import SCENARIOS, Football
-from rllib_sipo.progress import markdown_table
+from rllib_sipo.population.progress import markdown_table
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -48,7 +48,7 @@ def training_steps_per_second(batch: int, iterations: int) -> dict:
     """Times SIPO iterations of the 3v1 WD tuned example at ``batch`` env steps per iteration."""
     import ray
 
-    from rllib_sipo.experiment import build_sipo_config, load_experiment_file
+    from rllib_sipo.population.experiment import build_sipo_config, load_experiment_file
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     spec = load_experiment_file(os.path.join(REPO, "tuned_examples", "football_3v1_wd.yaml"))

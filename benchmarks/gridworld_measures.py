@@ -11,7 +11,7 @@ How each column is computed (policies from :func:`rllib_sipo.envs.gridworld.refe
 
 - KL, JSD_0/EMD: Eq. 10 with the state proposal ``q`` = the joint visitation of both policies, i.e. the
   non-terminal states of both trajectories (``2 * 2(N_G - 1)`` rows, 16 for ``N_G = 5``).
-- JSD_1 (nats) and JSD_0 (bits): :func:`rllib_sipo.metrics.action_jsd` on the two trajectories, with
+- JSD_1 (nats) and JSD_0 (bits): :func:`rllib_sipo.evaluation.metrics.action_jsd` on the two trajectories, with
   the probability of every taken action under both policies. In bits a disagreement costs 1, so JSD_0
   is the fraction of disagreeing steps, the unit App. B.5.1 uses ("8/16 = 1/2"); JSD_1 is reported in
   nats as in Table 2 ("log 2").
@@ -29,7 +29,7 @@ import argparse
 import numpy as np
 
 from rllib_sipo.envs.gridworld import ACTION_EMBEDDINGS, ReferencePolicy, grid_cells, reference_policies
-from rllib_sipo.metrics import action_emd, action_jsd, action_kl, action_l2, state_emd, state_l2
+from rllib_sipo.evaluation.metrics import action_emd, action_jsd, action_kl, action_l2, state_emd, state_l2
 
 PAIRS = (("pi_1", "pi_2"), ("pi_1", "pi_3"))
 COLUMNS = ("KL", "JSD_1", "JSD_0", "EMD", "action L2", "state L2", "state EMD")

@@ -48,7 +48,6 @@ import functools
 import importlib.util
 import inspect
 import json
-import math
 import os
 import platform
 import resource

@@ -29,12 +29,12 @@ import numpy as np
 import pandas as pd
 
 import rllib_sipo  # noqa: F401
-from rllib_sipo import manifest as M
-from rllib_sipo.archive import read_archive
-from rllib_sipo.driver import train_population
+from rllib_sipo.population import manifest as M
+from rllib_sipo.archives.format import read_archive
+from rllib_sipo.population.driver import train_population
 from rllib_sipo.envs import Navigation2D
-from rllib_sipo.experiment import load_experiment_file
-from rllib_sipo.progress import markdown_table
+from rllib_sipo.population.experiment import load_experiment_file
+from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 METHODS = {"rbf": ("SIPO-RBF", "rbf"), "wd": ("SIPO-WD", "wd"), "ppo": ("PPO (alpha=0)", "rbf")}

@@ -28,9 +28,9 @@ from ray.rllib.algorithms.ppo import PPOConfig
 
 import rllib_sipo  # noqa: F401  (registers the environments)
 from rllib_sipo import SIPOConfig
-from rllib_sipo.archive import ArchiveMetadata, write_archive
-from rllib_sipo.features import FeatureSpec
-from rllib_sipo.progress import markdown_table
+from rllib_sipo.archives.format import ArchiveMetadata, write_archive
+from rllib_sipo.diversity.features import FeatureSpec
+from rllib_sipo.population.progress import markdown_table
 
 FEATURES = [0, 1]  # the agent's position
 STATE_STACK = 4  # paper Sec. 5.2
@@ -76,7 +76,7 @@ def variants(args, archive_paths):
                 diversity_measure=measure, diversity_features=FEATURES, state_stack=STATE_STACK,
                 archives=archive_paths[:k], delta=1.0, archive_max_states=None,
             )
-            yield (f"SIPO K=0" if k == 0 else f"SIPO-{measure.upper()} K={k}"), config
+            yield ("SIPO K=0" if k == 0 else f"SIPO-{measure.upper()} K={k}"), config
 
 
 def main(argv=None) -> pd.DataFrame:

@@ -34,7 +34,7 @@ import pandas as pd
 from ray.rllib.algorithms.ppo import PPOConfig
 
 import rllib_sipo  # noqa: F401  (registers the environments)
-from rllib_sipo.progress import markdown_table
+from rllib_sipo.population.progress import markdown_table
 
 AUTHORS_POPULATION_S = 8.5 * 60  # issue "Performance": authors' script, 4 x 320k env steps, one core
 BATCH = 4000

@@ -1,15 +1,83 @@
 """rllib-sipo: SIPO (State-based Intrinsic-reward Policy Optimization) for Ray RLlib.
 
-Importing the package registers the ``"SIPO"`` Tune trainable and the package's environments.
+The package has one layer per folder, each importing only from the layers before it::
+
+    diversity/    the math: RBF and Wasserstein intrinsic rewards (Eq. 7, 8), dual ascent (Eq. 6), features
+    archives/     the archive file format and run-directory storage
+    algorithm/    one SIPO training run: SIPOConfig, SIPO, learner, RLModule, connectors, archive collection
+    population/   M runs chained by archives: driver, sweeps, YAML experiment spec, manifest, progress
+    evaluation/   rollouts of a finished population, measures, report, plots
+    cli.py        the rllib-sipo command
+    envs/         the package's environments (imported by any layer, importing none)
+
+Importing the package is cheap: the public names below load their module on first access
+(PEP 562), and ``"SIPO"`` and the env names are registered with Ray Tune when Ray is loaded
+(:mod:`rllib_sipo.registration`).
 """
 
-from ray.tune.registry import register_trainable
+from __future__ import annotations
 
-from rllib_sipo import envs  # noqa: F401  (registers the environments)
-from rllib_sipo.algorithm import SIPO
-from rllib_sipo.config import SIPOConfig
+import importlib
+from typing import TYPE_CHECKING
 
-register_trainable("SIPO", SIPO)
+from rllib_sipo.registration import install_lazy_registration
 
 __version__ = "0.1.0"
-__all__ = ["SIPO", "SIPOConfig", "__version__"]
+
+#: Public name -> the module that defines it.
+_PUBLIC = {
+    "SIPO": "rllib_sipo.algorithm.sipo",
+    "SIPOConfig": "rllib_sipo.algorithm.sipo",
+    "train_population": "rllib_sipo.population.driver",
+    "train_sweep": "rllib_sipo.population.sweep",
+    "collect_archive": "rllib_sipo.algorithm.collect",
+    "read_archive": "rllib_sipo.archives.format",
+    "rbf_intrinsic_reward": "rllib_sipo.diversity.rbf",
+    "wd_intrinsic_reward": "rllib_sipo.diversity.wasserstein",
+    "dual_ascent_step": "rllib_sipo.diversity.lagrange",
+    "state_l2": "rllib_sipo.evaluation.metrics",
+    "state_emd": "rllib_sipo.evaluation.metrics",
+    "population_diversity": "rllib_sipo.evaluation.metrics",
+}
+
+__all__ = [
+    "SIPO",
+    "SIPOConfig",
+    "__version__",
+    "collect_archive",
+    "dual_ascent_step",
+    "population_diversity",
+    "rbf_intrinsic_reward",
+    "read_archive",
+    "state_emd",
+    "state_l2",
+    "train_population",
+    "train_sweep",
+    "wd_intrinsic_reward",
+]
+
+if TYPE_CHECKING:  # what IDEs and type checkers see
+    from rllib_sipo.algorithm.collect import collect_archive
+    from rllib_sipo.algorithm.sipo import SIPO, SIPOConfig
+    from rllib_sipo.archives.format import read_archive
+    from rllib_sipo.diversity.lagrange import dual_ascent_step
+    from rllib_sipo.diversity.rbf import rbf_intrinsic_reward
+    from rllib_sipo.diversity.wasserstein import wd_intrinsic_reward
+    from rllib_sipo.evaluation.metrics import population_diversity, state_emd, state_l2
+    from rllib_sipo.population.driver import train_population
+    from rllib_sipo.population.sweep import train_sweep
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'rllib_sipo' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))
+
+
+install_lazy_registration()

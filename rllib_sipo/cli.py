@@ -2,13 +2,13 @@
 
 Ray 2.61 ships no ``rllib`` command; ``rllib-sipo train file X.yaml`` takes the same classic
 ``rllib train file`` YAML (``run``, ``env``, ``stop``, ``config``) plus a ``sipo:`` block (see
-:mod:`rllib_sipo.experiment`). Subcommands:
+:mod:`rllib_sipo.population.experiment`). Subcommands:
 
 * ``rllib-sipo train file FILE.yaml [options]``: train (or resume) the population of the file;
 * ``rllib-sipo train --env NAME --num-policies M [options]``: the same without a file;
 * ``rllib-sipo summary RUN_DIR``: print the summary table of a population or sweep directory;
 * ``rllib-sipo evaluate RUN_DIR [--episodes N]``: roll out every policy, write ``RUN_DIR/report/``
-  (see :mod:`rllib_sipo.report`).
+  (see :mod:`rllib_sipo.evaluation.report`).
 
 Exit codes: 0 done, 1 training failed (rerun resumes), 2 bad input, 130 interrupted (rerun resumes).
 """
@@ -19,6 +19,8 @@ import argparse
 import os
 import sys
 from typing import List, Optional
+
+from rllib_sipo.evaluation import report, rollouts
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
@@ -76,6 +78,84 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
                              "2: also Tune's own reporter and the workers' logs.")
 
 
+# --------------------------------------------------------------------------------------------------
+# The `rllib-sipo evaluate` subcommand.
+# --------------------------------------------------------------------------------------------------
+
+EVALUATE_DESCRIPTION = (
+    "Roll out every finished policy of a population run and write RUN_DIR/report/: report.md and report.json "
+    "(per policy: return, success rate, episode length, landmarks reached; pairwise state EMD matrices; "
+    "population diversity det(K), paper App. B.2) and PNG plots (trajectories over the arena, state-visitation "
+    "heatmaps, the diversity matrix, learning curves of return, lambda_j and D_j against delta). Only the "
+    "report's own files are replaced; checkpoints, archives and the manifest are only read."
+)
+EVALUATE_EPILOG = """\
+examples:
+  rllib-sipo evaluate ~/ray_results/navigation-quick
+  rllib-sipo evaluate /tmp/sipo/navigation-quick --episodes 20 --explore --report-dir /tmp/sipo/report_explore
+"""
+
+
+def _policy_list(text: str) -> List[int]:
+    try:
+        values = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        values = []
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of policy indices >= 1 (e.g. 1,3)")
+    return values
+
+
+def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``rllib-sipo evaluate`` ."""
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a population run directory (holds population.json), "
+                        "as printed by `rllib-sipo train`")
+    parser.add_argument("--episodes", type=int, default=rollouts.DEFAULT_EPISODES, metavar="N",
+                        help=f"whole episodes rolled out per policy (default {rollouts.DEFAULT_EPISODES})")
+    parser.add_argument("--explore", action="store_true",
+                        help="sample actions from the policies instead of taking the deterministic (greedy) action; "
+                             "shows the spread the archives hold")
+    parser.add_argument("--policies", type=_policy_list, default=None, metavar="I,J,...",
+                        help="evaluate only these 1-based policy indices (default: every finished policy)")
+    parser.add_argument("--sigma-hat", type=float, default=rollouts.DEFAULT_SIGMA_HAT, metavar="S",
+                        help=f"sigma_hat of the population diversity kernel, Eq. 9 (default {rollouts.DEFAULT_SIGMA_HAT}; the "
+                             "paper uses 1, 0.4, 0.15)")
+    parser.add_argument("--max-states", type=int, default=rollouts.DEFAULT_MAX_STATES, metavar="N",
+                        help=f"reached states per policy kept (uniform subsample) for the exact state EMD "
+                             f"(default {rollouts.DEFAULT_MAX_STATES})")
+    parser.add_argument("--seed", type=int, default=rollouts.DEFAULT_SEED, metavar="N",
+                        help="evaluation seed (policy i uses seed + i - 1 for its env and action sampling); "
+                             f"default {rollouts.DEFAULT_SEED}")
+    parser.add_argument("--bins", type=int, default=40, metavar="N",
+                        help="bins per axis of the visitation heatmaps of continuous arenas (default 40; grid "
+                             "worlds use their cells)")
+    parser.add_argument("--report-dir", default=None, metavar="DIR",
+                        help="write the report here instead of RUN_DIR/report (e.g. to keep a greedy and an "
+                             "--explore report side by side)")
+    parser.add_argument("--no-plots", action="store_true",
+                        help="write only report.md and report.json, no PNG files (faster, no matplotlib)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="print only the report's paths, not the per-policy table")
+
+
+def evaluate_command(args) -> int:
+    """Runs ``rllib-sipo evaluate`` for parsed ``args``; returns the exit code (2 on bad input)."""
+    try:
+        result = report.write_report(
+            args.run_dir, episodes=args.episodes, explore=args.explore, policies=args.policies,
+            sigma_hat=args.sigma_hat, max_states=args.max_states, seed=args.seed,
+            report_dir=args.report_dir, plots=not args.no_plots, bins=args.bins,
+        )
+    except rollouts.EvaluationError as error:
+        print(f"rllib-sipo: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if not args.quiet:
+        print(report.summary_text(result.report))
+    print(f"rllib-sipo: report written to {result.report_dir}: " + ", ".join(sorted(os.path.basename(p) for p in result.files.values())))
+    return EXIT_OK
+
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rllib-sipo",
@@ -117,16 +197,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     summary.add_argument("run_dir", metavar="RUN_DIR", help="a run directory printed by `rllib-sipo train`")
 
-    from rllib_sipo import report
-
     evaluate = commands.add_parser(
         "evaluate",
         help="roll out every policy of a population run and write RUN_DIR/report/ (markdown, JSON, plots)",
-        description=report.EVALUATE_DESCRIPTION,
-        epilog=report.EVALUATE_EPILOG,
+        description=EVALUATE_DESCRIPTION,
+        epilog=EVALUATE_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    report.add_evaluate_arguments(evaluate)
+    add_evaluate_arguments(evaluate)
     return parser
 
 
@@ -135,7 +213,7 @@ def _option(args, name, default=None):
 
 
 def _spec_from_args(args):
-    from rllib_sipo import experiment as X
+    from rllib_sipo.population import experiment as X
 
     if args.train_mode == "file":
         spec = X.load_experiment_file(args.file)
@@ -179,8 +257,10 @@ def _init_ray(args) -> None:
 
 
 def _train(args) -> int:
-    from rllib_sipo import driver, storage
-    from rllib_sipo.experiment import has_search_space
+    from rllib_sipo.population import driver
+    from rllib_sipo.population import sweep as sweep_module
+    from rllib_sipo.archives import storage
+    from rllib_sipo.population.experiment import has_search_space
 
     spec = _spec_from_args(args)
     verbose = _option(args, "verbose", 1)
@@ -200,10 +280,8 @@ def _train(args) -> int:
     print(f"rllib-sipo: {'sweep' if sweep else 'population'} {spec.name!r} from {spec.source}: "
           f"{settings.num_policies} polic{'y' if settings.num_policies == 1 else 'ies'}, stop {spec.stop}, run dir {run_dir}", flush=True)
     _init_ray(args)
-    import rllib_sipo  # noqa: F401  (registers the "SIPO" trainable and the envs)
-
     if sweep:
-        result = driver.train_sweep(spec.config, settings.num_policies, run_dir, spec.stop,
+        result = sweep_module.train_sweep(spec.config, settings.num_policies, run_dir, spec.stop,
                                     num_samples=spec.num_samples, **kwargs)
         if verbose < 1:
             print(result.table())
@@ -220,18 +298,16 @@ def _train(args) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the ``rllib-sipo`` console script; returns the exit code."""
-    from rllib_sipo.driver import PopulationError, PopulationInterrupted
-    from rllib_sipo.experiment import ExperimentSpecError
+    from rllib_sipo.population.driver import PopulationError, PopulationInterrupted
+    from rllib_sipo.population.experiment import ExperimentSpecError
 
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         if args.command == "evaluate":
-            from rllib_sipo.report import evaluate_command
-
             return evaluate_command(args)
         if args.command == "summary":
-            from rllib_sipo.driver import population_status
+            from rllib_sipo.population.status import population_status
 
             print(population_status(args.run_dir))
             return EXIT_OK

@@ -15,3 +15,11 @@ def ray_session():
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield
     ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def two_archives(tmp_path_factory, ray_session):
+    """Two archives collected from a briefly trained policy by the package's own collector."""
+    from tests.algorithm.helpers import make_archives
+
+    return make_archives(tmp_path_factory.mktemp("archives"), count=2)

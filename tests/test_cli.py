@@ -18,9 +18,9 @@ import pytest
 import yaml
 
 from rllib_sipo import cli
-from rllib_sipo import experiment as X
-from rllib_sipo import manifest as M
-from rllib_sipo.archive import read_archive, read_archive_metadata
+from rllib_sipo.population import experiment as X
+from rllib_sipo.population import manifest as M
+from rllib_sipo.archives.format import read_archive, read_archive_metadata
 from tests.tiny import TINY_CONFIG
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -204,7 +204,7 @@ def test_tuned_examples_parse_and_build():
     assert config.env_config["num_landmarks"] == 3 and config.diversity_features == [0, 1]
     sweep = X.load_experiment_file(os.path.join(REPO, "tuned_examples", "navigation_sweep.yaml"))
     X.validate_spec(sweep)
-    from rllib_sipo.driver import resolve_samples
+    from rllib_sipo.population.sweep import resolve_samples
 
     samples = resolve_samples(sweep.config)
     assert sorted((s.config["delta"], s.config["alpha"]) for s in samples) == [

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from rllib_sipo.experiment import build_sipo_config, has_search_space, load_experiment_file
+from rllib_sipo.population.experiment import build_sipo_config, has_search_space, load_experiment_file
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLES = sorted(glob.glob(os.path.join(REPO, "tuned_examples", "*.yaml")))

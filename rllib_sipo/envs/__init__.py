@@ -1,4 +1,5 @@
-"""The package's own environments, registered with gymnasium and RLlib on import.
+"""The package's own environments, registered with gymnasium on import and with RLlib (Tune's env
+registry) as soon as Ray Tune is loaded (:mod:`rllib_sipo.registration`).
 
 | class | gymnasium id | RLlib env name | paper |
 |---|---|---|---|
@@ -16,8 +17,8 @@ from rllib_sipo.envs.football import Football
 from rllib_sipo.envs.gridworld import GridWorld
 from rllib_sipo.envs.multi_agent import CooperativeLandmarks
 from rllib_sipo.envs.navigation import Navigation2D
-from rllib_sipo.envs.registration import register_envs
+from rllib_sipo.envs.registration import register_envs, register_gym_envs
 
-register_envs()
+register_gym_envs()
 
-__all__ = ["CooperativeLandmarks", "Football", "GridWorld", "Navigation2D", "register_envs"]
+__all__ = ["CooperativeLandmarks", "Football", "GridWorld", "Navigation2D", "register_envs", "register_gym_envs"]

@@ -47,14 +47,22 @@ def _make_grid_world(env_config):
     return GridWorld(**dict(env_config or {}))
 
 
-def register_envs() -> None:
-    """Registers every env under its gymnasium id and its RLlib name (idempotent)."""
-    from ray.tune.registry import register_env
-
+def register_gym_envs() -> None:
+    """Registers the single-agent envs under their gymnasium ids (no Ray; idempotent)."""
     if NAVIGATION_2D_GYM_ID not in gym.registry:
         gym.register(id=NAVIGATION_2D_GYM_ID, entry_point="rllib_sipo.envs.navigation:Navigation2D")
     if GRID_WORLD_GYM_ID not in gym.registry:
         gym.register(id=GRID_WORLD_GYM_ID, entry_point="rllib_sipo.envs.gridworld:GridWorld")
+
+
+def register_envs() -> None:
+    """Registers every env under its gymnasium id and its RLlib name (Tune's env registry; idempotent).
+
+    ``import rllib_sipo`` calls this as soon as Ray Tune is loaded (:mod:`rllib_sipo.registration`).
+    """
+    from ray.tune.registry import register_env
+
+    register_gym_envs()
     register_env(NAVIGATION_2D_RLLIB_NAME, _make_navigation)
     register_env(GRID_WORLD_RLLIB_NAME, _make_grid_world)
     register_env(COOPERATIVE_LANDMARKS_RLLIB_NAME, _make_cooperative_landmarks)

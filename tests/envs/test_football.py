@@ -285,7 +285,7 @@ def test_registered_rllib_creator_wraps_the_env_with_its_config(gfootball):
 
 def tuned_example_config(name, **training):
     """The tuned example's config (GRU model, shared policy, global-state features), at a tiny budget."""
-    from rllib_sipo.experiment import build_sipo_config, load_experiment_file
+    from rllib_sipo.population.experiment import build_sipo_config, load_experiment_file
 
     spec = load_experiment_file(os.path.join(REPO, "tuned_examples", name))
     config = build_sipo_config(spec.config).env_runners(num_env_runners=0).debugging(seed=3)
@@ -294,7 +294,8 @@ def tuned_example_config(name, **training):
 
 @pytest.mark.parametrize("example", ["football_3v1_wd.yaml", "football_3v1_rbf.yaml"])
 def test_sipo_trains_the_shared_policy_against_two_global_state_archives(gfootball, ray_session, tmp_path, example):
-    from rllib_sipo.archive import collect_archive, read_archive
+    from rllib_sipo.algorithm.collect import collect_archive
+    from rllib_sipo.archives.format import read_archive
 
     first = tuned_example_config(example).build_algo()
     try:

@@ -43,7 +43,8 @@ def test_features_are_joint_positions_without_xy_then_velocities(version):
 def test_short_sipo_wd_run_against_a_real_archive(tmp_path, ray_session):
     pytest.importorskip("mujoco")
     from rllib_sipo import SIPOConfig
-    from rllib_sipo.archive import collect_archive, read_archive
+    from rllib_sipo.algorithm.collect import collect_archive
+    from rllib_sipo.archives.format import read_archive
 
     def config(**training):
         return (

@@ -1,0 +1,191 @@
+"""``SIPOTorchLearner``: PPO's learner plus SIPO's archive heads, WD critics and multipliers.
+
+* ``build`` loads the archives once (validated, subsampled to ``archive_max_states``, on the
+  learner's device), sets the normalization bounds and ``lambda_init`` in the module, and puts
+  SIPO's connector pieces into the learner pipeline (see :mod:`rllib_sipo.algorithm.connectors`).
+* The loss is RLlib's PPO loss (whose value term covers the env head) plus the value loss of every
+  archive head and, for SIPO-WD, the critics' dual objective (Eq. 8, Alg. 1 line 25). The critics
+  have their own RMSprop optimizer; their weights are clipped to ``[-wd_clip, wd_clip]`` after
+  every step (Sec. 5.2).
+* :meth:`apply_dual_update` is called by the algorithm with the *aggregated* ``D_j`` (the same on
+  every learner), so all learners take the same dual step.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import torch
+from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
+from ray.rllib.connectors.learner import AddOneTsToEpisodesAndTruncate
+from ray.rllib.core.columns import Columns
+from ray.rllib.utils.annotations import override
+
+from rllib_sipo.algorithm import constants as C
+from rllib_sipo.archives.format import read_archive
+from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
+from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
+from rllib_sipo.diversity.features import minmax_bounds
+from rllib_sipo.diversity.lagrange import dual_ascent_step
+
+
+def load_archive_states(config) -> tuple[List[np.ndarray], np.ndarray, np.ndarray]:
+    """The archives' states as used for rewards, plus (low, high) normalization bounds.
+
+    Bounds come from ``feature_bounds`` or from all states of all archives (before subsampling);
+    the reward then uses at most ``archive_max_states`` states per archive, drawn uniformly with
+    the config's seed, and only episodes' final states for ``intrinsic_reward_at="episode_end"``.
+    """
+    rng = np.random.default_rng(config.seed if config.seed is not None else 0)
+    full, used = [], []
+    for path in config.archives:
+        archive = read_archive(path)
+        features = archive.features
+        full.append(features)
+        if config.intrinsic_reward_at == "episode_end":
+            features = features[archive.final_state_mask()]
+        cap = config.archive_max_states
+        if cap is not None and len(features) > cap:
+            features = features[np.sort(rng.choice(len(features), size=cap, replace=False))]
+        used.append(features)
+    if config.feature_bounds is not None:
+        low, high = (np.asarray(b, dtype=np.float32) for b in config.feature_bounds)
+    else:
+        low, high = minmax_bounds(full)
+    return used, low, high
+
+
+class SIPOTorchLearner(PPOTorchLearner):
+    @override(PPOTorchLearner)
+    def build(self) -> None:
+        super().build()
+        config = self.config
+        self._sipo_intrinsic: Optional[IntrinsicRewards] = None
+        archive_states: List[np.ndarray] = []
+        if config.archives:
+            archive_states, low, high = load_archive_states(config)
+        for module in self._sipo_modules().values():
+            module.set_lambdas(np.full(module.num_archives, config.lambda_init))
+            if archive_states:
+                module.set_feature_bounds(low, high)
+            if module.wd_critics is not None:
+                clip_critic_weights_(module.wd_critics, config.wd_clip)
+
+        pipeline = self._learner_connector
+        if pipeline is None or not config.add_default_connectors_to_learner_pipeline:
+            return
+        pipeline.remove("GeneralAdvantageEstimation")
+        pipeline.append(
+            MultiHeadGAE(gamma=config.gamma, lambda_=config.lambda_, alpha=config.alpha, value_norm_decay=config.value_norm_decay)
+        )
+        if archive_states:
+            sigma2 = config.rbf_sigma2 if config.rbf_sigma2 is not None else rbf_sigma2(len(low), gamma=config.rbf_gamma)
+            self._sipo_intrinsic = IntrinsicRewards(
+                archive_states=[torch.from_numpy(a).to(self._device) for a in archive_states],
+                diversity_measure=config.diversity_measure,
+                normalize=config.feature_normalization == "minmax",
+                rbf_sigma2=sigma2,
+                rbf_reward_form=config.rbf_reward_form,
+                rbf_chunk_size=config.rbf_chunk_size,
+                wd_reward_form=config.wd_reward_form,
+                horizon=config.intrinsic_reward_horizon,
+                episode_end_only=config.intrinsic_reward_at == "episode_end",
+            )
+            pipeline.insert_after(AddOneTsToEpisodesAndTruncate, self._sipo_intrinsic)
+            pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))
+
+    def _sipo_modules(self) -> Dict[str, Any]:
+        """The SIPO modules among the learner's modules (unwrapped), by module id."""
+        return {
+            mid: m.unwrapped()
+            for mid, m in self.module._rl_modules.items()
+            if hasattr(m.unwrapped(), "compute_multi_head_values")
+        }
+
+    @override(PPOTorchLearner)
+    def configure_optimizers_for_module(self, module_id, config=None) -> None:
+        module = self._module[module_id].unwrapped()
+        critics = getattr(module, "wd_critics", None)
+        critic_params = list(critics.parameters()) if critics is not None else []
+        critic_ids = {id(p) for p in critic_params}
+        params = [p for p in self.get_parameters(self._module[module_id]) if id(p) not in critic_ids]
+        self.register_optimizer(
+            module_id=module_id, optimizer=torch.optim.Adam(params), params=params, lr_or_lr_schedule=config.lr
+        )
+        if critic_params:
+            # RMSprop, as WGAN's weight-clipped critic (Arjovsky et al. 2017), at Table 12's lr.
+            self.register_optimizer(
+                module_id=module_id,
+                optimizer_name=C.WD_OPTIMIZER_NAME,
+                optimizer=torch.optim.RMSprop(critic_params),
+                params=critic_params,
+                lr_or_lr_schedule=config.wd_critic_lr,
+            )
+
+    @override(PPOTorchLearner)
+    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
+        total_loss = super().compute_loss_for_module(module_id=module_id, config=config, batch=batch, fwd_out=fwd_out)
+        module = self.module[module_id].unwrapped()
+        if not getattr(module, "num_archives", 0):
+            return total_loss
+        mask = batch[Columns.LOSS_MASK] if Columns.LOSS_MASK in batch else None
+
+        def masked_mean(x):
+            return x[mask].mean(dim=0) if mask is not None else x.mean(dim=0)
+
+        # Value loss of the archive heads (head 0 is in PPO's loss), in their normalized space
+        # (value normalization, see rl_module.py), clipped like PPO's.
+        outputs = module.value_head_outputs(batch, embeddings=fwd_out.get(Columns.EMBEDDINGS))
+        targets = module.normalize_values(batch[C.MULTI_HEAD_VALUE_TARGETS][..., 1:])
+        head_loss = torch.pow(outputs[..., 1:] - targets, 2.0)
+        head_loss = masked_mean(torch.clamp(head_loss, 0, config.vf_clip_param))
+        total_loss = total_loss + config.vf_loss_coeff * head_loss.sum()
+        for j in range(module.num_archives):
+            self.metrics.log_value((module_id, C.per_archive_key(C.VALUE_LOSS_PER_HEAD, j + 1)), head_loss[j], window=1)
+        if module.wd_critics is not None:
+            total_loss = total_loss + self._wd_critic_loss(module_id, module, batch)
+        return total_loss
+
+    def _wd_critic_loss(self, module_id, module, batch) -> torch.Tensor:
+        """Sum over archives of the critics' loss on this minibatch's scored states vs archive states.
+
+        All K critics run as one batched network: every critic scores the same policy states, and
+        critic ``j`` scores as many states drawn (with replacement) from archive ``j``.
+        """
+        scored = batch[C.SCORED_MASK].reshape(-1).bool()
+        if Columns.LOSS_MASK in batch:
+            scored = scored & batch[Columns.LOSS_MASK].reshape(-1).bool()
+        states = batch[C.FEATURES].reshape(-1, batch[C.FEATURES].shape[-1])[scored]
+        critics = module.wd_critics
+        if len(states) == 0:
+            return sum(p.sum() for p in critics.parameters()) * 0.0  # keeps every grad defined
+        archives = self._sipo_intrinsic.normalized_archives(module_id, module)
+        samples = torch.stack([a[torch.randint(len(a), (len(states),), device=a.device)] for a in archives])
+        losses = wasserstein_critic_loss(critics, states, samples)
+        for j, loss in enumerate(losses.detach()):
+            self.metrics.log_value((module_id, C.per_archive_key(C.WD_CRITIC_LOSS, j + 1)), loss, window=1)
+        return losses.sum()
+
+    @override(PPOTorchLearner)
+    def apply_gradients(self, gradients_dict) -> None:
+        super().apply_gradients(gradients_dict)
+        for module in self._sipo_modules().values():
+            if module.wd_critics is not None:
+                clip_critic_weights_(module.wd_critics, self.config.wd_clip)
+
+    def get_lambdas(self) -> Dict[str, List[float]]:
+        return {mid: m.lambdas.cpu().tolist() for mid, m in self._sipo_modules().items()}
+
+    def apply_dual_update(self, diversities: Dict[str, List[float]]) -> Dict[str, List[float]]:
+        """One dual ascent step per module from the aggregated ``D_j`` (Alg. 1 line 23)."""
+        config = self.config
+        for module_id, values in diversities.items():
+            module = self._sipo_modules()[module_id]
+            module.set_lambdas(
+                dual_ascent_step(
+                    module.lambdas.cpu().numpy(), np.asarray(values), delta=config.delta,
+                    lr=config.lambda_lr, lambda_max=config.lambda_max,
+                )
+            )
+        return self.get_lambdas()

@@ -1,0 +1,51 @@
+"""The diversity constraint's math: no Ray, only torch and numpy.
+
+The bottom layer of the package (``diversity <- archives <- algorithm <- population <- evaluation <- cli``):
+
+- :mod:`~rllib_sipo.diversity.rbf`: the RBF-kernel intrinsic reward (Eq. 7), both forms.
+- :mod:`~rllib_sipo.diversity.wasserstein`: the Wasserstein critics and their reward (Eq. 8), both forms.
+- :mod:`~rllib_sipo.diversity.lagrange`: the clipped dual ascent step on the multipliers (Eq. 6).
+- :mod:`~rllib_sipo.diversity.features`: which part of a state is compared (feature specs, stacking,
+  min-max normalization).
+
+The public functions are re-exported here, so ``from rllib_sipo.diversity import rbf_intrinsic_reward``
+works as it did when this was one module.
+"""
+
+from rllib_sipo.diversity.lagrange import dual_ascent_step
+from rllib_sipo.diversity.rbf import (
+    RBF_LOG_EPS,
+    RBF_REWARD_FORMS,
+    RBF_SIGMA2_PER_DIM,
+    rbf_intrinsic_reward,
+    rbf_log_mean_kernel,
+    rbf_sigma2,
+)
+from rllib_sipo.diversity.wasserstein import (
+    WD_CRITIC_HIDDEN,
+    WD_REWARD_FORMS,
+    WD_WEIGHT_CLIP,
+    WassersteinCritic,
+    WassersteinCritics,
+    clip_critic_weights_,
+    wasserstein_critic_loss,
+    wd_intrinsic_reward,
+)
+
+__all__ = [
+    "RBF_LOG_EPS",
+    "RBF_REWARD_FORMS",
+    "RBF_SIGMA2_PER_DIM",
+    "WD_CRITIC_HIDDEN",
+    "WD_REWARD_FORMS",
+    "WD_WEIGHT_CLIP",
+    "WassersteinCritic",
+    "WassersteinCritics",
+    "clip_critic_weights_",
+    "dual_ascent_step",
+    "rbf_intrinsic_reward",
+    "rbf_log_mean_kernel",
+    "rbf_sigma2",
+    "wasserstein_critic_loss",
+    "wd_intrinsic_reward",
+]

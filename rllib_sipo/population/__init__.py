@@ -1,0 +1,9 @@
+"""M SIPO runs chained by archives (paper Alg. 1, "iterative learning"), resumable.
+
+- :mod:`~rllib_sipo.population.driver`: ``train_population``, one Tune trial per policy.
+- :mod:`~rllib_sipo.population.sweep`: ``train_sweep``, one population per search-space sample.
+- :mod:`~rllib_sipo.population.experiment`: the YAML experiment spec (``rllib train file`` format).
+- :mod:`~rllib_sipo.population.manifest`: the run directory's ``population.json``.
+- :mod:`~rllib_sipo.population.progress`: progress lines and summary tables.
+- :mod:`~rllib_sipo.population.status`: ``rllib-sipo summary``.
+"""

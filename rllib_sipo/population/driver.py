@@ -1,0 +1,545 @@
+"""The population driver: train M policies one after another, each against the archives of the earlier ones.
+
+Iteration ``i`` (paper Alg. 1, "iterative learning") is one Tune trial of the ``"SIPO"`` trainable,
+so Tune's loggers, checkpoints, reporters and fault tolerance work unchanged. Iteration 1 has no
+archives (plain PPO: "IL runs unconstrained RL at first"); iteration ``i`` uses archives
+``1..i-1`` and seed ``base_seed + i - 1``. When the trial reaches the stop criterion the driver
+records its final checkpoint, restores the policy from it (``SIPO.from_checkpoint``) and rolls it
+out to write archive ``i``; then iteration ``i + 1`` starts.
+
+Run directory (a local path or any pyarrow filesystem URI)::
+
+    <run_dir>/population.json               manifest (rllib_sipo.population.manifest), rewritten atomically
+    <run_dir>/iteration_<i>/SIPO_.../...      Tune experiment of iteration i (checkpoints, logs)
+    <run_dir>/archives/archive_<i>.parquet    archive i (immutable once written)
+    <run_dir>/summary.md                      the summary table
+
+Resume: rerunning the same call on the same directory skips finished iterations (after checking
+that their archives still have the recorded checksum and that the config has not changed),
+resumes an interrupted trial from its latest checkpoint with ``Tuner.restore``, or, if the kill
+came before the trial's first checkpoint, sets the partial directory aside (never deletes it)
+and starts the iteration again. The manifest's per-iteration ``events`` say which happened.
+
+Sweeps of whole populations are in :mod:`rllib_sipo.population.sweep`.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import re
+import time
+import uuid
+from dataclasses import dataclass
+from typing import Any, Dict, List, Mapping, Optional, Sequence
+
+import numpy as np
+
+from rllib_sipo.algorithm import constants as C
+from rllib_sipo.population import manifest as M
+from rllib_sipo.population import progress
+from rllib_sipo.archives import storage
+from rllib_sipo.population.experiment import ExperimentSpecError, SIPOPopulationSettings, build_sipo_config, check_config_keys, config_to_dict, has_search_space, validate_stop
+from rllib_sipo.archives.storage import jsonable
+from rllib_sipo.registration import register_with_ray
+
+ARCHIVE_DIR = "archives"
+SUMMARY_FILE = "summary.md"
+TRAINABLE = "SIPO"
+DEFAULT_BASE_SEED = 0
+
+
+class PopulationError(RuntimeError):
+    """Training cannot go on; the message says why and how to continue without losing work."""
+
+
+class PopulationInterrupted(PopulationError):
+    """The Tune run of an iteration ended before its stop criterion (e.g. Ctrl-C). Rerun to resume."""
+
+
+class PopulationConfigMismatch(ExperimentSpecError):
+    """The run directory holds finished iterations made with another config or stop criterion."""
+
+
+@dataclass
+class PopulationResult:
+    """What :func:`train_population` returns: the run directory and its final manifest."""
+
+    run_dir: str
+    manifest: Dict[str, Any]
+
+    @property
+    def iterations(self) -> List[Dict[str, Any]]:
+        return self.manifest[M.ITERATIONS]
+
+    def path(self, relative: str) -> str:
+        """A manifest path (relative to the run directory) as a full path or URI."""
+        return storage.join(self.run_dir, relative)
+
+    def archive_paths(self) -> List[str]:
+        return [self.path(r[M.ARCHIVE_PATH]) for r in self.iterations if r.get(M.STATUS) == M.STATUS_FINISHED]
+
+    def checkpoint_paths(self) -> List[str]:
+        return [self.path(r[M.CHECKPOINT_PATH]) for r in self.iterations if r.get(M.CHECKPOINT_PATH)]
+
+    def summary(self) -> str:
+        return progress.population_table(self.manifest)
+
+
+def archive_path(run_dir: str, index: int) -> str:
+    """Where archive ``index`` (1-based) of a run directory lives (``run_dir=""``: the relative path)."""
+    return storage.join(run_dir, ARCHIVE_DIR, f"archive_{index}.parquet") if run_dir else f"{ARCHIVE_DIR}/archive_{index}.parquet"
+
+
+def iteration_config(base: Mapping[str, Any], run_dir: str, index: int, base_seed: int) -> Dict[str, Any]:
+    """The config dict of iteration ``index``: the base config, seed ``base_seed + index - 1``,
+    archives ``1..index-1`` (under ``run_dir``; ``""`` gives the relative paths the manifest records)."""
+    config = copy.deepcopy(dict(base))
+    config["seed"] = base_seed + index - 1
+    config["archives"] = [archive_path(run_dir, j) for j in range(1, index)]
+    return config
+
+
+def config_differences(recorded: Any, wanted: Any, prefix: str = "") -> List[str]:
+    """Dotted paths where two JSON values differ."""
+    if isinstance(recorded, dict) and isinstance(wanted, dict):
+        out = []
+        for key in sorted(set(recorded) | set(wanted)):
+            path = f"{prefix}.{key}" if prefix else key
+            if key not in recorded or key not in wanted:
+                out.append(path)
+            else:
+                out.extend(config_differences(recorded[key], wanted[key], path))
+        return out
+    return [] if recorded == wanted else [prefix or "<value>"]
+
+
+def _describe(values: Mapping[str, Any], paths: Sequence[str]) -> str:
+    def get(path):
+        value: Any = values
+        for part in path.split("."):
+            if not isinstance(value, dict) or part not in value:
+                return "<unset>"
+            value = value[part]
+        return value
+
+    return ", ".join(f"{p}={get(p)!r}" for p in paths)
+
+
+def _stop_reached(metrics: Mapping[str, Any], stop: Mapping[str, Any]) -> bool:
+    """Tune's dict stopper: the trial stops once any ``result[key] >= value``."""
+    for key, target in stop.items():
+        value = progress.as_float(progress.lookup(metrics, key))
+        if value is not None and value >= target:
+            return True
+    return False
+
+
+def _archive_summary(path: str) -> Dict[str, Any]:
+    """Checksum, size, mean episode return and mean final-state features of an archive."""
+    from rllib_sipo.archives.format import read_archive
+
+    archive = read_archive(path)
+    last = archive.final_state_mask()
+    returns = archive.table.column("episode_return").to_numpy(zero_copy_only=False)[last]
+    features = archive.features[last][:, -archive.metadata.feature_dim:]
+    return {
+        M.ARCHIVE_CHECKSUM: archive.metadata.checksum,
+        M.ARCHIVE_NUM_EPISODES: archive.metadata.num_episodes,
+        M.ARCHIVE_NUM_STATES: archive.metadata.num_states,
+        M.ARCHIVE_RETURN_MEAN: float(np.mean(returns)) if len(returns) else None,
+        M.FINAL_STATE_FEATURES_MEAN: [float(x) for x in features.mean(axis=0)] if len(features) else None,
+        "policy_index": archive.metadata.policy_index,
+    }
+
+
+class _Population:
+    """One call of :func:`train_population` (state shared by its steps)."""
+
+    def __init__(self, config, num_policies, storage_path, stop, settings: SIPOPopulationSettings,
+                 show_progress: bool, tune_verbose: int, label: str, callbacks):
+        self.base_config = config_to_dict(config)
+        if has_search_space(self.base_config):
+            raise ExperimentSpecError(
+                "train_population: the config holds Tune search spaces (grid_search / tune.choice ...). "
+                "Fix: call rllib_sipo.population.sweep.train_sweep (one population per sample), or resolve them first."
+            )
+        check_config_keys(self.base_config)
+        self.base_seed = self.base_config.pop("seed", None)
+        self.base_seed = DEFAULT_BASE_SEED if self.base_seed is None else self.base_seed
+        if isinstance(self.base_seed, bool) or not isinstance(self.base_seed, int):
+            raise ExperimentSpecError(f"seed={self.base_seed!r} is invalid: it must be an int (iteration i uses seed + i - 1). Fix: seed: 0.")
+        settings = dataclasses.replace(settings, num_policies=num_policies)
+        settings.validate()
+        self.settings = settings
+        self.stop = validate_stop(stop)
+        if num_policies >= 2 and self.base_config.get("delta") is None:
+            raise ExperimentSpecError(
+                f"delta is not set, but num_policies={num_policies} means iterations 2..{num_policies} train under "
+                "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
+                "the diversity between two unconstrained policies (paper App. B.6)."
+            )
+        self.run_dir = storage.normalize(storage_path)
+        self.show_progress = show_progress
+        self.tune_verbose = tune_verbose
+        self.label = label
+        self.callbacks = list(callbacks or [])
+        self.manifest: Optional[M.Manifest] = None
+
+    def _path(self, relative: Optional[str]) -> Optional[str]:
+        """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
+        return storage.join(self.run_dir, relative) if relative else None
+
+    # --- manifest --------------------------------------------------------------------------------
+    def _header(self) -> Dict[str, Any]:
+        return {
+            M.NUM_POLICIES: self.settings.num_policies,
+            M.BASE_SEED: self.base_seed,
+            M.STOP: jsonable(self.stop),
+            M.ARCHIVE_SETTINGS: self.settings.archive_settings(),
+            M.CONFIG: jsonable(self.base_config),
+        }
+
+    def open_manifest(self) -> M.Manifest:
+        storage.makedirs(self.run_dir)
+        manifest = M.Manifest.load(self.run_dir)
+        if manifest is None:
+            return M.Manifest.create(self.run_dir, self._header())
+        self._check_compatible(manifest)
+        # The header describes the latest call (finished iterations keep their own records).
+        manifest.data.update(self._header())
+        manifest.data[M.RUN_DIR] = self.run_dir
+        manifest.save()
+        return manifest
+
+    def _check_compatible(self, manifest: M.Manifest) -> None:
+        """Finished iterations are immutable: refuse a rerun whose settings would have made them differently."""
+        finished = manifest.finished_iterations()
+        if not finished:
+            return
+        problems = []
+        for record in finished:
+            index = record[M.ITERATION]
+            wanted = jsonable(iteration_config(self.base_config, "", index, self.base_seed))
+            paths = config_differences(record.get(M.CONFIG), wanted)
+            if paths:
+                problems.append(
+                    f"iteration {index} config differs at {paths} (recorded: {_describe(record.get(M.CONFIG), paths)}; "
+                    f"now: {_describe(wanted, paths)})"
+                )
+            if record.get(M.STOP) != jsonable(self.stop):
+                problems.append(f"iteration {index} stop was {record.get(M.STOP)}, now {jsonable(self.stop)}")
+        recorded_archive = manifest.data.get(M.ARCHIVE_SETTINGS)
+        if recorded_archive != self.settings.archive_settings():
+            paths = config_differences(recorded_archive, self.settings.archive_settings())
+            problems.append(f"archive settings differ at {paths} (recorded: {recorded_archive})")
+        if problems:
+            raise PopulationConfigMismatch(
+                f"The run directory {self.run_dir} holds {len(finished)} finished iteration(s) made with other "
+                "settings: " + "; ".join(problems) + ". Finished iterations are never retrained or overwritten. "
+                "Fix: rerun with the recorded settings (see population.json) to continue this population, or "
+                "pass another --storage-path / experiment name for the new settings."
+            )
+
+    # --- one iteration ---------------------------------------------------------------------------
+    def _verify_finished(self, record: Dict[str, Any]) -> None:
+        index = record[M.ITERATION]
+        path = self._path(record.get(M.ARCHIVE_PATH))
+        if not path or not storage.exists(path):
+            raise PopulationError(
+                f"Iteration {index} is finished in {self.manifest.path}, but its archive {path!r} is missing. "
+                "Later iterations depend on it, so it is not re-collected silently. Fix: restore the file, or start "
+                "the population in a new run directory."
+            )
+        from rllib_sipo.archives.format import ArchiveMismatchError
+
+        try:
+            summary = _archive_summary(path)
+        except ArchiveMismatchError as error:
+            raise PopulationError(f"Iteration {index}'s archive is damaged: {error}") from None
+        if summary[M.ARCHIVE_CHECKSUM] != record.get(M.ARCHIVE_CHECKSUM):
+            raise PopulationError(
+                f"Iteration {index}'s archive {path} has checksum {summary[M.ARCHIVE_CHECKSUM][:12]}..., but the "
+                f"manifest recorded {str(record.get(M.ARCHIVE_CHECKSUM))[:12]}...: it was replaced after iteration "
+                f"{index} finished. Fix: restore the original file, or start a new run directory."
+            )
+
+    def run(self) -> PopulationResult:
+        self.manifest = self.open_manifest()
+        finished = [r[M.ITERATION] for r in self.manifest.finished_iterations()]
+        self.manifest.data.setdefault(M.SESSIONS, []).append({
+            M.EVENT_TIME: M.now(), M.NUM_POLICIES: self.settings.num_policies, M.SESSION_FINISHED_BEFORE: finished,
+        })
+        self.manifest.save()
+        for index in range(1, self.settings.num_policies + 1):
+            record = self.manifest.iteration(index)
+            if record is not None and record.get(M.STATUS) == M.STATUS_FINISHED:
+                self._verify_finished(record)
+                if self.show_progress:
+                    print(f"{self.label}[policy {index}/{self.settings.num_policies}] finished earlier: skipped "
+                          f"(archive {self._path(record[M.ARCHIVE_PATH])})", flush=True)
+                continue
+            self._run_iteration(index)
+        summary = progress.population_table(self.manifest.data)
+        self._write_summary()
+        if self.show_progress:
+            print(summary, flush=True)
+        return PopulationResult(self.run_dir, copy.deepcopy(self.manifest.data))
+
+    def _write_summary(self) -> None:
+        storage.write_text_atomic(storage.join(self.run_dir, SUMMARY_FILE), progress.population_markdown(self.manifest.data))
+
+    def _run_iteration(self, index: int) -> None:
+        started = time.time()
+        record = self.manifest.ensure_iteration(index)
+        wanted = iteration_config(self.base_config, self.run_dir, index, self.base_seed)
+        recorded = jsonable(iteration_config(self.base_config, "", index, self.base_seed))
+        config_changed = record.get(M.CONFIG) is not None and (
+            record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
+        )
+        record.update({
+            M.SEED: wanted["seed"],
+            M.CONFIG: recorded,
+            M.STOP: jsonable(self.stop),
+            M.ARCHIVES_USED: list(recorded["archives"]),
+            M.TUNE_EXPERIMENT_PATH: f"iteration_{index}",
+        })
+        record[M.ATTEMPTS] = record.get(M.ATTEMPTS, 0) + 1
+        record[M.ERROR] = None
+        self.manifest.save()
+        stale_archive = archive_path(self.run_dir, index)
+        if config_changed and storage.exists(stale_archive):
+            aside = storage.free_name(f"{stale_archive}.superseded")
+            storage.move(stale_archive, aside)
+            self.manifest.add_event(index, M.EVENT_RESTARTED, f"the config changed; the unrecorded archive was moved to {aside}")
+        try:
+            if not (record.get(M.STATUS) == M.STATUS_TRAINED and not config_changed
+                    and record.get(M.CHECKPOINT_PATH) and storage.exists(self._path(record[M.CHECKPOINT_PATH]))):
+                self._train(index, record, wanted, config_changed)
+            self._collect(index, record)
+        finally:
+            record[M.WALL_TIME_S] = float(record.get(M.WALL_TIME_S) or 0.0) + (time.time() - started)
+            self.manifest.save()
+        record[M.STATUS] = M.STATUS_FINISHED
+        self.manifest.add_event(index, M.EVENT_FINISHED, f"archive {record[M.ARCHIVE_PATH]}")
+
+    def _tuner(self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool):
+        from ray import tune
+
+        experiment_path = self._path(record[M.TUNE_EXPERIMENT_PATH])
+        if storage.exists(experiment_path):
+            if config_changed:
+                aside = storage.free_name(f"{experiment_path}.superseded")
+                storage.move(experiment_path, aside)
+                self.manifest.add_event(index, M.EVENT_RESTARTED,
+                                        f"the config or stop criterion changed since the interrupted run; its Tune "
+                                        f"directory was moved to {aside}")
+            elif tune.Tuner.can_restore(experiment_path) and self._latest_checkpoint(experiment_path):
+                self.manifest.add_event(index, M.EVENT_RESUMED,
+                                        f"Tuner.restore({experiment_path}); the trial continues from its latest "
+                                        f"checkpoint {self._latest_checkpoint(experiment_path)}")
+                return tune.Tuner.restore(experiment_path, trainable=TRAINABLE, resume_unfinished=True, resume_errored=True)
+            else:
+                # Without a checkpoint there is nothing to resume; Tune would also restore a trial that
+                # never started with its default resources (Ray 2.61), so start again from scratch.
+                aside = storage.free_name(f"{experiment_path}.incomplete")
+                storage.move(experiment_path, aside)
+                self.manifest.add_event(index, M.EVENT_RESTARTED,
+                                        f"interrupted before its first checkpoint; partial directory moved to {aside}")
+        else:
+            self.manifest.add_event(index, M.EVENT_STARTED,
+                                    f"seed {wanted['seed']}, {len(wanted['archives'])} archive(s)")
+        config = build_sipo_config(wanted)
+        config.validate()
+        callbacks = list(self.callbacks)
+        if self.show_progress:
+            callbacks.insert(0, progress.PopulationProgress(index, self.settings.num_policies, self.stop, self.label))
+        run_config = tune.RunConfig(
+            name=f"iteration_{index}",
+            storage_path=self.run_dir,
+            stop=dict(self.stop),
+            verbose=self.tune_verbose,
+            callbacks=callbacks,
+            checkpoint_config=tune.CheckpointConfig(
+                checkpoint_frequency=self.settings.checkpoint_frequency,
+                checkpoint_at_end=True,
+                num_to_keep=self.settings.checkpoint_num_to_keep,
+            ),
+        )
+        return tune.Tuner(TRAINABLE, param_space=config, run_config=run_config)
+
+    @staticmethod
+    def _latest_checkpoint(experiment_path: str) -> Optional[str]:
+        filesystem, inner = storage.filesystem_and_path(experiment_path)
+        import pyarrow.fs as pafs
+
+        found = [
+            info.path for info in filesystem.get_file_info(pafs.FileSelector(inner, recursive=True))
+            if info.type == pafs.FileType.Directory and re.fullmatch(r"checkpoint_\d+", info.base_name)
+        ]
+        return max(found, key=lambda p: os.path.basename(p)) if found else None
+
+    def _train(self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool) -> None:
+        tuner = self._tuner(index, record, wanted, config_changed)
+        record[M.STATUS] = M.STATUS_RUNNING
+        self.manifest.save()
+        results = tuner.fit()
+        result = results[0]
+        if result.error is not None:
+            record[M.STATUS] = M.STATUS_FAILED
+            record[M.ERROR] = f"{type(result.error).__name__}: {result.error}"[:2000]
+            self.manifest.add_event(index, M.EVENT_FAILED, record[M.ERROR][:300])
+            raise PopulationError(
+                f"Iteration {index} failed in its Tune trial ({result.path}): {record[M.ERROR][:1500]}\n"
+                "Its checkpoints are kept. Fix the cause and rerun the same command: the iteration resumes from its "
+                "latest checkpoint; finished iterations stay as they are."
+            )
+        metrics = result.metrics or {}
+        if not _stop_reached(metrics, self.stop) or result.checkpoint is None:
+            record[M.STATUS] = M.STATUS_INTERRUPTED
+            self.manifest.add_event(index, M.EVENT_INTERRUPTED,
+                                    f"Tune ended at training_iteration {metrics.get('training_iteration')} before {self.stop}")
+            raise PopulationInterrupted(
+                f"Iteration {index} ended before its stop criterion {self.stop} (interrupted). Rerun the same command "
+                "to resume it from its latest checkpoint."
+            )
+        _, inner_run_dir = storage.filesystem_and_path(self.run_dir)
+        relative = os.path.relpath(result.checkpoint.path, inner_run_dir)
+        trial_relative = os.path.relpath(result.path, inner_run_dir)
+        sipo = progress.flatten_sipo(metrics.get(C.RESULTS_KEY) or {})
+        record.update({
+            M.TRIAL_PATH: trial_relative,
+            M.CHECKPOINT_PATH: relative,
+            M.ENV_STEPS: progress.as_float(progress.lookup(metrics, progress.ENV_STEPS_KEY)),
+            M.TRAINING_ITERATIONS: metrics.get("training_iteration"),
+            M.TRAIN_TIME_S: progress.as_float(metrics.get("time_total_s")),
+            M.FINAL_RETURN: progress.as_float(progress.lookup(metrics, progress.RETURN_KEY)),
+            M.LAMBDA: progress.per_archive(sipo, C.LAMBDA),
+            M.DIVERSITY: progress.per_archive(sipo, C.DIVERSITY),
+            M.CONSTRAINT_SATISFIED: progress.per_archive(sipo, C.CONSTRAINT_SATISFIED),
+            M.SIPO_FINAL: sipo,
+            M.STATUS: M.STATUS_TRAINED,
+        })
+        self.manifest.add_event(index, M.EVENT_TRAINED, f"final checkpoint {record[M.CHECKPOINT_PATH]}")
+
+    @staticmethod
+    def _remove_partial_archives(archive_dir: str, index: int) -> None:
+        """Deletes half-written archives of ``index`` left by a killed collection (never a final archive)."""
+        import pyarrow.fs as pafs
+
+        filesystem, inner = storage.filesystem_and_path(archive_dir)
+        for info in filesystem.get_file_info(pafs.FileSelector(inner)):
+            if info.base_name.startswith(_partial_prefix(index)):
+                filesystem.delete_file(info.path)
+
+    def _collect(self, index: int, record: Dict[str, Any]) -> None:
+        """Writes archive ``index`` from the final checkpoint (to a temp name first, then renamed)."""
+        from rllib_sipo.algorithm.sipo import SIPO
+        from rllib_sipo.archives.format import ArchiveMismatchError
+        from rllib_sipo.algorithm.collect import collect_archive
+
+        final = archive_path(self.run_dir, index)
+        if storage.exists(final):
+            # Written by an earlier attempt that was killed before the manifest said so.
+            try:
+                summary = _archive_summary(final)
+            except ArchiveMismatchError as error:
+                raise PopulationError(
+                    f"{final} exists but is not a valid archive ({error}). It is not overwritten. Fix: move it away "
+                    "and rerun: the archive is collected again from the final checkpoint."
+                ) from None
+            if summary["policy_index"] != index:
+                raise PopulationError(
+                    f"{final} holds the archive of policy {summary['policy_index']}, not {index}; it is not overwritten. "
+                    "Fix: move it away and rerun."
+                )
+            event, detail = M.EVENT_ARCHIVE_ADOPTED, f"{final} was complete (checksum verified)"
+        else:
+            archive_dir = storage.join(self.run_dir, ARCHIVE_DIR)
+            storage.makedirs(archive_dir)
+            self._remove_partial_archives(archive_dir, index)
+            partial = storage.join(archive_dir, f"{_partial_prefix(index)}{uuid.uuid4().hex[:8]}.parquet")
+            algo = SIPO.from_checkpoint(self._path(record[M.CHECKPOINT_PATH]))
+            try:
+                collect_archive(
+                    algo, partial,
+                    num_episodes=self.settings.archive_episodes,
+                    explore=self.settings.archive_explore,
+                    policy_index=index,
+                    keep_observations=self.settings.archive_keep_observations,
+                )
+            finally:
+                algo.stop()
+            storage.move(partial, final)
+            summary = _archive_summary(final)
+            event, detail = M.EVENT_ARCHIVE_COLLECTED, (
+                f"{summary[M.ARCHIVE_NUM_EPISODES]} episodes, {summary[M.ARCHIVE_NUM_STATES]} states, "
+                f"explore={self.settings.archive_explore}"
+            )
+        summary.pop("policy_index")
+        record[M.ARCHIVE_PATH] = archive_path("", index)
+        record.update(summary)
+        self.manifest.add_event(index, event, detail)
+
+
+def _partial_prefix(index: int) -> str:
+    return f".archive_{index}.partial-"
+
+
+def train_population(
+    config,
+    num_policies: int,
+    storage_path: str,
+    stop: Mapping[str, Any],
+    *,
+    archive_episodes: int = 20,
+    archive_explore: bool = True,
+    archive_keep_observations: bool = True,
+    checkpoint_frequency: int = 5,
+    checkpoint_num_to_keep: Optional[int] = 2,
+    progress_output: bool = True,
+    tune_verbose: int = 0,
+    callbacks: Optional[Sequence[Any]] = None,
+    label: str = "",
+) -> PopulationResult:
+    """Trains (or resumes) a population of ``num_policies`` SIPO policies in the run directory ``storage_path``.
+
+    Args:
+        config: a ``SIPOConfig`` or a dict of its settings (env, env_config, delta, alpha, ...), without
+            ``archives`` (the driver sets them) and without Tune search spaces (see :func:`rllib_sipo.population.sweep.train_sweep`).
+            ``seed`` is the base seed (default 0): iteration ``i`` uses ``seed + i - 1``.
+        num_policies: M >= 1. Rerunning with a larger M extends a finished population.
+        storage_path: the run directory (local path or pyarrow URI); holds the manifest, Tune runs, archives.
+        stop: Tune stop dict per iteration, e.g. ``{"num_env_steps_sampled_lifetime": 20000}``.
+        archive_episodes, archive_explore, archive_keep_observations: how each archive is collected.
+        checkpoint_frequency, checkpoint_num_to_keep: Tune checkpointing within an iteration.
+        progress_output: print a line per result and the summary table.
+        tune_verbose: Tune's own verbosity (0 = quiet, 1, 2).
+        callbacks: extra Tune callbacks for every iteration.
+        label: prefix of the progress lines (the sweep passes the sample name).
+
+    Returns:
+        A :class:`PopulationResult` with the run directory and the manifest.
+    """
+    settings = SIPOPopulationSettings(
+        num_policies=num_policies,
+        archive_episodes=archive_episodes,
+        archive_explore=archive_explore,
+        archive_keep_observations=archive_keep_observations,
+        checkpoint_frequency=checkpoint_frequency,
+        checkpoint_num_to_keep=checkpoint_num_to_keep,
+    )
+    population = _Population(config, num_policies, storage_path, stop, settings, progress_output, tune_verbose,
+                             label, callbacks)
+    ensure_ray()
+    return population.run()
+
+
+def ensure_ray() -> None:
+    """Registers the "SIPO" trainable and the package's env names with Tune, then starts Ray if needed."""
+    import ray
+
+    register_with_ray()
+    if not ray.is_initialized():
+        ray.init()

@@ -1,0 +1,201 @@
+"""The population manifest ``population.json``: what every iteration of a population run did.
+
+A population run (:func:`rllib_sipo.population.driver.train_population`) keeps one JSON manifest in its run
+directory. It is the single source of truth for resuming: an iteration whose status is
+``"finished"`` (and whose archive still has the recorded checksum) is never retrained or
+overwritten. Every key the manifest uses is a constant below; the layout is::
+
+    {
+      "format_version": 1,
+      "kind": "sipo_population",
+      "run_dir": "...", "created": "...", "updated": "...",
+      "num_policies": M, "base_seed": 0,
+      "stop": {...}, "archive_settings": {...}, "config": {...},     (of the latest call)
+      "sessions": [{"time": "...", "num_policies": M, "finished_before": [1]}, ...],
+      "iterations": [
+        {"iteration": 1, "status": "finished", "seed": 0,
+         "config": {...}, "stop": {...}, "archives_used": [],
+         "tune_experiment_path": "iteration_1", "trial_path": "iteration_1/SIPO_...",
+         "checkpoint_path": "iteration_1/SIPO_.../checkpoint_000003",
+         "archive_path": "archives/archive_1.parquet", "archive_checksum": "...",
+         "archive_num_episodes": 20, "archive_num_states": 812, "archive_return_mean": 1.0,
+         "final_state_features_mean": [x, y],
+         "env_steps": 20000, "training_iterations": 20, "train_time_s": 31.2, "wall_time_s": 44.0,
+         "final_return": 0.98, "lambda": {"1": 0.4}, "D": {"1": 3.1},
+         "constraint_satisfied": {"1": 1.0}, "sipo_final": {...},
+         "attempts": 1,
+         "events": [{"time": "...", "event": "started", "detail": "..."}, ...]},
+        ...
+      ]
+    }
+
+Paths are relative to the run directory (the one holding the manifest), so a run directory can be
+moved or synced to other storage. Per-archive dicts are keyed by ``j`` (1-based, as in the paper); multi-agent runs with several
+SIPO modules key them ``"<module_id>/<j>"``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any, Dict, List, Optional
+
+from rllib_sipo.archives import storage
+
+MANIFEST_FILE = "population.json"
+FORMAT_VERSION = 1
+KIND = "sipo_population"
+
+# --- Top-level keys. ------------------------------------------------------------------------------
+FORMAT_VERSION_KEY = "format_version"
+KIND_KEY = "kind"
+RUN_DIR = "run_dir"
+CREATED = "created"
+UPDATED = "updated"
+NUM_POLICIES = "num_policies"
+BASE_SEED = "base_seed"
+STOP = "stop"
+ARCHIVE_SETTINGS = "archive_settings"
+CONFIG = "config"
+ITERATIONS = "iterations"
+SESSIONS = "sessions"  # one entry per driver call: when, M, which iterations were already finished
+SESSION_FINISHED_BEFORE = "finished_before"
+
+# --- Per-iteration keys. --------------------------------------------------------------------------
+ITERATION = "iteration"
+STATUS = "status"
+SEED = "seed"
+ARCHIVES_USED = "archives_used"
+TUNE_EXPERIMENT_PATH = "tune_experiment_path"
+TRIAL_PATH = "trial_path"
+CHECKPOINT_PATH = "checkpoint_path"
+ARCHIVE_PATH = "archive_path"
+ARCHIVE_CHECKSUM = "archive_checksum"
+ARCHIVE_NUM_EPISODES = "archive_num_episodes"
+ARCHIVE_NUM_STATES = "archive_num_states"
+ARCHIVE_RETURN_MEAN = "archive_return_mean"
+FINAL_STATE_FEATURES_MEAN = "final_state_features_mean"
+ENV_STEPS = "env_steps"
+TRAINING_ITERATIONS = "training_iterations"
+TRAIN_TIME_S = "train_time_s"
+WALL_TIME_S = "wall_time_s"
+FINAL_RETURN = "final_return"
+LAMBDA = "lambda"
+DIVERSITY = "D"
+CONSTRAINT_SATISFIED = "constraint_satisfied"
+SIPO_FINAL = "sipo_final"
+ATTEMPTS = "attempts"
+EVENTS = "events"
+ERROR = "error"
+
+#: The order of the keys in an iteration record (events last: they grow).
+RECORD_KEYS = (
+    ITERATION, STATUS, SEED, ENV_STEPS, TRAINING_ITERATIONS, TRAIN_TIME_S, WALL_TIME_S, FINAL_RETURN,
+    LAMBDA, DIVERSITY, CONSTRAINT_SATISFIED, ARCHIVE_PATH, ARCHIVE_CHECKSUM, ARCHIVE_NUM_EPISODES,
+    ARCHIVE_NUM_STATES, ARCHIVE_RETURN_MEAN, FINAL_STATE_FEATURES_MEAN, CHECKPOINT_PATH, TRIAL_PATH,
+    TUNE_EXPERIMENT_PATH, ARCHIVES_USED, STOP, CONFIG, SIPO_FINAL, ATTEMPTS, ERROR, EVENTS,
+)
+
+# --- Event keys and names. ------------------------------------------------------------------------
+EVENT_TIME = "time"
+EVENT_NAME = "event"
+EVENT_DETAIL = "detail"
+EVENT_STARTED = "started"
+EVENT_RESUMED = "resumed"  # Tune restored the interrupted trial from its latest checkpoint
+EVENT_RESTARTED = "restarted"  # interrupted before its first checkpoint (or config changed): from scratch
+EVENT_TRAINED = "trained"
+EVENT_ARCHIVE_COLLECTED = "archive_collected"
+EVENT_ARCHIVE_ADOPTED = "archive_adopted"  # archive written, then killed before the manifest said so
+EVENT_FINISHED = "finished"
+EVENT_SKIPPED = "skipped_finished"
+EVENT_INTERRUPTED = "interrupted"
+EVENT_FAILED = "failed"
+
+# --- Status values. -------------------------------------------------------------------------------
+STATUS_RUNNING = "running"  # Tune run started (or resumed); not known to have ended
+STATUS_TRAINED = "trained"  # Tune run reached the stop criterion; final checkpoint recorded
+STATUS_FINISHED = "finished"  # archive collected and recorded: this iteration is immutable now
+STATUS_FAILED = "failed"  # the trial errored; rerunning resumes it from its latest checkpoint
+STATUS_INTERRUPTED = "interrupted"  # Tune ended before the stop criterion (Ctrl-C); rerunning resumes it
+
+
+def now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+class Manifest:
+    """The manifest of one population run directory, saved atomically after every change."""
+
+    def __init__(self, path: str, data: Dict[str, Any]):
+        self.path = path
+        self.data = data
+
+    @classmethod
+    def path_in(cls, run_dir: str) -> str:
+        return storage.join(run_dir, MANIFEST_FILE)
+
+    @classmethod
+    def load(cls, run_dir: str) -> Optional["Manifest"]:
+        """The manifest in ``run_dir``, or None if there is none yet."""
+        path = cls.path_in(run_dir)
+        if not storage.exists(path):
+            return None
+        try:
+            data = json.loads(storage.read_text(path))
+        except json.JSONDecodeError as error:
+            raise ValueError(
+                f"The population manifest {path!r} is not valid JSON ({error}). It is written atomically, "
+                "so it was edited by hand; restore it or use a new run directory."
+            ) from None
+        if data.get(KIND_KEY) != KIND:
+            raise ValueError(
+                f"{path!r} is not an rllib-sipo population manifest (kind={data.get(KIND_KEY)!r}, "
+                f"expected {KIND!r}); pass another run directory."
+            )
+        if data.get(FORMAT_VERSION_KEY, 0) > FORMAT_VERSION:
+            raise ValueError(
+                f"The manifest {path!r} has format version {data.get(FORMAT_VERSION_KEY)}, newer than this "
+                f"rllib-sipo writes ({FORMAT_VERSION}); upgrade rllib-sipo."
+            )
+        return cls(path, data)
+
+    @classmethod
+    def create(cls, run_dir: str, header: Dict[str, Any]) -> "Manifest":
+        data = {FORMAT_VERSION_KEY: FORMAT_VERSION, KIND_KEY: KIND, RUN_DIR: run_dir, CREATED: now()}
+        data.update(header)
+        data[ITERATIONS] = []
+        manifest = cls(cls.path_in(run_dir), data)
+        manifest.save()
+        return manifest
+
+    def save(self) -> None:
+        self.data[UPDATED] = now()
+        storage.write_text_atomic(self.path, json.dumps(self.data, indent=2, sort_keys=False, default=str) + "\n")
+
+    @property
+    def iterations(self) -> List[Dict[str, Any]]:
+        return self.data[ITERATIONS]
+
+    def iteration(self, index: int) -> Optional[Dict[str, Any]]:
+        """The record of iteration ``index`` (1-based), or None."""
+        for record in self.iterations:
+            if record[ITERATION] == index:
+                return record
+        return None
+
+    def ensure_iteration(self, index: int) -> Dict[str, Any]:
+        record = self.iteration(index)
+        if record is None:
+            record = {key: None for key in RECORD_KEYS}
+            record.update({ITERATION: index, STATUS: STATUS_RUNNING, ATTEMPTS: 0, WALL_TIME_S: 0.0, EVENTS: []})
+            self.iterations.append(record)
+            self.iterations.sort(key=lambda r: r[ITERATION])
+        return record
+
+    def add_event(self, index: int, event: str, detail: str = "") -> None:
+        """Appends an event to iteration ``index`` and saves."""
+        self.ensure_iteration(index)[EVENTS].append({EVENT_TIME: now(), EVENT_NAME: event, EVENT_DETAIL: detail})
+        self.save()
+
+    def finished_iterations(self) -> List[Dict[str, Any]]:
+        return [r for r in self.iterations if r.get(STATUS) == STATUS_FINISHED]

@@ -1,0 +1,207 @@
+"""What a population run shows on the terminal: one line per training result, tables at the end.
+
+:class:`PopulationProgress` is a Tune callback (it runs on the driver, next to Tune's own loggers):
+every result of iteration ``i`` of ``M`` prints the env steps against the stop criterion, the
+current return and each multiplier ``lambda_j`` with its measured diversity ``D_j``. At the end,
+:func:`population_table` renders the manifest as a one-screen summary and :func:`sweep_table`
+renders one row per sweep sample.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any, Dict, List, Mapping, Optional, Sequence
+
+from ray.tune import Callback
+
+from rllib_sipo.algorithm import constants as C
+from rllib_sipo.population import manifest as M
+
+RETURN_KEY = ("env_runners", "episode_return_mean")
+ENV_STEPS_KEY = "num_env_steps_sampled_lifetime"
+
+
+def lookup(result: Mapping[str, Any], key) -> Any:
+    """``result["a"]["b"]`` for the key ``"a/b"`` or ``("a", "b")``; None if absent."""
+    parts = key.split("/") if isinstance(key, str) else list(key)
+    value: Any = result
+    for part in parts:
+        if not isinstance(value, Mapping) or part not in value:
+            return None
+        value = value[part]
+    return value
+
+
+def as_float(value: Any) -> Optional[float]:
+    """A finite float, or None (missing, NaN, non-numeric)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def fmt(value: Any, digits: int = 3) -> str:
+    """Short rendering of a number for tables: ``-`` when missing, integers as such."""
+    number = as_float(value)
+    if number is None:
+        return "-"
+    if number == int(number) and abs(number) < 1e12:
+        return str(int(number))
+    if abs(number) >= 100:
+        return f"{number:.1f}"
+    if abs(number) < 1e-3:
+        return f"{number:.2e}"
+    return f"{number:.{digits}g}"
+
+
+def flatten_sipo(sipo: Mapping[str, Any], prefix: str = "") -> Dict[str, float]:
+    """``result["sipo"]`` as flat ``{"lambda_1": x, ...}`` (``"<module>/lambda_1"`` when nested)."""
+    flat: Dict[str, float] = {}
+    for key, value in (sipo or {}).items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten_sipo(value, prefix=f"{name}/"))
+        else:
+            number = as_float(value)
+            flat[name] = number
+    return flat
+
+
+def per_archive(flat: Mapping[str, Any], name: str) -> Dict[str, Optional[float]]:
+    """``{"1": lambda_1, ...}`` (or ``{"<module>/1": ...}``) from a flattened ``result["sipo"]``."""
+    out: Dict[str, Optional[float]] = {}
+    head = f"{name}_"
+    for key, value in flat.items():
+        prefix, _, last = key.rpartition("/")
+        if last.startswith(head) and last[len(head):].isdigit():
+            out[f"{prefix}/{last[len(head):]}" if prefix else last[len(head):]] = value
+    return dict(sorted(out.items(), key=lambda kv: _archive_sort_key(kv[0])))
+
+
+def _archive_sort_key(key: str):
+    prefix, _, index = key.rpartition("/")
+    return prefix, int(index)
+
+
+class PopulationProgress(Callback):
+    """Prints one line per Tune result of iteration ``i`` of ``M`` (pickled with the Tuner: plain data)."""
+
+    def __init__(self, iteration: int, num_policies: int, stop: Mapping[str, Any], label: str = ""):
+        self.iteration = iteration
+        self.num_policies = num_policies
+        self.stop = dict(stop)
+        self.label = label
+        self._started: Optional[float] = None
+
+    def _print(self, text: str) -> None:
+        print(text, file=sys.stdout, flush=True)
+
+    def on_trial_start(self, iteration, trials, trial, **info):
+        self._started = time.time()
+        archives = self.iteration - 1
+        self._print(
+            f"{self.label}[policy {self.iteration}/{self.num_policies}] training against {archives} archive(s)"
+            f"; stop at {self._stop_text()}"
+        )
+
+    def on_trial_restore(self, iteration, trials, trial, **info):
+        self._print(f"{self.label}[policy {self.iteration}/{self.num_policies}] resumed from its latest checkpoint")
+
+    def on_trial_result(self, iteration, trials, trial, result, **info):
+        self._print(self.line(result))
+
+    def on_trial_error(self, iteration, trials, trial, **info):
+        self._print(f"{self.label}[policy {self.iteration}/{self.num_policies}] trial errored: see {trial.path}/error.txt")
+
+    def _stop_text(self) -> str:
+        return ", ".join(f"{k} >= {fmt(v)}" for k, v in self.stop.items())
+
+    def line(self, result: Mapping[str, Any]) -> str:
+        """``[policy 2/3] it 7 | num_env_steps_sampled_lifetime 1400/2000 (70%) | return 0.85 | ...``."""
+        parts = [f"{self.label}[policy {self.iteration}/{self.num_policies}] it {result.get('training_iteration', '?')}"]
+        for key, target in self.stop.items():
+            value = as_float(lookup(result, key))
+            share = f" ({100 * value / target:.0f}%)" if value is not None and target else ""
+            parts.append(f"{key.rsplit('/', 1)[-1]} {fmt(value)}/{fmt(target)}{share}")
+        if ENV_STEPS_KEY not in self.stop:
+            parts.append(f"env steps {fmt(lookup(result, ENV_STEPS_KEY))}")
+        parts.append(f"return {fmt(lookup(result, RETURN_KEY))}")
+        flat = flatten_sipo(result.get(C.RESULTS_KEY) or {})
+        lambdas, diversities = per_archive(flat, C.LAMBDA), per_archive(flat, C.DIVERSITY)
+        if lambdas:
+            parts.append(" ".join(f"lambda_{j} {fmt(v)} D_{j} {fmt(diversities.get(j))}" for j, v in lambdas.items()))
+        elapsed = as_float(result.get("time_total_s"))
+        if elapsed is not None:
+            parts.append(f"{elapsed:.0f}s")
+        return " | ".join(parts)
+
+
+def _render(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) if rows else len(str(h)) for i, h in enumerate(headers)]
+    line = "  ".join(str(h).ljust(w) for h, w in zip(headers, widths))
+    rule = "  ".join("-" * w for w in widths)
+    body = ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join([line, rule, *body])
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(map(str, headers)) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _joined(values: Mapping[str, Any]) -> str:
+    return " ".join(fmt(v) for v in values.values()) if values else "-"
+
+
+POPULATION_HEADERS = (
+    "policy", "status", "seed", "env steps", "wall s", "return", "archive return",
+    "lambda_j (j=1..)", "D_j (j=1..)", "final state", "archive",
+)
+
+
+def population_rows(manifest: Mapping[str, Any], relative_to: Optional[str] = None) -> List[List[str]]:
+    rows = []
+    for record in manifest.get(M.ITERATIONS, []):
+        archive = record.get(M.ARCHIVE_PATH) or "-"
+        if relative_to and archive.startswith(relative_to):
+            archive = archive[len(relative_to):].lstrip("/")
+        features = record.get(M.FINAL_STATE_FEATURES_MEAN)
+        rows.append([
+            str(record.get(M.ITERATION)),
+            str(record.get(M.STATUS)),
+            str(record.get(M.SEED)),
+            fmt(record.get(M.ENV_STEPS)),
+            fmt(record.get(M.WALL_TIME_S)),
+            fmt(record.get(M.FINAL_RETURN)),
+            fmt(record.get(M.ARCHIVE_RETURN_MEAN)),
+            _joined(record.get(M.LAMBDA) or {}),
+            _joined(record.get(M.DIVERSITY) or {}),
+            "(" + ", ".join(fmt(x, 2) for x in features) + ")" if features and len(features) <= 4 else "-",
+            archive,
+        ])
+    return rows
+
+
+def population_table(manifest: Mapping[str, Any]) -> str:
+    """The one-screen summary of a population run (one row per policy)."""
+    run_dir = manifest.get(M.RUN_DIR, "")
+    title = f"SIPO population: {run_dir}  ({len(manifest.get(M.ITERATIONS, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
+    legend = (
+        "return: training episode_return_mean at the end; archive return: mean over the archive's episodes; "
+        "lambda_j, D_j: final multiplier and diversity against archive j; final state: mean last-state features."
+    )
+    return "\n".join([title, _render(POPULATION_HEADERS, population_rows(manifest, relative_to=run_dir)), legend])
+
+
+def population_markdown(manifest: Mapping[str, Any]) -> str:
+    run_dir = manifest.get(M.RUN_DIR, "")
+    return markdown_table(POPULATION_HEADERS, population_rows(manifest, relative_to=run_dir)) + "\n"
+
+
+def sweep_table(headers: Sequence[str], rows: Sequence[Sequence[str]], sweep_dir: str) -> str:
+    """The end-of-sweep table (one row per sample)."""
+    return "\n".join([f"SIPO sweep: {sweep_dir}  ({len(rows)} samples)", _render(headers, rows)])

@@ -1,0 +1,224 @@
+"""Sweeps: one whole population per sample of a Tune search space.
+
+A config holding Tune search spaces is resolved into samples (Tune's variant generator, so
+``grid_search``, ``tune.choice`` & co. mean what they mean in Tune) and each sample trains a whole
+population (:func:`rllib_sipo.population.driver.train_population`) in
+``<sweep_dir>/sample_<k>_<desc>/``, one after another. ``sweep.json`` records the samples, so a
+rerun resolves the same ones and resumes their populations; ``sweep.csv`` and ``sweep.md`` hold the
+results table.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import io
+import re
+import sys
+from dataclasses import dataclass
+from typing import Any, Dict, List, Mapping, Optional, Tuple
+
+import numpy as np
+from ray.tune.search.variant_generator import generate_variants
+
+from rllib_sipo.algorithm.settings import SIPOSettings
+from rllib_sipo.archives import storage
+from rllib_sipo.archives.storage import jsonable
+from rllib_sipo.population import manifest as M
+from rllib_sipo.population import progress
+from rllib_sipo.population.driver import (
+    PopulationConfigMismatch,
+    PopulationError,
+    PopulationInterrupted,
+    PopulationResult,
+    config_differences,
+    ensure_ray,
+    train_population,
+)
+from rllib_sipo.population.experiment import ExperimentSpecError, check_config_keys, config_to_dict
+
+SWEEP_MANIFEST_FILE = "sweep.json"
+SWEEP_TABLE_CSV = "sweep.csv"
+SWEEP_TABLE_MD = "sweep.md"
+SWEEP_KIND = "sipo_sweep"
+
+
+@dataclass
+class SweepSample:
+    """One resolved sample of a search space."""
+
+    index: int
+    name: str
+    resolved: Dict[str, Any]  # "path/to/key" -> value, for the swept keys only
+    config: Dict[str, Any]
+
+
+@dataclass
+class SweepResult:
+    sweep_dir: str
+    samples: List[SweepSample]
+    populations: List[Optional[PopulationResult]]
+    errors: List[Optional[str]]
+    headers: List[str]
+    rows: List[List[str]]
+
+    def table(self) -> str:
+        return progress.sweep_table(self.headers, self.rows, self.sweep_dir)
+
+
+def _short_value(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(jsonable(value))
+
+
+def _sample_name(index: int, resolved: Mapping[str, Any]) -> str:
+    desc = ",".join(f"{key.rsplit('/', 1)[-1]}={_short_value(v)}" for key, v in resolved.items())
+    desc = re.sub(r"[^A-Za-z0-9._=,-]+", "_", desc)[:80].strip("_")
+    return f"sample_{index}_{desc}" if desc else f"sample_{index}"
+
+
+def _flat_keys(config: Mapping[str, Any], prefix: str = "") -> List[str]:
+    keys = []
+    for key, value in config.items():
+        path = f"{prefix}{key}"
+        keys.append(path)
+        if isinstance(value, Mapping):
+            keys.extend(_flat_keys(value, prefix=f"{path}/"))
+    return keys
+
+
+def resolve_samples(config: Mapping[str, Any], num_samples: int = 1, seed: int = 0) -> List[SweepSample]:
+    """Tune's variant generator over a config dict: ``grid_search`` expands, domains sample.
+
+    Random domains (``tune.choice``, ``tune.uniform`` ...) are drawn with ``seed``, so rerunning the
+    same sweep resolves the same samples and resumes their populations.
+    """
+    order = _flat_keys(config)
+    random_state = np.random.RandomState(seed)
+    samples: List[SweepSample] = []
+    for _ in range(num_samples):
+        for resolved_vars, variant in generate_variants(copy.deepcopy(dict(config)), random_state=random_state):
+            paths = sorted(resolved_vars, key=lambda p: order.index("/".join(map(str, p))) if "/".join(map(str, p)) in order else len(order))
+            resolved = {"/".join(map(str, path)): resolved_vars[path] for path in paths}
+            index = len(samples) + 1
+            samples.append(SweepSample(index, _sample_name(index, resolved), resolved, variant))
+    return samples
+
+
+SWEEP_FIXED_COLUMNS = ("delta", "alpha")
+
+
+def _sweep_rows(samples, populations, errors, num_policies) -> Tuple[List[str], List[List[str]]]:
+    swept = [k for k in dict.fromkeys(k for s in samples for k in s.resolved) if k not in SWEEP_FIXED_COLUMNS]
+    headers = ["sample", *SWEEP_FIXED_COLUMNS, *swept,
+               *[f"return_{i}" for i in range(1, num_policies + 1)],
+               "mean D_j", "min D_j", "constraints met", "status", "run dir"]
+    defaults = dataclasses.asdict(SIPOSettings())
+    rows = []
+    for sample, population, error in zip(samples, populations, errors):
+        records = population.iterations if population else []
+        returns = {r[M.ITERATION]: r.get(M.ARCHIVE_RETURN_MEAN, r.get(M.FINAL_RETURN)) for r in records}
+        diversities = [v for r in records for v in (r.get(M.DIVERSITY) or {}).values() if v is not None]
+        satisfied = [v for r in records for v in (r.get(M.CONSTRAINT_SATISFIED) or {}).values() if v is not None]
+        finished = sum(r.get(M.STATUS) == M.STATUS_FINISHED for r in records)
+        status = f"error: {error[:60]}" if error else f"{finished}/{num_policies} finished"
+        rows.append([
+            str(sample.index),
+            *[_short_value(sample.config.get(key, defaults.get(key))) for key in SWEEP_FIXED_COLUMNS],
+            *[_short_value(sample.resolved.get(key, "-")) for key in swept],
+            *[progress.fmt(returns.get(i)) for i in range(1, num_policies + 1)],
+            progress.fmt(float(np.mean(diversities)) if diversities else None),
+            progress.fmt(min(diversities) if diversities else None),
+            f"{int(sum(satisfied))}/{len(satisfied)}" if satisfied else "-",
+            status,
+            sample.name,
+        ])
+    return headers, rows
+
+
+def _write_sweep_tables(sweep_dir: str, headers, rows) -> None:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(headers)
+    writer.writerows(rows)
+    storage.write_text_atomic(storage.join(sweep_dir, SWEEP_TABLE_CSV), buffer.getvalue())
+    storage.write_text_atomic(storage.join(sweep_dir, SWEEP_TABLE_MD), progress.markdown_table(headers, rows) + "\n")
+
+
+def _open_sweep_manifest(sweep_dir: str, search_space: Dict[str, Any], samples: List[SweepSample], num_samples: int) -> None:
+    import json
+
+    path = storage.join(sweep_dir, SWEEP_MANIFEST_FILE)
+    wanted = {
+        M.KIND_KEY: SWEEP_KIND,
+        "search_space": jsonable(search_space),
+        "num_samples": num_samples,
+        "samples": [{"index": s.index, "dir": s.name, "resolved": jsonable(s.resolved)} for s in samples],
+    }
+    if storage.exists(path):
+        recorded = json.loads(storage.read_text(path))
+        paths = config_differences({k: recorded.get(k) for k in wanted}, wanted)
+        if paths:
+            raise PopulationConfigMismatch(
+                f"The sweep directory {sweep_dir} was made with another search space (differences at {paths}). "
+                "Its populations are never overwritten. Fix: rerun with the recorded search space (sweep.json) or "
+                "pass another --storage-path / experiment name."
+            )
+        return
+    storage.makedirs(sweep_dir)
+    storage.write_text_atomic(path, json.dumps(wanted, indent=2) + "\n")
+
+
+def train_sweep(
+    config,
+    num_policies: int,
+    storage_path: str,
+    stop: Mapping[str, Any],
+    *,
+    num_samples: int = 1,
+    sample_seed: int = 0,
+    progress_output: bool = True,
+    **population_kwargs,
+) -> SweepResult:
+    """Trains one population per sample of the config's Tune search spaces, one after another.
+
+    ``config`` is a SIPOConfig or dict whose values may be ``tune.grid_search([...])`` (in YAML:
+    ``{grid_search: [...]}``), ``tune.choice([...])`` and the other Tune domains, e.g.
+    ``{"delta": tune.grid_search([0.5, 1.0]), "alpha": tune.grid_search([0.5, 1.0])}``. Sample ``k``
+    trains in ``<storage_path>/sample_<k>_<desc>/`` with :func:`train_population` (so each sample
+    resumes on its own). A failed sample is reported in the table and the sweep goes on; an
+    interruption stops the sweep. The table (one row per sample: delta, alpha, swept keys, return
+    of every policy, D_j summary) is printed and written to ``sweep.csv`` and ``sweep.md``.
+    """
+    search_space = config_to_dict(config)
+    check_config_keys(search_space)
+    samples = resolve_samples(search_space, num_samples=num_samples, seed=sample_seed)
+    sweep_dir = storage.normalize(storage_path)
+    _open_sweep_manifest(sweep_dir, search_space, samples, num_samples)
+    ensure_ray()
+    populations: List[Optional[PopulationResult]] = []
+    errors: List[Optional[str]] = []
+    for sample in samples:
+        if progress_output:
+            print(f"=== {sample.name} ({sample.index}/{len(samples)}): {sample.resolved}", flush=True)
+        try:
+            populations.append(train_population(
+                sample.config, num_policies, storage.join(sweep_dir, sample.name), stop,
+                progress_output=progress_output, label=f"[{sample.name}] ", **population_kwargs,
+            ))
+            errors.append(None)
+        except PopulationInterrupted:
+            raise
+        except (PopulationError, ExperimentSpecError) as error:
+            print(f"{sample.name} failed: {error}", file=sys.stderr, flush=True)
+            manifest = M.Manifest.load(storage.join(sweep_dir, sample.name))
+            populations.append(PopulationResult(storage.join(sweep_dir, sample.name), manifest.data) if manifest else None)
+            errors.append(str(error).splitlines()[0])
+    headers, rows = _sweep_rows(samples, populations, errors, num_policies)
+    _write_sweep_tables(sweep_dir, headers, rows)
+    result = SweepResult(sweep_dir, samples, populations, errors, headers, rows)
+    if progress_output:
+        print(result.table(), flush=True)
+    return result

@@ -1,0 +1,98 @@
+"""The learner pipeline's intrinsic rewards equal a brute-force recomputation on the reached states."""
+
+import copy
+
+import numpy as np
+import pytest
+from ray.rllib.core import DEFAULT_MODULE_ID
+
+from rllib_sipo.algorithm import constants as C
+from rllib_sipo.archives.format import read_archive
+from rllib_sipo.diversity.features import FeatureSpec, episode_state_features, minmax_bounds, minmax_normalize
+from tests.algorithm.helpers import tiny_config
+
+
+def _brute_force_log_rbf(states, archive, sigma2, eps=1e-8):
+    out = np.empty(len(states))
+    for i, s in enumerate(states):
+        k = [np.exp(-np.sum((s - x) ** 2) / (2 * sigma2)) for x in archive]
+        out[i] = -np.log(np.mean(k) + eps)
+    return out
+
+
+def _through_learner_pipeline(algo):
+    """Samples 120 env steps and runs them through the learner connector: (episodes, batch, module)."""
+    episodes = algo.env_runner.sample(num_timesteps=120, explore=True)
+    learner = algo.learner_group._learner
+    batch = learner._learner_connector(
+        rl_module=learner.module, batch={}, episodes=copy.deepcopy(episodes), shared_data={}, metrics=learner.metrics
+    )[DEFAULT_MODULE_ID]
+    return episodes, batch, learner.module[DEFAULT_MODULE_ID].unwrapped()
+
+
+@pytest.mark.parametrize("reward_at", ["every_step", "episode_end"])
+def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at):
+    config = tiny_config(diversity_measure="rbf", delta=1.0, archives=two_archives, intrinsic_reward_at=reward_at, archive_max_states=None)
+    algo = config.build_algo()
+    try:
+        episodes, batch, _ = _through_learner_pipeline(algo)
+        rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy()
+        mask = batch["loss_mask"].cpu().numpy().astype(bool)
+        loaded = [read_archive(p) for p in two_archives]
+        archives = [a.features.astype(np.float64) for a in loaded]
+        low, high = minmax_bounds(archives)
+        sigma2 = 0.02 * archives[0].shape[1]
+        expected_rows = []
+        for episode in episodes:
+            states = episode_state_features(episode, FeatureSpec([0, 1]), 4)[1:].astype(np.float64)  # s_1..s_T
+            per_archive = []
+            for archive, archive_file in zip(archives, loaded):
+                scored = archive if reward_at == "every_step" else archive[archive_file.final_state_mask()]
+                r = _brute_force_log_rbf(minmax_normalize(states, low, high), minmax_normalize(scored, low, high), sigma2)
+                if reward_at == "episode_end":
+                    r[:-1] = 0.0
+                    if not episode.is_done:
+                        r[-1] = 0.0
+                per_archive.append(r)
+            expected_rows.append(np.stack(per_archive, axis=1))
+        expected = np.concatenate(expected_rows)
+        assert rewards.shape == (mask.size, 2)
+        np.testing.assert_allclose(rewards[mask], expected, rtol=1e-4, atol=1e-4)
+        assert np.all(rewards[~mask] == 0.0)  # the artificial extra timestep gets nothing
+        if reward_at == "episode_end":
+            assert (rewards[mask] != 0).sum() == 2 * sum(e.is_done for e in episodes)
+    finally:
+        algo.stop()
+
+
+
+@pytest.mark.parametrize("form", ["paper", "td"])
+def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form):
+    """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j (Eq. 8) or s_t (TD form)."""
+    import torch
+
+    config = tiny_config(diversity_measure="wd", delta=1.0, archives=two_archives, wd_reward_form=form, archive_max_states=None)
+    algo = config.build_algo()
+    try:
+        episodes, batch, module = _through_learner_pipeline(algo)
+        rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy()
+        mask = batch["loss_mask"].cpu().numpy().astype(bool)
+        archives = [read_archive(p).features for p in two_archives]
+        low, high = minmax_bounds(archives)
+        expected_rows = []
+        with torch.no_grad():
+            for episode in episodes:
+                states = minmax_normalize(episode_state_features(episode, FeatureSpec([0, 1]), 4), low, high)
+                states = torch.as_tensor(states, dtype=torch.float32)
+                columns = []
+                for j, archive in enumerate(archives):
+                    score = lambda x: module.wd_critics.score(j, torch.as_tensor(x, dtype=torch.float32))  # noqa: E731
+                    if form == "paper":
+                        columns.append(score(states[1:]) - score(minmax_normalize(archive, low, high)).mean())
+                    else:
+                        columns.append(score(states[1:]) - score(states[:-1]))
+                expected_rows.append(torch.stack(columns, dim=1).numpy())
+        np.testing.assert_allclose(rewards[mask], np.concatenate(expected_rows), rtol=1e-4, atol=1e-5)
+        assert np.all(rewards[~mask] == 0.0)
+    finally:
+        algo.stop()

@@ -1,0 +1,54 @@
+"""Multi-agent SIPO (paper Sec. 5.2): one shared, agent-ID-conditioned policy for all agents,
+diversity features = the global state of all agents, read from the env's infos."""
+
+import math
+
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+
+from rllib_sipo import SIPOConfig
+from rllib_sipo.algorithm.collect import collect_archive
+from rllib_sipo.archives.format import read_archive
+
+SHARED = "shared_policy"
+
+
+def _config(**training):
+    return (
+        SIPOConfig()
+        .environment("CooperativeLandmarks", env_config={"max_episode_steps": 30})
+        .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, episode, **kw: SHARED)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: RLModuleSpec()}))
+        .env_runners(num_env_runners=0)
+        .training(
+            train_batch_size_per_learner=200, minibatch_size=100, num_epochs=1,
+            diversity_features="info:global_state", state_stack=2, **training,
+        )
+        .debugging(seed=11)
+    )
+
+
+def test_shared_policy_trains_against_two_global_state_archives(ray_session, tmp_path):
+    first = _config().build_algo()
+    try:
+        first.train()
+        paths = [str(tmp_path / f"archive_{i}.parquet") for i in (1, 2)]
+        for i, path in enumerate(paths, start=1):
+            collect_archive(first, path, num_episodes=3, policy_index=i)
+    finally:
+        first.stop()
+    archive = read_archive(paths[0])
+    assert archive.metadata.feature_dim == 4  # (x, y) of both agents
+    assert set(archive.table.column("agent_id").to_pylist()) == {"agent_0", "agent_1"}
+
+    algo = _config(delta=1e6, archives=paths, lambda_lr=1e-7, lambda_init=0.1).build_algo()
+    try:
+        results = [algo.train() for _ in range(2)]
+        sipo = results[-1]["sipo"]
+        assert sipo["num_archives"] == 2
+        for j in (1, 2):
+            assert math.isfinite(sipo[f"D_{j}"]) and sipo[f"D_{j}"] > 0
+            assert sipo[f"lambda_{j}"] > results[0]["sipo"][f"lambda_{j}"] > 0.1  # violated -> up
+        assert SHARED in results[-1]["learners"]
+    finally:
+        algo.stop()

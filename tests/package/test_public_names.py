@@ -1,0 +1,63 @@
+"""The lazy top-level names, and Tune finding "SIPO" and the env names whichever is imported first."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import rllib_sipo
+
+
+def test_every_public_name_resolves_to_its_module():
+    assert set(rllib_sipo.__all__) == set(rllib_sipo._PUBLIC) | {"__version__"}
+    for name, module in rllib_sipo._PUBLIC.items():
+        value = getattr(rllib_sipo, name)
+        assert value.__module__ == module, (name, value.__module__)
+
+
+def test_unknown_name_is_an_attribute_error():
+    try:
+        rllib_sipo.not_a_name  # noqa: B018
+    except AttributeError as error:
+        assert "not_a_name" in str(error)
+    else:
+        raise AssertionError("expected AttributeError")
+
+
+def run_python(code: str) -> str:
+    result = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
+CHECK = """
+    from ray.tune.registry import ENV_CREATOR, _global_registry, get_trainable_cls
+    print(get_trainable_cls("SIPO").__module__)
+    print(all(_global_registry.contains(ENV_CREATOR, n) for n in ("Navigation2D", "GridWorld", "CooperativeLandmarks")))
+"""
+
+
+def test_tune_finds_sipo_when_the_package_is_imported_before_ray():
+    out = run_python("import sys\nimport rllib_sipo\nassert 'ray' not in sys.modules\nfrom ray import tune\n" + textwrap.dedent(CHECK))
+    assert out.split() == ["rllib_sipo.algorithm.sipo", "True"]
+
+
+def test_tune_finds_sipo_when_ray_is_imported_first():
+    out = run_python("from ray import tune\nimport ray.rllib\nimport rllib_sipo\n" + textwrap.dedent(CHECK))
+    assert out.split() == ["rllib_sipo.algorithm.sipo", "True"]
+
+
+def test_readme_tuner_call_builds_with_the_registered_names():
+    """``tune.Tuner("SIPO", param_space=SIPOConfig().environment("Navigation2D"))`` resolves both names."""
+    out = run_python("""
+        import rllib_sipo
+        from ray import tune
+        from ray.tune.registry import get_trainable_cls
+        config = rllib_sipo.SIPOConfig().environment("Navigation2D", env_config={"num_landmarks": 3})
+        tuner = tune.Tuner("SIPO", param_space=config)
+        algo = config.env_runners(num_env_runners=0).build_algo()
+        print(type(algo).__name__)
+        algo.stop()
+    """)
+    assert out.split()[0] == "SIPO"

@@ -1,0 +1,228 @@
+"""The population driver in-process: resume rules, refusals that protect finished work, sweeps, tables.
+
+One tiny 1-policy population is trained once per module and copied for the tests that need a
+finished run directory (manifests hold paths relative to the run directory, so copies work).
+"""
+
+import copy
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+from ray import tune
+
+from rllib_sipo.population import driver
+from rllib_sipo.population import manifest as M
+from rllib_sipo.population import progress, status, sweep
+from rllib_sipo.archives.format import read_archive, read_archive_metadata, write_archive
+from rllib_sipo.population.experiment import ExperimentSpecError
+from tests.tiny import TINY
+
+STOP = {"num_env_steps_sampled_lifetime": 400}
+KWARGS = dict(archive_episodes=4, checkpoint_frequency=1)
+
+
+def manifest_of(run_dir):
+    with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
+        return json.load(handle)
+
+
+@pytest.fixture(scope="module")
+def finished_run(ray_session, tmp_path_factory):
+    """A finished 1-policy population whose run directory held a stale, unrestorable iteration_1/."""
+    run_dir = str(tmp_path_factory.mktemp("population") / "run")
+    os.makedirs(os.path.join(run_dir, "iteration_1"))
+    with open(os.path.join(run_dir, "iteration_1", "stale.txt"), "w") as handle:
+        handle.write("left by a process killed before Tune wrote its state")
+    result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
+    return run_dir, result
+
+
+def copy_run(finished_run, tmp_path):
+    run_dir, _ = finished_run
+    target = str(tmp_path / "copy")
+    shutil.copytree(run_dir, target)
+    return target
+
+
+def test_population_result_and_manifest(finished_run):
+    run_dir, result = finished_run
+    assert result.run_dir == run_dir and len(result.iterations) == 1
+    record = manifest_of(run_dir)[M.ITERATIONS][0]
+    assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] == 400
+    assert result.archive_paths() == [os.path.join(run_dir, "archives", "archive_1.parquet")]
+    assert read_archive_metadata(result.archive_paths()[0]).checksum == record[M.ARCHIVE_CHECKSUM]
+    assert os.path.isdir(result.checkpoint_paths()[0])
+    archive = read_archive(result.archive_paths()[0])
+    last = archive.final_state_mask()
+    assert record[M.ARCHIVE_NUM_EPISODES] == 4 == int(last.sum())
+    np.testing.assert_allclose(record[M.FINAL_STATE_FEATURES_MEAN], archive.features[last].mean(axis=0), rtol=1e-5)
+    assert "archives/archive_1.parquet" in result.summary()
+
+
+def test_unrestorable_partial_directory_is_set_aside_not_deleted(finished_run):
+    run_dir, _ = finished_run
+    record = manifest_of(run_dir)[M.ITERATIONS][0]
+    assert record[M.EVENTS][0][M.EVENT_NAME] == M.EVENT_RESTARTED
+    assert os.path.isfile(os.path.join(run_dir, "iteration_1.incomplete", "stale.txt"))
+    assert [e[M.EVENT_NAME] for e in record[M.EVENTS][1:]] == [
+        M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED
+    ]
+
+
+def test_rerun_skips_finished_iterations_in_a_moved_directory(finished_run, tmp_path):
+    run_dir = copy_run(finished_run, tmp_path)
+    before = manifest_of(run_dir)
+    listing = sorted(os.listdir(run_dir))
+    result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
+    after = manifest_of(run_dir)
+    assert after[M.ITERATIONS] == before[M.ITERATIONS]
+    assert sorted(os.listdir(run_dir)) == listing
+    assert result.archive_paths() == [os.path.join(run_dir, "archives", "archive_1.parquet")]
+
+
+def test_changed_config_is_refused_naming_the_keys(finished_run, tmp_path):
+    run_dir = copy_run(finished_run, tmp_path)
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "rb") as handle:
+        before = handle.read()
+    changed = dict(TINY, delta=-0.5, lr=0.01)
+    with pytest.raises(driver.PopulationConfigMismatch) as error:
+        driver.train_population(changed, 2, run_dir, STOP, **KWARGS)
+    message = str(error.value)
+    assert "delta" in message and "lr" in message and "never retrained or overwritten" in message
+    assert "another --storage-path" in message
+    with pytest.raises(driver.PopulationConfigMismatch, match="stop"):
+        driver.train_population(dict(TINY), 1, run_dir, {"num_env_steps_sampled_lifetime": 800}, **KWARGS)
+    with pytest.raises(driver.PopulationConfigMismatch, match="archive_episodes"):
+        driver.train_population(dict(TINY), 1, run_dir, STOP, **dict(KWARGS, archive_episodes=9))
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "rb") as handle:
+        assert handle.read() == before
+
+
+def test_replaced_archive_of_finished_iteration_is_refused(finished_run, tmp_path):
+    run_dir = copy_run(finished_run, tmp_path)
+    path = os.path.join(run_dir, "archives", "archive_1.parquet")
+    archive = read_archive(path)
+    n = len(archive)
+    write_archive(
+        path, features=archive.features + 0.5, episode_ids=np.zeros(n), timesteps=np.arange(1, n + 1),
+        rewards=np.zeros(n), episode_returns=np.zeros(n), is_last=archive.final_state_mask(),
+        terminated=np.zeros(n, bool), metadata=archive.metadata, overwrite=True,
+    )
+    with pytest.raises(driver.PopulationError, match="checksum"):
+        driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
+    os.remove(path)
+    with pytest.raises(driver.PopulationError, match="missing"):
+        driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
+
+
+def test_archive_written_before_a_kill_is_adopted(finished_run, tmp_path):
+    run_dir = copy_run(finished_run, tmp_path)
+    data = manifest_of(run_dir)
+    record = data[M.ITERATIONS][0]
+    checksum = record[M.ARCHIVE_CHECKSUM]
+    # The state a kill between "archive renamed into place" and "manifest says finished" leaves.
+    record[M.STATUS] = M.STATUS_TRAINED
+    for key in (M.ARCHIVE_PATH, M.ARCHIVE_CHECKSUM):
+        record[key] = None
+    record[M.EVENTS] = record[M.EVENTS][:2]
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "w") as handle:
+        json.dump(data, handle)
+    open(os.path.join(run_dir, "archives", ".archive_1.partial-dead.parquet"), "w").close()
+    result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
+    record = result.iterations[0]
+    assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ARCHIVE_CHECKSUM] == checksum
+    assert [e[M.EVENT_NAME] for e in record[M.EVENTS][-2:]] == [M.EVENT_ARCHIVE_ADOPTED, M.EVENT_FINISHED]
+    assert record[M.ATTEMPTS] == 2
+
+
+def test_inputs_that_cannot_train_fail_before_ray_work(tmp_path):
+    run_dir = str(tmp_path / "never")
+    cases = [
+        (dict(TINY, delta=None), 2, STOP, "delta is not set"),
+        (dict(TINY, delta=tune.grid_search([0.1, 0.2])), 2, STOP, "train_sweep"),
+        (dict(TINY, archives=["x.parquet"]), 2, STOP, "set by the population driver"),
+        (dict(TINY, seed="one"), 1, STOP, "seed='one'"),
+        (dict(TINY), 0, STOP, "num_policies=0"),
+        (dict(TINY), 1, {}, "stop={}"),
+        ("Navigation2D", 1, STOP, "pass a SIPOConfig or a dict"),
+    ]
+    for config, num_policies, stop, expected in cases:
+        with pytest.raises(ExperimentSpecError, match=expected):
+            driver.train_population(config, num_policies, run_dir, stop)
+    assert not os.path.exists(run_dir)
+
+
+def test_sipo_config_input_records_only_its_non_default_settings():
+    from rllib_sipo import SIPOConfig
+    from rllib_sipo.population.experiment import config_to_dict
+
+    config = SIPOConfig().environment("Navigation2D", env_config={"num_landmarks": 3}).training(delta=0.7, lr=1e-3)
+    as_dict = config_to_dict(config)
+    assert as_dict == {"env": "Navigation2D", "env_config": {"num_landmarks": 3}, "delta": 0.7, "lr": 1e-3}
+
+
+def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session, tmp_path):
+    config = dict(TINY, delta=tune.grid_search([-0.1, -0.6]), alpha=tune.choice([0.5]))
+    sweep_dir = str(tmp_path / "sweep")
+    result = sweep.train_sweep(config, 2, sweep_dir, STOP, **dict(KWARGS, checkpoint_frequency=5))
+    assert [s.config["delta"] for s in result.samples] == [-0.1, -0.6]
+    assert [s.name for s in result.samples] == ["sample_1_delta=-0.1,alpha=0.5", "sample_2_delta=-0.6,alpha=0.5"]
+    assert result.errors == [None, None]
+    for sample, population in zip(result.samples, result.populations):
+        records = manifest_of(os.path.join(sweep_dir, sample.name))[M.ITERATIONS]
+        assert [r[M.STATUS] for r in records] == [M.STATUS_FINISHED] * 2
+        assert records[1][M.CONFIG]["delta"] == sample.config["delta"] and records[1][M.CONFIG]["alpha"] == 0.5
+        assert set(records[1][M.DIVERSITY]) == {"1"}
+    assert result.headers[:5] == ["sample", "delta", "alpha", "return_1", "return_2"]
+    with open(os.path.join(sweep_dir, sweep.SWEEP_TABLE_CSV)) as handle:
+        lines = handle.read().strip().splitlines()
+    assert len(lines) == 3 and lines[1].startswith("1,-0.1,0.5,") and lines[2].startswith("2,-0.6,0.5,")
+    for row, population in zip(result.rows, result.populations):
+        d_1 = population.iterations[1][M.DIVERSITY]["1"]
+        assert row[result.headers.index("mean D_j")] == progress.fmt(d_1)
+        assert row[result.headers.index("status")] == "2/2 finished"
+    assert "SIPO sweep:" in result.table() and os.path.isfile(os.path.join(sweep_dir, sweep.SWEEP_TABLE_MD))
+    # A rerun resumes (nothing to do) and a different search space is refused.
+    again = sweep.train_sweep(config, 2, sweep_dir, STOP, **dict(KWARGS, checkpoint_frequency=5))
+    assert again.rows == result.rows
+    with pytest.raises(driver.PopulationConfigMismatch, match="search space"):
+        sweep.train_sweep(dict(config, delta=tune.grid_search([-0.2])), 2, sweep_dir, STOP, **KWARGS)
+    assert "SIPO sweep:" in status.population_status(sweep_dir)
+
+
+def test_progress_line_shows_iteration_steps_return_and_multipliers():
+    line = progress.PopulationProgress(2, 3, {"num_env_steps_sampled_lifetime": 1000}).line({
+        "training_iteration": 4,
+        "num_env_steps_sampled_lifetime": 400,
+        "env_runners": {"episode_return_mean": 0.75},
+        "sipo": {"num_archives": 1.0, "lambda_1": 0.5, "D_1": 1.25},
+        "time_total_s": 12.4,
+    })
+    assert line == ("[policy 2/3] it 4 | num_env_steps_sampled_lifetime 400/1000 (40%) | return 0.75 | "
+                    "lambda_1 0.5 D_1 1.25 | 12s")
+
+
+def test_population_table_has_one_row_per_policy():
+    manifest = {M.RUN_DIR: "/r", M.NUM_POLICIES: 3, M.ITERATIONS: [
+        {M.ITERATION: 1, M.STATUS: "finished", M.SEED: 0, M.ENV_STEPS: 100.0, M.WALL_TIME_S: 3.21,
+         M.FINAL_RETURN: 1.0, M.ARCHIVE_RETURN_MEAN: 0.9, M.LAMBDA: {}, M.DIVERSITY: {},
+         M.FINAL_STATE_FEATURES_MEAN: [0.25, -0.5], M.ARCHIVE_PATH: "archives/archive_1.parquet"},
+        {M.ITERATION: 2, M.STATUS: "running", M.SEED: 1, M.LAMBDA: {"1": 0.2}, M.DIVERSITY: {"1": -0.05}},
+    ]}
+    lines = progress.population_table(copy.deepcopy(manifest)).splitlines()
+    assert "(2/3 policies)" in lines[0]
+    row_1, row_2 = lines[3].split(), lines[4].split()
+    assert row_1 == ["1", "finished", "0", "100", "3.21", "1", "0.9", "-", "-", "(0.25,", "-0.5)", "archives/archive_1.parquet"]
+    assert row_2[:2] == ["2", "running"] and "0.2" in row_2 and "-0.05" in row_2
+
+
+def test_population_with_remote_env_runners(ray_session, tmp_path):
+    run_dir = str(tmp_path / "remote")
+    result = driver.train_population(dict(TINY, num_env_runners=1), 1, run_dir, STOP, **KWARGS)
+    record = result.iterations[0]
+    assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] >= 400
+    assert record[M.CONFIG]["num_env_runners"] == 1
+    assert read_archive_metadata(result.archive_paths()[0]).num_episodes == 4
