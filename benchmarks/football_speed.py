@@ -40,8 +40,7 @@ def env_steps_per_second(scenario: str, seconds: float, seed: int = 0) -> dict:
         steps += 1
     elapsed = time.perf_counter() - start
     env.close()
-    return {"scenario": scenario, "agents": env.team_size, "env steps/s": round(steps / elapsed),
-            "episodes": episodes}
+    return {"scenario": scenario, "agents": env.team_size, "env steps/s": round(steps / elapsed), "episodes": episodes}
 
 
 def training_steps_per_second(batch: int, iterations: int) -> dict:
@@ -63,8 +62,11 @@ def training_steps_per_second(batch: int, iterations: int) -> dict:
     finally:
         algo.stop()
         ray.shutdown()
-    return {"setting": f"football_3v1_wd.yaml, batch {batch}, 15 epochs, local env runner",
-            "env steps/s": round(sampled / elapsed), "s per iteration": round(elapsed / iterations, 1)}
+    return {
+        "setting": f"football_3v1_wd.yaml, batch {batch}, 15 epochs, local env runner",
+        "env steps/s": round(sampled / elapsed),
+        "s per iteration": round(elapsed / iterations, 1),
+    }
 
 
 def main(argv=None) -> None:

@@ -67,8 +67,7 @@ def pair_measures(pi_a: ReferencePolicy, pi_b: ReferencePolicy) -> dict[str, flo
     def taken_action_probs(states: np.ndarray, policy: ReferencePolicy) -> np.ndarray:
         taken = policy.actions(states)
         rows = np.arange(len(states))
-        return np.stack([pi_a.action_probs(states)[rows, taken], pi_b.action_probs(states)[rows, taken]],
-                        axis=1)
+        return np.stack([pi_a.action_probs(states)[rows, taken], pi_b.action_probs(states)[rows, taken]], axis=1)
 
     on_a, on_b = taken_action_probs(states_a, pi_a), taken_action_probs(states_b, pi_b)
     cells = grid_cells(pi_a.size)
@@ -111,10 +110,14 @@ def main(argv: list[str] | None = None) -> None:
     print()
     print("JSD_1 in nats, JSD_0 in bits; every other column is unitless or in grid cells.")
     near, far = measures[PAIRS[0]], measures[PAIRS[1]]
-    print("state-based measures rate pi_3 farther from pi_1 than pi_2 is: "
-          + str(all(far[c] > near[c] for c in STATE_BASED)))
-    print("action-based measures rate pi_2 at least as far from pi_1 as pi_3 is: "
-          + str(all(near[c] >= far[c] for c in ACTION_BASED)))
+    print(
+        "state-based measures rate pi_3 farther from pi_1 than pi_2 is: "
+        + str(all(far[c] > near[c] for c in STATE_BASED))
+    )
+    print(
+        "action-based measures rate pi_2 at least as far from pi_1 as pi_3 is: "
+        + str(all(near[c] >= far[c] for c in ACTION_BASED))
+    )
     if args.size == 5:
         print()
         print("\n".join(f"- {note}" for note in NOTES_N_G_5))

@@ -249,9 +249,7 @@ def measure_point(
 
 def run_point_in_subprocess(n, m, d, device_name, dtype_name, rounds) -> dict:
     spec = json.dumps({"n": n, "m": m, "d": d, "device_name": device_name, "dtype_name": dtype_name, "rounds": rounds})
-    result = subprocess.run(
-        [sys.executable, __file__, "--worker", spec], capture_output=True, text=True, check=False
-    )
+    result = subprocess.run([sys.executable, __file__, "--worker", spec], capture_output=True, text=True, check=False)
     if result.returncode != 0:
         raise RuntimeError(f"worker for {spec} failed:\n{result.stderr}")
     return json.loads(result.stdout.strip().splitlines()[-1])
@@ -346,7 +344,10 @@ def machine_line(devices: list[str], dtype_name: str, start_load: float) -> str:
             cpu = next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    parts = [f"torch {torch.__version__}", f"CPU {cpu}, {os.cpu_count()} cores, {torch.get_num_threads()} torch threads"]
+    parts = [
+        f"torch {torch.__version__}",
+        f"CPU {cpu}, {os.cpu_count()} cores, {torch.get_num_threads()} torch threads",
+    ]
     if "cuda" in devices:
         parts.append(f"GPU {torch.cuda.get_device_name(0)}")
     parts.append(f"dtype {dtype_name}")
@@ -356,17 +357,29 @@ def machine_line(devices: list[str], dtype_name: str, start_load: float) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
-                        help="auto = CPU, plus CUDA when torch.cuda.is_available()")
+    parser.add_argument(
+        "--device",
+        choices=("auto", "cpu", "cuda"),
+        default="auto",
+        help="auto = CPU, plus CUDA when torch.cuda.is_available()",
+    )
     parser.add_argument("--quick", action="store_true", help=f"small grid {QUICK_GRID} (< 1 minute on 2 cores)")
-    parser.add_argument("--grid", choices=("axes", "product"), default="axes",
-                        help="axes: vary N, M, d one at a time around 4096 x 16384 x 72; product: all 27 points")
+    parser.add_argument(
+        "--grid",
+        choices=("axes", "product"),
+        default="axes",
+        help="axes: vary N, M, d one at a time around 4096 x 16384 x 72; product: all 27 points",
+    )
     parser.add_argument("--tune", action="store_true", help="also sweep chunk sizes at 4096 x 16384 x 72")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     parser.add_argument("--csv", type=Path, help="write the grid results as CSV")
     parser.add_argument("--markdown", type=Path, help="write the printed tables as markdown")
-    parser.add_argument("--rounds", type=int, default=MIN_ROUNDS,
-                        help="minimum timing rounds per point; raise it on a loaded machine (min over rounds)")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=MIN_ROUNDS,
+        help="minimum timing rounds per point; raise it on a loaded machine (min over rounds)",
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 

@@ -29,10 +29,10 @@ import numpy as np
 import pandas as pd
 
 import rllib_sipo  # noqa: F401
-from rllib_sipo.population import manifest as M
 from rllib_sipo.archives.format import read_archive
-from rllib_sipo.population.driver import train_population
 from rllib_sipo.envs import Navigation2D
+from rllib_sipo.population import manifest as M
+from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
 from rllib_sipo.population.progress import markdown_table
 
@@ -61,8 +61,12 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
     run_dir = out / f"nl{num_landmarks}" / method / f"seed{seed}"
     start = time.time()
     result = train_population(
-        config, spec.settings.num_policies, str(run_dir), {"num_env_steps_sampled_lifetime": steps},
-        archive_episodes=spec.settings.archive_episodes, archive_explore=spec.settings.archive_explore,
+        config,
+        spec.settings.num_policies,
+        str(run_dir),
+        {"num_env_steps_sampled_lifetime": steps},
+        archive_episodes=spec.settings.archive_episodes,
+        archive_explore=spec.settings.archive_explore,
         progress_output=False,
     )
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
@@ -74,9 +78,13 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
         train_time += record.get(M.WALL_TIME_S) or 0.0
     distinct = len({p for p in policies if p >= 0})
     return {
-        "N_L": num_landmarks, "method": label, "seed": seed, "distinct_landmarks": distinct,
+        "N_L": num_landmarks,
+        "method": label,
+        "seed": seed,
+        "distinct_landmarks": distinct,
         "policy_landmarks": " ".join(str(p) for p in policies),
-        "env_steps_per_policy": int(np.mean(env_steps)), "population_wall_s": round(train_time, 1),
+        "env_steps_per_policy": int(np.mean(env_steps)),
+        "population_wall_s": round(train_time, 1),
         "this_call_s": round(time.time() - start, 1),
     }
 
@@ -85,14 +93,21 @@ def summarize(rows: List[Dict]) -> pd.DataFrame:
     frame = pd.DataFrame(rows)
     summary = (
         frame.groupby(["N_L", "method"], sort=False)
-        .agg(seeds=("seed", "count"), mean=("distinct_landmarks", "mean"), std=("distinct_landmarks", lambda s: s.std(ddof=0)),
-             per_seed=("distinct_landmarks", lambda s: " ".join(map(str, s))),
-             env_steps_per_policy=("env_steps_per_policy", "mean"), wall_s_per_population=("population_wall_s", "mean"))
+        .agg(
+            seeds=("seed", "count"),
+            mean=("distinct_landmarks", "mean"),
+            std=("distinct_landmarks", lambda s: s.std(ddof=0)),
+            per_seed=("distinct_landmarks", lambda s: " ".join(map(str, s))),
+            env_steps_per_policy=("env_steps_per_policy", "mean"),
+            wall_s_per_population=("population_wall_s", "mean"),
+        )
         .reset_index()
     )
     summary["env_steps_per_policy"] = summary["env_steps_per_policy"].round().astype(int)
     summary["wall_s_per_population"] = summary["wall_s_per_population"].round(1)
-    summary["distinct landmarks"] = [f"{m:.2f} ({s:.2f}) of {n}" for m, s, n in zip(summary["mean"], summary["std"], summary["N_L"])]
+    summary["distinct landmarks"] = [
+        f"{m:.2f} ({s:.2f}) of {n}" for m, s, n in zip(summary["mean"], summary["std"], summary["N_L"])
+    ]
     return summary
 
 
@@ -116,14 +131,25 @@ def main(argv=None):
             for seed in args.seeds:
                 row = run_population(method, num_landmarks, seed, steps, args.out)
                 rows.append(row)
-                print(f"N_L={num_landmarks} {row['method']:<14} seed {seed}: {row['distinct_landmarks']} distinct "
-                      f"(policies -> landmarks {row['policy_landmarks']}), {row['population_wall_s']} s", flush=True)
+                print(
+                    f"N_L={num_landmarks} {row['method']:<14} seed {seed}: {row['distinct_landmarks']} distinct "
+                    f"(policies -> landmarks {row['policy_landmarks']}), {row['population_wall_s']} s",
+                    flush=True,
+                )
     args.out.mkdir(parents=True, exist_ok=True)
     per_seed = pd.DataFrame(rows)
     per_seed.to_csv(args.out / "landmarks_per_seed.csv", index=False)
     summary = summarize(rows)
     summary.to_csv(args.out / "landmarks.csv", index=False)
-    columns = ["N_L", "method", "seeds", "distinct landmarks", "per_seed", "env_steps_per_policy", "wall_s_per_population"]
+    columns = [
+        "N_L",
+        "method",
+        "seeds",
+        "distinct landmarks",
+        "per_seed",
+        "env_steps_per_policy",
+        "wall_s_per_population",
+    ]
     table = markdown_table(columns, summary[columns].astype(str).values.tolist())
     seeds_table = markdown_table(list(per_seed.columns), per_seed.astype(str).values.tolist())
     text = f"{table}\n\nPer seed:\n\n{seeds_table}\n"

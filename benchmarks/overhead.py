@@ -45,12 +45,23 @@ def write_uniform_archive(path: str, num_states: int, seed: int) -> str:
     ids = np.repeat(np.arange(n // episode_len), episode_len)
     timesteps = np.tile(np.arange(1, episode_len + 1), n // episode_len)
     metadata = ArchiveMetadata(
-        feature_spec=FeatureSpec(FEATURES).to_dict(), feature_dim=len(FEATURES), state_stack=STATE_STACK,
-        env_id="Navigation2D", policy_index=1, seed=seed,
+        feature_spec=FeatureSpec(FEATURES).to_dict(),
+        feature_dim=len(FEATURES),
+        state_stack=STATE_STACK,
+        env_id="Navigation2D",
+        policy_index=1,
+        seed=seed,
     )
     write_archive(
-        path, features=positions, episode_ids=ids, timesteps=timesteps, rewards=np.zeros(n),
-        episode_returns=np.zeros(n), is_last=timesteps == episode_len, terminated=np.zeros(n, bool), metadata=metadata,
+        path,
+        features=positions,
+        episode_ids=ids,
+        timesteps=timesteps,
+        rewards=np.zeros(n),
+        episode_returns=np.zeros(n),
+        is_last=timesteps == episode_len,
+        terminated=np.zeros(n, bool),
+        metadata=metadata,
     )
     return path
 
@@ -59,8 +70,14 @@ def common(config, args):
     return (
         config.environment("Navigation2D", env_config={"num_landmarks": 4})
         .env_runners(num_env_runners=0, num_envs_per_env_runner=args.num_envs)
-        .training(train_batch_size_per_learner=args.batch, minibatch_size=args.minibatch, num_epochs=args.epochs,
-                  gamma=0.997, lr=3e-4, entropy_coeff=0.0)
+        .training(
+            train_batch_size_per_learner=args.batch,
+            minibatch_size=args.minibatch,
+            num_epochs=args.epochs,
+            gamma=0.997,
+            lr=3e-4,
+            entropy_coeff=0.0,
+        )
         .rl_module(model_config={"fcnet_hiddens": list(args.hidden)})
         .debugging(seed=0)
     )
@@ -73,8 +90,12 @@ def variants(args, archive_paths):
             if k == 0 and measure != args.measures[0]:
                 continue  # K = 0 is the same run for every measure
             config = common(SIPOConfig(), args).training(
-                diversity_measure=measure, diversity_features=FEATURES, state_stack=STATE_STACK,
-                archives=archive_paths[:k], delta=1.0, archive_max_states=None,
+                diversity_measure=measure,
+                diversity_features=FEATURES,
+                state_stack=STATE_STACK,
+                archives=archive_paths[:k],
+                delta=1.0,
+                archive_max_states=None,
             )
             yield ("SIPO K=0" if k == 0 else f"SIPO-{measure.upper()} K={k}"), config
 
@@ -89,8 +110,13 @@ def main(argv=None) -> pd.DataFrame:
     parser.add_argument("--minibatch", type=int, default=500)
     parser.add_argument("--epochs", type=int, default=10, help="PPO epochs (Table 10: 10)")
     parser.add_argument("--num-envs", type=int, default=8, help="vectorized envs in the env runner")
-    parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256],
-                        help="policy/value layers (RLlib's default [256, 256]; the tuned navigation examples use 64 64)")
+    parser.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=[256, 256],
+        help="policy/value layers (RLlib's default [256, 256]; the tuned navigation examples use 64 64)",
+    )
     parser.add_argument("--quick", action="store_true", help="K in {0, 3}, RBF only, 3 rounds")
     parser.add_argument("--markdown", type=Path)
     parser.add_argument("--csv", type=Path)
@@ -100,7 +126,10 @@ def main(argv=None) -> pd.DataFrame:
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     with tempfile.TemporaryDirectory() as tmp:
-        paths = [write_uniform_archive(f"{tmp}/archive_{j}.parquet", args.archive_states, seed=j) for j in range(1, max(args.ks) + 1)]
+        paths = [
+            write_uniform_archive(f"{tmp}/archive_{j}.parquet", args.archive_states, seed=j)
+            for j in range(1, max(args.ks) + 1)
+        ]
         algos = {name: config.build_algo() for name, config in variants(args, paths)}
         for algo in algos.values():
             algo.train()  # warm-up: JIT-free torch still pays first-call allocations

@@ -46,36 +46,80 @@ from its latest checkpoint. See <run dir>/population.json for what happened.
 def _add_train_options(parser: argparse.ArgumentParser) -> None:
     """Options shared by ``train`` and ``train file`` (defaults suppressed so neither clobbers the other)."""
     s = argparse.SUPPRESS
-    parser.add_argument("--env", default=s, metavar="NAME",
-                        help="RLlib env name (e.g. Navigation2D, GridWorld, CooperativeLandmarks) or gymnasium id; "
-                             "required without a file, overrides the file's env otherwise.")
-    parser.add_argument("--num-policies", type=int, default=s, metavar="M",
-                        help="number of policies M trained one after another (overrides sipo.num_policies). "
-                             "Rerunning a finished population with a larger M extends it.")
-    parser.add_argument("--storage-path", default=s, metavar="DIR",
-                        help=f"parent of the run directory (local path or pyarrow URI such as s3://bucket/dir); "
-                             f"the run directory is DIR/<experiment name>. Default: the file's storage_path, "
-                             f"else {DEFAULT_STORAGE_PATH}.")
-    parser.add_argument("--name", default=s, metavar="NAME",
-                        help="experiment name (the run directory's name); default: the YAML's top-level name, "
-                             "or 'sipo-<env>' without a file.")
-    parser.add_argument("--stop", default=s, metavar="JSON",
-                        help="stop criterion of every iteration as a JSON object, replacing the file's stop, e.g. "
-                             "'{\"num_env_steps_sampled_lifetime\": 20000}' (stops when any key reaches its value).")
-    parser.add_argument("--config", default=s, metavar="JSON",
-                        help="SIPOConfig settings as a JSON object, merged on top of the file's config (nested "
-                             "dicts such as env_config merge key by key), e.g. '{\"delta\": 1.0, \"alpha\": 0.5}'. "
-                             "Values may be Tune search spaces ({\"grid_search\": [...]}), which makes a sweep.")
-    parser.add_argument("--num-samples", type=int, default=s, metavar="N",
-                        help="Tune's num_samples for sweeps: repeats of the search space (default: the file's, else 1).")
-    parser.add_argument("--ray-address", default=s, metavar="ADDRESS",
-                        help="address of a running Ray cluster (as for ray.init); default: start a local Ray, "
-                             "or use RAY_ADDRESS if set.")
-    parser.add_argument("--num-cpus", type=int, default=s, metavar="N",
-                        help="CPUs of the local Ray instance started without --ray-address (default: all).")
-    parser.add_argument("--verbose", type=int, choices=(0, 1, 2), default=s,
-                        help="0: only the final table; 1 (default): a line per training result and the table; "
-                             "2: also Tune's own reporter and the workers' logs.")
+    parser.add_argument(
+        "--env",
+        default=s,
+        metavar="NAME",
+        help="RLlib env name (e.g. Navigation2D, GridWorld, CooperativeLandmarks) or gymnasium id; "
+        "required without a file, overrides the file's env otherwise.",
+    )
+    parser.add_argument(
+        "--num-policies",
+        type=int,
+        default=s,
+        metavar="M",
+        help="number of policies M trained one after another (overrides sipo.num_policies). "
+        "Rerunning a finished population with a larger M extends it.",
+    )
+    parser.add_argument(
+        "--storage-path",
+        default=s,
+        metavar="DIR",
+        help=f"parent of the run directory (local path or pyarrow URI such as s3://bucket/dir); "
+        f"the run directory is DIR/<experiment name>. Default: the file's storage_path, "
+        f"else {DEFAULT_STORAGE_PATH}.",
+    )
+    parser.add_argument(
+        "--name",
+        default=s,
+        metavar="NAME",
+        help="experiment name (the run directory's name); default: the YAML's top-level name, "
+        "or 'sipo-<env>' without a file.",
+    )
+    parser.add_argument(
+        "--stop",
+        default=s,
+        metavar="JSON",
+        help="stop criterion of every iteration as a JSON object, replacing the file's stop, e.g. "
+        "'{\"num_env_steps_sampled_lifetime\": 20000}' (stops when any key reaches its value).",
+    )
+    parser.add_argument(
+        "--config",
+        default=s,
+        metavar="JSON",
+        help="SIPOConfig settings as a JSON object, merged on top of the file's config (nested "
+        'dicts such as env_config merge key by key), e.g. \'{"delta": 1.0, "alpha": 0.5}\'. '
+        'Values may be Tune search spaces ({"grid_search": [...]}), which makes a sweep.',
+    )
+    parser.add_argument(
+        "--num-samples",
+        type=int,
+        default=s,
+        metavar="N",
+        help="Tune's num_samples for sweeps: repeats of the search space (default: the file's, else 1).",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=s,
+        metavar="ADDRESS",
+        help="address of a running Ray cluster (as for ray.init); default: start a local Ray, "
+        "or use RAY_ADDRESS if set.",
+    )
+    parser.add_argument(
+        "--num-cpus",
+        type=int,
+        default=s,
+        metavar="N",
+        help="CPUs of the local Ray instance started without --ray-address (default: all).",
+    )
+    parser.add_argument(
+        "--verbose",
+        type=int,
+        choices=(0, 1, 2),
+        default=s,
+        help="0: only the final table; 1 (default): a line per training result and the table; "
+        "2: also Tune's own reporter and the workers' logs.",
+    )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -108,59 +152,109 @@ def _policy_list(text: str) -> List[int]:
 
 def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``rllib-sipo evaluate`` ."""
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a population run directory (holds population.json), "
-                        "as printed by `rllib-sipo train`")
-    parser.add_argument("--episodes", type=int, default=rollouts.DEFAULT_EPISODES, metavar="N",
-                        help=f"whole episodes rolled out per policy (default {rollouts.DEFAULT_EPISODES})")
-    parser.add_argument("--explore", action="store_true",
-                        help="sample actions from the policies instead of taking the deterministic (greedy) action; "
-                             "shows the spread the archives hold")
-    parser.add_argument("--policies", type=_policy_list, default=None, metavar="I,J,...",
-                        help="evaluate only these 1-based policy indices (default: every finished policy)")
-    parser.add_argument("--sigma-hat", type=float, default=rollouts.DEFAULT_SIGMA_HAT, metavar="S",
-                        help=f"sigma_hat of the population diversity kernel, Eq. 9 (default {rollouts.DEFAULT_SIGMA_HAT}; the "
-                             "paper uses 1, 0.4, 0.15)")
-    parser.add_argument("--max-states", type=int, default=rollouts.DEFAULT_MAX_STATES, metavar="N",
-                        help=f"reached states per policy kept (uniform subsample) for the exact state EMD "
-                             f"(default {rollouts.DEFAULT_MAX_STATES})")
-    parser.add_argument("--seed", type=int, default=rollouts.DEFAULT_SEED, metavar="N",
-                        help="evaluation seed (policy i uses seed + i - 1 for its env and action sampling); "
-                             f"default {rollouts.DEFAULT_SEED}")
-    parser.add_argument("--bins", type=int, default=40, metavar="N",
-                        help="bins per axis of the visitation heatmaps of continuous arenas (default 40; grid "
-                             "worlds use their cells)")
-    parser.add_argument("--report-dir", default=None, metavar="DIR",
-                        help="write the report here instead of RUN_DIR/report (e.g. to keep a greedy and an "
-                             "--explore report side by side)")
-    parser.add_argument("--no-plots", action="store_true",
-                        help="write only report.md and report.json, no PNG files (faster, no matplotlib)")
-    parser.add_argument("--quiet", action="store_true",
-                        help="print only the report's paths, not the per-policy table")
+    parser.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a population run directory (holds population.json), as printed by `rllib-sipo train`",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=rollouts.DEFAULT_EPISODES,
+        metavar="N",
+        help=f"whole episodes rolled out per policy (default {rollouts.DEFAULT_EPISODES})",
+    )
+    parser.add_argument(
+        "--explore",
+        action="store_true",
+        help="sample actions from the policies instead of taking the deterministic (greedy) action; "
+        "shows the spread the archives hold",
+    )
+    parser.add_argument(
+        "--policies",
+        type=_policy_list,
+        default=None,
+        metavar="I,J,...",
+        help="evaluate only these 1-based policy indices (default: every finished policy)",
+    )
+    parser.add_argument(
+        "--sigma-hat",
+        type=float,
+        default=rollouts.DEFAULT_SIGMA_HAT,
+        metavar="S",
+        help=f"sigma_hat of the population diversity kernel, Eq. 9 (default {rollouts.DEFAULT_SIGMA_HAT}; the "
+        "paper uses 1, 0.4, 0.15)",
+    )
+    parser.add_argument(
+        "--max-states",
+        type=int,
+        default=rollouts.DEFAULT_MAX_STATES,
+        metavar="N",
+        help=f"reached states per policy kept (uniform subsample) for the exact state EMD "
+        f"(default {rollouts.DEFAULT_MAX_STATES})",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=rollouts.DEFAULT_SEED,
+        metavar="N",
+        help="evaluation seed (policy i uses seed + i - 1 for its env and action sampling); "
+        f"default {rollouts.DEFAULT_SEED}",
+    )
+    parser.add_argument(
+        "--bins",
+        type=int,
+        default=40,
+        metavar="N",
+        help="bins per axis of the visitation heatmaps of continuous arenas (default 40; grid worlds use their cells)",
+    )
+    parser.add_argument(
+        "--report-dir",
+        default=None,
+        metavar="DIR",
+        help="write the report here instead of RUN_DIR/report (e.g. to keep a greedy and an "
+        "--explore report side by side)",
+    )
+    parser.add_argument(
+        "--no-plots",
+        action="store_true",
+        help="write only report.md and report.json, no PNG files (faster, no matplotlib)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="print only the report's paths, not the per-policy table")
 
 
 def evaluate_command(args) -> int:
     """Runs ``rllib-sipo evaluate`` for parsed ``args``; returns the exit code (2 on bad input)."""
     try:
         result = report.write_report(
-            args.run_dir, episodes=args.episodes, explore=args.explore, policies=args.policies,
-            sigma_hat=args.sigma_hat, max_states=args.max_states, seed=args.seed,
-            report_dir=args.report_dir, plots=not args.no_plots, bins=args.bins,
+            args.run_dir,
+            episodes=args.episodes,
+            explore=args.explore,
+            policies=args.policies,
+            sigma_hat=args.sigma_hat,
+            max_states=args.max_states,
+            seed=args.seed,
+            report_dir=args.report_dir,
+            plots=not args.no_plots,
+            bins=args.bins,
         )
     except rollouts.EvaluationError as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.quiet:
         print(report.summary_text(result.report))
-    print(f"rllib-sipo: report written to {result.report_dir}: " + ", ".join(sorted(os.path.basename(p) for p in result.files.values())))
+    print(
+        f"rllib-sipo: report written to {result.report_dir}: "
+        + ", ".join(sorted(os.path.basename(p) for p in result.files.values()))
+    )
     return EXIT_OK
-
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rllib-sipo",
         description="Train populations of diverse policies with SIPO on Ray RLlib. The classic `rllib train "
-                    "file` YAML format (removed from Ray 2.61) plus a `sipo:` block.",
+        "file` YAML format (removed from Ray 2.61) plus a `sipo:` block.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -170,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
         "train",
         help="train (or resume) a population: `train file X.yaml` or `train --env NAME ...`",
         description="Train (or resume) a SIPO population: `rllib-sipo train file FILE.yaml [options]` reads a "
-                    "classic rllib YAML; `rllib-sipo train --env NAME --num-policies M [options]` needs no file.",
+        "classic rllib YAML; `rllib-sipo train --env NAME --num-policies M [options]` needs no file.",
         epilog=_TRAIN_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -180,20 +274,22 @@ def build_parser() -> argparse.ArgumentParser:
         "file",
         help="train from a classic `rllib train file` YAML with a sipo: block",
         description="Train the experiment of a YAML file: a top-level experiment name with run: SIPO, env, stop, "
-                    "config (any SIPOConfig key; grid_search values make a sweep, one population per sample), "
-                    "optional num_samples and checkpoint_config, and a sipo: block (num_policies, archive_episodes, "
-                    "archive_explore, archive_keep_observations). Options override the file.",
+        "config (any SIPOConfig key; grid_search values make a sweep, one population per sample), "
+        "optional num_samples and checkpoint_config, and a sipo: block (num_policies, archive_episodes, "
+        "archive_explore, archive_keep_observations). Options override the file.",
         epilog=_TRAIN_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    train_file.add_argument("file", metavar="FILE.yaml", help="the experiment file, e.g. tuned_examples/navigation_quick.yaml")
+    train_file.add_argument(
+        "file", metavar="FILE.yaml", help="the experiment file, e.g. tuned_examples/navigation_quick.yaml"
+    )
     _add_train_options(train_file)
 
     summary = commands.add_parser(
         "summary",
         help="print the summary table of a population or sweep run directory",
         description="Print the summary table of a run directory from its manifest (population.json or sweep.json); "
-                    "trains nothing.",
+        "trains nothing.",
     )
     summary.add_argument("run_dir", metavar="RUN_DIR", help="a run directory printed by `rllib-sipo train`")
 
@@ -257,9 +353,9 @@ def _init_ray(args) -> None:
 
 
 def _train(args) -> int:
+    from rllib_sipo.archives import storage
     from rllib_sipo.population import driver
     from rllib_sipo.population import sweep as sweep_module
-    from rllib_sipo.archives import storage
     from rllib_sipo.population.experiment import has_search_space
 
     spec = _spec_from_args(args)
@@ -277,17 +373,23 @@ def _train(args) -> int:
         tune_verbose=1 if verbose >= 2 else 0,
     )
     sweep = has_search_space(spec.config) or spec.num_samples > 1
-    print(f"rllib-sipo: {'sweep' if sweep else 'population'} {spec.name!r} from {spec.source}: "
-          f"{settings.num_policies} polic{'y' if settings.num_policies == 1 else 'ies'}, stop {spec.stop}, run dir {run_dir}", flush=True)
+    print(
+        f"rllib-sipo: {'sweep' if sweep else 'population'} {spec.name!r} from {spec.source}: "
+        f"{settings.num_policies} polic{'y' if settings.num_policies == 1 else 'ies'}, stop {spec.stop}, run dir {run_dir}",
+        flush=True,
+    )
     _init_ray(args)
     if sweep:
-        result = sweep_module.train_sweep(spec.config, settings.num_policies, run_dir, spec.stop,
-                                    num_samples=spec.num_samples, **kwargs)
+        result = sweep_module.train_sweep(
+            spec.config, settings.num_policies, run_dir, spec.stop, num_samples=spec.num_samples, **kwargs
+        )
         if verbose < 1:
             print(result.table())
         failed = [e for e in result.errors if e]
         if failed:
-            print(f"rllib-sipo: {len(failed)} sample(s) failed; rerun the same command to resume them.", file=sys.stderr)
+            print(
+                f"rllib-sipo: {len(failed)} sample(s) failed; rerun the same command to resume them.", file=sys.stderr
+            )
             return EXIT_TRAINING_FAILED
         return EXIT_OK
     result = driver.train_population(spec.config, settings.num_policies, run_dir, spec.stop, **kwargs)

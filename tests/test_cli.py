@@ -18,9 +18,9 @@ import pytest
 import yaml
 
 from rllib_sipo import cli
+from rllib_sipo.archives.format import read_archive, read_archive_metadata
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
-from rllib_sipo.archives.format import read_archive, read_archive_metadata
 from tests.tiny import TINY_CONFIG
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -60,8 +60,10 @@ def load_manifest(run_dir):
 def tree_digest(path):
     """SHA-256 over every file's relative path and bytes under ``path`` (or of one file)."""
     digest = hashlib.sha256()
-    files = [path] if os.path.isfile(path) else sorted(
-        os.path.join(root, name) for root, _, names in os.walk(path) for name in names
+    files = (
+        [path]
+        if os.path.isfile(path)
+        else sorted(os.path.join(root, name) for root, _, names in os.walk(path) for name in names)
     )
     assert files, f"nothing to hash under {path}"
     for name in files:
@@ -173,7 +175,9 @@ def test_spec_errors_after_overrides(tmp_path):
 def test_overrides_merge_config_and_replace_stop(tmp_path):
     spec = X.load_experiment_file(write_experiment(tmp_path))
     spec = X.apply_overrides(
-        spec, num_policies=4, stop={"training_iteration": 3},
+        spec,
+        num_policies=4,
+        stop={"training_iteration": 3},
         config={"env_config": {"num_landmarks": 4}, "alpha": 0.5},
     )
     assert spec.settings.num_policies == 4
@@ -181,7 +185,12 @@ def test_overrides_merge_config_and_replace_stop(tmp_path):
     assert spec.config["env_config"] == {"num_landmarks": 4, "max_episode_steps": 30}
     assert spec.config["alpha"] == 0.5 and spec.config["delta"] == -0.1 and spec.config["env"] == "Navigation2D"
     config = X.build_sipo_config(spec.config)
-    assert (config.env, config.env_config["num_landmarks"], config.alpha, config.delta) == ("Navigation2D", 4, 0.5, -0.1)
+    assert (config.env, config.env_config["num_landmarks"], config.alpha, config.delta) == (
+        "Navigation2D",
+        4,
+        0.5,
+        -0.1,
+    )
     assert config.diversity_features == [0, 1] and config.model_config["fcnet_hiddens"] == [16, 16]
 
 
@@ -208,7 +217,10 @@ def test_tuned_examples_parse_and_build():
 
     samples = resolve_samples(sweep.config)
     assert sorted((s.config["delta"], s.config["alpha"]) for s in samples) == [
-        (-0.3, 0.5), (-0.3, 1.0), (-0.1, 0.5), (-0.1, 1.0)
+        (-0.3, 0.5),
+        (-0.3, 1.0),
+        (-0.1, 0.5),
+        (-0.1, 1.0),
     ]
     assert len({s.name for s in samples}) == 4
 
@@ -236,7 +248,10 @@ def test_cli_trains_two_policy_population(tmp_path):
         assert metadata.checksum == record[M.ARCHIVE_CHECKSUM] and metadata.policy_index == index
         assert metadata.num_episodes == 5 and metadata.seed == index - 1
         assert [e[M.EVENT_NAME] for e in record[M.EVENTS]] == [
-            M.EVENT_STARTED, M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED
+            M.EVENT_STARTED,
+            M.EVENT_TRAINED,
+            M.EVENT_ARCHIVE_COLLECTED,
+            M.EVENT_FINISHED,
         ]
     assert len(read_archive(os.path.join(run_dir, "archives/archive_1.parquet"))) == records[0][M.ARCHIVE_NUM_STATES]
     # Iteration 1 is plain PPO; iteration 2 trained against archive 1 and its results say so.
@@ -280,8 +295,9 @@ def test_kill_after_iteration_1_then_rerun_finishes_iteration_2_untouched_1(tmp_
     assert tree_digest(os.path.join(run_dir, "iteration_1")) == iteration_1
     assert tree_digest(os.path.join(run_dir, after[M.ITERATIONS][0][M.CHECKPOINT_PATH])) == checkpoint_1
     assert tree_digest(os.path.join(run_dir, "archives", "archive_1.parquet")) == archive_1
-    assert read_archive_metadata(os.path.join(run_dir, "archives", "archive_1.parquet")).checksum == (
-        before[M.ITERATIONS][0][M.ARCHIVE_CHECKSUM]
+    assert (
+        read_archive_metadata(os.path.join(run_dir, "archives", "archive_1.parquet")).checksum
+        == (before[M.ITERATIONS][0][M.ARCHIVE_CHECKSUM])
     )
     second = after[M.ITERATIONS][1]
     assert second[M.STATUS] == M.STATUS_FINISHED and second[M.ENV_STEPS] >= 1000

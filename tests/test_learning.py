@@ -5,9 +5,9 @@ import os
 import numpy as np
 import pytest
 
+from rllib_sipo.envs import Navigation2D
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
-from rllib_sipo.envs import Navigation2D
 from rllib_sipo.population.experiment import load_experiment_file
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -35,8 +35,9 @@ def execute(name, tmp_path, monkeypatch):
     monkeypatch.delenv("SIPO_NOTEBOOK_DIR", raising=False)
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     monkeypatch.setenv("RAY_DEDUP_LOGS", "0")
-    client = NotebookClient(notebook, timeout=CELL_TIMEOUT_S, kernel_name="python3",
-                            resources={"metadata": {"path": str(tmp_path)}})
+    client = NotebookClient(
+        notebook, timeout=CELL_TIMEOUT_S, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
     client.execute()  # raises CellExecutionError, with the cell and its traceback, if a cell fails
     errors = [o for c in notebook.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors, errors
@@ -64,8 +65,11 @@ def test_notebooks_are_committed_without_outputs_and_import_only_rllib_sipo(name
     for cell in code:
         assert cell.outputs == [] and cell.execution_count is None, "strip the outputs before committing"
         for node in ast.walk(ast.parse(cell.source)):
-            modules = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module] if isinstance(node, ast.ImportFrom) else [])
+            modules = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else ([node.module] if isinstance(node, ast.ImportFrom) else [])
+            )
             for module in modules:
                 assert module.split(".")[0] in ALLOWED_IMPORTS, f"{name} imports {module}"
             assert not isinstance(node, ast.ClassDef), f"{name} defines a class: put algorithm code in rllib_sipo"

@@ -13,8 +13,16 @@ EXAMPLES = sorted(glob.glob(os.path.join(REPO, "tuned_examples", "*.yaml")))
 
 def test_there_are_examples_for_every_env():
     names = {os.path.basename(p) for p in EXAMPLES}
-    for expected in ("navigation_4_rbf.yaml", "navigation_5_rbf.yaml", "navigation_4_wd.yaml", "navigation_5_wd.yaml",
-                     "gridworld_rbf.yaml", "cooperative_landmarks_wd.yaml", "navigation_quick.yaml", "navigation_sweep.yaml"):
+    for expected in (
+        "navigation_4_rbf.yaml",
+        "navigation_5_rbf.yaml",
+        "navigation_4_wd.yaml",
+        "navigation_5_wd.yaml",
+        "gridworld_rbf.yaml",
+        "cooperative_landmarks_wd.yaml",
+        "navigation_quick.yaml",
+        "navigation_sweep.yaml",
+    ):
         assert expected in names
 
 

@@ -15,8 +15,8 @@ from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
 from rllib_sipo.archives.format import ArchiveMetadata, write_archive
-from rllib_sipo.diversity.features import FeatureSpec, episode_state_features
 from rllib_sipo.archives.storage import jsonable
+from rllib_sipo.diversity.features import FeatureSpec, episode_state_features
 
 
 def episodes_to_archive_columns(episodes, feature_spec: FeatureSpec, state_stack: int) -> Dict[str, Any]:
@@ -25,14 +25,23 @@ def episodes_to_archive_columns(episodes, feature_spec: FeatureSpec, state_stack
     Uses :func:`rllib_sipo.diversity.features.episode_state_features`, the same function the learner uses, so
     archive features and training features can never disagree.
     """
-    out: Dict[str, List[Any]] = {k: [] for k in (
-        "features", "episode_ids", "agent_ids", "timesteps", "rewards", "episode_returns",
-        "is_last", "terminated", "observations", "actions",
-    )}
-    for episode_index, episode in enumerate(episodes):
-        agent_episodes = (
-            list(episode.agent_episodes.items()) if hasattr(episode, "agent_episodes") else [("", episode)]
+    out: Dict[str, List[Any]] = {
+        k: []
+        for k in (
+            "features",
+            "episode_ids",
+            "agent_ids",
+            "timesteps",
+            "rewards",
+            "episode_returns",
+            "is_last",
+            "terminated",
+            "observations",
+            "actions",
         )
+    }
+    for episode_index, episode in enumerate(episodes):
+        agent_episodes = list(episode.agent_episodes.items()) if hasattr(episode, "agent_episodes") else [("", episode)]
         for agent_id, sa_episode in agent_episodes:
             length = len(sa_episode)
             if length == 0:
@@ -53,10 +62,7 @@ def episodes_to_archive_columns(episodes, feature_spec: FeatureSpec, state_stack
             out["actions"].extend(np.asarray(sa_episode.get_actions(), dtype=np.float32).reshape(length, -1))
     if not out["features"]:
         raise ValueError("No states to archive: every episode was empty.")
-    return {
-        k: (np.concatenate(v) if k not in ("agent_ids", "observations", "actions") else v)
-        for k, v in out.items()
-    }
+    return {k: (np.concatenate(v) if k not in ("agent_ids", "observations", "actions") else v) for k, v in out.items()}
 
 
 def sampling_env_runner(config):

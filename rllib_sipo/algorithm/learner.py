@@ -23,8 +23,8 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.archives.format import read_archive
 from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
+from rllib_sipo.archives.format import read_archive
 from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
 from rllib_sipo.diversity.features import minmax_bounds
 from rllib_sipo.diversity.lagrange import dual_ascent_step
@@ -77,10 +77,14 @@ class SIPOTorchLearner(PPOTorchLearner):
             return
         pipeline.remove("GeneralAdvantageEstimation")
         pipeline.append(
-            MultiHeadGAE(gamma=config.gamma, lambda_=config.lambda_, alpha=config.alpha, value_norm_decay=config.value_norm_decay)
+            MultiHeadGAE(
+                gamma=config.gamma, lambda_=config.lambda_, alpha=config.alpha, value_norm_decay=config.value_norm_decay
+            )
         )
         if archive_states:
-            sigma2 = config.rbf_sigma2 if config.rbf_sigma2 is not None else rbf_sigma2(len(low), gamma=config.rbf_gamma)
+            sigma2 = (
+                config.rbf_sigma2 if config.rbf_sigma2 is not None else rbf_sigma2(len(low), gamma=config.rbf_gamma)
+            )
             self._sipo_intrinsic = IntrinsicRewards(
                 archive_states=[torch.from_numpy(a).to(self._device) for a in archive_states],
                 diversity_measure=config.diversity_measure,
@@ -184,8 +188,11 @@ class SIPOTorchLearner(PPOTorchLearner):
             module = self._sipo_modules()[module_id]
             module.set_lambdas(
                 dual_ascent_step(
-                    module.lambdas.cpu().numpy(), np.asarray(values), delta=config.delta,
-                    lr=config.lambda_lr, lambda_max=config.lambda_max,
+                    module.lambdas.cpu().numpy(),
+                    np.asarray(values),
+                    delta=config.delta,
+                    lr=config.lambda_lr,
+                    lambda_max=config.lambda_max,
                 )
             )
         return self.get_lambdas()

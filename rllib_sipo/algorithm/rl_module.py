@@ -120,7 +120,10 @@ class SIPOTorchRLModule(DefaultPPOTorchRLModule):
     def update_value_statistics(self, targets: torch.Tensor, decay: float) -> None:
         """EMA update (MAPPO's ValueNorm) with one batch of archive-head targets ``(N, K)``."""
         targets = targets.to(getattr(self, C.MODULE_VALUE_MEAN).dtype)
-        for name, batch_value in ((C.MODULE_VALUE_MEAN, targets.mean(0)), (C.MODULE_VALUE_MEAN_SQ, (targets**2).mean(0))):
+        for name, batch_value in (
+            (C.MODULE_VALUE_MEAN, targets.mean(0)),
+            (C.MODULE_VALUE_MEAN_SQ, (targets**2).mean(0)),
+        ):
             buffer = getattr(self, name)
             buffer.mul_(decay).add_((1.0 - decay) * batch_value)
         debias = getattr(self, C.MODULE_VALUE_DEBIAS)

@@ -164,16 +164,26 @@ class SIPOConfig(PPOConfig):
 
         def positive(name: str, allow_zero: bool = False) -> None:
             value = getattr(self, name)
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and (
-                value >= 0 if allow_zero else value > 0
+            ok = (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and (value >= 0 if allow_zero else value > 0)
             )
             if not ok:
-                fail(name, "it must be a number " + (">= 0" if allow_zero else "> 0"), f"pass a {'non-negative' if allow_zero else 'positive'} number")
+                fail(
+                    name,
+                    "it must be a number " + (">= 0" if allow_zero else "> 0"),
+                    f"pass a {'non-negative' if allow_zero else 'positive'} number",
+                )
 
         if self.framework_str != "torch":
-            self._value_error(f"SIPOConfig: framework={self.framework_str!r} is invalid: SIPO is torch only. Fix: .framework('torch').")
+            self._value_error(
+                f"SIPOConfig: framework={self.framework_str!r} is invalid: SIPO is torch only. Fix: .framework('torch')."
+            )
         if not (self.enable_rl_module_and_learner and self.enable_env_runner_and_connector_v2):
-            self._value_error("SIPOConfig: the old API stack is not supported. Fix: keep RLlib's default new API stack (.api_stack(...) with both flags True).")
+            self._value_error(
+                "SIPOConfig: the old API stack is not supported. Fix: keep RLlib's default new API stack (.api_stack(...) with both flags True)."
+            )
         choice("diversity_measure", DIVERSITY_MEASURES)
         choice("rbf_reward_form", RBF_REWARD_FORMS)
         choice("wd_reward_form", WD_REWARD_FORMS)
@@ -191,7 +201,11 @@ class SIPOConfig(PPOConfig):
         if not (isinstance(self.value_norm_decay, (int, float)) and 0.0 <= self.value_norm_decay < 1.0):
             fail("value_norm_decay", "it must lie in [0, 1)", "pass e.g. 0.99")
         if self.lambda_init > self.lambda_max:
-            fail("lambda_init", f"it must lie in [0, lambda_max={self.lambda_max}]", "lower lambda_init or raise lambda_max")
+            fail(
+                "lambda_init",
+                f"it must lie in [0, lambda_max={self.lambda_max}]",
+                "lower lambda_init or raise lambda_max",
+            )
         if self.rbf_sigma2 is not None:
             positive("rbf_sigma2")
         if not isinstance(self.rbf_chunk_size, int) or self.rbf_chunk_size < 1:
@@ -204,16 +218,28 @@ class SIPOConfig(PPOConfig):
                 f"stacking {self.state_stack} states needs >= {self.state_stack - 1}. Fix: "
                 f".env_runners(episode_lookback_horizon={self.state_stack - 1})."
             )
-        if self.archive_max_states is not None and (not isinstance(self.archive_max_states, int) or self.archive_max_states < 1):
+        if self.archive_max_states is not None and (
+            not isinstance(self.archive_max_states, int) or self.archive_max_states < 1
+        ):
             fail("archive_max_states", "it must be None (all states) or an int >= 1", "pass e.g. 20000")
-        if not isinstance(self.wd_critic_hidden, (list, tuple)) or not all(isinstance(h, int) and h > 0 for h in self.wd_critic_hidden):
+        if not isinstance(self.wd_critic_hidden, (list, tuple)) or not all(
+            isinstance(h, int) and h > 0 for h in self.wd_critic_hidden
+        ):
             fail("wd_critic_hidden", "it must be a list of positive ints", "pass e.g. [64, 64]")
         if self.feature_bounds is not None:
-            ok = isinstance(self.feature_bounds, (list, tuple)) and len(self.feature_bounds) == 2 and len(self.feature_bounds[0]) == len(self.feature_bounds[1])
+            ok = (
+                isinstance(self.feature_bounds, (list, tuple))
+                and len(self.feature_bounds) == 2
+                and len(self.feature_bounds[0]) == len(self.feature_bounds[1])
+            )
             if not ok:
-                fail("feature_bounds", "it must be (low, high), two lists of equal length", "pass [[lows...], [highs...]] or None")
+                fail(
+                    "feature_bounds",
+                    "it must be (low, high), two lists of equal length",
+                    "pass [[lows...], [highs...]] or None",
+                )
         try:
-            self.feature_spec
+            FeatureSpec(self.diversity_features)
         except ValueError as error:
             self._value_error(f"SIPOConfig: {error}")
         if not isinstance(self.archives, (list, tuple)) or not all(isinstance(p, str) for p in self.archives):

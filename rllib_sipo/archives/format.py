@@ -161,9 +161,7 @@ def write_archive(
         "episode_return": pa.array(np.asarray(episode_returns, dtype=np.float32)),
         "is_last": pa.array(np.asarray(is_last, dtype=bool)),
         "terminated": pa.array(np.asarray(terminated, dtype=bool)),
-        "features": pa.FixedSizeListArray.from_arrays(
-            pa.array(features.reshape(-1)), metadata.stacked_dim
-        ),
+        "features": pa.FixedSizeListArray.from_arrays(pa.array(features.reshape(-1)), metadata.stacked_dim),
     }
     for name, rows in (("observation", observations), ("action", actions)):
         column = _list_column(rows, n)

@@ -58,8 +58,10 @@ class FeatureSpec:
                 return "info_key", rest
             if prefix == "fn" and rest:
                 return "function", rest
-        elif isinstance(value, (list, tuple)) and value and all(
-            isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in value
+        elif (
+            isinstance(value, (list, tuple))
+            and value
+            and all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in value)
         ):
             return "indices", [int(i) for i in value]
         elif isinstance(value, dict) and len(value) == 1:

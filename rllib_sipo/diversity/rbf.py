@@ -76,7 +76,6 @@ def _check_states_and_archive(states, archive_states) -> tuple[Tensor, Tensor]:
     return states, archive
 
 
-
 def _check_chunk(value: int | None, name: str, allow_none: bool = False) -> None:
     if value is None and allow_none:
         return

@@ -54,7 +54,9 @@ class WassersteinCritics(torch.nn.Module):
         super().__init__()
         for value, name in ((num_critics, "num_critics"), (feature_dim, "feature_dim")):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {value!r}; pass the number of archives / feature width.")
+                raise ValueError(
+                    f"{name} must be an int >= 1, got {value!r}; pass the number of archives / feature width."
+                )
         if any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in hidden):
             raise ValueError(f"hidden must be positive ints, got {tuple(hidden)!r}; e.g. hidden=(64, 64).")
         widths = [feature_dim, *hidden, 1]

@@ -127,7 +127,7 @@ def import_gfootball():
             f"The Football env needs the optional package '{GFOOTBALL_PACKAGE}' (Google Research Football), "
             f"which could not be imported ({error}). Fix: install it with\n    {INSTALL_HINT}\n"
             "or, in a checkout of rllib-sipo, with the same first two steps and then "
-            "`pip install --no-build-isolation -e \".[football]\"` (see docs/football.md)."
+            '`pip install --no-build-isolation -e ".[football]"` (see docs/football.md).'
         ) from error
     return football_env, wrappers
 
@@ -160,28 +160,41 @@ class Football(ParallelEnv):
 
     metadata = {"name": "football_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, *, scenario: str = DEFAULT_SCENARIO, num_agents: Optional[int] = None,
-                 rewards: str = DEFAULT_REWARDS):
+    def __init__(
+        self, *, scenario: str = DEFAULT_SCENARIO, num_agents: Optional[int] = None, rewards: str = DEFAULT_REWARDS
+    ):
         if scenario not in SCENARIOS:
-            raise ValueError(f"scenario={scenario!r} is invalid: it must be one of {sorted(SCENARIOS)} (the "
-                             f"paper's GRF scenarios). Fix: pass e.g. scenario={DEFAULT_SCENARIO!r}.")
+            raise ValueError(
+                f"scenario={scenario!r} is invalid: it must be one of {sorted(SCENARIOS)} (the "
+                f"paper's GRF scenarios). Fix: pass e.g. scenario={DEFAULT_SCENARIO!r}."
+            )
         if rewards not in REWARD_CHOICES:
-            raise ValueError(f"rewards={rewards!r} is invalid: it must be one of {list(REWARD_CHOICES)}. Fix: "
-                             f"pass rewards={DEFAULT_REWARDS!r} (paper App. C.2).")
+            raise ValueError(
+                f"rewards={rewards!r} is invalid: it must be one of {list(REWARD_CHOICES)}. Fix: "
+                f"pass rewards={DEFAULT_REWARDS!r} (paper App. C.2)."
+            )
         self.scenario = SCENARIOS[scenario]
         self.team_size = require_int("num_agents", self.scenario.num_agents if num_agents is None else num_agents, 1)
         if self.team_size > self.scenario.left_players:
-            raise ValueError(f"num_agents={num_agents!r} is invalid for scenario {scenario!r}: its left team has "
-                             f"{self.scenario.left_players} players, so at most {self.scenario.left_players} can be "
-                             f"controlled. Fix: pass num_agents <= {self.scenario.left_players}, or leave it unset "
-                             f"for MAPPO's {self.scenario.num_agents}.")
+            raise ValueError(
+                f"num_agents={num_agents!r} is invalid for scenario {scenario!r}: its left team has "
+                f"{self.scenario.left_players} players, so at most {self.scenario.left_players} can be "
+                f"controlled. Fix: pass num_agents <= {self.scenario.left_players}, or leave it unset "
+                f"for MAPPO's {self.scenario.num_agents}."
+            )
         self.rewards = rewards
         football_env, wrappers = import_gfootball()
         self._to_simple115 = wrappers.Simple115StateWrapper.convert_observation
         self._env = football_env.create_environment(
-            env_name=scenario, representation="raw", rewards=rewards, render=False,
-            write_goal_dumps=False, write_full_episode_dumps=False, write_video=False,
-            number_of_left_players_agent_controls=self.team_size, number_of_right_players_agent_controls=0,
+            env_name=scenario,
+            representation="raw",
+            rewards=rewards,
+            render=False,
+            write_goal_dumps=False,
+            write_full_episode_dumps=False,
+            write_video=False,
+            number_of_left_players_agent_controls=self.team_size,
+            number_of_right_players_agent_controls=0,
             other_config_options={"game_engine_random_seed": 0},
         )
         # The construction already reset the engine once (gfootball does so in its constructor).
@@ -237,12 +250,15 @@ class Football(ParallelEnv):
 
     def step(self, actions: dict):
         if not self.agents:
-            raise RuntimeError("Football.step() was called before reset() or after the episode ended. Fix: call "
-                               "reset() first.")
+            raise RuntimeError(
+                "Football.step() was called before reset() or after the episode ended. Fix: call reset() first."
+            )
         missing = [agent for agent in self.agents if agent not in actions]
         if missing:
-            raise ValueError(f"actions has no entry for live agent(s) {missing}: every live agent must act each "
-                             f"step. Fix: pass an action in [0, {NUM_ACTIONS - 1}] for each of {self.agents}.")
+            raise ValueError(
+                f"actions has no entry for live agent(s) {missing}: every live agent must act each "
+                f"step. Fix: pass an action in [0, {NUM_ACTIONS - 1}] for each of {self.agents}."
+            )
         joint = [int(actions[agent]) for agent in self.possible_agents]
         self._raw, player_rewards, done, info = self._env.step(joint if self.team_size > 1 else joint[0])
         player_rewards = np.atleast_1d(np.asarray(player_rewards, dtype=np.float32))

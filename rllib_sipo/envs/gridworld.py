@@ -86,8 +86,10 @@ def grid_cells(size: int) -> np.ndarray:
 
 def _require_size(size: Any) -> int:
     if isinstance(size, bool) or not isinstance(size, Integral) or size < 2:
-        raise ValueError(f"size={size!r} is invalid: rule: the grid side N_G is an integer >= 2 (start and "
-                         f"goal must differ); fix: pass e.g. size={DEFAULT_SIZE}.")
+        raise ValueError(
+            f"size={size!r} is invalid: rule: the grid side N_G is an integer >= 2 (start and "
+            f"goal must differ); fix: pass e.g. size={DEFAULT_SIZE}."
+        )
     return int(size)
 
 
@@ -105,22 +107,29 @@ class GridWorld(gym.Env):
 
     metadata = {"render_modes": ["ansi"]}
 
-    def __init__(self, *, size: int = DEFAULT_SIZE, max_episode_steps: int | None = None,
-                 render_mode: str | None = None):
+    def __init__(
+        self, *, size: int = DEFAULT_SIZE, max_episode_steps: int | None = None, render_mode: str | None = None
+    ):
         self.size = _require_size(size)
         shortest = shortest_path_length(self.size)
         if max_episode_steps is None:
             max_episode_steps = 2 * shortest
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, Integral) \
-                or max_episode_steps < shortest:
+        if (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, Integral)
+            or max_episode_steps < shortest
+        ):
             raise ValueError(
                 f"max_episode_steps={max_episode_steps!r} is invalid: rule: an integer >= 2*(size - 1) = "
                 f"{shortest}, the length of the shortest path, or the goal is unreachable; fix: pass "
-                f"max_episode_steps={2 * shortest} or None.")
+                f"max_episode_steps={2 * shortest} or None."
+            )
         self.max_episode_steps = int(max_episode_steps)
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode={render_mode!r} is invalid: rule: one of None, 'ansi'; fix: pass "
-                             f"render_mode='ansi' or leave it out.")
+            raise ValueError(
+                f"render_mode={render_mode!r} is invalid: rule: one of None, 'ansi'; fix: pass "
+                f"render_mode='ansi' or leave it out."
+            )
         self.render_mode = render_mode
 
         self.action_space = gym.spaces.Discrete(2)
@@ -144,11 +153,15 @@ class GridWorld(gym.Env):
 
     def step(self, action):
         if not self._episode_active:
-            raise RuntimeError("GridWorld.step() was called before reset() or after the episode ended "
-                               "(terminated or truncated). Fix: call reset() first.")
+            raise RuntimeError(
+                "GridWorld.step() was called before reset() or after the episode ended "
+                "(terminated or truncated). Fix: call reset() first."
+            )
         if not self.action_space.contains(action):
-            raise ValueError(f"action={action!r} is invalid: rule: 0 (right) or 1 (down); fix: pass an "
-                             f"integer from the action space Discrete(2).")
+            raise ValueError(
+                f"action={action!r} is invalid: rule: 0 (right) or 1 (down); fix: pass an "
+                f"integer from the action space Discrete(2)."
+            )
         self._cell = np.clip(self._cell + _MOVES[int(action)], 0, self.size - 1)
         self._steps += 1
         terminated = bool(np.array_equal(self._cell, self._goal))
@@ -199,8 +212,12 @@ def rollout(policy: Callable[[np.ndarray], int], *, env: GridWorld | None = None
         states.append(observation)
         actions.append(action)
         rewards.append(reward)
-    return Rollout(np.asarray(states, dtype=np.float64), np.asarray(actions, dtype=np.int64),
-                   np.asarray(rewards, dtype=np.float64), bool(terminated))
+    return Rollout(
+        np.asarray(states, dtype=np.float64),
+        np.asarray(actions, dtype=np.int64),
+        np.asarray(rewards, dtype=np.float64),
+        bool(terminated),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,9 +235,11 @@ class ReferencePolicy:
     def __post_init__(self):
         table = np.array(self.table, dtype=np.int64)
         if table.ndim != 2 or table.shape[0] != table.shape[1] or not np.isin(table, (RIGHT, DOWN)).all():
-            raise ValueError(f"ReferencePolicy {self.name!r}: table has shape {table.shape}; rule: a square "
-                             f"(size, size) array of actions 0 (right) / 1 (down); fix: build it with "
-                             f"reference_policies(size).")
+            raise ValueError(
+                f"ReferencePolicy {self.name!r}: table has shape {table.shape}; rule: a square "
+                f"(size, size) array of actions 0 (right) / 1 (down); fix: build it with "
+                f"reference_policies(size)."
+            )
         table.setflags(write=False)
         object.__setattr__(self, "table", table)
 
@@ -233,8 +252,10 @@ class ReferencePolicy:
         """Action index per state, int64 ``(n,)``, for cells given as ``(n, 2)`` coordinates."""
         cells = np.rint(np.asarray(states, dtype=np.float64)).astype(np.int64).reshape(-1, 2)
         if np.any(cells < 0) or np.any(cells >= self.size):
-            raise ValueError(f"ReferencePolicy {self.name!r}: states outside the {self.size} x {self.size} "
-                             f"grid; rule: 0 <= x, y <= {self.size - 1}; fix: pass cells of this grid.")
+            raise ValueError(
+                f"ReferencePolicy {self.name!r}: states outside the {self.size} x {self.size} "
+                f"grid; rule: 0 <= x, y <= {self.size - 1}; fix: pass cells of this grid."
+            )
         return self.table[cells[:, 0], cells[:, 1]]
 
     def action_probs(self, states) -> np.ndarray:

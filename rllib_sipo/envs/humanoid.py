@@ -35,9 +35,9 @@ MUJOCO_INSTALL_HINT = 'pip install "rllib-sipo[mujoco]"  (or: pip install "gymna
 def require_mujoco() -> None:
     """Raises an ImportError that says how to install MuJoCo when it is missing."""
     try:
-        import mujoco  # noqa: F401
         import gymnasium.envs.mujoco  # noqa: F401  (also needs imageio)
-    except ImportError as error:
+        import mujoco  # noqa: F401
+    except (ImportError, gym.error.DependencyNotInstalled) as error:
         raise ImportError(
             f"The Humanoid env needs MuJoCo and gymnasium's MuJoCo extras, which are not installed ({error}). "
             f"Install them with: {MUJOCO_INSTALL_HINT}"

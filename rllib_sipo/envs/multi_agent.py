@@ -112,18 +112,23 @@ class CooperativeLandmarks(ParallelEnv):
         self.team_size = require_int("num_agents", num_agents, 1)
         self.num_landmarks = require_int("num_landmarks", num_landmarks, 1)
         if self.num_landmarks < self.team_size:
-            raise ValueError(f"num_landmarks={num_landmarks} is invalid with num_agents={num_agents}: every "
-                             f"agent needs its own landmark, so num_landmarks must be >= num_agents. Fix: "
-                             f"pass num_landmarks={num_agents} or more.")
+            raise ValueError(
+                f"num_landmarks={num_landmarks} is invalid with num_agents={num_agents}: every "
+                f"agent needs its own landmark, so num_landmarks must be >= num_agents. Fix: "
+                f"pass num_landmarks={num_agents} or more."
+            )
         self.layout_seed = require_int("layout_seed", layout_seed, 0)
         self.max_episode_steps = require_int("max_episode_steps", max_episode_steps, 1)
         half_width = (ARENA_HIGH - ARENA_LOW) / 2.0
-        self.agent_size = require_float("agent_size", agent_size, low=0.0, high=half_width - START_RADIUS,
-                                        low_inclusive=False)
+        self.agent_size = require_float(
+            "agent_size", agent_size, low=0.0, high=half_width - START_RADIUS, low_inclusive=False
+        )
         self.landmark_size = require_float(
-            "landmark_size", landmark_size, low=0.0, high=half_width, low_inclusive=False)
+            "landmark_size", landmark_size, low=0.0, high=half_width, low_inclusive=False
+        )
         self.final_state_threshold = require_float(
-            "final_state_threshold", final_state_threshold, low=0.0, high=np.inf, low_inclusive=True)
+            "final_state_threshold", final_state_threshold, low=0.0, high=np.inf, low_inclusive=True
+        )
         self.dt = require_float("dt", dt, low=0.0, high=np.inf, low_inclusive=False)
         self.touch_distance = self.agent_size + self.landmark_size
 
@@ -148,8 +153,7 @@ class CooperativeLandmarks(ParallelEnv):
             for agent in self.possible_agents
         }
         self.action_spaces = {
-            agent: gym.spaces.Box(-MAX_SPEED, MAX_SPEED, shape=(2,), dtype=np.float32)
-            for agent in self.possible_agents
+            agent: gym.spaces.Box(-MAX_SPEED, MAX_SPEED, shape=(2,), dtype=np.float32) for agent in self.possible_agents
         }
         self.state_space = gym.spaces.Box(ARENA_LOW, ARENA_HIGH, shape=(2 * self.team_size,), dtype=np.float32)
 
@@ -187,12 +191,16 @@ class CooperativeLandmarks(ParallelEnv):
 
     def step(self, actions: dict):
         if not self.agents:
-            raise RuntimeError("CooperativeLandmarks.step() was called before reset() or after the episode "
-                               "ended. Fix: call reset() first.")
+            raise RuntimeError(
+                "CooperativeLandmarks.step() was called before reset() or after the episode "
+                "ended. Fix: call reset() first."
+            )
         missing = [agent for agent in self.agents if agent not in actions]
         if missing:
-            raise ValueError(f"actions has no entry for live agent(s) {missing}: every live agent must act "
-                             f"each step. Fix: pass a (2,) velocity for each of {self.agents}.")
+            raise ValueError(
+                f"actions has no entry for live agent(s) {missing}: every live agent must act "
+                f"each step. Fix: pass a (2,) velocity for each of {self.agents}."
+            )
         velocities = np.zeros((self.team_size, 2))  # occupying agents keep velocity 0: they stay put
         for k, agent in enumerate(self.possible_agents):
             if self._occupied[k] == NO_LANDMARK:

@@ -142,8 +142,10 @@ def sample_landmark_layout(
 def require_int(name: str, value: Any, minimum: int) -> int:
     """Returns ``value`` as ``int`` or raises ``ValueError`` naming the value, the rule and the fix."""
     if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
-        raise ValueError(f"{name}={value!r} is invalid: it must be an integer >= {minimum}. Fix: pass an "
-                         f"integer such as {name}={max(minimum, 1)}.")
+        raise ValueError(
+            f"{name}={value!r} is invalid: it must be an integer >= {minimum}. Fix: pass an "
+            f"integer such as {name}={max(minimum, 1)}."
+        )
     return int(value)
 
 
@@ -155,8 +157,10 @@ def require_float(name: str, value: Any, *, low: float, high: float, low_inclusi
         in_range = above_low and value < high
     if not in_range:
         bracket = "[" if low_inclusive else "("
-        raise ValueError(f"{name}={value!r} is invalid: it must be a number in {bracket}{low}, {high}). "
-                         f"Fix: pass a value inside that interval.")
+        raise ValueError(
+            f"{name}={value!r} is invalid: it must be a number in {bracket}{low}, {high}). "
+            f"Fix: pass a value inside that interval."
+        )
     return float(value)
 
 
@@ -164,9 +168,11 @@ def require_position(name: str, value: Any, bound: float) -> np.ndarray:
     """Returns a float64 ``(2,)`` position with both coordinates in ``[-bound, bound]``, else raises."""
     position = np.asarray(value, dtype=np.float64)
     if position.shape != (2,) or not np.all(np.abs(position) <= bound):
-        raise ValueError(f"{name}={value!r} is invalid: it must be two numbers in [{-bound}, {bound}] "
-                         f"(the arena shrunk by agent_size, so the agent circle fits). Fix: pass e.g. "
-                         f"{name}={DEFAULT_START_POSITION}.")
+        raise ValueError(
+            f"{name}={value!r} is invalid: it must be two numbers in [{-bound}, {bound}] "
+            f"(the arena shrunk by agent_size, so the agent circle fits). Fix: pass e.g. "
+            f"{name}={DEFAULT_START_POSITION}."
+        )
     return position
 
 
@@ -211,16 +217,20 @@ class Navigation2D(gym.Env):
         self.num_landmarks = require_int("num_landmarks", num_landmarks, 1)
         self.layout_seed = require_int("layout_seed", layout_seed, 0)
         if not isinstance(randomize_layout_each_episode, (bool, np.bool_)):
-            raise ValueError(f"randomize_layout_each_episode={randomize_layout_each_episode!r} is invalid: "
-                             f"it must be True or False. Fix: pass a bool.")
+            raise ValueError(
+                f"randomize_layout_each_episode={randomize_layout_each_episode!r} is invalid: "
+                f"it must be True or False. Fix: pass a bool."
+            )
         self.randomize_layout_each_episode = bool(randomize_layout_each_episode)
         self.max_episode_steps = require_int("max_episode_steps", max_episode_steps, 1)
         half_width = (ARENA_HIGH - ARENA_LOW) / 2.0
         self.agent_size = require_float("agent_size", agent_size, low=0.0, high=half_width, low_inclusive=False)
         self.landmark_size = require_float(
-            "landmark_size", landmark_size, low=0.0, high=half_width, low_inclusive=False)
+            "landmark_size", landmark_size, low=0.0, high=half_width, low_inclusive=False
+        )
         self.final_state_threshold = require_float(
-            "final_state_threshold", final_state_threshold, low=0.0, high=np.inf, low_inclusive=True)
+            "final_state_threshold", final_state_threshold, low=0.0, high=np.inf, low_inclusive=True
+        )
         self.dt = require_float("dt", dt, low=0.0, high=np.inf, low_inclusive=False)
         self.start_position = require_position("start_position", start_position, ARENA_HIGH - self.agent_size)
 
@@ -230,7 +240,8 @@ class Navigation2D(gym.Env):
 
         self.action_space = gym.spaces.Box(-MAX_SPEED, MAX_SPEED, shape=(2,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(
-            ARENA_LOW, ARENA_HIGH, shape=(2 + 2 * self.num_landmarks,), dtype=np.float32)
+            ARENA_LOW, ARENA_HIGH, shape=(2 + 2 * self.num_landmarks,), dtype=np.float32
+        )
 
         self._landmarks = self._draw_layout(np.random.default_rng(self.layout_seed))
         self._position = self.start_position.copy()
@@ -258,8 +269,10 @@ class Navigation2D(gym.Env):
 
     def step(self, action):
         if not self._episode_active:
-            raise RuntimeError("Navigation2D.step() was called before reset() or after the episode ended "
-                               "(terminated or truncated). Fix: call reset() first.")
+            raise RuntimeError(
+                "Navigation2D.step() was called before reset() or after the episode ended "
+                "(terminated or truncated). Fix: call reset() first."
+            )
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (2,):
             raise ValueError(f"action has shape {action.shape}: it must be a velocity of shape (2,).")

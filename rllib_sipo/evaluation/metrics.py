@@ -62,18 +62,22 @@ def _states(fn: str, name: str, value) -> np.ndarray:
         raise ValueError(
             f"{fn}: {name} has shape {array.shape}; rule: a set of states is a 2-D array of shape "
             f"(n_states, state_dim) with n_states >= 1 and state_dim >= 1; fix: reshape one state to "
-            f"(1, state_dim) and a list of scalar features to (n_states, 1).")
+            f"(1, state_dim) and a list of scalar features to (n_states, 1)."
+        )
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{fn}: {name} contains NaN or inf; rule: states must be finite; fix: drop or "
-                         f"repair those rows.")
+        raise ValueError(
+            f"{fn}: {name} contains NaN or inf; rule: states must be finite; fix: drop or repair those rows."
+        )
     return array
 
 
 def _same_dim(fn: str, a: np.ndarray, b: np.ndarray, names: tuple[str, str]) -> None:
     if a.shape[1] != b.shape[1]:
-        raise ValueError(f"{fn}: {names[0]} has state_dim {a.shape[1]} and {names[1]} has state_dim "
-                         f"{b.shape[1]}; rule: both sets live in the same state space; fix: use the same "
-                         f"feature extraction for both.")
+        raise ValueError(
+            f"{fn}: {names[0]} has state_dim {a.shape[1]} and {names[1]} has state_dim "
+            f"{b.shape[1]}; rule: both sets live in the same state space; fix: use the same "
+            f"feature extraction for both."
+        )
 
 
 def _distributions(fn: str, name: str, value) -> np.ndarray:
@@ -83,29 +87,37 @@ def _distributions(fn: str, name: str, value) -> np.ndarray:
         raise ValueError(
             f"{fn}: {name} has shape {array.shape}; rule: action distributions are a 2-D array of shape "
             f"(n_states, n_actions), one probability vector per state; fix: stack pi(.|s) for every "
-            f"state s into rows.")
+            f"state s into rows."
+        )
     sums = array.sum(axis=1)
-    if not (np.all(np.isfinite(array)) and np.all(array >= 0.0)
-            and np.allclose(sums, 1.0, rtol=0.0, atol=PROBABILITY_ATOL)):
+    if not (
+        np.all(np.isfinite(array)) and np.all(array >= 0.0) and np.allclose(sums, 1.0, rtol=0.0, atol=PROBABILITY_ATOL)
+    ):
         worst = int(np.argmax(np.abs(sums - 1.0))) if np.all(np.isfinite(sums)) else 0
         raise ValueError(
             f"{fn}: {name} is not a set of probability vectors (row {worst} sums to {sums[worst]!r}); "
             f"rule: entries >= 0 and every row sums to 1 (within {PROBABILITY_ATOL}); fix: pass "
-            f"probabilities, e.g. softmax(logits), not logits or log-probabilities.")
+            f"probabilities, e.g. softmax(logits), not logits or log-probabilities."
+        )
     return array
 
 
 def _same_shape(fn: str, a: np.ndarray, b: np.ndarray, names: tuple[str, str], what: str) -> None:
     if a.shape != b.shape:
-        raise ValueError(f"{fn}: {names[0]} has shape {a.shape} and {names[1]} has shape {b.shape}; rule: "
-                         f"{what}; fix: evaluate both policies on the same states, in the same order.")
+        raise ValueError(
+            f"{fn}: {names[0]} has shape {a.shape} and {names[1]} has shape {b.shape}; rule: "
+            f"{what}; fix: evaluate both policies on the same states, in the same order."
+        )
 
 
 def _positive(fn: str, name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
-            or not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{fn}: {name}={value!r}; rule: it must be a finite number > 0; fix: pass e.g. "
-                         f"{name}=1.0.")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.number))
+        or not np.isfinite(value)
+        or value <= 0
+    ):
+        raise ValueError(f"{fn}: {name}={value!r}; rule: it must be a finite number > 0; fix: pass e.g. {name}=1.0.")
     return float(value)
 
 
@@ -130,7 +142,8 @@ def state_l2(traj_a, traj_b) -> float:
         raise ValueError(
             f"{fn}: traj_a has {a.shape[0]} states and traj_b has {b.shape[0]}; rule: the state L2 norm "
             f"compares time-aligned trajectories of equal length (App. B.5.3); fix: truncate both to "
-            f"the shorter length, or use state_emd, which accepts sets of different sizes.")
+            f"the shorter length, or use state_emd, which accepts sets of different sizes."
+        )
     return float(np.linalg.norm(a - b))
 
 
@@ -199,9 +212,11 @@ def rbf_mmd(states_a, states_b, *, sigma2: float, unbiased: bool = False) -> flo
         return float(k_aa.mean() + k_bb.mean() - 2.0 * k_ab.mean())
     n, m = len(a), len(b)
     if n < 2 or m < 2:
-        raise ValueError(f"{fn}: unbiased=True needs at least 2 states per set (got {n} and {m}); rule: "
-                         f"the unbiased estimate averages over pairs of distinct states; fix: pass more "
-                         f"states or use unbiased=False.")
+        raise ValueError(
+            f"{fn}: unbiased=True needs at least 2 states per set (got {n} and {m}); rule: "
+            f"the unbiased estimate averages over pairs of distinct states; fix: pass more "
+            f"states or use unbiased=False."
+        )
     within_a = (k_aa.sum() - np.trace(k_aa)) / (n * (n - 1))
     within_b = (k_bb.sum() - np.trace(k_bb)) / (m * (m - 1))
     return float(within_a + within_b - 2.0 * k_ab.mean())
@@ -223,8 +238,10 @@ def knn_state_entropy(states, *, k: int = DEFAULT_KNN_K) -> float:
         raise ValueError(f"{fn}: k={k!r}; rule: k is an integer >= 1; fix: pass e.g. k={DEFAULT_KNN_K}.")
     n, d = x.shape
     if n <= k:
-        raise ValueError(f"{fn}: {n} states with k={k}; rule: the estimator needs more than k states; "
-                         f"fix: pass at least k + 1 states or lower k.")
+        raise ValueError(
+            f"{fn}: {n} states with k={k}; rule: the estimator needs more than k states; "
+            f"fix: pass at least k + 1 states or lower k."
+        )
     distances, _ = cKDTree(x).query(x, k=k + 1)
     radii = distances[:, k]
     if np.any(radii <= 0.0):
@@ -232,7 +249,8 @@ def knn_state_entropy(states, *, k: int = DEFAULT_KNN_K) -> float:
             f"{fn}: {int(np.sum(radii <= 0.0))} of {n} states have their k-th nearest neighbour at "
             f"distance 0 (k={k}); rule: the Kozachenko-Leonenko estimator needs distinct states (a "
             f"continuous distribution); fix: raise k above the largest number of copies of one state, or "
-            f"deduplicate the states.")
+            f"deduplicate the states."
+        )
     log_unit_ball = 0.5 * d * math.log(math.pi) - gammaln(0.5 * d + 1.0)
     return float(digamma(n) - digamma(k) + log_unit_ball + d * np.mean(np.log(radii)))
 
@@ -263,17 +281,21 @@ def _trajectory_probs(fn: str, name: str, value) -> list[np.ndarray]:
         value = [value]
     trajectories = [np.asarray(t, dtype=np.float64) for t in value]
     if not trajectories:
-        raise ValueError(f"{fn}: {name} is empty; rule: at least one trajectory per policy; fix: roll the "
-                         f"policy out at least once.")
+        raise ValueError(
+            f"{fn}: {name} is empty; rule: at least one trajectory per policy; fix: roll the policy out at least once."
+        )
     for k, t in enumerate(trajectories):
         if t.ndim != 2 or t.shape[0] == 0 or t.shape[1] != 2:
             raise ValueError(
                 f"{fn}: {name}[{k}] has shape {t.shape}; rule: each trajectory is an array (T, 2) with "
                 f"column 0 = pi_a(a_t|s_t) and column 1 = pi_b(a_t|s_t) for its taken actions a_t; fix: "
-                f"np.stack([prob_under_a, prob_under_b], axis=1).")
+                f"np.stack([prob_under_a, prob_under_b], axis=1)."
+            )
         if not (np.all(np.isfinite(t)) and np.all(t >= 0.0) and np.all(t <= 1.0 + PROBABILITY_ATOL)):
-            raise ValueError(f"{fn}: {name}[{k}] holds values outside [0, 1]; rule: entries are "
-                             f"probabilities; fix: pass probabilities, not logits or log-probabilities.")
+            raise ValueError(
+                f"{fn}: {name}[{k}] holds values outside [0, 1]; rule: entries are "
+                f"probabilities; fix: pass probabilities, not logits or log-probabilities."
+            )
     return trajectories
 
 
@@ -307,8 +329,9 @@ def action_jsd(trajectories_a, trajectories_b, *, gamma: float, base: float = ma
     """
     fn = "action_jsd"
     if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.number)) or not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"{fn}: gamma={gamma!r}; rule: 0 <= gamma <= 1 (the paper uses 0 and 1); fix: "
-                         f"pass gamma=0 or gamma=1.")
+        raise ValueError(
+            f"{fn}: gamma={gamma!r}; rule: 0 <= gamma <= 1 (the paper uses 0 and 1); fix: pass gamma=0 or gamma=1."
+        )
     base = _positive(fn, "base", base)
     if base == 1.0:
         raise ValueError(f"{fn}: base=1 has no logarithm; rule: base > 0 and != 1; fix: base=math.e or 2.")
@@ -320,7 +343,8 @@ def action_jsd(trajectories_a, trajectories_b, *, gamma: float, base: float = ma
                 raise ValueError(
                     f"{fn}: {name}[{k}] gives probability 0 to an action under its own policy (column "
                     f"{own}); rule: trajectories of pi_i contain only actions pi_i can take; fix: check "
-                    f"the column order (0 = pi_a, 1 = pi_b) and which policy generated the trajectory.")
+                    f"the column order (0 = pi_a, 1 = pi_b) and which policy generated the trajectory."
+                )
             with np.errstate(divide="ignore"):
                 log_probs = np.log(probs)
             local = np.stack([_local_log_probs(log_probs[:, j], float(gamma)) for j in (0, 1)], axis=1)
@@ -358,9 +382,11 @@ def action_l2(actions_a, actions_b) -> float:
     b = np.asarray(actions_b, dtype=np.float64)
     for name, array in (("actions_a", a), ("actions_b", b)):
         if array.ndim not in (1, 2) or array.shape[0] == 0 or not np.all(np.isfinite(array)):
-            raise ValueError(f"{fn}: {name} has shape {array.shape} (or non-finite entries); rule: a finite "
-                             f"array (n_states, action_dim) or (n_states,) with n_states >= 1; fix: stack one "
-                             f"action embedding per state into rows.")
+            raise ValueError(
+                f"{fn}: {name} has shape {array.shape} (or non-finite entries); rule: a finite "
+                f"array (n_states, action_dim) or (n_states,) with n_states >= 1; fix: stack one "
+                f"action embedding per state into rows."
+            )
     _same_shape(fn, a, b, ("actions_a", "actions_b"), "both policies are embedded on the same states")
     return float(np.linalg.norm(a - b))
 
@@ -384,9 +410,11 @@ def population_kernel_matrix(trajectories: Sequence, *, sigma_hat: float) -> np.
     fn = "population_kernel_matrix"
     sigma_hat = _positive(fn, "sigma_hat", sigma_hat)
     if isinstance(trajectories, np.ndarray) and trajectories.ndim == 2:
-        raise ValueError(f"{fn}: got one 2-D array {trajectories.shape}; rule: pass one (H_i, d) trajectory "
-                         f"per policy (a list, or an array (M, H, d)); fix: wrap a single trajectory in a "
-                         f"list.")
+        raise ValueError(
+            f"{fn}: got one 2-D array {trajectories.shape}; rule: pass one (H_i, d) trajectory "
+            f"per policy (a list, or an array (M, H, d)); fix: wrap a single trajectory in a "
+            f"list."
+        )
     arrays = [_states(fn, f"trajectories[{i}]", t) for i, t in enumerate(trajectories)]
     if not arrays:
         raise ValueError(f"{fn}: no trajectories; rule: at least one policy; fix: pass M >= 1 trajectories.")

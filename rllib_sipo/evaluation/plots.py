@@ -99,7 +99,7 @@ def _draw_landmarks(ax, layout, *, labels: bool = True) -> None:
 
 
 def _arena(ax, layout) -> None:
-    bounds = (layout.bounds if layout and layout.bounds else None)
+    bounds = layout.bounds if layout and layout.bounds else None
     if bounds:
         ax.set_xlim(*bounds[0])
         ax.set_ylim(*bounds[1])
@@ -137,8 +137,9 @@ def plot_trajectories(evaluation, path: Optional[str] = None, *, title: Optional
                 ax.plot(xy[:, 0], xy[:, 1], color=color, alpha=0.55, linewidth=1.4, zorder=3)
                 ax.plot(xy[-1, 0], xy[-1, 1], marker="x", color=color, markersize=7, mew=2, zorder=4)
                 ax.plot(xy[0, 0], xy[0, 1], marker="s", color="black", markersize=5, zorder=4)
-        handles.append(Line2D([], [], color=color, linewidth=2.5,
-                              label=f"policy {rollouts.policy}{_landmark_summary(rollouts)}"))
+        handles.append(
+            Line2D([], [], color=color, linewidth=2.5, label=f"policy {rollouts.policy}{_landmark_summary(rollouts)}")
+        )
     handles.append(Line2D([], [], color="black", marker="s", linestyle="", label="start"))
     handles.append(Line2D([], [], color="0.3", marker="x", mew=2, linestyle="", label="final position (agent centre)"))
     if layout.landmark_positions:
@@ -159,7 +160,9 @@ def _histogram_edges(layout, points: np.ndarray, bins: int):
         return (np.linspace(*layout.bounds[0], bins + 1), np.linspace(*layout.bounds[1], bins + 1))
     low, high = points.min(axis=0), points.max(axis=0)
     pad = np.where(high > low, 0.02 * (high - low), 0.5)
-    return np.linspace(low[0] - pad[0], high[0] + pad[0], bins + 1), np.linspace(low[1] - pad[1], high[1] + pad[1], bins + 1)
+    return np.linspace(low[0] - pad[0], high[0] + pad[0], bins + 1), np.linspace(
+        low[1] - pad[1], high[1] + pad[1], bins + 1
+    )
 
 
 def visitation_points(rollouts) -> Optional[np.ndarray]:
@@ -181,20 +184,31 @@ def plot_visitation_heatmaps(evaluation, path: Optional[str] = None, *, bins: in
     layout = evaluation.layout
     points = [visitation_points(r) for r in evaluation.rollouts]
     if any(p is None for p in points):
-        raise ValueError("plot_visitation_heatmaps: the env reports no positions and the diversity features have "
-                         "fewer than 2 dimensions; there is nothing 2-D to draw.")
+        raise ValueError(
+            "plot_visitation_heatmaps: the env reports no positions and the diversity features have "
+            "fewer than 2 dimensions; there is nothing 2-D to draw."
+        )
     x_edges, y_edges = _histogram_edges(layout, np.concatenate(points), bins)
     histograms = []
     for p in points:
         counts, _, _ = np.histogram2d(p[:, 0], p[:, 1], bins=[x_edges, y_edges])
         histograms.append(counts / max(len(p), 1))
     positive = np.concatenate([h[h > 0] for h in histograms])
-    norm = LogNorm(vmin=positive.min(), vmax=positive.max()) if positive.size and positive.min() < positive.max() else None
+    norm = (
+        LogNorm(vmin=positive.min(), vmax=positive.max()) if positive.size and positive.min() < positive.max() else None
+    )
     count = len(histograms)
     columns = min(count, 4)
     rows = int(np.ceil(count / columns))
-    fig, axes = _subplots(rows, columns, figsize=(4.0 * columns + 1.2, 4.3 * rows), squeeze=False,
-                          sharex=True, sharey=True, layout="constrained")
+    fig, axes = _subplots(
+        rows,
+        columns,
+        figsize=(4.0 * columns + 1.2, 4.3 * rows),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        layout="constrained",
+    )
     image = None
     for k, (ax, rollouts, histogram) in enumerate(zip(axes.flat, evaluation.rollouts, histograms)):
         masked = np.ma.masked_where(histogram.T <= 0, histogram.T)
@@ -202,13 +216,15 @@ def plot_visitation_heatmaps(evaluation, path: Optional[str] = None, *, bins: in
         if layout and layout.landmark_positions:
             for index, (x, y) in enumerate(layout.landmark_positions):
                 ax.add_patch(Circle((x, y), layout.landmark_size or 0.05, fill=False, edgecolor="red", linewidth=1.2))
-                ax.annotate(f"L{index}", (x, y), ha="center", va="center", fontsize=8, color="red",
-                            path_effects=_OUTLINE)
+                ax.annotate(
+                    f"L{index}", (x, y), ha="center", va="center", fontsize=8, color="red", path_effects=_OUTLINE
+                )
         ax.set_xlim(x_edges[0], x_edges[-1])
         ax.set_ylim(y_edges[0], y_edges[-1])
         ax.set_aspect("equal")
-        ax.set_title(f"policy {rollouts.policy}{_landmark_summary(rollouts)}", color=policy_color(rollouts.policy),
-                     fontsize=10)
+        ax.set_title(
+            f"policy {rollouts.policy}{_landmark_summary(rollouts)}", color=policy_color(rollouts.policy), fontsize=10
+        )
         ax.set_xlabel("x")
         if k % columns == 0:
             ax.set_ylabel("y")
@@ -221,13 +237,20 @@ def plot_visitation_heatmaps(evaluation, path: Optional[str] = None, *, bins: in
     return _finish(fig, path)
 
 
-def plot_diversity_matrix(matrices: Dict[str, np.ndarray], policies: Sequence[int], path: Optional[str] = None,
-                          *, suptitle: Optional[str] = None, colorbar_label: str = "distance (feature units)"):
+def plot_diversity_matrix(
+    matrices: Dict[str, np.ndarray],
+    policies: Sequence[int],
+    path: Optional[str] = None,
+    *,
+    suptitle: Optional[str] = None,
+    colorbar_label: str = "distance (feature units)",
+):
     """Each ``{title: (M, M) matrix}`` as an annotated heatmap, rows and columns labelled by policy."""
     count = len(matrices)
     size = max(3.2, 0.9 * len(policies) + 1.8)
-    fig, axes = _subplots(1, count, figsize=(size * count + 0.8 * count, size + 0.4), squeeze=False,
-                          layout="constrained")
+    fig, axes = _subplots(
+        1, count, figsize=(size * count + 0.8 * count, size + 0.4), squeeze=False, layout="constrained"
+    )
     labels = [f"π{p}" for p in policies]
     for ax, (title, matrix) in zip(axes.flat, matrices.items()):
         matrix = np.asarray(matrix, dtype=float)
@@ -235,8 +258,15 @@ def plot_diversity_matrix(matrices: Dict[str, np.ndarray], policies: Sequence[in
         threshold = matrix.max() * 0.6
         for i in range(matrix.shape[0]):
             for j in range(matrix.shape[1]):
-                ax.text(j, i, f"{matrix[i, j]:.3f}", ha="center", va="center", fontsize=9,
-                        color="black" if matrix[i, j] > threshold else "white")
+                ax.text(
+                    j,
+                    i,
+                    f"{matrix[i, j]:.3f}",
+                    ha="center",
+                    va="center",
+                    fontsize=9,
+                    color="black" if matrix[i, j] > threshold else "white",
+                )
         ax.set_xticks(range(len(labels)), labels)
         ax.set_yticks(range(len(labels)), labels)
         for tick, policy in zip(ax.get_xticklabels(), policies):
@@ -273,21 +303,43 @@ def plot_learning_curves(curves, path: Optional[str] = None, *, delta: Optional[
             ax.axvspan(offset, end, color=color, alpha=0.06, linewidth=0)
             if index:
                 ax.axvline(offset, color="0.5", linewidth=0.8)
-        axes[0].text((offset + end) / 2, 1.02, f"π{curve.policy}", transform=axes[0].get_xaxis_transform(),
-                     ha="center", va="bottom", color=color, fontweight="bold")
+        axes[0].text(
+            (offset + end) / 2,
+            1.02,
+            f"π{curve.policy}",
+            transform=axes[0].get_xaxis_transform(),
+            ha="center",
+            va="bottom",
+            color=color,
+            fontweight="bold",
+        )
         returns = np.asarray([r if r is not None else np.nan for r in curve.returns], dtype=float)
         axes[0].plot(x, returns, color=color, linewidth=1.8, marker=".", label=f"policy {curve.policy}")
         if not curve.lambdas:
             for ax in axes[1:]:
-                ax.text((offset + end) / 2, 0.5, "no archives\n(plain PPO)", transform=ax.get_xaxis_transform(),
-                        ha="center", va="center", color="0.45", fontsize=9)
+                ax.text(
+                    (offset + end) / 2,
+                    0.5,
+                    "no archives\n(plain PPO)",
+                    transform=ax.get_xaxis_transform(),
+                    ha="center",
+                    va="center",
+                    color="0.45",
+                    fontsize=9,
+                )
         for panel, series, symbol in ((axes[1], curve.lambdas, r"\lambda"), (axes[2], curve.diversities, "D")):
             for key, values in series.items():
                 j = int(key.rpartition("/")[2])
                 values = np.asarray([v if v is not None else np.nan for v in values], dtype=float)
                 module = key.rpartition("/")[0]
-                panel.plot(x, values, color=policy_color(j), linewidth=1.6, marker=".",
-                           label=f"${symbol}_{{{j}}}${' (' + module + ')' if module else ''}")
+                panel.plot(
+                    x,
+                    values,
+                    color=policy_color(j),
+                    linewidth=1.6,
+                    marker=".",
+                    label=f"${symbol}_{{{j}}}${' (' + module + ')' if module else ''}",
+                )
         if curve.delta is not None:
             deltas.add(curve.delta)
         offset = end
@@ -305,14 +357,16 @@ def plot_learning_curves(curves, path: Optional[str] = None, *, delta: Optional[
         unique = dict(zip(labels, handles))
         if unique:
             ax.legend(unique.values(), unique.keys(), fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    fig.suptitle(r"Learning curves per iteration ($\lambda_j$, $D_j$: against archive $j$, coloured like policy $j$)",
-                 y=0.995)
+    fig.suptitle(
+        r"Learning curves per iteration ($\lambda_j$, $D_j$: against archive $j$, coloured like policy $j$)", y=0.995
+    )
     fig.tight_layout()
     return _finish(fig, path)
 
 
-def plot_grid_trajectories(trajectories: Dict[str, np.ndarray], size: int, path: Optional[str] = None,
-                           *, title: Optional[str] = None):
+def plot_grid_trajectories(
+    trajectories: Dict[str, np.ndarray], size: int, path: Optional[str] = None, *, title: Optional[str] = None
+):
     """Grid-world trajectories ``{name: (T, 2) cells}`` drawn on the ``size x size`` grid (paper Fig. 3).
 
     Each path is offset slightly so overlapping segments stay visible; the start and goal cells are labelled.
@@ -325,8 +379,15 @@ def plot_grid_trajectories(trajectories: Dict[str, np.ndarray], size: int, path:
     for k, name in enumerate(names):
         cells = np.asarray(trajectories[name], dtype=float)
         shift = (k - (len(names) - 1) / 2) * 0.08
-        ax.plot(cells[:, 0] + shift, cells[:, 1] + shift, marker="o", markersize=4, linewidth=2.2,
-                color=_PALETTE[k % len(_PALETTE)], label=name)
+        ax.plot(
+            cells[:, 0] + shift,
+            cells[:, 1] + shift,
+            marker="o",
+            markersize=4,
+            linewidth=2.2,
+            color=_PALETTE[k % len(_PALETTE)],
+            label=name,
+        )
     ax.text(0, size - 1 + 0.32, "start", ha="center", va="center", fontsize=9, fontweight="bold")
     ax.text(size - 1, -0.32, "goal", ha="center", va="center", fontsize=9, fontweight="bold")
     ax.set_xlim(-0.5, size - 0.5)
@@ -363,8 +424,15 @@ def plot_measure_bars(values: Dict[str, Dict[str, float]], path: Optional[str] =
         positions = np.arange(len(measures)) + (k - (len(pairs) - 1) / 2) * width
         bars = ax.bar(positions, heights, width=width, color=_PALETTE[k % len(_PALETTE)], label=pair)
         for bar, label in zip(bars, labels):
-            ax.text(bar.get_x() + bar.get_width() / 2, bar.get_height() + 0.01, label, ha="center", va="bottom",
-                    fontsize=7, rotation=90)
+            ax.text(
+                bar.get_x() + bar.get_width() / 2,
+                bar.get_height() + 0.01,
+                label,
+                ha="center",
+                va="bottom",
+                fontsize=7,
+                rotation=90,
+            )
     ax.set_xticks(range(len(measures)), measures, rotation=20)
     ax.set_ylabel("value / largest value of the measure")
     ax.set_ylim(0, 1.35)

@@ -40,9 +40,9 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import rollouts as E
 from rllib_sipo.population import manifest as M
-from rllib_sipo.archives import storage
 
 REPORT_DIR = "report"
 REPORT_JSON = "report.json"
@@ -118,9 +118,7 @@ ALL_STATES_DESCRIPTION = (
     "evaluation episodes and uniformly subsampled to n = min(n_i, n_j, max_states) states: the 1-Wasserstein "
     "distance of the two state distributions, in feature units"
 )
-FINAL_STATES_DESCRIPTION = (
-    "the same on the episodes' final states only (one per episode): where the policies end up"
-)
+FINAL_STATES_DESCRIPTION = "the same on the episodes' final states only (one per episode): where the policies end up"
 DET_K_DESCRIPTION = (
     "det(K), K_ij = mean over episode pairs k and timesteps h of exp(-||s_h^i - s_h^j||^2 / (2 sigma_hat^2)) "
     "(paper App. B.2, Eq. 9; trajectories truncated to the shorter one): 1 when all policies are far apart, "
@@ -146,13 +144,17 @@ class EvaluationReport:
 
     def _repr_html_(self) -> str:
         """Jupyter shows the summary table and every plot (PNG embedded), e.g. in the quickstart notebook."""
-        parts = [f"<p><b>SIPO evaluation report</b>: <code>{html.escape(self.report_dir)}</code></p>",
-                 f"<pre>{html.escape(summary_text(self.report))}</pre>"]
+        parts = [
+            f"<p><b>SIPO evaluation report</b>: <code>{html.escape(self.report_dir)}</code></p>",
+            f"<pre>{html.escape(summary_text(self.report))}</pre>",
+        ]
         for name, file in self.report[PLOTS].items():
             with open(self.files[file], "rb") as handle:
                 data = base64.b64encode(handle.read()).decode()
-            parts.append(f"<p><b>{html.escape(name.replace('_', ' '))}</b></p>"
-                         f'<img src="data:image/png;base64,{data}" style="max-width: 100%"/>')
+            parts.append(
+                f"<p><b>{html.escape(name.replace('_', ' '))}</b></p>"
+                f'<img src="data:image/png;base64,{data}" style="max-width: 100%"/>'
+            )
         return "\n".join(parts)
 
 
@@ -192,8 +194,13 @@ def policy_entry(rollouts: E.PolicyRollouts) -> Dict[str, Any]:
     }
 
 
-def build_report(evaluation: E.PopulationEvaluation, curves: Sequence[E.LearningCurve], *,
-                 sigma_hat: float = E.DEFAULT_SIGMA_HAT, max_states: Optional[int] = E.DEFAULT_MAX_STATES) -> Dict[str, Any]:
+def build_report(
+    evaluation: E.PopulationEvaluation,
+    curves: Sequence[E.LearningCurve],
+    *,
+    sigma_hat: float = E.DEFAULT_SIGMA_HAT,
+    max_states: Optional[int] = E.DEFAULT_MAX_STATES,
+) -> Dict[str, Any]:
     """The report dict (JSON-ready) of an evaluation and the run's learning curves."""
     from rllib_sipo.archives.storage import jsonable
 
@@ -205,17 +212,25 @@ def build_report(evaluation: E.PopulationEvaluation, curves: Sequence[E.Learning
     delta = (evaluation.manifest.get(M.CONFIG) or {}).get(DELTA)
     layout = evaluation.layout
     notes = list(evaluation.skipped)
-    if not evaluation.explore and all(
-        all(np.array_equal(r.features[0], f) for f in r.features[1:]) for r in rollouts
-    ) and evaluation.episodes > 1:
-        notes.append("Greedy actions in a deterministic env: every policy repeated the same episode. Pass --explore "
-                     "to see the spread of the stochastic policies (what the archives hold).")
+    if (
+        not evaluation.explore
+        and all(all(np.array_equal(r.features[0], f) for f in r.features[1:]) for r in rollouts)
+        and evaluation.episodes > 1
+    ):
+        notes.append(
+            "Greedy actions in a deterministic env: every policy repeated the same episode. Pass --explore "
+            "to see the spread of the stochastic policies (what the archives hold)."
+        )
     if layout.randomized_layout:
-        notes.append("The env redraws its landmarks every episode (randomize_layout_each_episode): the landmarks "
-                     "drawn are the env's initial layout only.")
+        notes.append(
+            "The env redraws its landmarks every episode (randomize_layout_each_episode): the landmarks "
+            "drawn are the env's initial layout only."
+        )
     if delta is not None:
-        notes.append(f"D_j and delta = {delta:g} are in the training diversity measure's units (the intrinsic reward "
-                     "of the config); the state EMD matrices are an evaluation measure, in feature units.")
+        notes.append(
+            f"D_j and delta = {delta:g} are in the training diversity measure's units (the intrinsic reward "
+            "of the config); the state EMD matrices are an evaluation measure, in feature units."
+        )
     report = {
         FORMAT_VERSION_KEY: FORMAT_VERSION,
         KIND_KEY: KIND,
@@ -245,12 +260,20 @@ def build_report(evaluation: E.PopulationEvaluation, curves: Sequence[E.Learning
             EPISODE_PAIRS: min(r.num_episodes for r in rollouts),
             DESCRIPTION: DET_K_DESCRIPTION,
         },
-        LANDMARKS: None if rollouts[0].landmarks is None else {
+        LANDMARKS: None
+        if rollouts[0].landmarks is None
+        else {
             NUM_LANDMARKS: len(layout.landmark_positions or []),
             DISTINCT_MAIN_LANDMARKS: E.distinct_main_landmarks(rollouts),
         },
         LEARNING_CURVES: {
-            str(c.policy): {ENV_STEPS: c.env_steps, RETURN: c.returns, LAMBDA: c.lambdas, D: c.diversities, DELTA: c.delta}
+            str(c.policy): {
+                ENV_STEPS: c.env_steps,
+                RETURN: c.returns,
+                LAMBDA: c.lambdas,
+                D: c.diversities,
+                DELTA: c.delta,
+            }
             for c in curves
         },
         PLOTS: {},
@@ -307,37 +330,64 @@ def render_markdown(report: Dict[str, Any]) -> str:
     headers += ["train return", "λ_j (final)", "D_j (final)"]
     rows = []
     for entry in report[POLICIES]:
-        row = [f"π{entry[POLICY]}", str(entry[EPISODES]), f"{_fmt(entry[RETURN_MEAN])} ± {_fmt(entry[RETURN_STD])}",
-               _fmt(entry[SUCCESS_RATE]), f"{_fmt(entry[LENGTH_MEAN])} ± {_fmt(entry[LENGTH_STD])}"]
+        row = [
+            f"π{entry[POLICY]}",
+            str(entry[EPISODES]),
+            f"{_fmt(entry[RETURN_MEAN])} ± {_fmt(entry[RETURN_STD])}",
+            _fmt(entry[SUCCESS_RATE]),
+            f"{_fmt(entry[LENGTH_MEAN])} ± {_fmt(entry[LENGTH_STD])}",
+        ]
         if landmarks:
             row.append(_counts_text(entry[LANDMARK_COUNTS]))
         training = entry[TRAINING]
-        row += [_fmt(training.get(M.FINAL_RETURN)), _per_archive_text(training.get(M.LAMBDA) or {}, "λ"),
-                _per_archive_text(training.get(M.DIVERSITY) or {}, "D")]
+        row += [
+            _fmt(training.get(M.FINAL_RETURN)),
+            _per_archive_text(training.get(M.LAMBDA) or {}, "λ"),
+            _per_archive_text(training.get(M.DIVERSITY) or {}, "D"),
+        ]
         rows.append(row)
-    lines += [_table(headers, rows), "", f"Success: {settings[SUCCESS_DEFINITION]}. "
-              f"Training columns: the manifest's last training result (δ = {_fmt(settings[DELTA])}; "
-              "the constraint is D_j ≥ δ).", ""]
+    lines += [
+        _table(headers, rows),
+        "",
+        f"Success: {settings[SUCCESS_DEFINITION]}. "
+        f"Training columns: the manifest's last training result (δ = {_fmt(settings[DELTA])}; "
+        "the constraint is D_j ≥ δ).",
+        "",
+    ]
     if landmarks:
         info = report[LANDMARKS]
-        what = ("landmark assignment(s) (one landmark per agent)" if env["kind"] == E.ENV_COOPERATIVE_LANDMARKS
-                else f"landmark(s) of {info[NUM_LANDMARKS]} (paper Table 1 counts these)")
-        lines += [f"**Landmarks discovered:** the policies mainly reach {info[DISTINCT_MAIN_LANDMARKS]} distinct "
-                  f"{what}.", ""]
+        what = (
+            "landmark assignment(s) (one landmark per agent)"
+            if env["kind"] == E.ENV_COOPERATIVE_LANDMARKS
+            else f"landmark(s) of {info[NUM_LANDMARKS]} (paper Table 1 counts these)"
+        )
+        lines += [
+            f"**Landmarks discovered:** the policies mainly reach {info[DISTINCT_MAIN_LANDMARKS]} distinct {what}.",
+            "",
+        ]
     diversity = report[DIVERSITY]
     labels = [f"π{p}" for p in diversity[MATRIX_POLICIES]]
     lines += ["## Pairwise state-based diversity", ""]
     for key, title in ((ALL_STATES, "All reached states"), (FINAL_STATES, "Final states")):
         block = diversity[key]
-        lines += [f"**{title}**: {block[DESCRIPTION]} (max_states = {settings[MAX_STATES]}).", "",
-                  _table(["", *labels], [[labels[i], *[_fmt(v) for v in row]] for i, row in enumerate(block[MATRIX])]),
-                  ""]
+        lines += [
+            f"**{title}**: {block[DESCRIPTION]} (max_states = {settings[MAX_STATES]}).",
+            "",
+            _table(["", *labels], [[labels[i], *[_fmt(v) for v in row]] for i, row in enumerate(block[MATRIX])]),
+            "",
+        ]
     population = report[POPULATION_DIVERSITY]
-    lines += ["## Population diversity", "",
-              f"**det(K) = {_fmt(population[DET_K], 4)}** with σ̂ = {population[SIGMA_HAT]:g} over "
-              f"{population[EPISODE_PAIRS]} episode pair(s): {population[DESCRIPTION]}.", "",
-              _table(["K", *labels], [[labels[i], *[_fmt(v) for v in row]] for i, row in enumerate(population[KERNEL_MATRIX])]),
-              ""]
+    lines += [
+        "## Population diversity",
+        "",
+        f"**det(K) = {_fmt(population[DET_K], 4)}** with σ̂ = {population[SIGMA_HAT]:g} over "
+        f"{population[EPISODE_PAIRS]} episode pair(s): {population[DESCRIPTION]}.",
+        "",
+        _table(
+            ["K", *labels], [[labels[i], *[_fmt(v) for v in row]] for i, row in enumerate(population[KERNEL_MATRIX])]
+        ),
+        "",
+    ]
     if report[PLOTS]:
         lines += ["## Plots", ""]
         for name, file in report[PLOTS].items():
@@ -371,8 +421,9 @@ def _save_png(fig, path: str) -> None:
     _write_bytes(path, plots.png_bytes(fig))
 
 
-def write_plots(evaluation: E.PopulationEvaluation, curves, report: Dict[str, Any], report_dir: str, *,
-                bins: int = 40) -> Dict[str, str]:
+def write_plots(
+    evaluation: E.PopulationEvaluation, curves, report: Dict[str, Any], report_dir: str, *, bins: int = 40
+) -> Dict[str, str]:
     """Draws every plot that applies to the env into ``report_dir``; returns ``{name: file name}``."""
     from rllib_sipo.evaluation import plots
 
@@ -388,20 +439,27 @@ def write_plots(evaluation: E.PopulationEvaluation, curves, report: Dict[str, An
     diversity = report[DIVERSITY]
     mode = "sampled" if evaluation.explore else "greedy"
     matrices = {
-        f"state EMD, all reached states\n(mean transport distance, ≤{report[SETTINGS][MAX_STATES]} states each)":
-            np.asarray(diversity[ALL_STATES][MATRIX]),
+        f"state EMD, all reached states\n(mean transport distance, ≤{report[SETTINGS][MAX_STATES]} states each)": np.asarray(
+            diversity[ALL_STATES][MATRIX]
+        ),
         "state EMD, final states\n(mean transport distance)": np.asarray(diversity[FINAL_STATES][MATRIX]),
     }
     population = report[POPULATION_DIVERSITY]
-    _save_png(plots.plot_diversity_matrix(
-        matrices, evaluation.policies,
-        suptitle=f"Pairwise state-based diversity, {evaluation.episodes} {mode} episodes per policy; "
-                 f"det(K) = {population[DET_K]:.3f} (σ̂ = {population[SIGMA_HAT]:g})",
-    ), storage.join(report_dir, DIVERSITY_PNG))
+    _save_png(
+        plots.plot_diversity_matrix(
+            matrices,
+            evaluation.policies,
+            suptitle=f"Pairwise state-based diversity, {evaluation.episodes} {mode} episodes per policy; "
+            f"det(K) = {population[DET_K]:.3f} (σ̂ = {population[SIGMA_HAT]:g})",
+        ),
+        storage.join(report_dir, DIVERSITY_PNG),
+    )
     written["diversity_matrix"] = DIVERSITY_PNG
     if curves:
-        _save_png(plots.plot_learning_curves(curves, delta=report[SETTINGS][DELTA]),
-                  storage.join(report_dir, LEARNING_CURVES_PNG))
+        _save_png(
+            plots.plot_learning_curves(curves, delta=report[SETTINGS][DELTA]),
+            storage.join(report_dir, LEARNING_CURVES_PNG),
+        )
         written["learning_curves"] = LEARNING_CURVES_PNG
     return written
 
@@ -423,10 +481,16 @@ def write_report(
 
     ``report_dir`` defaults to ``RUN_DIR/report``; only its report files are replaced.
     """
-    if isinstance(sigma_hat, bool) or not isinstance(sigma_hat, (int, float)) or not np.isfinite(sigma_hat) \
-            or sigma_hat <= 0:
-        raise E.EvaluationError(f"sigma_hat={sigma_hat!r} is invalid: it must be a finite number > 0. "
-                                f"Fix: pass e.g. --sigma-hat {E.DEFAULT_SIGMA_HAT}.")
+    if (
+        isinstance(sigma_hat, bool)
+        or not isinstance(sigma_hat, (int, float))
+        or not np.isfinite(sigma_hat)
+        or sigma_hat <= 0
+    ):
+        raise E.EvaluationError(
+            f"sigma_hat={sigma_hat!r} is invalid: it must be a finite number > 0. "
+            f"Fix: pass e.g. --sigma-hat {E.DEFAULT_SIGMA_HAT}."
+        )
     sigma_hat = float(sigma_hat)
     if isinstance(bins, bool) or not isinstance(bins, int) or bins < 2:
         raise E.EvaluationError(f"bins={bins!r} is invalid: it must be an int >= 2. Fix: pass e.g. --bins 40.")
@@ -470,6 +534,8 @@ def summary_text(report: Dict[str, Any]) -> str:
     population = report[POPULATION_DIVERSITY]
     lines.append(f"population diversity det(K) = {_fmt(population[DET_K], 4)} (sigma_hat {population[SIGMA_HAT]:g})")
     if landmarks:
-        lines.append(f"distinct main outcomes (landmark reached, per agent in multi-agent envs): "
-                     f"{report[LANDMARKS][DISTINCT_MAIN_LANDMARKS]}; landmarks in the env: {report[LANDMARKS][NUM_LANDMARKS]}")
+        lines.append(
+            f"distinct main outcomes (landmark reached, per agent in multi-agent envs): "
+            f"{report[LANDMARKS][DISTINCT_MAIN_LANDMARKS]}; landmarks in the env: {report[LANDMARKS][NUM_LANDMARKS]}"
+        )
     return "\n".join(lines)

@@ -51,8 +51,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rllib_sipo.population import manifest as M
 from rllib_sipo.archives import storage
+from rllib_sipo.population import manifest as M
 
 DEFAULT_EPISODES = 10
 DEFAULT_MAX_STATES = 200
@@ -170,8 +170,9 @@ def _subsample(states: np.ndarray, count: int, rng: np.random.Generator) -> np.n
     return states[np.sort(rng.choice(len(states), size=count, replace=False))]
 
 
-def mean_emd_matrix(state_sets: Sequence[np.ndarray], *, max_states: Optional[int] = DEFAULT_MAX_STATES,
-                    seed: int = DEFAULT_SEED) -> np.ndarray:
+def mean_emd_matrix(
+    state_sets: Sequence[np.ndarray], *, max_states: Optional[int] = DEFAULT_MAX_STATES, seed: int = DEFAULT_SEED
+) -> np.ndarray:
     """``D_ij = state_emd(A_i, A_j) / n_ij``: the mean transport distance between two state sets.
 
     Both sets are subsampled uniformly (without replacement, generator ``seed``) to the same size
@@ -183,8 +184,10 @@ def mean_emd_matrix(state_sets: Sequence[np.ndarray], *, max_states: Optional[in
     from rllib_sipo.evaluation.metrics import state_emd
 
     if max_states is not None and (isinstance(max_states, bool) or not isinstance(max_states, int) or max_states < 1):
-        raise EvaluationError(f"max_states={max_states!r} is invalid: it must be an int >= 1 or None (all states). "
-                              f"Fix: pass e.g. max_states={DEFAULT_MAX_STATES}.")
+        raise EvaluationError(
+            f"max_states={max_states!r} is invalid: it must be an int >= 1 or None (all states). "
+            f"Fix: pass e.g. max_states={DEFAULT_MAX_STATES}."
+        )
     count = len(state_sets)
     matrix = np.zeros((count, count))
     for i in range(count):
@@ -203,9 +206,9 @@ def population_kernel(rollouts: Sequence[PolicyRollouts], *, sigma_hat: float = 
     from rllib_sipo.evaluation.metrics import population_kernel_matrix
 
     pairs = min(r.num_episodes for r in rollouts)
-    return np.mean([
-        population_kernel_matrix([r.features[k] for r in rollouts], sigma_hat=sigma_hat) for k in range(pairs)
-    ], axis=0)
+    return np.mean(
+        [population_kernel_matrix([r.features[k] for r in rollouts], sigma_hat=sigma_hat) for k in range(pairs)], axis=0
+    )
 
 
 def landmark_label_text(label: str) -> str:
@@ -251,7 +254,8 @@ def load_manifest(run_dir: str) -> Dict[str, Any]:
         hint = ""
         if storage.is_dir(run_dir):
             subdirs = sorted(
-                name for name in (os.listdir(run_dir) if not storage.is_uri(run_dir) else [])
+                name
+                for name in (os.listdir(run_dir) if not storage.is_uri(run_dir) else [])
                 if os.path.isfile(os.path.join(run_dir, name, M.MANIFEST_FILE))
             )
             if subdirs:
@@ -371,13 +375,27 @@ def env_layout(config) -> EnvLayout:
 
     if env_id in (R.NAVIGATION_2D_RLLIB_NAME, R.NAVIGATION_2D_GYM_ID) or env is Navigation2D:
         instance = Navigation2D(**env_config)
-        return EnvLayout(env_id, ENV_NAVIGATION, env_config, [[-1.0, 1.0], [-1.0, 1.0]],
-                         instance.landmark_positions.tolist(), instance.landmark_size, instance.agent_size,
-                         randomized_layout=instance.randomize_layout_each_episode)
+        return EnvLayout(
+            env_id,
+            ENV_NAVIGATION,
+            env_config,
+            [[-1.0, 1.0], [-1.0, 1.0]],
+            instance.landmark_positions.tolist(),
+            instance.landmark_size,
+            instance.agent_size,
+            randomized_layout=instance.randomize_layout_each_episode,
+        )
     if env_id == R.COOPERATIVE_LANDMARKS_RLLIB_NAME or env is CooperativeLandmarks:
         instance = CooperativeLandmarks(**env_config)
-        return EnvLayout(env_id, ENV_COOPERATIVE_LANDMARKS, env_config, [[-1.0, 1.0], [-1.0, 1.0]],
-                         instance.landmark_positions.tolist(), instance.landmark_size, instance.agent_size)
+        return EnvLayout(
+            env_id,
+            ENV_COOPERATIVE_LANDMARKS,
+            env_config,
+            [[-1.0, 1.0], [-1.0, 1.0]],
+            instance.landmark_positions.tolist(),
+            instance.landmark_size,
+            instance.agent_size,
+        )
     if env_id in (R.GRID_WORLD_RLLIB_NAME, R.GRID_WORLD_GYM_ID) or env is GridWorld:
         instance = GridWorld(**env_config)
         half = 0.5
@@ -399,8 +417,11 @@ def _agent_episodes(episode):
 def _episode_features(episode, spec) -> np.ndarray:
     from rllib_sipo.diversity.features import episode_state_features
 
-    per_agent = [np.asarray(episode_state_features(sa, spec, 1), dtype=np.float64) for sa in _agent_episodes(episode)
-                 if len(sa) > 0]
+    per_agent = [
+        np.asarray(episode_state_features(sa, spec, 1), dtype=np.float64)
+        for sa in _agent_episodes(episode)
+        if len(sa) > 0
+    ]
     if len(per_agent) == 1:
         return per_agent[0]
     length = min(len(f) for f in per_agent)
@@ -438,7 +459,7 @@ def _episode_landmark(episode, layout: EnvLayout) -> Optional[str]:
             infos = episode.agent_episodes[agent_id].get_infos()
             landmark = int(infos[-1].get(_INFO_OCCUPIED_LANDMARK, -1)) if infos else -1
             labels.append(f"{agent_id}={landmark if landmark >= 0 else '-'}")
-        return ",".join(labels) if any(not l.endswith("=-") for l in labels) else NO_LANDMARK_LABEL
+        return ",".join(labels) if any(not label.endswith("=-") for label in labels) else NO_LANDMARK_LABEL
     return None
 
 
@@ -458,7 +479,7 @@ def episodes_to_rollouts(episodes, *, policy: int, record: Dict[str, Any], spec,
         terminated=terminated,
         features=features,
         positions=None if any(p is None for p in positions) else positions,
-        landmarks=None if any(l is None for l in landmarks) else landmarks,
+        landmarks=None if any(landmark is None for landmark in landmarks) else landmarks,
         record=record,
     )
 
@@ -486,7 +507,9 @@ def evaluate_population(
     from rllib_sipo.diversity.features import FeatureSpec
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise EvaluationError(f"episodes={episodes!r} is invalid: it must be an int >= 1. Fix: pass e.g. --episodes 10.")
+        raise EvaluationError(
+            f"episodes={episodes!r} is invalid: it must be an int >= 1. Fix: pass e.g. --episodes 10."
+        )
     run_dir = storage.normalize(run_dir)
     manifest = load_manifest(run_dir)
     records, skipped = finished_records(manifest, policies)
@@ -555,6 +578,7 @@ def read_learning_curves(run_dir: str, manifest: Dict[str, Any]) -> List[Learnin
                 for values in target.values():
                     values.extend([None] * (row + 1 - len(values)))
         delta = (record.get(M.CONFIG) or {}).get("delta")
-        curves.append(LearningCurve(record[M.ITERATION], steps, returns, lambdas, diversities,
-                                    progress.as_float(delta)))
+        curves.append(
+            LearningCurve(record[M.ITERATION], steps, returns, lambdas, diversities, progress.as_float(delta))
+        )
     return curves

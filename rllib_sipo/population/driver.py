@@ -37,11 +37,19 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.archives import storage
+from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress
-from rllib_sipo.archives import storage
-from rllib_sipo.population.experiment import ExperimentSpecError, SIPOPopulationSettings, build_sipo_config, check_config_keys, config_to_dict, has_search_space, validate_stop
-from rllib_sipo.archives.storage import jsonable
+from rllib_sipo.population.experiment import (
+    ExperimentSpecError,
+    SIPOPopulationSettings,
+    build_sipo_config,
+    check_config_keys,
+    config_to_dict,
+    has_search_space,
+    validate_stop,
+)
 from rllib_sipo.registration import register_with_ray
 
 ARCHIVE_DIR = "archives"
@@ -89,7 +97,11 @@ class PopulationResult:
 
 def archive_path(run_dir: str, index: int) -> str:
     """Where archive ``index`` (1-based) of a run directory lives (``run_dir=""``: the relative path)."""
-    return storage.join(run_dir, ARCHIVE_DIR, f"archive_{index}.parquet") if run_dir else f"{ARCHIVE_DIR}/archive_{index}.parquet"
+    return (
+        storage.join(run_dir, ARCHIVE_DIR, f"archive_{index}.parquet")
+        if run_dir
+        else f"{ARCHIVE_DIR}/archive_{index}.parquet"
+    )
 
 
 def iteration_config(base: Mapping[str, Any], run_dir: str, index: int, base_seed: int) -> Dict[str, Any]:
@@ -143,7 +155,7 @@ def _archive_summary(path: str) -> Dict[str, Any]:
     archive = read_archive(path)
     last = archive.final_state_mask()
     returns = archive.table.column("episode_return").to_numpy(zero_copy_only=False)[last]
-    features = archive.features[last][:, -archive.metadata.feature_dim:]
+    features = archive.features[last][:, -archive.metadata.feature_dim :]
     return {
         M.ARCHIVE_CHECKSUM: archive.metadata.checksum,
         M.ARCHIVE_NUM_EPISODES: archive.metadata.num_episodes,
@@ -157,8 +169,18 @@ def _archive_summary(path: str) -> Dict[str, Any]:
 class _Population:
     """One call of :func:`train_population` (state shared by its steps)."""
 
-    def __init__(self, config, num_policies, storage_path, stop, settings: SIPOPopulationSettings,
-                 show_progress: bool, tune_verbose: int, label: str, callbacks):
+    def __init__(
+        self,
+        config,
+        num_policies,
+        storage_path,
+        stop,
+        settings: SIPOPopulationSettings,
+        show_progress: bool,
+        tune_verbose: int,
+        label: str,
+        callbacks,
+    ):
         self.base_config = config_to_dict(config)
         if has_search_space(self.base_config):
             raise ExperimentSpecError(
@@ -169,7 +191,9 @@ class _Population:
         self.base_seed = self.base_config.pop("seed", None)
         self.base_seed = DEFAULT_BASE_SEED if self.base_seed is None else self.base_seed
         if isinstance(self.base_seed, bool) or not isinstance(self.base_seed, int):
-            raise ExperimentSpecError(f"seed={self.base_seed!r} is invalid: it must be an int (iteration i uses seed + i - 1). Fix: seed: 0.")
+            raise ExperimentSpecError(
+                f"seed={self.base_seed!r} is invalid: it must be an int (iteration i uses seed + i - 1). Fix: seed: 0."
+            )
         settings = dataclasses.replace(settings, num_policies=num_policies)
         settings.validate()
         self.settings = settings
@@ -268,17 +292,24 @@ class _Population:
     def run(self) -> PopulationResult:
         self.manifest = self.open_manifest()
         finished = [r[M.ITERATION] for r in self.manifest.finished_iterations()]
-        self.manifest.data.setdefault(M.SESSIONS, []).append({
-            M.EVENT_TIME: M.now(), M.NUM_POLICIES: self.settings.num_policies, M.SESSION_FINISHED_BEFORE: finished,
-        })
+        self.manifest.data.setdefault(M.SESSIONS, []).append(
+            {
+                M.EVENT_TIME: M.now(),
+                M.NUM_POLICIES: self.settings.num_policies,
+                M.SESSION_FINISHED_BEFORE: finished,
+            }
+        )
         self.manifest.save()
         for index in range(1, self.settings.num_policies + 1):
             record = self.manifest.iteration(index)
             if record is not None and record.get(M.STATUS) == M.STATUS_FINISHED:
                 self._verify_finished(record)
                 if self.show_progress:
-                    print(f"{self.label}[policy {index}/{self.settings.num_policies}] finished earlier: skipped "
-                          f"(archive {self._path(record[M.ARCHIVE_PATH])})", flush=True)
+                    print(
+                        f"{self.label}[policy {index}/{self.settings.num_policies}] finished earlier: skipped "
+                        f"(archive {self._path(record[M.ARCHIVE_PATH])})",
+                        flush=True,
+                    )
                 continue
             self._run_iteration(index)
         summary = progress.population_table(self.manifest.data)
@@ -288,7 +319,9 @@ class _Population:
         return PopulationResult(self.run_dir, copy.deepcopy(self.manifest.data))
 
     def _write_summary(self) -> None:
-        storage.write_text_atomic(storage.join(self.run_dir, SUMMARY_FILE), progress.population_markdown(self.manifest.data))
+        storage.write_text_atomic(
+            storage.join(self.run_dir, SUMMARY_FILE), progress.population_markdown(self.manifest.data)
+        )
 
     def _run_iteration(self, index: int) -> None:
         started = time.time()
@@ -298,13 +331,15 @@ class _Population:
         config_changed = record.get(M.CONFIG) is not None and (
             record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
         )
-        record.update({
-            M.SEED: wanted["seed"],
-            M.CONFIG: recorded,
-            M.STOP: jsonable(self.stop),
-            M.ARCHIVES_USED: list(recorded["archives"]),
-            M.TUNE_EXPERIMENT_PATH: f"iteration_{index}",
-        })
+        record.update(
+            {
+                M.SEED: wanted["seed"],
+                M.CONFIG: recorded,
+                M.STOP: jsonable(self.stop),
+                M.ARCHIVES_USED: list(recorded["archives"]),
+                M.TUNE_EXPERIMENT_PATH: f"iteration_{index}",
+            }
+        )
         record[M.ATTEMPTS] = record.get(M.ATTEMPTS, 0) + 1
         record[M.ERROR] = None
         self.manifest.save()
@@ -312,10 +347,16 @@ class _Population:
         if config_changed and storage.exists(stale_archive):
             aside = storage.free_name(f"{stale_archive}.superseded")
             storage.move(stale_archive, aside)
-            self.manifest.add_event(index, M.EVENT_RESTARTED, f"the config changed; the unrecorded archive was moved to {aside}")
+            self.manifest.add_event(
+                index, M.EVENT_RESTARTED, f"the config changed; the unrecorded archive was moved to {aside}"
+            )
         try:
-            if not (record.get(M.STATUS) == M.STATUS_TRAINED and not config_changed
-                    and record.get(M.CHECKPOINT_PATH) and storage.exists(self._path(record[M.CHECKPOINT_PATH]))):
+            if not (
+                record.get(M.STATUS) == M.STATUS_TRAINED
+                and not config_changed
+                and record.get(M.CHECKPOINT_PATH)
+                and storage.exists(self._path(record[M.CHECKPOINT_PATH]))
+            ):
                 self._train(index, record, wanted, config_changed)
             self._collect(index, record)
         finally:
@@ -332,24 +373,36 @@ class _Population:
             if config_changed:
                 aside = storage.free_name(f"{experiment_path}.superseded")
                 storage.move(experiment_path, aside)
-                self.manifest.add_event(index, M.EVENT_RESTARTED,
-                                        f"the config or stop criterion changed since the interrupted run; its Tune "
-                                        f"directory was moved to {aside}")
+                self.manifest.add_event(
+                    index,
+                    M.EVENT_RESTARTED,
+                    f"the config or stop criterion changed since the interrupted run; its Tune "
+                    f"directory was moved to {aside}",
+                )
             elif tune.Tuner.can_restore(experiment_path) and self._latest_checkpoint(experiment_path):
-                self.manifest.add_event(index, M.EVENT_RESUMED,
-                                        f"Tuner.restore({experiment_path}); the trial continues from its latest "
-                                        f"checkpoint {self._latest_checkpoint(experiment_path)}")
-                return tune.Tuner.restore(experiment_path, trainable=TRAINABLE, resume_unfinished=True, resume_errored=True)
+                self.manifest.add_event(
+                    index,
+                    M.EVENT_RESUMED,
+                    f"Tuner.restore({experiment_path}); the trial continues from its latest "
+                    f"checkpoint {self._latest_checkpoint(experiment_path)}",
+                )
+                return tune.Tuner.restore(
+                    experiment_path, trainable=TRAINABLE, resume_unfinished=True, resume_errored=True
+                )
             else:
                 # Without a checkpoint there is nothing to resume; Tune would also restore a trial that
                 # never started with its default resources (Ray 2.61), so start again from scratch.
                 aside = storage.free_name(f"{experiment_path}.incomplete")
                 storage.move(experiment_path, aside)
-                self.manifest.add_event(index, M.EVENT_RESTARTED,
-                                        f"interrupted before its first checkpoint; partial directory moved to {aside}")
+                self.manifest.add_event(
+                    index,
+                    M.EVENT_RESTARTED,
+                    f"interrupted before its first checkpoint; partial directory moved to {aside}",
+                )
         else:
-            self.manifest.add_event(index, M.EVENT_STARTED,
-                                    f"seed {wanted['seed']}, {len(wanted['archives'])} archive(s)")
+            self.manifest.add_event(
+                index, M.EVENT_STARTED, f"seed {wanted['seed']}, {len(wanted['archives'])} archive(s)"
+            )
         config = build_sipo_config(wanted)
         config.validate()
         callbacks = list(self.callbacks)
@@ -375,7 +428,8 @@ class _Population:
         import pyarrow.fs as pafs
 
         found = [
-            info.path for info in filesystem.get_file_info(pafs.FileSelector(inner, recursive=True))
+            info.path
+            for info in filesystem.get_file_info(pafs.FileSelector(inner, recursive=True))
             if info.type == pafs.FileType.Directory and re.fullmatch(r"checkpoint_\d+", info.base_name)
         ]
         return max(found, key=lambda p: os.path.basename(p)) if found else None
@@ -398,8 +452,11 @@ class _Population:
         metrics = result.metrics or {}
         if not _stop_reached(metrics, self.stop) or result.checkpoint is None:
             record[M.STATUS] = M.STATUS_INTERRUPTED
-            self.manifest.add_event(index, M.EVENT_INTERRUPTED,
-                                    f"Tune ended at training_iteration {metrics.get('training_iteration')} before {self.stop}")
+            self.manifest.add_event(
+                index,
+                M.EVENT_INTERRUPTED,
+                f"Tune ended at training_iteration {metrics.get('training_iteration')} before {self.stop}",
+            )
             raise PopulationInterrupted(
                 f"Iteration {index} ended before its stop criterion {self.stop} (interrupted). Rerun the same command "
                 "to resume it from its latest checkpoint."
@@ -408,19 +465,21 @@ class _Population:
         relative = os.path.relpath(result.checkpoint.path, inner_run_dir)
         trial_relative = os.path.relpath(result.path, inner_run_dir)
         sipo = progress.flatten_sipo(metrics.get(C.RESULTS_KEY) or {})
-        record.update({
-            M.TRIAL_PATH: trial_relative,
-            M.CHECKPOINT_PATH: relative,
-            M.ENV_STEPS: progress.as_float(progress.lookup(metrics, progress.ENV_STEPS_KEY)),
-            M.TRAINING_ITERATIONS: metrics.get("training_iteration"),
-            M.TRAIN_TIME_S: progress.as_float(metrics.get("time_total_s")),
-            M.FINAL_RETURN: progress.as_float(progress.lookup(metrics, progress.RETURN_KEY)),
-            M.LAMBDA: progress.per_archive(sipo, C.LAMBDA),
-            M.DIVERSITY: progress.per_archive(sipo, C.DIVERSITY),
-            M.CONSTRAINT_SATISFIED: progress.per_archive(sipo, C.CONSTRAINT_SATISFIED),
-            M.SIPO_FINAL: sipo,
-            M.STATUS: M.STATUS_TRAINED,
-        })
+        record.update(
+            {
+                M.TRIAL_PATH: trial_relative,
+                M.CHECKPOINT_PATH: relative,
+                M.ENV_STEPS: progress.as_float(progress.lookup(metrics, progress.ENV_STEPS_KEY)),
+                M.TRAINING_ITERATIONS: metrics.get("training_iteration"),
+                M.TRAIN_TIME_S: progress.as_float(metrics.get("time_total_s")),
+                M.FINAL_RETURN: progress.as_float(progress.lookup(metrics, progress.RETURN_KEY)),
+                M.LAMBDA: progress.per_archive(sipo, C.LAMBDA),
+                M.DIVERSITY: progress.per_archive(sipo, C.DIVERSITY),
+                M.CONSTRAINT_SATISFIED: progress.per_archive(sipo, C.CONSTRAINT_SATISFIED),
+                M.SIPO_FINAL: sipo,
+                M.STATUS: M.STATUS_TRAINED,
+            }
+        )
         self.manifest.add_event(index, M.EVENT_TRAINED, f"final checkpoint {record[M.CHECKPOINT_PATH]}")
 
     @staticmethod
@@ -435,9 +494,9 @@ class _Population:
 
     def _collect(self, index: int, record: Dict[str, Any]) -> None:
         """Writes archive ``index`` from the final checkpoint (to a temp name first, then renamed)."""
+        from rllib_sipo.algorithm.collect import collect_archive
         from rllib_sipo.algorithm.sipo import SIPO
         from rllib_sipo.archives.format import ArchiveMismatchError
-        from rllib_sipo.algorithm.collect import collect_archive
 
         final = archive_path(self.run_dir, index)
         if storage.exists(final):
@@ -463,7 +522,8 @@ class _Population:
             algo = SIPO.from_checkpoint(self._path(record[M.CHECKPOINT_PATH]))
             try:
                 collect_archive(
-                    algo, partial,
+                    algo,
+                    partial,
                     num_episodes=self.settings.archive_episodes,
                     explore=self.settings.archive_explore,
                     policy_index=index,
@@ -473,9 +533,12 @@ class _Population:
                 algo.stop()
             storage.move(partial, final)
             summary = _archive_summary(final)
-            event, detail = M.EVENT_ARCHIVE_COLLECTED, (
-                f"{summary[M.ARCHIVE_NUM_EPISODES]} episodes, {summary[M.ARCHIVE_NUM_STATES]} states, "
-                f"explore={self.settings.archive_explore}"
+            event, detail = (
+                M.EVENT_ARCHIVE_COLLECTED,
+                (
+                    f"{summary[M.ARCHIVE_NUM_EPISODES]} episodes, {summary[M.ARCHIVE_NUM_STATES]} states, "
+                    f"explore={self.settings.archive_explore}"
+                ),
             )
         summary.pop("policy_index")
         record[M.ARCHIVE_PATH] = archive_path("", index)
@@ -530,8 +593,9 @@ def train_population(
         checkpoint_frequency=checkpoint_frequency,
         checkpoint_num_to_keep=checkpoint_num_to_keep,
     )
-    population = _Population(config, num_policies, storage_path, stop, settings, progress_output, tune_verbose,
-                             label, callbacks)
+    population = _Population(
+        config, num_policies, storage_path, stop, settings, progress_output, tune_verbose, label, callbacks
+    )
     ensure_ray()
     return population.run()
 

@@ -86,8 +86,9 @@ class SIPOPopulationSettings:
         _require_int("archive_episodes", self.archive_episodes, 1, "e.g. sipo.archive_episodes: 20")
         _require_bool("archive_explore", self.archive_explore)
         _require_bool("archive_keep_observations", self.archive_keep_observations)
-        _require_int(CHECKPOINT_FREQUENCY, self.checkpoint_frequency, 1,
-                     "e.g. checkpoint_config: {checkpoint_frequency: 5}")
+        _require_int(
+            CHECKPOINT_FREQUENCY, self.checkpoint_frequency, 1, "e.g. checkpoint_config: {checkpoint_frequency: 5}"
+        )
         if self.checkpoint_num_to_keep is not None:
             _require_int(NUM_TO_KEEP, self.checkpoint_num_to_keep, 1, "e.g. checkpoint_config: {num_to_keep: 2}")
 
@@ -118,7 +119,9 @@ class ExperimentSpec:
 
 def _require_int(name: str, value: Any, minimum: int, example: str) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ExperimentSpecError(f"{name}={value!r} is invalid: it must be an integer >= {minimum}. Fix: pass {example}.")
+        raise ExperimentSpecError(
+            f"{name}={value!r} is invalid: it must be an integer >= {minimum}. Fix: pass {example}."
+        )
 
 
 def _require_bool(name: str, value: Any) -> None:
@@ -135,8 +138,10 @@ def _unknown_key_error(where: str, key: str, allowed, fix: str, list_allowed: bo
 
 def validate_stop(stop: Any, where: str = "stop") -> Dict[str, Any]:
     """A stop criterion is a non-empty dict ``{result key: threshold}`` (Tune stops at ``>=``)."""
-    ok = isinstance(stop, Mapping) and stop and all(
-        isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) for k, v in stop.items()
+    ok = (
+        isinstance(stop, Mapping)
+        and stop
+        and all(isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) for k, v in stop.items())
     )
     if not ok:
         raise ExperimentSpecError(
@@ -169,8 +174,10 @@ def deep_merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> Dict[st
     for key, value in overrides.items():
         current = merged.get(key)
         if (
-            isinstance(value, Mapping) and isinstance(current, Mapping)
-            and GRID_SEARCH not in value and GRID_SEARCH not in current
+            isinstance(value, Mapping)
+            and isinstance(current, Mapping)
+            and GRID_SEARCH not in value
+            and GRID_SEARCH not in current
         ):
             merged[key] = deep_merge(current, value)
         else:
@@ -186,7 +193,9 @@ def load_experiment_file(path: str) -> ExperimentSpec:
         with open(path, encoding="utf-8") as handle:
             raw = yaml.safe_load(handle)
     except FileNotFoundError:
-        raise ExperimentSpecError(f"Experiment file {path!r} does not exist. Fix: pass an existing YAML file, e.g. tuned_examples/navigation_quick.yaml.") from None
+        raise ExperimentSpecError(
+            f"Experiment file {path!r} does not exist. Fix: pass an existing YAML file, e.g. tuned_examples/navigation_quick.yaml."
+        ) from None
     except yaml.YAMLError as error:
         raise ExperimentSpecError(f"Experiment file {path!r} is not valid YAML: {error}") from None
     if not isinstance(raw, Mapping) or len(raw) != 1:
@@ -197,7 +206,9 @@ def load_experiment_file(path: str) -> ExperimentSpec:
         )
     ((name, body),) = raw.items()
     if not isinstance(body, Mapping):
-        raise ExperimentSpecError(f"{path}: experiment {name!r} must be a mapping with run/env/stop/config/sipo, got {body!r}.")
+        raise ExperimentSpecError(
+            f"{path}: experiment {name!r} must be a mapping with run/env/stop/config/sipo, got {body!r}."
+        )
     return experiment_from_dict(str(name), body, source=path)
 
 
@@ -215,7 +226,9 @@ def experiment_from_dict(name: str, body: Mapping[str, Any], source: str = "<dic
         )
     config = body.get(CONFIG) or {}
     if not isinstance(config, Mapping):
-        raise ExperimentSpecError(f"{where}: config={config!r} must be a mapping of SIPOConfig keys. Fix: config: {{lr: 0.0003, ...}}.")
+        raise ExperimentSpecError(
+            f"{where}: config={config!r} must be a mapping of SIPOConfig keys. Fix: config: {{lr: 0.0003, ...}}."
+        )
     config = copy.deepcopy(dict(config))
     if body.get(ENV) is not None:
         if config.get(ENV) not in (None, body[ENV]):
@@ -229,12 +242,18 @@ def experiment_from_dict(name: str, body: Mapping[str, Any], source: str = "<dic
         raise ExperimentSpecError(f"{where}: sipo={block!r} must be a mapping, e.g. sipo: {{num_policies: 3}}.")
     for key, value in block.items():
         if key not in SIPO_BLOCK_KEYS:
-            raise _unknown_key_error(f"{where}, sipo block", key, SIPO_BLOCK_KEYS,
-                                     "SIPO hyperparameters (delta, alpha, ...) belong under config:")
+            raise _unknown_key_error(
+                f"{where}, sipo block",
+                key,
+                SIPO_BLOCK_KEYS,
+                "SIPO hyperparameters (delta, alpha, ...) belong under config:",
+            )
         setattr(settings, key, value)
     checkpoint = body.get(CHECKPOINT_CONFIG) or {}
     if not isinstance(checkpoint, Mapping):
-        raise ExperimentSpecError(f"{where}: checkpoint_config={checkpoint!r} must be a mapping, e.g. {{checkpoint_frequency: 5}}.")
+        raise ExperimentSpecError(
+            f"{where}: checkpoint_config={checkpoint!r} must be a mapping, e.g. {{checkpoint_frequency: 5}}."
+        )
     for key, value in checkpoint.items():
         if key not in CHECKPOINT_KEYS:
             raise _unknown_key_error(f"{where}, checkpoint_config", key, CHECKPOINT_KEYS, "remove it")
@@ -274,7 +293,9 @@ def apply_overrides(
     spec = dataclasses.replace(spec, config=copy.deepcopy(spec.config), settings=dataclasses.replace(spec.settings))
     if config is not None:
         if not isinstance(config, Mapping):
-            raise ExperimentSpecError(f"--config {config!r} must be a JSON object of SIPOConfig keys, e.g. '{{\"lr\": 0.0003}}'.")
+            raise ExperimentSpecError(
+                f"--config {config!r} must be a JSON object of SIPOConfig keys, e.g. '{{\"lr\": 0.0003}}'."
+            )
         spec.config = deep_merge(spec.config, config)
     if env is not None:
         spec.config[ENV] = env
@@ -327,9 +348,13 @@ def check_config_keys(config: Mapping[str, Any], where: str = "config") -> None:
     for key in config:
         translated = SIPOConfig._translate_special_keys(key, warn_deprecated=False)
         if key not in known and translated not in known:
-            raise _unknown_key_error(where, key, sorted(k for k in known if not k.startswith("_")),
-                                     "use a SIPOConfig / PPOConfig setting name (SIPO's are listed in "
-                                     "rllib_sipo/config.py::SIPOSettings)", list_allowed=False)
+            raise _unknown_key_error(
+                where,
+                key,
+                sorted(k for k in known if not k.startswith("_")),
+                "use a SIPOConfig / PPOConfig setting name (SIPO's are listed in rllib_sipo/config.py::SIPOSettings)",
+                list_allowed=False,
+            )
     for key in DRIVER_OWNED_KEYS:
         if config.get(key):
             raise ExperimentSpecError(
@@ -392,4 +417,3 @@ def build_sipo_config(config: Mapping[str, Any]):
     if model_config is not None:
         built.rl_module(model_config=model_config)
     return built.training(**sipo)
-

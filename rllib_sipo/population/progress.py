@@ -76,8 +76,8 @@ def per_archive(flat: Mapping[str, Any], name: str) -> Dict[str, Optional[float]
     head = f"{name}_"
     for key, value in flat.items():
         prefix, _, last = key.rpartition("/")
-        if last.startswith(head) and last[len(head):].isdigit():
-            out[f"{prefix}/{last[len(head):]}" if prefix else last[len(head):]] = value
+        if last.startswith(head) and last[len(head) :].isdigit():
+            out[f"{prefix}/{last[len(head) :]}" if prefix else last[len(head) :]] = value
     return dict(sorted(out.items(), key=lambda kv: _archive_sort_key(kv[0])))
 
 
@@ -114,14 +114,18 @@ class PopulationProgress(Callback):
         self._print(self.line(result))
 
     def on_trial_error(self, iteration, trials, trial, **info):
-        self._print(f"{self.label}[policy {self.iteration}/{self.num_policies}] trial errored: see {trial.path}/error.txt")
+        self._print(
+            f"{self.label}[policy {self.iteration}/{self.num_policies}] trial errored: see {trial.path}/error.txt"
+        )
 
     def _stop_text(self) -> str:
         return ", ".join(f"{k} >= {fmt(v)}" for k, v in self.stop.items())
 
     def line(self, result: Mapping[str, Any]) -> str:
         """``[policy 2/3] it 7 | num_env_steps_sampled_lifetime 1400/2000 (70%) | return 0.85 | ...``."""
-        parts = [f"{self.label}[policy {self.iteration}/{self.num_policies}] it {result.get('training_iteration', '?')}"]
+        parts = [
+            f"{self.label}[policy {self.iteration}/{self.num_policies}] it {result.get('training_iteration', '?')}"
+        ]
         for key, target in self.stop.items():
             value = as_float(lookup(result, key))
             share = f" ({100 * value / target:.0f}%)" if value is not None and target else ""
@@ -158,8 +162,17 @@ def _joined(values: Mapping[str, Any]) -> str:
 
 
 POPULATION_HEADERS = (
-    "policy", "status", "seed", "env steps", "wall s", "return", "archive return",
-    "lambda_j (j=1..)", "D_j (j=1..)", "final state", "archive",
+    "policy",
+    "status",
+    "seed",
+    "env steps",
+    "wall s",
+    "return",
+    "archive return",
+    "lambda_j (j=1..)",
+    "D_j (j=1..)",
+    "final state",
+    "archive",
 )
 
 
@@ -168,28 +181,32 @@ def population_rows(manifest: Mapping[str, Any], relative_to: Optional[str] = No
     for record in manifest.get(M.ITERATIONS, []):
         archive = record.get(M.ARCHIVE_PATH) or "-"
         if relative_to and archive.startswith(relative_to):
-            archive = archive[len(relative_to):].lstrip("/")
+            archive = archive[len(relative_to) :].lstrip("/")
         features = record.get(M.FINAL_STATE_FEATURES_MEAN)
-        rows.append([
-            str(record.get(M.ITERATION)),
-            str(record.get(M.STATUS)),
-            str(record.get(M.SEED)),
-            fmt(record.get(M.ENV_STEPS)),
-            fmt(record.get(M.WALL_TIME_S)),
-            fmt(record.get(M.FINAL_RETURN)),
-            fmt(record.get(M.ARCHIVE_RETURN_MEAN)),
-            _joined(record.get(M.LAMBDA) or {}),
-            _joined(record.get(M.DIVERSITY) or {}),
-            "(" + ", ".join(fmt(x, 2) for x in features) + ")" if features and len(features) <= 4 else "-",
-            archive,
-        ])
+        rows.append(
+            [
+                str(record.get(M.ITERATION)),
+                str(record.get(M.STATUS)),
+                str(record.get(M.SEED)),
+                fmt(record.get(M.ENV_STEPS)),
+                fmt(record.get(M.WALL_TIME_S)),
+                fmt(record.get(M.FINAL_RETURN)),
+                fmt(record.get(M.ARCHIVE_RETURN_MEAN)),
+                _joined(record.get(M.LAMBDA) or {}),
+                _joined(record.get(M.DIVERSITY) or {}),
+                "(" + ", ".join(fmt(x, 2) for x in features) + ")" if features and len(features) <= 4 else "-",
+                archive,
+            ]
+        )
     return rows
 
 
 def population_table(manifest: Mapping[str, Any]) -> str:
     """The one-screen summary of a population run (one row per policy)."""
     run_dir = manifest.get(M.RUN_DIR, "")
-    title = f"SIPO population: {run_dir}  ({len(manifest.get(M.ITERATIONS, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
+    title = (
+        f"SIPO population: {run_dir}  ({len(manifest.get(M.ITERATIONS, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
+    )
     legend = (
         "return: training episode_return_mean at the end; archive return: mean over the archive's episodes; "
         "lambda_j, D_j: final multiplier and diversity against archive j; final state: mean last-state features."

@@ -24,7 +24,9 @@ def population_status(run_dir: str) -> str:
         parts = [f"SIPO sweep: {run_dir} ({len(recorded['samples'])} samples)"]
         for sample in recorded["samples"]:
             sample_manifest = M.Manifest.load(storage.join(run_dir, sample["dir"]))
-            parts.append(progress.population_table(sample_manifest.data) if sample_manifest else f"{sample['dir']}: not started")
+            parts.append(
+                progress.population_table(sample_manifest.data) if sample_manifest else f"{sample['dir']}: not started"
+            )
         if storage.exists(table):
             parts.append(storage.read_text(table))
         return "\n\n".join(parts)

@@ -100,7 +100,10 @@ def resolve_samples(config: Mapping[str, Any], num_samples: int = 1, seed: int =
     samples: List[SweepSample] = []
     for _ in range(num_samples):
         for resolved_vars, variant in generate_variants(copy.deepcopy(dict(config)), random_state=random_state):
-            paths = sorted(resolved_vars, key=lambda p: order.index("/".join(map(str, p))) if "/".join(map(str, p)) in order else len(order))
+            paths = sorted(
+                resolved_vars,
+                key=lambda p: order.index("/".join(map(str, p))) if "/".join(map(str, p)) in order else len(order),
+            )
             resolved = {"/".join(map(str, path)): resolved_vars[path] for path in paths}
             index = len(samples) + 1
             samples.append(SweepSample(index, _sample_name(index, resolved), resolved, variant))
@@ -112,9 +115,17 @@ SWEEP_FIXED_COLUMNS = ("delta", "alpha")
 
 def _sweep_rows(samples, populations, errors, num_policies) -> Tuple[List[str], List[List[str]]]:
     swept = [k for k in dict.fromkeys(k for s in samples for k in s.resolved) if k not in SWEEP_FIXED_COLUMNS]
-    headers = ["sample", *SWEEP_FIXED_COLUMNS, *swept,
-               *[f"return_{i}" for i in range(1, num_policies + 1)],
-               "mean D_j", "min D_j", "constraints met", "status", "run dir"]
+    headers = [
+        "sample",
+        *SWEEP_FIXED_COLUMNS,
+        *swept,
+        *[f"return_{i}" for i in range(1, num_policies + 1)],
+        "mean D_j",
+        "min D_j",
+        "constraints met",
+        "status",
+        "run dir",
+    ]
     defaults = dataclasses.asdict(SIPOSettings())
     rows = []
     for sample, population, error in zip(samples, populations, errors):
@@ -124,17 +135,19 @@ def _sweep_rows(samples, populations, errors, num_policies) -> Tuple[List[str], 
         satisfied = [v for r in records for v in (r.get(M.CONSTRAINT_SATISFIED) or {}).values() if v is not None]
         finished = sum(r.get(M.STATUS) == M.STATUS_FINISHED for r in records)
         status = f"error: {error[:60]}" if error else f"{finished}/{num_policies} finished"
-        rows.append([
-            str(sample.index),
-            *[_short_value(sample.config.get(key, defaults.get(key))) for key in SWEEP_FIXED_COLUMNS],
-            *[_short_value(sample.resolved.get(key, "-")) for key in swept],
-            *[progress.fmt(returns.get(i)) for i in range(1, num_policies + 1)],
-            progress.fmt(float(np.mean(diversities)) if diversities else None),
-            progress.fmt(min(diversities) if diversities else None),
-            f"{int(sum(satisfied))}/{len(satisfied)}" if satisfied else "-",
-            status,
-            sample.name,
-        ])
+        rows.append(
+            [
+                str(sample.index),
+                *[_short_value(sample.config.get(key, defaults.get(key))) for key in SWEEP_FIXED_COLUMNS],
+                *[_short_value(sample.resolved.get(key, "-")) for key in swept],
+                *[progress.fmt(returns.get(i)) for i in range(1, num_policies + 1)],
+                progress.fmt(float(np.mean(diversities)) if diversities else None),
+                progress.fmt(min(diversities) if diversities else None),
+                f"{int(sum(satisfied))}/{len(satisfied)}" if satisfied else "-",
+                status,
+                sample.name,
+            ]
+        )
     return headers, rows
 
 
@@ -147,7 +160,9 @@ def _write_sweep_tables(sweep_dir: str, headers, rows) -> None:
     storage.write_text_atomic(storage.join(sweep_dir, SWEEP_TABLE_MD), progress.markdown_table(headers, rows) + "\n")
 
 
-def _open_sweep_manifest(sweep_dir: str, search_space: Dict[str, Any], samples: List[SweepSample], num_samples: int) -> None:
+def _open_sweep_manifest(
+    sweep_dir: str, search_space: Dict[str, Any], samples: List[SweepSample], num_samples: int
+) -> None:
     import json
 
     path = storage.join(sweep_dir, SWEEP_MANIFEST_FILE)
@@ -204,17 +219,26 @@ def train_sweep(
         if progress_output:
             print(f"=== {sample.name} ({sample.index}/{len(samples)}): {sample.resolved}", flush=True)
         try:
-            populations.append(train_population(
-                sample.config, num_policies, storage.join(sweep_dir, sample.name), stop,
-                progress_output=progress_output, label=f"[{sample.name}] ", **population_kwargs,
-            ))
+            populations.append(
+                train_population(
+                    sample.config,
+                    num_policies,
+                    storage.join(sweep_dir, sample.name),
+                    stop,
+                    progress_output=progress_output,
+                    label=f"[{sample.name}] ",
+                    **population_kwargs,
+                )
+            )
             errors.append(None)
         except PopulationInterrupted:
             raise
         except (PopulationError, ExperimentSpecError) as error:
             print(f"{sample.name} failed: {error}", file=sys.stderr, flush=True)
             manifest = M.Manifest.load(storage.join(sweep_dir, sample.name))
-            populations.append(PopulationResult(storage.join(sweep_dir, sample.name), manifest.data) if manifest else None)
+            populations.append(
+                PopulationResult(storage.join(sweep_dir, sample.name), manifest.data) if manifest else None
+            )
             errors.append(str(error).splitlines()[0])
     headers, rows = _sweep_rows(samples, populations, errors, num_policies)
     _write_sweep_tables(sweep_dir, headers, rows)

@@ -32,7 +32,13 @@ def _through_learner_pipeline(algo):
 
 @pytest.mark.parametrize("reward_at", ["every_step", "episode_end"])
 def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at):
-    config = tiny_config(diversity_measure="rbf", delta=1.0, archives=two_archives, intrinsic_reward_at=reward_at, archive_max_states=None)
+    config = tiny_config(
+        diversity_measure="rbf",
+        delta=1.0,
+        archives=two_archives,
+        intrinsic_reward_at=reward_at,
+        archive_max_states=None,
+    )
     algo = config.build_algo()
     try:
         episodes, batch, _ = _through_learner_pipeline(algo)
@@ -48,7 +54,9 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
             per_archive = []
             for archive, archive_file in zip(archives, loaded):
                 scored = archive if reward_at == "every_step" else archive[archive_file.final_state_mask()]
-                r = _brute_force_log_rbf(minmax_normalize(states, low, high), minmax_normalize(scored, low, high), sigma2)
+                r = _brute_force_log_rbf(
+                    minmax_normalize(states, low, high), minmax_normalize(scored, low, high), sigma2
+                )
                 if reward_at == "episode_end":
                     r[:-1] = 0.0
                     if not episode.is_done:
@@ -65,13 +73,14 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
         algo.stop()
 
 
-
 @pytest.mark.parametrize("form", ["paper", "td"])
 def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form):
     """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j (Eq. 8) or s_t (TD form)."""
     import torch
 
-    config = tiny_config(diversity_measure="wd", delta=1.0, archives=two_archives, wd_reward_form=form, archive_max_states=None)
+    config = tiny_config(
+        diversity_measure="wd", delta=1.0, archives=two_archives, wd_reward_form=form, archive_max_states=None
+    )
     algo = config.build_algo()
     try:
         episodes, batch, module = _through_learner_pipeline(algo)
@@ -86,7 +95,7 @@ def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, fo
                 states = torch.as_tensor(states, dtype=torch.float32)
                 columns = []
                 for j, archive in enumerate(archives):
-                    score = lambda x: module.wd_critics.score(j, torch.as_tensor(x, dtype=torch.float32))  # noqa: E731
+                    score = lambda x, j=j: module.wd_critics.score(j, torch.as_tensor(x, dtype=torch.float32))  # noqa: E731
                     if form == "paper":
                         columns.append(score(states[1:]) - score(minmax_normalize(archive, low, high)).mean())
                     else:

@@ -3,8 +3,8 @@ diversity features = the global state of all agents, read from the env's infos."
 
 import math
 
-from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
 from rllib_sipo import SIPOConfig
 from rllib_sipo.algorithm.collect import collect_archive
@@ -21,8 +21,12 @@ def _config(**training):
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: RLModuleSpec()}))
         .env_runners(num_env_runners=0)
         .training(
-            train_batch_size_per_learner=200, minibatch_size=100, num_epochs=1,
-            diversity_features="info:global_state", state_stack=2, **training,
+            train_batch_size_per_learner=200,
+            minibatch_size=100,
+            num_epochs=1,
+            diversity_features="info:global_state",
+            state_stack=2,
+            **training,
         )
         .debugging(seed=11)
     )

@@ -9,10 +9,10 @@ import torch
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.evaluation.postprocessing import Postprocessing
+from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.connectors.multi_head_gae import combine_advantages, multi_head_value_targets
-from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
 from tests.algorithm.helpers import NAV_ENV_CONFIG, tiny_config
 
 
@@ -37,7 +37,9 @@ def test_zero_archives_gives_ppo_advantages_targets_and_loss(ray_session):
     try:
         # Same weights in both (SIPO's extra buffers are empty with zero archives).
         ppo_state = ppo.learner_group._learner.module[DEFAULT_MODULE_ID].state_dict()
-        missing, unexpected = sipo.learner_group._learner.module[DEFAULT_MODULE_ID].load_state_dict(ppo_state, strict=False)
+        missing, unexpected = sipo.learner_group._learner.module[DEFAULT_MODULE_ID].load_state_dict(
+            ppo_state, strict=False
+        )
         assert not unexpected and all(k.startswith("sipo_") for k in missing)
         episodes = ppo.env_runner.sample(num_timesteps=200, explore=True)
         ppo_learner, ppo_batch = _run_pipeline(ppo, episodes)

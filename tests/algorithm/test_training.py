@@ -19,8 +19,12 @@ TRIVIAL = -1e6
 def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two_archives, measure):
     for delta, direction in ((UNREACHABLE, +1), (TRIVIAL, -1)):
         config = tiny_config(
-            diversity_measure=measure, delta=delta, archives=two_archives,
-            lambda_init=0.5, lambda_lr=0.01 if measure == "rbf" else 1e-7, lambda_max=1.0,
+            diversity_measure=measure,
+            delta=delta,
+            archives=two_archives,
+            lambda_init=0.5,
+            lambda_lr=0.01 if measure == "rbf" else 1e-7,
+            lambda_max=1.0,
         )
         algo = config.build_algo()
         try:
@@ -66,7 +70,9 @@ def test_discrete_actions_grid_world(ray_session, tmp_path):
 
     def config(**training):
         return (
-            SIPOConfig().environment("GridWorld", env_config={"size": 4}).env_runners(num_env_runners=0)
+            SIPOConfig()
+            .environment("GridWorld", env_config={"size": 4})
+            .env_runners(num_env_runners=0)
             .training(train_batch_size_per_learner=200, minibatch_size=100, num_epochs=1, **training)
             .debugging(seed=3)
         )

@@ -4,18 +4,40 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from rllib_sipo.archives.format import ArchiveMetadata, ArchiveMismatchError, read_archive, read_archive_metadata, validate_archive, write_archive
+from rllib_sipo.archives.format import (
+    ArchiveMetadata,
+    ArchiveMismatchError,
+    read_archive,
+    read_archive_metadata,
+    validate_archive,
+    write_archive,
+)
 from rllib_sipo.diversity.features import FeatureSpec
 
 
 def _write(path, n=6, **overrides):
-    meta = ArchiveMetadata(feature_spec=FeatureSpec([0, 1]).to_dict(), feature_dim=2, state_stack=2, env_id="Navigation2D", policy_index=1, seed=3)
+    meta = ArchiveMetadata(
+        feature_spec=FeatureSpec([0, 1]).to_dict(),
+        feature_dim=2,
+        state_stack=2,
+        env_id="Navigation2D",
+        policy_index=1,
+        seed=3,
+    )
     meta = dataclasses.replace(meta, **overrides)
     features = np.arange(n * 4, dtype=np.float32).reshape(n, 4)
     return write_archive(
-        str(path), features=features, episode_ids=[0, 0, 0, 1, 1, 1][:n], timesteps=[1, 2, 3, 1, 2, 3][:n],
-        rewards=np.zeros(n), episode_returns=np.ones(n), is_last=[0, 0, 1, 0, 0, 1][:n], terminated=[0, 0, 1, 0, 0, 0][:n],
-        metadata=meta, observations=list(features), actions=list(np.ones((n, 2))),
+        str(path),
+        features=features,
+        episode_ids=[0, 0, 0, 1, 1, 1][:n],
+        timesteps=[1, 2, 3, 1, 2, 3][:n],
+        rewards=np.zeros(n),
+        episode_returns=np.ones(n),
+        is_last=[0, 0, 1, 0, 0, 1][:n],
+        terminated=[0, 0, 1, 0, 0, 0][:n],
+        metadata=meta,
+        observations=list(features),
+        actions=list(np.ones((n, 2))),
     ), features
 
 
@@ -27,7 +49,15 @@ def test_roundtrip_keeps_states_metadata_and_checksum(tmp_path):
     np.testing.assert_array_equal(archive.final_state_mask(), [False, False, True, False, False, True])
     assert archive.metadata == meta == read_archive_metadata(str(tmp_path / "a.parquet"))
     assert archive.metadata.stacked_dim == 4
-    assert set(archive.table.column_names) >= {"episode_id", "timestep", "reward", "episode_return", "features", "observation", "action"}
+    assert set(archive.table.column_names) >= {
+        "episode_id",
+        "timestep",
+        "reward",
+        "episode_return",
+        "features",
+        "observation",
+        "action",
+    }
 
 
 def test_never_overwrites_and_detects_tampering(tmp_path):
@@ -53,9 +83,25 @@ def test_validation_names_the_mismatch_and_the_fix(tmp_path):
 
 def test_shape_errors_and_missing_files(tmp_path):
     with pytest.raises(ValueError, match=r"pass features of shape \(n_states, 4\)"):
-        meta = ArchiveMetadata(feature_spec={"kind": "observation", "arg": None}, feature_dim=2, state_stack=2, env_id="x", policy_index=1, seed=0)
-        write_archive(str(tmp_path / "b.parquet"), features=np.zeros((3, 5)), episode_ids=[0] * 3, timesteps=[1] * 3,
-                      rewards=[0] * 3, episode_returns=[0] * 3, is_last=[1] * 3, terminated=[1] * 3, metadata=meta)
+        meta = ArchiveMetadata(
+            feature_spec={"kind": "observation", "arg": None},
+            feature_dim=2,
+            state_stack=2,
+            env_id="x",
+            policy_index=1,
+            seed=0,
+        )
+        write_archive(
+            str(tmp_path / "b.parquet"),
+            features=np.zeros((3, 5)),
+            episode_ids=[0] * 3,
+            timesteps=[1] * 3,
+            rewards=[0] * 3,
+            episode_returns=[0] * 3,
+            is_last=[1] * 3,
+            terminated=[1] * 3,
+            metadata=meta,
+        )
     with pytest.raises(FileNotFoundError, match="does not exist"):
         read_archive(str(tmp_path / "missing.parquet"))
 
@@ -97,13 +143,19 @@ def test_collected_states_come_from_the_trained_policy(ray_session, tmp_path):
         env = algo.env_runner.env.unwrapped.envs[0].unwrapped
         obs0, _ = env.reset()
         with torch.no_grad():
-            mean = module.forward_inference({Columns.OBS: torch.as_tensor(obs0)[None]})[Columns.ACTION_DIST_INPUTS][0, :2]
+            mean = module.forward_inference({Columns.OBS: torch.as_tensor(obs0)[None]})[Columns.ACTION_DIST_INPUTS][
+                0, :2
+            ]
             initial_module = type(module.unwrapped())(
-                observation_space=module.observation_space, action_space=module.action_space,
-                model_config=module.model_config, catalog_class=module.unwrapped().catalog.__class__,
+                observation_space=module.observation_space,
+                action_space=module.action_space,
+                model_config=module.model_config,
+                catalog_class=module.unwrapped().catalog.__class__,
             )
             initial_module.load_state_dict(initial_weights)
-            initial_mean = initial_module.forward_inference({Columns.OBS: torch.as_tensor(obs0)[None]})[Columns.ACTION_DIST_INPUTS][0, :2]
+            initial_mean = initial_module.forward_inference({Columns.OBS: torch.as_tensor(obs0)[None]})[
+                Columns.ACTION_DIST_INPUTS
+            ][0, :2]
         first_action = np.asarray(table["action"].iloc[0])
         expected = np.clip(mean.numpy(), -1.0, 1.0)
         np.testing.assert_allclose(np.clip(first_action, -1, 1), expected, rtol=1e-4, atol=1e-5)

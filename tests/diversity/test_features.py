@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 
-from rllib_sipo.diversity.features import FeatureSpec, episode_state_features, minmax_bounds, minmax_normalize, register_feature_fn, stack_recent
+from rllib_sipo.diversity.features import (
+    FeatureSpec,
+    episode_state_features,
+    minmax_bounds,
+    minmax_normalize,
+    register_feature_fn,
+    stack_recent,
+)
 
 
 def test_stack_recent_edge_pads_and_orders_oldest_first():

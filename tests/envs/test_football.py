@@ -37,6 +37,7 @@ def run_episode(env, seed, policy):
 
 # --- Always: the missing-package error and argument checks. -----------------------------------------
 
+
 def test_missing_gfootball_raises_import_error_with_the_install_command(monkeypatch):
     # ``None`` in sys.modules makes Python's import machinery refuse the import, as if it were absent.
     for name in ("gfootball", "gfootball.env", "gfootball.env.wrappers"):
@@ -76,6 +77,7 @@ def test_scenarios_use_mappo_player_counts():
 
 # --- With gfootball: the env itself. -------------------------------------------------------------------
 
+
 def random_policy(seed):
     rng = np.random.default_rng(seed)
     return lambda step, agent: int(rng.integers(19))
@@ -83,6 +85,7 @@ def random_policy(seed):
 
 def expected_simple115v2(raw, agent_index, num_agents):
     """simple115v2 plus the agent id, written out block by block from gfootball's raw observation."""
+
     def padded(name):  # 11 (x, y) pairs per team; absent players are -1
         values = [float(v) for player in raw[name] for v in player]
         return values + [-1.0] * (22 - len(values))
@@ -96,8 +99,18 @@ def expected_simple115v2(raw, agent_index, num_agents):
     agent_id = [0.0] * num_agents
     agent_id[agent_index] = 1.0
     return np.array(
-        padded("left_team") + padded("left_team_direction") + padded("right_team") + padded("right_team_direction")
-        + list(raw["ball"]) + list(raw["ball_direction"]) + owner + active + mode + agent_id, dtype=np.float32)
+        padded("left_team")
+        + padded("left_team_direction")
+        + padded("right_team")
+        + padded("right_team_direction")
+        + list(raw["ball"])
+        + list(raw["ball_direction"])
+        + owner
+        + active
+        + mode
+        + agent_id,
+        dtype=np.float32,
+    )
 
 
 def expected_global_state(raw):
@@ -115,11 +128,14 @@ def test_passes_pettingzoo_parallel_api_test(gfootball):
     parallel_api_test(Football(scenario="academy_corner"), num_cycles=60)
 
 
-@pytest.mark.parametrize("scenario, agents, attackers", [
-    (THREE_V_ONE, 3, (1, 2, 3)),
-    ("academy_counterattack_easy", 4, tuple(range(1, 11))),
-    ("academy_corner", 10, tuple(range(1, 11))),
-])
+@pytest.mark.parametrize(
+    "scenario, agents, attackers",
+    [
+        (THREE_V_ONE, 3, (1, 2, 3)),
+        ("academy_counterattack_easy", 4, tuple(range(1, 11))),
+        ("academy_corner", 10, tuple(range(1, 11))),
+    ],
+)
 def test_spaces_agents_and_attackers_per_scenario(gfootball, scenario, agents, attackers):
     env = Football(scenario=scenario)
     assert env.possible_agents == [f"agent_{k}" for k in range(agents)]
@@ -148,8 +164,9 @@ def test_observation_and_global_state_layout_match_the_raw_observation(gfootball
             observations = records[step][0]
             infos = records[step][4]
             for k, agent in enumerate(env.possible_agents):
-                np.testing.assert_allclose(observations[agent], expected_simple115v2(raw[k], k, env.team_size),
-                                           atol=1e-6)
+                np.testing.assert_allclose(
+                    observations[agent], expected_simple115v2(raw[k], k, env.team_size), atol=1e-6
+                )
                 np.testing.assert_allclose(infos[agent]["global_state"], expected_global_state(raw[k]), atol=1e-6)
                 assert infos[agent]["global_state"].dtype == np.float32
                 assert infos[agent]["active_player"] == raw[k]["active"]
@@ -171,8 +188,12 @@ def test_matches_gfootballs_own_simple115v2_env_with_summed_rewards(gfootball):
 
     ours = Football()
     reference = football_env.create_environment(
-        env_name=THREE_V_ONE, representation="simple115v2", rewards="scoring,checkpoints",
-        number_of_left_players_agent_controls=3, number_of_right_players_agent_controls=0)
+        env_name=THREE_V_ONE,
+        representation="simple115v2",
+        rewards="scoring,checkpoints",
+        number_of_left_players_agent_controls=3,
+        number_of_right_players_agent_controls=0,
+    )
     rng = np.random.default_rng(0)
     nonzero_rewards = 0
     for seed in range(3):
@@ -183,11 +204,13 @@ def test_matches_gfootballs_own_simple115v2_env_with_summed_rewards(gfootball):
         expected = reference.reset()
         done = False
         while not done:
-            np.testing.assert_allclose(np.stack([observations[a][:115] for a in ours.possible_agents]), expected,
-                                       atol=1e-6)
+            np.testing.assert_allclose(
+                np.stack([observations[a][:115] for a in ours.possible_agents]), expected, atol=1e-6
+            )
             actions = rng.integers(19, size=3)
             observations, rewards, terminations, truncations, infos = ours.step(
-                {agent: actions[k] for k, agent in enumerate(ours.possible_agents)})
+                {agent: actions[k] for k, agent in enumerate(ours.possible_agents)}
+            )
             expected, player_rewards, done, _ = reference.step(actions.tolist())
             assert list(rewards.values()) == pytest.approx([float(np.sum(player_rewards))] * 3)
             assert [infos[a]["player_reward"] for a in ours.possible_agents] == pytest.approx(player_rewards.tolist())
@@ -283,6 +306,7 @@ def test_registered_rllib_creator_wraps_the_env_with_its_config(gfootball):
 
 # --- With gfootball: a short SIPO run with the tuned examples' settings. ---------------------------------
 
+
 def tuned_example_config(name, **training):
     """The tuned example's config (GRU model, shared policy, global-state features), at a tiny budget."""
     from rllib_sipo.population.experiment import build_sipo_config, load_experiment_file
@@ -311,7 +335,8 @@ def test_sipo_trains_the_shared_policy_against_two_global_state_archives(gfootba
     # The newest state of every stacked row is the global state, read back from the stored observation.
     observations = np.stack(archive.table.column("observation").to_pylist())
     from_observation = np.concatenate(
-        [observations[:, 2:8], observations[:, 24:30], observations[:, 88:94]], axis=1)  # players 1-3, ball
+        [observations[:, 2:8], observations[:, 24:30], observations[:, 88:94]], axis=1
+    )  # players 1-3, ball
     np.testing.assert_allclose(archive.features[:, -18:], from_observation, atol=1e-6)
 
     algo = tuned_example_config(example, archives=paths, delta=1e6, lambda_init=0.1, lambda_lr=1e-7).build_algo()

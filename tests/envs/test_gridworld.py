@@ -106,13 +106,16 @@ def test_step_before_reset_and_invalid_actions():
     np.testing.assert_array_equal(observation, [0.0, 3.0])
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"size": 1}, r"size=1 is invalid.*>= 2"),
-    ({"size": 2.5}, r"size=2.5 is invalid"),
-    ({"size": True}, r"size=True is invalid"),
-    ({"size": 5, "max_episode_steps": 7}, r"max_episode_steps=7 is invalid.*>= 2\*\(size - 1\) = 8"),
-    ({"render_mode": "human"}, r"render_mode='human' is invalid"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"size": 1}, r"size=1 is invalid.*>= 2"),
+        ({"size": 2.5}, r"size=2.5 is invalid"),
+        ({"size": True}, r"size=True is invalid"),
+        ({"size": 5, "max_episode_steps": 7}, r"max_episode_steps=7 is invalid.*>= 2\*\(size - 1\) = 8"),
+        ({"render_mode": "human"}, r"render_mode='human' is invalid"),
+    ],
+)
 def test_constructor_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         GridWorld(**kwargs)
@@ -155,11 +158,11 @@ def test_reference_trajectories_for_the_paper_grid():
         result = rollout(policies[name])
         np.testing.assert_array_equal(result.actions, actions)
     np.testing.assert_array_equal(
-        policies["pi_1"].trajectory(),
-        [[0, 4], [1, 4], [1, 3], [2, 3], [2, 2], [3, 2], [3, 1], [4, 1], [4, 0]])
+        policies["pi_1"].trajectory(), [[0, 4], [1, 4], [1, 3], [2, 3], [2, 2], [3, 2], [3, 1], [4, 1], [4, 0]]
+    )
     np.testing.assert_array_equal(
-        policies["pi_3"].trajectory(),
-        [[0, 4], [0, 3], [0, 2], [0, 1], [0, 0], [1, 0], [2, 0], [3, 0], [4, 0]])
+        policies["pi_3"].trajectory(), [[0, 4], [0, 3], [0, 2], [0, 1], [0, 0], [1, 0], [2, 0], [3, 0], [4, 0]]
+    )
 
 
 @pytest.mark.parametrize("size", [2, 3, 5, 8])

@@ -51,8 +51,14 @@ def test_short_sipo_wd_run_against_a_real_archive(tmp_path, ray_session):
             SIPOConfig()
             .environment("SIPOHumanoid")
             .env_runners(num_env_runners=0)
-            .training(train_batch_size_per_learner=400, minibatch_size=200, num_epochs=1,
-                      diversity_features={"slice": [0, 45]}, state_stack=4, **training)
+            .training(
+                train_batch_size_per_learner=400,
+                minibatch_size=200,
+                num_epochs=1,
+                diversity_features={"slice": [0, 45]},
+                state_stack=4,
+                **training,
+            )
             .rl_module(model_config={"fcnet_hiddens": [32, 32]})
             .debugging(seed=3)
         )
@@ -66,7 +72,9 @@ def test_short_sipo_wd_run_against_a_real_archive(tmp_path, ray_session):
         first.stop()
     assert read_archive(archive).features.shape[1] == 4 * 45
 
-    second = config(diversity_measure="wd", archives=[archive], delta=0.004, alpha=1.0, lambda_max=1.0, lambda_lr=0.1).build_algo()
+    second = config(
+        diversity_measure="wd", archives=[archive], delta=0.004, alpha=1.0, lambda_max=1.0, lambda_lr=0.1
+    ).build_algo()
     try:
         results = [second.train() for _ in range(2)]
     finally:

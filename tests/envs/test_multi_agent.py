@@ -51,20 +51,28 @@ def test_observation_is_own_then_others_then_landmarks_then_one_hot():
     env = CooperativeLandmarks()
     observations, _ = env.reset(seed=0)
     landmarks = env.landmark_positions.reshape(-1)
-    np.testing.assert_allclose(observations["agent_0"], np.concatenate([[0.2, 0.0, -0.2, 0.0], landmarks, [1, 0]]),
-                               atol=1e-7)
-    np.testing.assert_allclose(observations["agent_1"], np.concatenate([[-0.2, 0.0, 0.2, 0.0], landmarks, [0, 1]]),
-                               atol=1e-7)
+    np.testing.assert_allclose(
+        observations["agent_0"], np.concatenate([[0.2, 0.0, -0.2, 0.0], landmarks, [1, 0]]), atol=1e-7
+    )
+    np.testing.assert_allclose(
+        observations["agent_1"], np.concatenate([[-0.2, 0.0, 0.2, 0.0], landmarks, [0, 1]]), atol=1e-7
+    )
     for agent in AGENTS:
         assert observations[agent].dtype == np.float32
         assert env.observation_space(agent).contains(observations[agent])
 
 
 def test_layout_is_fixed_by_layout_seed_and_keeps_starts_clear():
-    np.testing.assert_array_equal(CooperativeLandmarks(layout_seed=4).landmark_positions,
-                                  CooperativeLandmarks(layout_seed=4).landmark_positions)
-    assert np.abs(CooperativeLandmarks(layout_seed=4).landmark_positions
-                  - CooperativeLandmarks(layout_seed=5).landmark_positions).max() > 1e-3
+    np.testing.assert_array_equal(
+        CooperativeLandmarks(layout_seed=4).landmark_positions, CooperativeLandmarks(layout_seed=4).landmark_positions
+    )
+    assert (
+        np.abs(
+            CooperativeLandmarks(layout_seed=4).landmark_positions
+            - CooperativeLandmarks(layout_seed=5).landmark_positions
+        ).max()
+        > 1e-3
+    )
     for seed in range(100):
         landmarks = CooperativeLandmarks(layout_seed=seed).landmark_positions
         assert np.linalg.norm(landmarks[:, None] - STARTS[None], axis=-1).min() > 0.45

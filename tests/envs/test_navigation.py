@@ -61,8 +61,12 @@ def test_different_layout_seeds_give_different_landmarks():
 
 def test_seed_zero_layout_is_pinned():
     # numpy's PCG64 stream is stable; a change here means the layout algorithm changed.
-    expected = [[0.24653104, -0.41438392], [0.59889213, 0.27422814],
-                [-0.65644336, -0.69620421], [-0.35313511, 0.74637927]]
+    expected = [
+        [0.24653104, -0.41438392],
+        [0.59889213, 0.27422814],
+        [-0.65644336, -0.69620421],
+        [-0.35313511, 0.74637927],
+    ]
     np.testing.assert_allclose(Navigation2D().landmark_positions, expected, atol=1e-7)
 
 
@@ -96,8 +100,9 @@ def test_layout_sampler_respects_several_starts():
     starts = np.array([[0.5, 0.5], [-0.5, -0.5]])
     rng = np.random.default_rng(0)
     for _ in range(50):
-        landmarks = sample_landmark_layout(rng, 3, landmark_size=0.1, min_spacing=0.6, starts=starts,
-                                           min_clearance=0.45)
+        landmarks = sample_landmark_layout(
+            rng, 3, landmark_size=0.1, min_spacing=0.6, starts=starts, min_clearance=0.45
+        )
         assert np.linalg.norm(landmarks[:, None] - starts[None], axis=-1).min() > 0.45
 
 

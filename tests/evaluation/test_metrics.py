@@ -6,7 +6,18 @@ import math
 import numpy as np
 import pytest
 
-from rllib_sipo.evaluation.metrics import action_emd, action_jsd, action_kl, action_l2, knn_state_entropy, population_diversity, population_kernel_matrix, rbf_mmd, state_emd, state_l2
+from rllib_sipo.evaluation.metrics import (
+    action_emd,
+    action_jsd,
+    action_kl,
+    action_l2,
+    knn_state_entropy,
+    population_diversity,
+    population_kernel_matrix,
+    rbf_mmd,
+    state_emd,
+    state_l2,
+)
 
 LOG2 = math.log(2.0)
 
@@ -120,8 +131,7 @@ def test_knn_entropy_of_a_gaussian_is_close_to_the_analytic_value():
 
 def test_knn_entropy_scales_exactly_like_differential_entropy():
     states = np.random.default_rng(2).normal(size=(50, 2))
-    assert knn_state_entropy(3.0 * states) == pytest.approx(knn_state_entropy(states) + 2 * math.log(3.0),
-                                                            rel=1e-12)
+    assert knn_state_entropy(3.0 * states) == pytest.approx(knn_state_entropy(states) + 2 * math.log(3.0), rel=1e-12)
 
 
 def test_knn_entropy_by_hand_on_a_line():
@@ -248,16 +258,16 @@ def test_population_diversity_is_one_for_far_apart_policies():
 
 def test_population_diversity_is_zero_for_identical_policies():
     trajectory = np.random.default_rng(0).normal(size=(6, 2))
-    assert population_diversity([trajectory, trajectory.copy(), trajectory + 50.0], sigma_hat=1.0) \
-        == pytest.approx(0.0, abs=1e-12)
+    assert population_diversity([trajectory, trajectory.copy(), trajectory + 50.0], sigma_hat=1.0) == pytest.approx(
+        0.0, abs=1e-12
+    )
 
 
 def test_population_kernel_by_hand_and_truncation():
     a = np.array([[0.0, 0.0], [0.0, 0.0], [999.0, 0.0]])  # the third state has no partner: dropped
     b = np.array([[1.0, 0.0], [0.0, 0.0]])
     k_ab = (math.exp(-1.0 / 2.0) + 1.0) / 2.0
-    np.testing.assert_allclose(population_kernel_matrix([a, b], sigma_hat=1.0), [[1.0, k_ab], [k_ab, 1.0]],
-                               rtol=1e-14)
+    np.testing.assert_allclose(population_kernel_matrix([a, b], sigma_hat=1.0), [[1.0, k_ab], [k_ab, 1.0]], rtol=1e-14)
     assert population_diversity([a, b], sigma_hat=1.0) == pytest.approx(1.0 - k_ab**2, rel=1e-12)
     # sigma_hat enters squared: halving it quarters the exponent's denominator.
     k_half = (math.exp(-1.0 / 0.5) + 1.0) / 2.0

@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 
 from rllib_sipo import cli
-from rllib_sipo.population import driver
-from rllib_sipo.evaluation import rollouts as E
-from rllib_sipo.population import manifest as M
 from rllib_sipo.evaluation import plots
 from rllib_sipo.evaluation import report as R
-from tests.tiny import TINY, TINY_MAX_EPISODE_STEPS as MAX_STEPS
+from rllib_sipo.evaluation import rollouts as E
+from rllib_sipo.population import driver
+from rllib_sipo.population import manifest as M
+from tests.tiny import TINY
+from tests.tiny import TINY_MAX_EPISODE_STEPS as MAX_STEPS
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STOP = {"num_env_steps_sampled_lifetime": 400}
@@ -43,8 +44,9 @@ def tree_digest(path, skip=()):
 @pytest.fixture(scope="module")
 def population(ray_session, tmp_path_factory):
     run_dir = str(tmp_path_factory.mktemp("evaluate") / "run")
-    driver.train_population(dict(TINY), 2, run_dir, STOP, archive_episodes=4, checkpoint_frequency=1,
-                            progress_output=False)
+    driver.train_population(
+        dict(TINY), 2, run_dir, STOP, archive_episodes=4, checkpoint_frequency=1, progress_output=False
+    )
     return run_dir
 
 
@@ -55,8 +57,14 @@ def evaluated(population, tmp_path_factory):
     shutil.copytree(population, moved)
     before = tree_digest(moved)
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    result = subprocess.run([sys.executable, "-m", "rllib_sipo", "evaluate", moved, "--episodes", "3", "--explore"],
-                            cwd=REPO, capture_output=True, text=True, timeout=300, env=env)
+    result = subprocess.run(
+        [sys.executable, "-m", "rllib_sipo", "evaluate", moved, "--episodes", "3", "--explore"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     with open(os.path.join(moved, R.REPORT_DIR, R.REPORT_JSON)) as handle:
         report = json.load(handle)
@@ -130,8 +138,10 @@ def test_plots_exist_and_are_real_images_and_nothing_else_changed(evaluated):
     run_dir, report, _, before = evaluated
     report_dir = os.path.join(run_dir, R.REPORT_DIR)
     assert report[R.PLOTS] == {
-        "trajectories": R.TRAJECTORIES_PNG, "visitation_heatmaps": R.VISITATION_PNG,
-        "diversity_matrix": R.DIVERSITY_PNG, "learning_curves": R.LEARNING_CURVES_PNG,
+        "trajectories": R.TRAJECTORIES_PNG,
+        "visitation_heatmaps": R.VISITATION_PNG,
+        "diversity_matrix": R.DIVERSITY_PNG,
+        "learning_curves": R.LEARNING_CURVES_PNG,
     }
     for name in report[R.PLOTS].values():
         path = os.path.join(report_dir, name)
@@ -210,9 +220,14 @@ def test_no_plots_replaces_only_the_report_files(evaluated, tmp_path):
 def _rollouts(policy, trajectories, landmarks=None):
     trajectories = [np.asarray(t, dtype=float) for t in trajectories]
     return E.PolicyRollouts(
-        policy=policy, checkpoint_path="", returns=np.zeros(len(trajectories)),
-        lengths=np.asarray([len(t) - 1 for t in trajectories]), terminated=np.zeros(len(trajectories), bool),
-        features=trajectories, positions=[t[:, None, :] for t in trajectories], landmarks=landmarks,
+        policy=policy,
+        checkpoint_path="",
+        returns=np.zeros(len(trajectories)),
+        lengths=np.asarray([len(t) - 1 for t in trajectories]),
+        terminated=np.zeros(len(trajectories), bool),
+        features=trajectories,
+        positions=[t[:, None, :] for t in trajectories],
+        landmarks=landmarks,
     )
 
 
@@ -256,33 +271,44 @@ def test_learning_curve_plot_draws_delta_and_one_line_per_archive():
     curves = [
         E.LearningCurve(1, [100.0, 200.0], [0.1, 0.5], {}, {}, 0.3),
         E.LearningCurve(2, [100.0, 200.0], [0.2, 0.6], {"1": [0.0, 0.4]}, {"1": [0.1, 0.35]}, 0.3),
-        E.LearningCurve(3, [100.0, 200.0], [0.2, 0.7], {"1": [0.1, 0.2], "2": [0.3, 0.0]},
-                        {"1": [0.5, 0.6], "2": [0.2, 0.4]}, 0.3),
+        E.LearningCurve(
+            3, [100.0, 200.0], [0.2, 0.7], {"1": [0.1, 0.2], "2": [0.3, 0.0]}, {"1": [0.5, 0.6], "2": [0.2, 0.4]}, 0.3
+        ),
     ]
     fig = plots.plot_learning_curves(curves)
     returns, lambdas, diversities = fig.axes
-    assert [l.get_label() for l in returns.lines if l.get_label().startswith("policy")] == [
-        "policy 1", "policy 2", "policy 3"]
-    lambda_lines = [l for l in lambdas.lines if l.get_label().startswith("$")]
+    assert [line.get_label() for line in returns.lines if line.get_label().startswith("policy")] == [
+        "policy 1",
+        "policy 2",
+        "policy 3",
+    ]
+    lambda_lines = [line for line in lambdas.lines if line.get_label().startswith("$")]
     # lambda_1 of policy 2; lambda_1 and lambda_2 of policy 3.
-    assert [l.get_label() for l in lambda_lines] == ["$\\lambda_{1}$", "$\\lambda_{1}$", "$\\lambda_{2}$"]
+    assert [line.get_label() for line in lambda_lines] == ["$\\lambda_{1}$", "$\\lambda_{1}$", "$\\lambda_{2}$"]
     # Policy 3's lambda_2 sits on the third segment of the cumulative axis (200 + 200 + x).
-    assert any(list(l.get_xdata()) == [500.0, 600.0] and list(l.get_ydata()) == [0.3, 0.0] for l in lambda_lines)
-    horizontal = [l for l in diversities.lines if len(set(l.get_ydata())) == 1 and l.get_linestyle() == "--"]
+    assert any(
+        list(line.get_xdata()) == [500.0, 600.0] and list(line.get_ydata()) == [0.3, 0.0] for line in lambda_lines
+    )
+    horizontal = [
+        line for line in diversities.lines if len(set(line.get_ydata())) == 1 and line.get_linestyle() == "--"
+    ]
     assert len(horizontal) == 1 and horizontal[0].get_ydata()[0] == 0.3
 
 
 def test_trajectory_plot_draws_every_landmark_and_episode():
-    layout = E.EnvLayout("Navigation2D", E.ENV_NAVIGATION, {}, [[-1, 1], [-1, 1]],
-                         [[0.5, 0.5], [-0.5, 0.5], [0.0, -0.6]], 0.1, 0.05)
-    rollouts = [_rollouts(1, [[[0, 0], [0.3, 0.3], [0.4, 0.4]]] * 2, landmarks=["0", "0"]),
-                _rollouts(2, [[[0, 0], [-0.3, 0.3]]], landmarks=["1"])]
+    layout = E.EnvLayout(
+        "Navigation2D", E.ENV_NAVIGATION, {}, [[-1, 1], [-1, 1]], [[0.5, 0.5], [-0.5, 0.5], [0.0, -0.6]], 0.1, 0.05
+    )
+    rollouts = [
+        _rollouts(1, [[[0, 0], [0.3, 0.3], [0.4, 0.4]]] * 2, landmarks=["0", "0"]),
+        _rollouts(2, [[[0, 0], [-0.3, 0.3]]], landmarks=["1"]),
+    ]
     evaluation = E.PopulationEvaluation("run", {}, layout, rollouts, 2, False, 0, {})
     fig = plots.plot_trajectories(evaluation)
     ax = fig.axes[0]
     circles = [p for p in ax.patches if p.get_radius() == pytest.approx(0.1)]
     assert sorted(tuple(np.round(c.center, 6)) for c in circles) == [(-0.5, 0.5), (0.0, -0.6), (0.5, 0.5)]
-    paths = [l for l in ax.lines if len(l.get_xdata()) > 1]
+    paths = [line for line in ax.lines if len(line.get_xdata()) > 1]
     assert len(paths) == 3  # two episodes of policy 1, one of policy 2
     assert {t.get_text() for t in ax.texts} >= {"L0", "L1", "L2"}
     assert "policy 1: L0 2/2" in [t.get_text() for t in ax.get_legend().get_texts()]
@@ -292,8 +318,9 @@ def test_grid_world_heatmap_counts_visits_per_cell():
     layout = E.EnvLayout("GridWorld", E.ENV_GRID, {"size": 3}, [[-0.5, 2.5], [-0.5, 2.5]], grid_size=3)
     # One episode down the left edge, then right along the bottom: 5 cells, each visited once.
     path = [[0, 2], [0, 1], [0, 0], [1, 0], [2, 0]]
-    evaluation = E.PopulationEvaluation("run", {}, layout, [_rollouts(1, [path]), _rollouts(2, [path[:3]])],
-                                        1, False, 0, {})
+    evaluation = E.PopulationEvaluation(
+        "run", {}, layout, [_rollouts(1, [path]), _rollouts(2, [path[:3]])], 1, False, 0, {}
+    )
     fig = plots.plot_visitation_heatmaps(evaluation)
     first = fig.axes[0].collections[0].get_array()  # (y, x) cells, masked where never visited
     assert first.shape == (3, 3)

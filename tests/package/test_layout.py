@@ -38,7 +38,9 @@ def imported_modules(path: Path, modules) -> set:
             names = [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             # `from pkg import sub` imports the submodule when `pkg.sub` is one.
-            names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else node.module for a in node.names]
+            names = [
+                f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules else node.module for a in node.names
+            ]
         else:
             continue
         found.update(n for n in names if n.startswith("rllib_sipo"))
@@ -71,7 +73,9 @@ def test_imports_flow_down_the_layers():
                 continue
             elif source in ASIDE and target_layer not in ASIDE:
                 wrong.append(f"{module} ({source}) imports {target} ({target_layer}): envs import no layer")
-            elif source not in ASIDE and target_layer not in ASIDE and LAYERS.index(target_layer) > LAYERS.index(source):
+            elif (
+                source not in ASIDE and target_layer not in ASIDE and LAYERS.index(target_layer) > LAYERS.index(source)
+            ):
                 wrong.append(f"{module} ({source}) imports {target} ({target_layer}), a layer above it")
     assert not wrong, "\n".join(wrong)
 
@@ -120,21 +124,25 @@ def test_no_import_cycle():
     assert find_cycle(edges) is None, f"import cycle: {' -> '.join(find_cycle(edges))}"
 
 
-@pytest.mark.parametrize("module", [
-    "rllib_sipo",
-    "rllib_sipo.diversity",
-    "rllib_sipo.diversity.lagrange",
-    "rllib_sipo.diversity.rbf",
-    "rllib_sipo.diversity.wasserstein",
-    "rllib_sipo.diversity.features",
-    "rllib_sipo.archives.format",
-    "rllib_sipo.algorithm.settings",
-    "rllib_sipo.evaluation.metrics",
-    "rllib_sipo.envs",
-])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "rllib_sipo",
+        "rllib_sipo.diversity",
+        "rllib_sipo.diversity.lagrange",
+        "rllib_sipo.diversity.rbf",
+        "rllib_sipo.diversity.wasserstein",
+        "rllib_sipo.diversity.features",
+        "rllib_sipo.archives.format",
+        "rllib_sipo.algorithm.settings",
+        "rllib_sipo.evaluation.metrics",
+        "rllib_sipo.envs",
+    ],
+)
 def test_module_loads_no_ray(module):
     """``python -X importtime -c "import <module>"`` lists no ``ray`` module."""
-    out = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", f"import {module}"], capture_output=True, text=True, check=True
+    )
     ray_modules = [line for line in out.stderr.splitlines() if line.rsplit("|", 1)[-1].strip().split(".")[0] == "ray"]
     assert not ray_modules, f"{module} imports Ray: {ray_modules[:3]}"

@@ -39,7 +39,10 @@ CHECK = """
 
 
 def test_tune_finds_sipo_when_the_package_is_imported_before_ray():
-    out = run_python("import sys\nimport rllib_sipo\nassert 'ray' not in sys.modules\nfrom ray import tune\n" + textwrap.dedent(CHECK))
+    out = run_python(
+        "import sys\nimport rllib_sipo\nassert 'ray' not in sys.modules\nfrom ray import tune\n"
+        + textwrap.dedent(CHECK)
+    )
     assert out.split() == ["rllib_sipo.algorithm.sipo", "True"]
 
 

@@ -13,10 +13,9 @@ import numpy as np
 import pytest
 from ray import tune
 
-from rllib_sipo.population import driver
-from rllib_sipo.population import manifest as M
-from rllib_sipo.population import progress, status, sweep
 from rllib_sipo.archives.format import read_archive, read_archive_metadata, write_archive
+from rllib_sipo.population import driver, progress, status, sweep
+from rllib_sipo.population import manifest as M
 from rllib_sipo.population.experiment import ExperimentSpecError
 from tests.tiny import TINY
 
@@ -68,7 +67,9 @@ def test_unrestorable_partial_directory_is_set_aside_not_deleted(finished_run):
     assert record[M.EVENTS][0][M.EVENT_NAME] == M.EVENT_RESTARTED
     assert os.path.isfile(os.path.join(run_dir, "iteration_1.incomplete", "stale.txt"))
     assert [e[M.EVENT_NAME] for e in record[M.EVENTS][1:]] == [
-        M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED
+        M.EVENT_TRAINED,
+        M.EVENT_ARCHIVE_COLLECTED,
+        M.EVENT_FINISHED,
     ]
 
 
@@ -107,9 +108,16 @@ def test_replaced_archive_of_finished_iteration_is_refused(finished_run, tmp_pat
     archive = read_archive(path)
     n = len(archive)
     write_archive(
-        path, features=archive.features + 0.5, episode_ids=np.zeros(n), timesteps=np.arange(1, n + 1),
-        rewards=np.zeros(n), episode_returns=np.zeros(n), is_last=archive.final_state_mask(),
-        terminated=np.zeros(n, bool), metadata=archive.metadata, overwrite=True,
+        path,
+        features=archive.features + 0.5,
+        episode_ids=np.zeros(n),
+        timesteps=np.arange(1, n + 1),
+        rewards=np.zeros(n),
+        episode_returns=np.zeros(n),
+        is_last=archive.final_state_mask(),
+        terminated=np.zeros(n, bool),
+        metadata=archive.metadata,
+        overwrite=True,
     )
     with pytest.raises(driver.PopulationError, match="checksum"):
         driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
@@ -171,7 +179,7 @@ def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session
     assert [s.config["delta"] for s in result.samples] == [-0.1, -0.6]
     assert [s.name for s in result.samples] == ["sample_1_delta=-0.1,alpha=0.5", "sample_2_delta=-0.6,alpha=0.5"]
     assert result.errors == [None, None]
-    for sample, population in zip(result.samples, result.populations):
+    for sample in result.samples:
         records = manifest_of(os.path.join(sweep_dir, sample.name))[M.ITERATIONS]
         assert [r[M.STATUS] for r in records] == [M.STATUS_FINISHED] * 2
         assert records[1][M.CONFIG]["delta"] == sample.config["delta"] and records[1][M.CONFIG]["alpha"] == 0.5
@@ -194,28 +202,58 @@ def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session
 
 
 def test_progress_line_shows_iteration_steps_return_and_multipliers():
-    line = progress.PopulationProgress(2, 3, {"num_env_steps_sampled_lifetime": 1000}).line({
-        "training_iteration": 4,
-        "num_env_steps_sampled_lifetime": 400,
-        "env_runners": {"episode_return_mean": 0.75},
-        "sipo": {"num_archives": 1.0, "lambda_1": 0.5, "D_1": 1.25},
-        "time_total_s": 12.4,
-    })
-    assert line == ("[policy 2/3] it 4 | num_env_steps_sampled_lifetime 400/1000 (40%) | return 0.75 | "
-                    "lambda_1 0.5 D_1 1.25 | 12s")
+    line = progress.PopulationProgress(2, 3, {"num_env_steps_sampled_lifetime": 1000}).line(
+        {
+            "training_iteration": 4,
+            "num_env_steps_sampled_lifetime": 400,
+            "env_runners": {"episode_return_mean": 0.75},
+            "sipo": {"num_archives": 1.0, "lambda_1": 0.5, "D_1": 1.25},
+            "time_total_s": 12.4,
+        }
+    )
+    assert line == (
+        "[policy 2/3] it 4 | num_env_steps_sampled_lifetime 400/1000 (40%) | return 0.75 | lambda_1 0.5 D_1 1.25 | 12s"
+    )
 
 
 def test_population_table_has_one_row_per_policy():
-    manifest = {M.RUN_DIR: "/r", M.NUM_POLICIES: 3, M.ITERATIONS: [
-        {M.ITERATION: 1, M.STATUS: "finished", M.SEED: 0, M.ENV_STEPS: 100.0, M.WALL_TIME_S: 3.21,
-         M.FINAL_RETURN: 1.0, M.ARCHIVE_RETURN_MEAN: 0.9, M.LAMBDA: {}, M.DIVERSITY: {},
-         M.FINAL_STATE_FEATURES_MEAN: [0.25, -0.5], M.ARCHIVE_PATH: "archives/archive_1.parquet"},
-        {M.ITERATION: 2, M.STATUS: "running", M.SEED: 1, M.LAMBDA: {"1": 0.2}, M.DIVERSITY: {"1": -0.05}},
-    ]}
+    manifest = {
+        M.RUN_DIR: "/r",
+        M.NUM_POLICIES: 3,
+        M.ITERATIONS: [
+            {
+                M.ITERATION: 1,
+                M.STATUS: "finished",
+                M.SEED: 0,
+                M.ENV_STEPS: 100.0,
+                M.WALL_TIME_S: 3.21,
+                M.FINAL_RETURN: 1.0,
+                M.ARCHIVE_RETURN_MEAN: 0.9,
+                M.LAMBDA: {},
+                M.DIVERSITY: {},
+                M.FINAL_STATE_FEATURES_MEAN: [0.25, -0.5],
+                M.ARCHIVE_PATH: "archives/archive_1.parquet",
+            },
+            {M.ITERATION: 2, M.STATUS: "running", M.SEED: 1, M.LAMBDA: {"1": 0.2}, M.DIVERSITY: {"1": -0.05}},
+        ],
+    }
     lines = progress.population_table(copy.deepcopy(manifest)).splitlines()
     assert "(2/3 policies)" in lines[0]
     row_1, row_2 = lines[3].split(), lines[4].split()
-    assert row_1 == ["1", "finished", "0", "100", "3.21", "1", "0.9", "-", "-", "(0.25,", "-0.5)", "archives/archive_1.parquet"]
+    assert row_1 == [
+        "1",
+        "finished",
+        "0",
+        "100",
+        "3.21",
+        "1",
+        "0.9",
+        "-",
+        "-",
+        "(0.25,",
+        "-0.5)",
+        "archives/archive_1.parquet",
+    ]
     assert row_2[:2] == ["2", "running"] and "0.2" in row_2 and "-0.05" in row_2
 
 

@@ -92,13 +92,20 @@ class IntrinsicRewards(ConnectorV2):
                 archive_means = torch.stack([critics.score(j, archive).mean() for j, archive in enumerate(archives)])
                 prev_scores = critics(prev_states).T if self.wd_reward_form == "td" else None
                 return wd_intrinsic_reward(
-                    critics(states).T, prev_scores, archive_means,
-                    form=self.wd_reward_form, horizon=self.horizon,
+                    critics(states).T,
+                    prev_scores,
+                    archive_means,
+                    form=self.wd_reward_form,
+                    horizon=self.horizon,
                 )
             columns = [
                 rbf_intrinsic_reward(
-                    states, archive, sigma2=self.rbf_sigma2, form=self.rbf_reward_form,
-                    horizon=self.horizon, chunk_size=self.rbf_chunk_size,
+                    states,
+                    archive,
+                    sigma2=self.rbf_sigma2,
+                    form=self.rbf_reward_form,
+                    horizon=self.horizon,
+                    chunk_size=self.rbf_chunk_size,
                 )
                 for archive in archives
             ]
@@ -132,9 +139,13 @@ class IntrinsicRewards(ConnectorV2):
             module = rl_module[module_id].unwrapped()
             lengths = [len(features[i]) - 1 for i in indices]
             for i, length in zip(indices, lengths):
-                assert len(sa_episodes[i]) == length + 1, "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
+                assert len(sa_episodes[i]) == length + 1, (
+                    "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
+                )
             device = module.lambdas.device
-            states_all = self._normalize(torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module)
+            states_all = self._normalize(
+                torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
+            )
             starts = np.concatenate([[0], np.cumsum(np.asarray(lengths) + 1)[:-1]]).astype(np.int64)
             scored = np.concatenate([s + 1 + np.arange(n) for s, n in zip(starts, lengths)]).astype(np.int64)
             scored_mask = np.ones(len(scored), dtype=bool)
@@ -188,7 +199,9 @@ class IntrinsicRewards(ConnectorV2):
         for j in range(rewards_np.shape[1]):
             archive = j + 1
             metrics.log_value(
-                (module_id, C.per_archive_key(C.DIVERSITY_SUM, archive)), float(per_episode[complete, j].sum()), reduce="sum"
+                (module_id, C.per_archive_key(C.DIVERSITY_SUM, archive)),
+                float(per_episode[complete, j].sum()),
+                reduce="sum",
             )
             metrics.log_value(
                 (module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, archive)),

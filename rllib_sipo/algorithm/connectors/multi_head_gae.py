@@ -58,8 +58,15 @@ def _unpad(episode_lens: List[int], data: np.ndarray, stateful: bool) -> np.ndar
 
 class MultiHeadGAE(ConnectorV2):
     def __init__(
-        self, input_observation_space=None, input_action_space=None, *, gamma: float, lambda_: float, alpha: float,
-        value_norm_decay: float = 0.99, **kwargs,
+        self,
+        input_observation_space=None,
+        input_action_space=None,
+        *,
+        gamma: float,
+        lambda_: float,
+        alpha: float,
+        value_norm_decay: float = 0.99,
+        **kwargs,
     ):
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.value_norm_decay = value_norm_decay
@@ -94,18 +101,24 @@ class MultiHeadGAE(ConnectorV2):
                 f"{rewards.shape[1]} reward streams (1 env + {intrinsic.shape[1]} archives)."
             )
             targets = multi_head_value_targets(
-                values, rewards,
+                values,
+                rewards,
                 _unpad(episode_lens, convert_to_numpy(module_batch[Columns.TERMINATEDS]), stateful).astype(np.float32),
                 _unpad(episode_lens, convert_to_numpy(module_batch[Columns.TRUNCATEDS]), stateful).astype(np.float32),
-                gamma=self.gamma, lambda_=self.lambda_,
+                gamma=self.gamma,
+                lambda_=self.lambda_,
             )
             if module.num_archives:
                 module.update_value_statistics(torch.from_numpy(targets[:, 1:]).to(device), self.value_norm_decay)
             advantages = combine_advantages(targets - values, convert_to_numpy(module.lambdas), self.alpha)
             if stateful:
                 max_seq_len = module.model_config["max_seq_len"]
-                advantages = np.stack(split_and_zero_pad_n_episodes(advantages, episode_lens=episode_lens, max_seq_len=max_seq_len), 0)
-                targets = np.stack(split_and_zero_pad_n_episodes(targets, episode_lens=episode_lens, max_seq_len=max_seq_len), 0)
+                advantages = np.stack(
+                    split_and_zero_pad_n_episodes(advantages, episode_lens=episode_lens, max_seq_len=max_seq_len), 0
+                )
+                targets = np.stack(
+                    split_and_zero_pad_n_episodes(targets, episode_lens=episode_lens, max_seq_len=max_seq_len), 0
+                )
             outputs[module_id] = {
                 Postprocessing.ADVANTAGES: advantages,
                 Postprocessing.VALUE_TARGETS: np.ascontiguousarray(targets[..., 0]),
