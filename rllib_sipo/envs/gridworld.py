@@ -1,9 +1,9 @@
 """The ``N_G x N_G`` grid world of paper Sec. 4.2 (Fig. 3, Fig. 9, App. B.5) and its reference policies.
 
 The paper uses it to show that action-based diversity measures can contradict intuition: two
-staircase policies along the diagonal look alike, a policy along the boundary looks different, yet
-action-based measures rate the two staircases at least as far apart (Table 2). The measures are
-computed in ``benchmarks/gridworld_measures.py``.
+policies that zigzag along the diagonal look alike, a policy along the boundary looks different, yet
+action-based measures rate the two zigzags at least as far apart (Table 2). The measures are
+computed in :mod:`rllib_sipo.evaluation.gridworld_measures`.
 
 Coordinates
     A cell is ``(x, y)`` with integer ``x, y`` in ``[0, N_G - 1]``: ``x`` is the column, counted from the
@@ -24,22 +24,32 @@ Dynamics, reward, episode end
     raises ``RuntimeError``.
 
 Reference policies (Fig. 3, Fig. 9; :func:`reference_policies`)
-    Each is a full table of actions, one per cell. All three take "down" by default and "right" on
-    the bottom row, so they are optimal from every cell; they differ only on two diagonals:
+    The three optimal policies of Fig. 3, rebuilt from their trajectories as the authors' released
+    grid-world script lists them (its 7 intermediate cells per policy, 1-based, mapped to ``(x, y)``
+    here; the figure itself is not in the paper's text):
 
-    - ``pi_1`` (purple), diagonal staircase right-first: "right" on the anti-diagonal
-      ``x + y = N_G - 1``. Trajectory: right, down, right, down, ...
-    - ``pi_2`` (blue), diagonal staircase down-first: "right" on ``x + y = N_G - 2``.
-      Trajectory: down, right, down, right, ...
-    - ``pi_3`` (red), boundary: ``pi_1`` except "down" at the start. Trajectory: ``N_G - 1`` times down
-      along the left edge, then ``N_G - 1`` times right along the bottom edge.
+    - ``pi_1`` (purple), zigzag along the diagonal, right first: right, down, down, right, right,
+      down, down, right (for ``N_G = 5``; in general ``right`` then pairs ``down down``, ``right right``
+      ... until the goal). It is back on the diagonal ``x + y = N_G - 1`` after every second step.
+    - ``pi_2`` (blue), its mirror image, down first: down, right, right, down, down, right, right, down.
+      ``pi_1`` and ``pi_2`` meet on every second diagonal cell and take opposite actions there.
+    - ``pi_3`` (red), boundary: ``N_G - 1`` times down along the left edge, then ``N_G - 1`` times
+      right along the bottom edge.
 
-    These tables give both counts stated in App. B.5: ``pi_1`` and ``pi_2`` act differently on
-    ``2 N_G - 3`` cells (7 for ``N_G = 5``), ``pi_1`` and ``pi_3`` only at the initial state. App. B.5.1
-    also counts only 4 + 4 disagreements of ``pi_1`` and ``pi_2`` on their two trajectories, which would
-    need ``pi_1`` to go right at ``(0, N_G - 2)`` (on ``pi_2``'s path); ``pi_1`` agreeing with ``pi_3`` there
-    needs "down". No single table satisfies both, and these tables keep the two explicit state counts
-    (see ``benchmarks/gridworld_measures.py`` for the resulting values).
+    Each policy is a full table of actions, one per cell (the action-based measures need actions on
+    states a policy never visits). App. B.5 lets actions off the drawn paths be arbitrary and
+    "considered the same", so every table takes the actions of the other reference paths where they
+    pass a cell (``pi_1``'s path over ``pi_3``'s over ``pi_2``'s where two of them cross), its own path
+    over all of them, and elsewhere "down", or "right" on the bottom row (so every table is optimal
+    from every cell). ``pi_1`` and ``pi_3`` then act differently only at the initial state, as
+    App. B.5.1 and B.5.2 state. ``pi_1`` and ``pi_2`` act differently on ``N_G`` cells: the
+    ``N_G - 1`` diagonal cells both visit (the start included) and the cell below the start, where
+    ``pi_2`` turns right and ``pi_3`` (so also ``pi_1``) goes down. App. B.5.1 counts 4 + 4
+    disagreements on the two trajectories (JSD_0 = 1/2) and App. B.5.2 7 cells (action L2 = sqrt(7));
+    the first needs ``pi_1`` to turn right below the start, which contradicts ``pi_1`` agreeing with
+    ``pi_3`` off the start (needed for JSD_0(pi_1, pi_3) = 1/8), and no table gives both 7 differing
+    cells and the other counts. These tables keep the statements about ``pi_3``; the resulting values
+    are in :mod:`rllib_sipo.evaluation.gridworld_measures`.
 """
 
 from __future__ import annotations
@@ -53,7 +63,6 @@ import numpy as np
 
 RIGHT = 0
 DOWN = 1
-ACTION_NAMES = ("right", "down")
 ACTION_EMBEDDINGS = np.array([[1.0, 0.0], [0.0, -1.0]])
 """Row ``a`` is action ``a``'s displacement in ``(x, y)`` and its embedding in App. B.5.2."""
 _MOVES = ACTION_EMBEDDINGS.astype(np.int64)
@@ -270,18 +279,50 @@ class ReferencePolicy:
         return int(self.actions(observation)[0])
 
 
+def zigzag_actions(size: int, first: int) -> list[int]:
+    """The diagonal zigzag of ``pi_1`` (``first = RIGHT``) or ``pi_2`` (``first = DOWN``): ``first``, then
+    pairs of the other action and ``first`` in turn, ``2(size - 1)`` moves in all."""
+    other = DOWN if first == RIGHT else RIGHT
+    return [first if ((step + 1) // 2) % 2 == 0 else other for step in range(shortest_path_length(size))]
+
+
+def boundary_actions(size: int) -> list[int]:
+    """``pi_3``'s path: down the left edge, then right along the bottom edge."""
+    return [DOWN] * (size - 1) + [RIGHT] * (size - 1)
+
+
+def path_cells(size: int, actions: list[int]) -> list[tuple[int, int]]:
+    """The cells where each of ``actions`` is taken, from the start (the goal is not included)."""
+    cells, cell = [], np.array(start_cell(size), dtype=np.int64)
+    for action in actions:
+        cells.append((int(cell[0]), int(cell[1])))
+        cell = cell + _MOVES[action]
+    return cells
+
+
+def _paint(table: np.ndarray, size: int, actions: list[int]) -> np.ndarray:
+    table = table.copy()
+    for cell, action in zip(path_cells(size, actions), actions):
+        table[cell] = action
+    return table
+
+
 def reference_policies(size: int = DEFAULT_SIZE) -> dict[str, ReferencePolicy]:
     """The three policies of Fig. 3 / Fig. 9, keyed ``"pi_1"``, ``"pi_2"``, ``"pi_3"`` (module docstring)."""
     size = _require_size(size)
+    paths = {
+        "pi_1": zigzag_actions(size, RIGHT),
+        "pi_2": zigzag_actions(size, DOWN),
+        "pi_3": boundary_actions(size),
+    }
     cells = grid_cells(size).astype(np.int64)
-    x, y = cells[:, 0].reshape(size, size), cells[:, 1].reshape(size, size)
-    base = np.where(y == 0, RIGHT, DOWN)
-    pi_1 = np.where(x + y == size - 1, RIGHT, base)
-    pi_2 = np.where(x + y == size - 2, RIGHT, base)
-    pi_3 = pi_1.copy()
-    pi_3[start_cell(size)] = DOWN
+    y = cells[:, 1].reshape(size, size)
+    shared = np.where(y == 0, RIGHT, DOWN)  # off every path: optimal from every cell
+    for name in ("pi_2", "pi_3", "pi_1"):  # later paths win where two cross
+        shared = _paint(shared, size, paths[name])
+    tables = {name: _paint(shared, size, path) for name, path in paths.items()}
     return {
-        "pi_1": ReferencePolicy("pi_1", "diagonal staircase, right first (purple in Fig. 3)", pi_1),
-        "pi_2": ReferencePolicy("pi_2", "diagonal staircase, down first (blue in Fig. 3)", pi_2),
-        "pi_3": ReferencePolicy("pi_3", "boundary: down the left edge, then right (red in Fig. 3)", pi_3),
+        "pi_1": ReferencePolicy("pi_1", "zigzag along the diagonal, right first (purple in Fig. 3)", tables["pi_1"]),
+        "pi_2": ReferencePolicy("pi_2", "zigzag along the diagonal, down first (blue in Fig. 3)", tables["pi_2"]),
+        "pi_3": ReferencePolicy("pi_3", "boundary: down the left edge, then right (red in Fig. 3)", tables["pi_3"]),
     }

@@ -1,8 +1,6 @@
 """GridWorld (paper Sec. 4.2), its reference policies (Fig. 3, Fig. 9) and the Table 2 reproduction."""
 
 import math
-import runpy
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -19,8 +17,8 @@ from rllib_sipo.envs.gridworld import (
     reference_policies,
     rollout,
 )
+from rllib_sipo.evaluation import gridworld_measures as G
 
-BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "gridworld_measures.py"
 SQRT2 = math.sqrt(2.0)
 
 
@@ -146,19 +144,34 @@ def test_ansi_render():
 
 # --- reference policies (Fig. 3, Fig. 9, App. B.5) --------------------------------------------------
 
+#: The 7 intermediate cells of each trajectory as the authors' grid-world script lists them: 1-based
+#: (column, row from the top), start (1, 1), goal (5, 5).
+AUTHORS_TRAJECTORIES = {
+    "pi_1": [(2, 1), (2, 2), (2, 3), (3, 3), (4, 3), (4, 4), (4, 5)],
+    "pi_2": [(1, 2), (2, 2), (3, 2), (3, 3), (3, 4), (4, 4), (5, 4)],
+    "pi_3": [(1, 2), (1, 3), (1, 4), (1, 5), (2, 5), (3, 5), (4, 5)],
+}
+
+
+def test_reference_trajectories_are_the_authors():
+    policies = reference_policies(5)
+    for name, cells in AUTHORS_TRAJECTORIES.items():
+        ours = [(a - 1, 5 - b) for a, b in cells]  # to (x, y): x from the left, y from the bottom
+        np.testing.assert_array_equal(policies[name].trajectory(), [[0, 4], *ours, [4, 0]], err_msg=name)
+
 
 def test_reference_trajectories_for_the_paper_grid():
     policies = reference_policies(5)
     expected_actions = {
-        "pi_1": [RIGHT, DOWN] * 4,
-        "pi_2": [DOWN, RIGHT] * 4,
+        "pi_1": [RIGHT, DOWN, DOWN, RIGHT, RIGHT, DOWN, DOWN, RIGHT],
+        "pi_2": [DOWN, RIGHT, RIGHT, DOWN, DOWN, RIGHT, RIGHT, DOWN],
         "pi_3": [DOWN] * 4 + [RIGHT] * 4,
     }
     for name, actions in expected_actions.items():
         result = rollout(policies[name])
         np.testing.assert_array_equal(result.actions, actions)
     np.testing.assert_array_equal(
-        policies["pi_1"].trajectory(), [[0, 4], [1, 4], [1, 3], [2, 3], [2, 2], [3, 2], [3, 1], [4, 1], [4, 0]]
+        policies["pi_1"].trajectory(), [[0, 4], [1, 4], [1, 3], [1, 2], [2, 2], [3, 2], [3, 1], [3, 0], [4, 0]]
     )
     np.testing.assert_array_equal(
         policies["pi_3"].trajectory(), [[0, 4], [0, 3], [0, 2], [0, 1], [0, 0], [1, 0], [2, 0], [3, 0], [4, 0]]
@@ -175,12 +188,35 @@ def test_reference_policies_reach_the_goal_in_the_shortest_time(size):
 
 
 @pytest.mark.parametrize("size", [3, 5, 8])
+def test_every_table_is_optimal_from_every_cell(size):
+    """From any cell, following the table reaches the goal in the fewest moves, never bumping a wall."""
+    for policy in reference_policies(size).values():
+        for start in grid_cells(size):
+            cell, moves = start.copy(), 0
+            while tuple(cell) != (size - 1, 0) and moves <= 2 * size:
+                cell = cell + ACTION_EMBEDDINGS[policy(cell)]
+                assert np.all((0 <= cell) & (cell <= size - 1)), (policy.name, start)
+                moves += 1
+            assert moves == (size - 1 - start[0]) + start[1], (policy.name, start)
+
+
+def test_the_zigzags_meet_on_every_second_diagonal_cell():
+    policies = reference_policies(5)
+    pi_1, pi_2 = policies["pi_1"].trajectory(), policies["pi_2"].trajectory()
+    np.testing.assert_array_equal(pi_1[::2], pi_2[::2])  # (0, 4), (1, 3), (2, 2), (3, 1), (4, 0)
+    assert np.all(pi_1[::2].sum(axis=1) == 4) and not np.any(np.all(pi_1[1::2] == pi_2[1::2], axis=1))
+
+
+@pytest.mark.parametrize("size", [3, 5, 8])
 def test_reference_policies_disagree_where_app_b5_says(size):
     policies = reference_policies(size)
     cells = grid_cells(size)
     pi_1, pi_2, pi_3 = (policies[name].actions(cells) for name in ("pi_1", "pi_2", "pi_3"))
-    assert np.sum(pi_1 != pi_2) == 2 * size - 3  # 7 cells for N_G = 5 (App. B.5.2)
-    np.testing.assert_array_equal(cells[pi_1 != pi_3], [[0, size - 1]])  # only the initial state
+    np.testing.assert_array_equal(cells[pi_1 != pi_3], [[0, size - 1]])  # only the initial state (App. B.5)
+    # pi_1 and pi_2: the N_G - 1 diagonal cells both visit (start included), and the cell below the
+    # start, where pi_2 turns right and pi_1 goes down like pi_3.
+    differing = {tuple(c) for c in cells[pi_1 != pi_2].astype(int)}
+    assert differing == {(m, size - 1 - m) for m in range(size - 1)} | {(0, size - 2)}
 
 
 def test_reference_policy_as_a_callable_and_its_distributions():
@@ -198,45 +234,48 @@ def test_reference_policy_as_a_callable_and_its_distributions():
 # --- Table 2 (Sec. 4.2, App. B.5) -------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def measures_script():
-    return runpy.run_path(str(BENCHMARK))
-
-
-def test_table_2_values(measures_script):
-    measures = measures_script["gridworld_measures"](5)
+def test_table_2_rows():
+    measures = G.gridworld_measures(5)
     near, far = measures[("pi_1", "pi_2")], measures[("pi_1", "pi_3")]
-    # Values the paper's Table 2 gives and this reproduces exactly.
-    assert near["KL"] == far["KL"] == math.inf
-    assert near["JSD_1"] == pytest.approx(math.log(2.0), rel=1e-14)
+    # D(pi_1, pi_3): the whole row of Table 2 (action L2 in the paper's unit of 1 per differing cell:
+    # ours is ||[1, 0] - [0, -1]|| = sqrt(2) per cell; state L2 is unreadable in the paper, 2 sqrt(6) is
+    # what the authors' script prints for these trajectories).
+    assert far["KL"] == math.inf
     assert far["JSD_1"] == pytest.approx(math.log(2.0), rel=1e-14)
     assert far["JSD_0"] == pytest.approx(1 / 8, rel=1e-14) and far["EMD"] == pytest.approx(1 / 8, rel=1e-14)
+    assert far["action L2"] / SQRT2 == pytest.approx(1.0, rel=1e-14)
+    assert far["state L2"] == pytest.approx(2 * math.sqrt(6.0), rel=1e-14)
+    assert far["state EMD"] == pytest.approx(8 * SQRT2, rel=1e-12) and round(far["state EMD"], 2) == 11.31
+    # D(pi_1, pi_2): KL, JSD_1 and both state measures as in Table 2 ...
+    assert near["KL"] == math.inf
+    assert near["JSD_1"] == pytest.approx(math.log(2.0), rel=1e-14)
     assert near["state L2"] == pytest.approx(2 * SQRT2, rel=1e-14)
-    assert near["state EMD"] == pytest.approx(4 * SQRT2, rel=1e-14)
-    assert round(near["state EMD"], 1) == 5.7
-    # Values that differ from the paper's, for the reasons in the benchmark's NOTES_N_G_5.
-    assert near["JSD_0"] == pytest.approx(11 / 16, rel=1e-14) and near["EMD"] == pytest.approx(11 / 16, rel=1e-14)
-    assert near["action L2"] == pytest.approx(SQRT2 * math.sqrt(7), rel=1e-14)
-    assert far["action L2"] == pytest.approx(SQRT2 * 1.0, rel=1e-14)
-    assert far["state L2"] == pytest.approx(4 * SQRT2, rel=1e-14)
-    assert far["state EMD"] == pytest.approx(10 * SQRT2, rel=1e-12)
+    assert near["state EMD"] == pytest.approx(4 * SQRT2, rel=1e-12) and round(near["state EMD"], 2) == 5.66
+    # ... JSD_0/EMD and action L2 differ (the paper's 1/2 and sqrt(7); G.NOTES_N_G_5 says why).
+    assert near["JSD_0"] == pytest.approx(9 / 16, rel=1e-14) and near["EMD"] == pytest.approx(9 / 16, rel=1e-14)
+    assert near["action L2"] / SQRT2 == pytest.approx(math.sqrt(5.0), rel=1e-14)
+    for pair in G.PAIRS:  # the module's closed forms and reproduced cells say the same
+        assert measures[pair] == pytest.approx(G.EXACT_N_G_5[pair], rel=1e-12)
+    assert set(G.REPRODUCED[G.FAR]) == set(G.COLUMNS)
+    assert set(G.COLUMNS) - set(G.REPRODUCED[G.NEAR]) == {"JSD_0", "EMD", "action L2"}
 
 
-@pytest.mark.parametrize("size", [3, 5, 8])
-def test_state_measures_agree_with_intuition_and_action_measures_do_not(measures_script, size):
-    measures = measures_script["gridworld_measures"](size)
-    near, far = measures[("pi_1", "pi_2")], measures[("pi_1", "pi_3")]
-    for column in measures_script["STATE_BASED"]:
+# N_G = 3 is too small for the point: both pairs are 2 sqrt(2) apart in EMD and 2 apart in L2.
+@pytest.mark.parametrize("size", [4, 5, 8])
+def test_state_measures_agree_with_intuition_and_action_measures_do_not(size):
+    measures = G.gridworld_measures(size)
+    near, far = measures[G.NEAR], measures[G.FAR]
+    for column in G.STATE_BASED:
         assert far[column] > near[column], column
-    for column in measures_script["ACTION_BASED"]:
+    for column in G.ACTION_BASED:
         assert near[column] >= far[column], column
+    assert all(G.verdicts(measures).values())
 
 
-def test_benchmark_prints_the_markdown_table(measures_script, capsys):
-    measures_script["main"]([])
-    out = capsys.readouterr().out
-    assert "| D(pi_1, pi_2) | this script, N_G=5 | +inf | 0.6931 | 0.6875 | 0.6875 | 3.7417 | 2.8284 | 5.6569 |" in out
-    assert "| D(pi_1, pi_3) | this script, N_G=5 | +inf | 0.6931 | 0.1250 | 0.1250 | 1.4142 | 5.6569 | 14.1421 |" in out
-    assert "| D(pi_1, pi_2) | paper Table 2 |" in out
-    assert "state-based measures rate pi_3 farther from pi_1 than pi_2 is: True" in out
-    assert "action-based measures rate pi_2 at least as far from pi_1 as pi_3 is: True" in out
+def test_markdown_table_has_our_rows_then_the_papers():
+    table = G.markdown_table(G.gridworld_measures(5), 5)
+    lines = table.splitlines()
+    assert lines[2] == "| D(pi_1, pi_2) | ours, N_G=5 | +inf | 0.6931 | 0.5625 | 0.5625 | 3.1623 | 2.8284 | 5.6569 |"
+    assert lines[3] == "| D(pi_1, pi_3) | ours, N_G=5 | +inf | 0.6931 | 0.1250 | 0.1250 | 1.4142 | 4.8990 | 11.3137 |"
+    assert lines[4].startswith("| D(pi_1, pi_2) | paper Table 2 |") and len(lines) == 6
+    assert len(G.markdown_table(G.gridworld_measures(4), 4).splitlines()) == 4  # no paper rows off N_G = 5
