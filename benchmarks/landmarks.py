@@ -29,8 +29,8 @@ import numpy as np
 import pandas as pd
 
 import rllib_sipo  # noqa: F401
-from rllib_sipo.archives.format import read_archive
 from rllib_sipo.envs import Navigation2D
+from rllib_sipo.evaluation.archive_landmarks import archive_main_landmark
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
@@ -38,16 +38,6 @@ from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 METHODS = {"rbf": ("SIPO-RBF", "rbf"), "wd": ("SIPO-WD", "wd"), "ppo": ("PPO (alpha=0)", "rbf")}
-
-
-def landmark_counts(archive_path: str, env: Navigation2D) -> np.ndarray:
-    """How often the archive's episodes end touching each landmark (index ``N_L``: none)."""
-    table = read_archive(archive_path).table.to_pandas()
-    final = np.stack(table[table["is_last"]]["observation"].to_numpy())[:, :2]
-    distances = np.linalg.norm(final[:, None, :] - env.landmark_positions[None], axis=-1)
-    touching = distances.min(axis=1) < env.agent_size + env.landmark_size + 1e-6
-    reached = np.where(touching, distances.argmin(axis=1), env.num_landmarks)
-    return np.bincount(reached, minlength=env.num_landmarks + 1)
 
 
 def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: Path) -> Dict:
@@ -72,8 +62,7 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
     policies, env_steps, train_time = [], [], 0.0
     for record in result.manifest[M.ITERATIONS]:
-        counts = landmark_counts(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env)
-        policies.append(int(np.argmax(counts[:-1])) if counts[:-1].sum() else -1)
+        policies.append(archive_main_landmark(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env))
         env_steps.append(record.get(M.ENV_STEPS) or 0)
         train_time += record.get(M.WALL_TIME_S) or 0.0
     distinct = len({p for p in policies if p >= 0})

@@ -2,10 +2,10 @@
 
 import os
 
-import numpy as np
 import pytest
 
 from rllib_sipo.envs import Navigation2D
+from rllib_sipo.evaluation.archive_landmarks import archive_main_landmark
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
@@ -14,10 +14,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _landmarks(run_dir, record, env):
-    from benchmarks.landmarks import landmark_counts
-
-    counts = landmark_counts(os.path.join(run_dir, record[M.ARCHIVE_PATH]), env)
-    return int(np.argmax(counts[:-1])) if counts[:-1].sum() else -1
+    return archive_main_landmark(os.path.join(run_dir, record[M.ARCHIVE_PATH]), env)
 
 
 @pytest.mark.slow

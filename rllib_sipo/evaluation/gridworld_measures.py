@@ -143,7 +143,9 @@ def pair_label(pair: tuple[str, str]) -> str:
 
 def markdown_table(measures: dict[tuple[str, str], dict[str, float]], size: int) -> str:
     """The measured rows, then (for ``N_G = 5``) the paper's rows, as one markdown table."""
-    rows = [[pair_label(pair), f"ours, N_G={size}", *(format_value(measures[pair][c]) for c in COLUMNS)] for pair in PAIRS]
+    rows = [
+        [pair_label(pair), f"ours, N_G={size}", *(format_value(measures[pair][c]) for c in COLUMNS)] for pair in PAIRS
+    ]
     if size == DEFAULT_SIZE:
         rows += [[pair_label(pair), "paper Table 2", *PAPER_TABLE_2[pair]] for pair in PAIRS]
     return _markdown(["", "source", *COLUMNS], rows)
