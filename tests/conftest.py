@@ -20,6 +20,6 @@ def ray_session():
 @pytest.fixture(scope="session")
 def two_archives(tmp_path_factory, ray_session):
     """Two archives collected from a briefly trained policy by the package's own collector."""
-    from tests.algorithm.helpers import make_archives
+    from tests.tiny import make_archives
 
     return make_archives(tmp_path_factory.mktemp("archives"), count=2)

@@ -7,7 +7,7 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 
 from rllib_sipo import SIPO
 from rllib_sipo.algorithm import constants as C
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 
 def _sipo_state(algo):

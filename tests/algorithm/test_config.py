@@ -2,7 +2,7 @@ import pytest
 
 from rllib_sipo import SIPOConfig
 from rllib_sipo.algorithm.settings import SIPOSettings
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 
 @pytest.mark.parametrize(

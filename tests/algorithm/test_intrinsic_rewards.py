@@ -9,7 +9,7 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.archives.format import read_archive
 from rllib_sipo.diversity.features import FeatureSpec, episode_state_features, minmax_bounds, minmax_normalize
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 
 def _brute_force_log_rbf(states, archive, sigma2, eps=1e-8):

@@ -6,29 +6,25 @@ import math
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-from rllib_sipo import SIPOConfig
 from rllib_sipo.algorithm.collect import collect_archive
 from rllib_sipo.archives.format import read_archive
+from tests.tiny import tiny_config
 
 SHARED = "shared_policy"
 
 
 def _config(**training):
     return (
-        SIPOConfig()
-        .environment("CooperativeLandmarks", env_config={"max_episode_steps": 30})
-        .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, episode, **kw: SHARED)
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: RLModuleSpec()}))
-        .env_runners(num_env_runners=0)
-        .training(
-            train_batch_size_per_learner=200,
-            minibatch_size=100,
-            num_epochs=1,
+        tiny_config(
+            env="CooperativeLandmarks",
+            env_config={"max_episode_steps": 30},
+            seed=11,
             diversity_features="info:global_state",
             state_stack=2,
             **training,
         )
-        .debugging(seed=11)
+        .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, episode, **kw: SHARED)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: RLModuleSpec()}))
     )
 
 

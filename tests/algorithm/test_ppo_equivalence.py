@@ -13,7 +13,7 @@ from ray.rllib.utils.postprocessing.value_predictions import compute_value_targe
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.connectors.multi_head_gae import combine_advantages, multi_head_value_targets
-from tests.algorithm.helpers import NAV_ENV_CONFIG, tiny_config
+from tests.tiny import NAV_ENV_CONFIG, TINY_SEED, TINY_TRAINING, tiny_config
 
 
 def _run_pipeline(algo, episodes):
@@ -30,8 +30,8 @@ def test_zero_archives_gives_ppo_advantages_targets_and_loss(ray_session):
         PPOConfig()
         .environment("Navigation2D", env_config=dict(NAV_ENV_CONFIG))
         .env_runners(num_env_runners=0)
-        .training(train_batch_size_per_learner=200, minibatch_size=100, num_epochs=1)
-        .debugging(seed=7)
+        .training(**TINY_TRAINING)
+        .debugging(seed=TINY_SEED)
     )
     ppo = ppo_config.build_algo()
     try:

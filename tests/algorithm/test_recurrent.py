@@ -5,7 +5,7 @@ import math
 import pytest
 
 from rllib_sipo.algorithm import constants as C
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 
 @pytest.mark.parametrize("layer", ["gru", "lstm"])

@@ -6,7 +6,7 @@ import pytest
 import torch
 from ray.rllib.core import DEFAULT_MODULE_ID
 
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 # With the log-form RBF reward D_j is a positive novelty (tens to hundreds here); the WD paper
 # form gives D_j close to 0. A delta far above any reachable D_j violates the constraint,
@@ -65,17 +65,10 @@ def test_fixed_lambda_and_warmup_keep_multipliers(two_archives):
 
 def test_discrete_actions_grid_world(ray_session, tmp_path):
     """SIPO on a discrete action space (the grid world of Sec. 4.2), against an archive of its own."""
-    from rllib_sipo import SIPOConfig
     from rllib_sipo.algorithm.collect import collect_archive
 
     def config(**training):
-        return (
-            SIPOConfig()
-            .environment("GridWorld", env_config={"size": 4})
-            .env_runners(num_env_runners=0)
-            .training(train_batch_size_per_learner=200, minibatch_size=100, num_epochs=1, **training)
-            .debugging(seed=3)
-        )
+        return tiny_config(env="GridWorld", env_config={"size": 4}, seed=3, **training)
 
     first = config().build_algo()
     try:

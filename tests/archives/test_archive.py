@@ -128,7 +128,7 @@ def test_collected_states_come_from_the_trained_policy(ray_session, tmp_path):
     from ray.rllib.core.columns import Columns
 
     from rllib_sipo.algorithm.collect import collect_archive
-    from tests.algorithm.helpers import tiny_config
+    from tests.tiny import tiny_config
 
     algo = tiny_config().training(lr=1e-2).build_algo()
     try:
