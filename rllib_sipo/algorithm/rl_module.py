@@ -6,9 +6,11 @@ accurate baseline. The module also owns everything SIPO must checkpoint with the
 
 * ``sipo_lambdas`` (buffer, K): the Lagrange multipliers lambda_j;
 * ``sipo_feature_low`` / ``sipo_feature_high`` (buffers, D): the min-max normalization bounds;
-* ``sipo_value_mean`` / ``sipo_value_var`` / ``sipo_value_debias`` (buffers, K): running
-  statistics of the archive heads' value targets (MAPPO's value normalization, which the paper's
-  implementation includes, App. D.2): archive heads predict *normalized* values, because intrinsic
+* ``sipo_value_mean`` / ``sipo_value_mean_sq`` (buffers, K) and ``sipo_value_debias`` (scalar
+  buffer): exponential moving averages of the archive heads' value targets and of their squares, and
+  the weight ``1 - decay^t`` that debiases both (:meth:`SIPOTorchRLModule.value_statistics` turns them
+  into a mean and a std). This is MAPPO's value normalization, which the paper's implementation
+  includes (App. D.2): archive heads predict *normalized* values, because intrinsic
   returns can be orders of magnitude larger than env returns and PPO's ``vf_clip_param`` (tuned
   for env returns) would otherwise silence their value loss;
 * ``sipo_wd_critics`` (:class:`~rllib_sipo.diversity.WassersteinCritics`, K critics batched, SIPO-WD only).

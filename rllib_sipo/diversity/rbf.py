@@ -157,8 +157,7 @@ def rbf_log_mean_kernel(
         chunk_size: archive rows per block.
         state_chunk_size: state rows per block, or None for all states in one block. The defaults make a
             block 512 x 1024 (2 MiB in float32) whatever the batch size: small enough that the clamp, exp
-            and row-sum passes stay in cache. Measured on this project's CPU against the earlier 1024 x 4096:
-            15% faster at d = 8, 5% at d = 72, on one and on two threads (issue "Performance").
+            and row-sum passes stay in cache (``benchmarks/intrinsic_reward.py --tune`` times other sizes).
     """
     states, archive = _check_states_and_archive(states, archive_states)
     check_positive(sigma2, "sigma2", "pass a positive kernel variance, e.g. sigma2=rbf_sigma2(feature_dim).")

@@ -41,7 +41,7 @@ class WassersteinCritics(torch.nn.Module):
     Each critic is a ReLU MLP (``hidden`` widths, default ``(64, 64)``) with a scalar head. The ``K``
     critics are stored as stacked weights ``(K, d_in, d_out)`` and evaluated together with one batched
     matrix multiply per layer, so SIPO-WD with ``K`` archives costs a few kernel launches per minibatch
-    instead of ``K`` separate networks (issue "Performance": the critic updates must not dominate).
+    instead of ``K`` separate networks, so the critic updates stay a small part of an iteration.
     Critics share no parameters; each layer is initialized like ``torch.nn.Linear`` (uniform in
     ``+-1/sqrt(d_in)``).
 

@@ -1,6 +1,6 @@
 """Rollouts of every policy of a population run, and the diversity measures computed on them.
 
-What ``rllib-sipo evaluate RUN_DIR`` measures (issue 4; paper Sec. 4.2, App. B.2, Table 1):
+What ``rllib-sipo evaluate RUN_DIR`` measures (paper Sec. 4.2, App. B.2, Table 1):
 
 1. **Loading.** Every *finished* iteration of the run's manifest (``population.json``, see
    :mod:`rllib_sipo.population.manifest`) is restored from its final checkpoint without building the whole
