@@ -17,6 +17,7 @@ trajectories in the authors' released grid-world script). How each column is com
 
 ``benchmarks/gridworld_measures.py`` prints :func:`markdown_table`; ``notebooks/diversity_measures.ipynb``
 shows it with plots; ``tests/envs/test_gridworld.py`` checks every value against its exact form.
+Like the measures it computes, it loads no Ray.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ import numpy as np
 
 from rllib_sipo.envs.gridworld import ACTION_EMBEDDINGS, DEFAULT_SIZE, ReferencePolicy, grid_cells, reference_policies
 from rllib_sipo.evaluation.metrics import action_emd, action_jsd, action_kl, action_l2, state_emd, state_l2
-from rllib_sipo.population.progress import markdown_table as _markdown
 
 NEAR = ("pi_1", "pi_2")
 """The pair that looks alike (two zigzags along the diagonal)."""
@@ -148,7 +148,10 @@ def markdown_table(measures: dict[tuple[str, str], dict[str, float]], size: int)
     ]
     if size == DEFAULT_SIZE:
         rows += [[pair_label(pair), "paper Table 2", *PAPER_TABLE_2[pair]] for pair in PAIRS]
-    return _markdown(["", "source", *COLUMNS], rows)
+    # Formatted here rather than with population.progress.markdown_table, which imports Ray: this
+    # module, the benchmark and the notebook need only numpy and scipy.
+    lines = ["| " + " | ".join(["", "source", *COLUMNS]) + " |", "|" + "---|" * (len(COLUMNS) + 2)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
 
 
 def verdicts(measures: dict[tuple[str, str], dict[str, float]]) -> dict[str, bool]:

@@ -1,6 +1,8 @@
 """GridWorld (paper Sec. 4.2), its reference policies (Fig. 3, Fig. 9) and the Table 2 reproduction."""
 
 import math
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -270,6 +272,12 @@ def test_state_measures_agree_with_intuition_and_action_measures_do_not(size):
     for column in G.ACTION_BASED:
         assert near[column] >= far[column], column
     assert all(G.verdicts(measures).values())
+
+
+def test_the_table_2_module_loads_no_ray():
+    code = "import sys, rllib_sipo.evaluation.gridworld_measures; print('ray' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "False"
 
 
 def test_markdown_table_has_our_rows_then_the_papers():
