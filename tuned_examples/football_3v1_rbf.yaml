@@ -7,7 +7,7 @@
 # shared by every agent (shared_policy, Sec. 5.2); diversity features = info["global_state"]: the 3
 # attackers' positions and velocities and the ball's position and velocity, 18 numbers, 4 states stacked
 # (Sec. 5.2) = 72, min-max normalized to [-1, 1] from the archives (authors' code).
-# Reward form: the authors' log-form RBF novelty, -log(mean kernel + 1e-8), at every step, with
+# Reward form: the authors' log-form RBF novelty, -log(mean kernel + eps) (eps 1e-8; theirs 1e-5), at every step, with
 # sigma^2 = 0.02 per normalized dimension (rbf_gamma, the default: 0.02 x 72 = 1.44; Table 9, Sec. 5.2).
 # Where each non-default value comes from:
 #   gamma 0.99, GAE 0.95, clip 0.2, entropy 0.01, batch 9600: Table 11 (GRF).

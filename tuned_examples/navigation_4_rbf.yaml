@@ -1,7 +1,7 @@
 # SIPO-RBF on the 2-D navigation env with 4 landmarks (paper Sec. 4.1, Table 1, App. C.1 / D.1).
 #   rllib-sipo train file tuned_examples/navigation_4_rbf.yaml
 #   python benchmarks/landmarks.py            # the README's landmark table (this file + its siblings)
-# Reward form: the authors' log-form RBF novelty, -log(mean kernel + 1e-8), of the episode's FINAL
+# Reward form: the authors' log-form RBF novelty, -log(mean kernel + eps) (eps 1e-8; theirs 1e-5), of the episode's FINAL
 # agent position only (App. D.1: "the intrinsic reward is only computed at the last timestep").
 # Where each non-default value comes from:
 #   PPO: Table 10 (navigation): gamma 0.997, GAE 0.95, 10 epochs, clip 0.2, entropy 0 (we add 0.01, see

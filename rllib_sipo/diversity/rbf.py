@@ -36,7 +36,8 @@ RBF_REWARD_FORMS = ("paper", "log")
 
 #: Per-dimension kernel variance of the authors' code: ``sigma^2 = RBF_SIGMA2_PER_DIM * feature_dim``.
 RBF_SIGMA2_PER_DIM = 0.02
-#: ``eps`` inside ``-log(K + eps)`` of the log form: caps the reward at ``-log(eps)`` (about 18.4).
+#: ``eps`` inside ``-log(K + eps)`` of the log form: caps the reward at ``-log(eps)`` (about 18.4). The
+#: authors' code uses 1e-5 (cap about 11.5): the two differ where the mean kernel falls below ~1e-4.
 RBF_LOG_EPS = 1e-8
 
 
