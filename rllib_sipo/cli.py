@@ -35,8 +35,9 @@ examples:
   rllib-sipo train file tuned_examples/navigation_sweep.yaml        # grid_search in config: a sweep
   rllib-sipo train --env Navigation2D --num-policies 2 \\
       --stop '{"num_env_steps_sampled_lifetime": 4000}' \\
-      --config '{"env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
+      --config '{"num_env_runners": 0, "env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
 
+num_env_runners 0 samples in the trainer process: PPO's default of 2 remote env runners needs 3 CPUs.
 The run directory is <storage-path>/<experiment name>. Rerunning the same command on it resumes:
 finished policies are skipped (never retrained or overwritten), an interrupted one continues
 from its latest checkpoint. See <run dir>/population.json for what happened.

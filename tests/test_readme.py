@@ -1,15 +1,328 @@
-"""The README's Python example runs as written (a new user's first contact with the API)."""
+"""What the README and docs/ show a user works as written.
 
+- The README's Python example runs as written (a new user's first contact with the API).
+- Every shell command they show (each line of a ``bash`` block, and each command in an inline code
+  span, such as the benchmark commands of the Results section) is either run here or listed in
+  :data:`EXCUSED` with the reason it cannot run in CI. A command added to the docs and in neither list
+  fails :func:`test_every_documented_command_is_run_here_or_excused`, and so does a listed one the docs
+  no longer show.
+- Commands that train for minutes or hours run here with a small budget: the same command with its
+  ``--stop`` replaced by :data:`SMOKE_STOP` and :data:`tests.tiny.TINY_TRAINING` merged into its
+  ``--config`` (``rllib-sipo train``), ``--episodes`` :data:`SMOKE_EPISODES` (``rllib-sipo evaluate``),
+  or the benchmark's own size options (:data:`BENCHMARK_SMOKE_ARGS`, appended: argparse keeps the last
+  value). The benchmark smoke runs take a minute or more each on 2 cores and are marked ``slow``
+  (``pytest -m slow``); every other command runs in the default suite.
+  They run in the order the docs show them, each in a scratch directory that is also ``$HOME`` (so
+  ``~/ray_results`` lands there), with ``tuned_examples/`` and ``benchmarks/`` linked in.
+
+How these tests were seen to fail: a documented command with a wrong option (``--stops``) fails its run;
+deleting a command from :data:`RUN_HERE` fails the classification test; the README's old no-file command
+(no ``--stop``) exits 2 here; ``benchmarks/intrinsic_reward.py`` failed when it still loaded the
+pre-layout ``rllib_sipo/diversity.py`` by path.
+"""
+
+from __future__ import annotations
+
+import configparser
+import json
+import os
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+import pytest
+
+from tests.tiny import TINY_TRAINING
+
+REPO = Path(__file__).resolve().parents[1]
+README = REPO / "README.md"
+DOCS = [README, *sorted((REPO / "docs").rglob("*.md"))]
+#: What a command in an inline code span starts with (prose names commands in code spans too).
+COMMAND_WORDS = ("python", "rllib-sipo", "pip", "pytest", "apt-get", "jupyter")
+TIMEOUT_S = 600
+
+SMOKE_STOP = {"num_env_steps_sampled_lifetime": 200}
+"""Replaces the ``--stop`` of every documented ``rllib-sipo train``: one tiny iteration per policy."""
+SMOKE_EPISODES = "2"
+"""Replaces the ``--episodes`` of every documented ``rllib-sipo evaluate``."""
+
+BENCHMARK_SMOKE_ARGS = {
+    "benchmarks/landmarks.py": ["--landmarks", "4", "--seeds", "0", "--methods", "rbf", "--steps", "200"],
+    "benchmarks/overhead.py": [
+        *("--rounds", "1", "--ks", "0", "1", "--measures", "rbf"),
+        *("--batch", "400", "--minibatch", "200", "--epochs", "1", "--archive-states", "512"),
+    ],
+    "benchmarks/throughput.py": ["--rounds", "1"],
+    "benchmarks/intrinsic_reward.py": ["--device", "cpu", "--rounds", "1"],
+}
+"""Size options appended to a documented benchmark command (the same script, a tiny budget)."""
+
+RUN_HERE = [
+    "rllib-sipo train file tuned_examples/navigation_quick.yaml",
+    "python -m rllib_sipo",
+    (
+        "rllib-sipo train file tuned_examples/navigation_4_rbf.yaml --num-policies 2 --storage-path runs "
+        "--stop '{\"num_env_steps_sampled_lifetime\": 80000}' --config '{\"delta\": 2.0}'"
+    ),
+    (
+        "rllib-sipo train --env Navigation2D --num-policies 2 --storage-path runs "
+        "--stop '{\"num_env_steps_sampled_lifetime\": 20000}' "
+        '--config \'{"num_env_runners": 0, "delta": 1.5, "diversity_features": [0, 1]}\''
+    ),
+    "rllib-sipo summary runs/navigation-4-rbf",
+    "rllib-sipo evaluate runs/sipo-Navigation2D --episodes 20",
+    "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
+    "rllib-sipo evaluate ~/ray_results/navigation-quick",
+    "python benchmarks/gridworld_measures.py",
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
+    "python benchmarks/landmarks.py --out runs/landmarks",
+    "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
+    "python benchmarks/intrinsic_reward.py --quick",
+]
+"""Documented commands this module runs, in the order the docs show them (later ones read what
+earlier ones wrote: ``evaluate`` a trained run directory)."""
+
+SYNOPSIS = {
+    # A synopsis with placeholders, run with the placeholders filled in.
+    "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]": (
+        "rllib-sipo evaluate ~/ray_results/navigation-quick --episodes 2 --explore"
+    ),
+    # The module form of the command alone prints its usage; run it with --help.
+    "python -m rllib_sipo": "python -m rllib_sipo --help",
+}
+
+EXCUSED = {
+    "pip install torch": "installs a package from the network; .ci/run installs torch the same way",
+    "pip install -e .": 'installs this package; .ci/run runs `pip install -e ".[test]"`, which does it too',
+    'pip install -e ".[test]"': "installs this package; .ci/run runs exactly this line (checked below)",
+    "pytest": "the test suite itself; .ci/run runs exactly this line (checked below)",
+    "pytest -m slow": "the slow learning tests (tens of minutes of training); the marker is checked below",
+    'pip install "rllib-sipo[mujoco]"': "installs MuJoCo from the network; the extra is checked below",
+    'pip install --no-build-isolation -e ".[football]"': (
+        "builds gfootball from source (~30 min, Debian build packages); the extra is checked below"
+    ),
+    "pip install --no-build-isolation gfootball==2.10.2 gym==0.25.2 six": (
+        "builds gfootball from source; the same pins as the football extra (checked below)"
+    ),
+    "pip install psutil setuptools wheel": "the gfootball build's prerequisites, from the network",
+    (
+        "apt-get install -y libsdl2-dev libsdl2-image-dev libsdl2-ttf-dev libsdl2-gfx-dev libboost-thread-dev "
+        "libboost-system-dev libboost-filesystem-dev libboost-python-dev libgl1-mesa-dev libegl-dev"
+    ): "system packages for the gfootball build (root, network)",
+    "rllib-sipo train file tuned_examples/football_3v1_wd.yaml": "needs gfootball; the smoke run below covers it",
+    "rllib-sipo train file tuned_examples/football_3v1_rbf.yaml": "needs gfootball (not installable in CI)",
+    "rllib-sipo train file tuned_examples/football_counterattack_wd.yaml": "needs gfootball (not installable in CI)",
+    "rllib-sipo train file tuned_examples/football_corner_wd.yaml": "needs gfootball (not installable in CI)",
+    (
+        "rllib-sipo train file tuned_examples/football_3v1_wd.yaml --num-policies 2 --storage-path /tmp/fb "
+        "--stop '{\"num_env_steps_sampled_lifetime\": 1200}' "
+        '--config \'{"num_env_runners": 0, "train_batch_size_per_learner": 400, "minibatch_size": 200}\''
+    ): "needs gfootball; tests/envs/test_football.py runs the same short training when it is installed",
+    "OMP_NUM_THREADS=1 python benchmarks/football_speed.py": "needs gfootball (not installable in CI)",
+    "python -m pytest -q tests/envs/test_football.py": "part of the default suite (checked below that it exists)",
+    ("OMP_NUM_THREADS=1 jupyter execute --inplace notebooks/quickstart.ipynb notebooks/diversity_measures.ipynb"): (
+        "rewrites the committed notebooks at their learning budget (minutes); tests/test_notebooks.py checks "
+        "those outputs and executes both notebooks again at a tiny budget"
+    ),
+}
+"""Documented commands not run here, each with the reason."""
+
+
+# --- finding the commands -----------------------------------------------------------------------------
+
+
+def _normalized(command: str) -> str:
+    """One command as its shell words joined back (quotes normalized, comments and spacing dropped)."""
+    return shlex.join(shlex.split(command, comments=True))
+
+
+def shell_commands(text: str) -> list[str]:
+    """Every command of the ``bash`` blocks (continuation lines joined, ``&&`` chains split) and of the
+    inline code spans that start with one of :data:`COMMAND_WORDS`, in document order."""
+    found = []  # (offset, command)
+    for block in re.finditer(r"```bash\n(.*?)```", text, re.S):
+        for line in block.group(1).replace("\\\n", " ").splitlines():
+            if shlex.split(line, comments=True):
+                found += [(block.start(), part) for part in line.split(" && ")]
+    prose = re.sub(r"```.*?```", lambda m: " " * len(m.group(0)), text, flags=re.S)
+    for span in re.finditer(r"`([^`\n]+)`", prose):
+        words = span.group(1).split()
+        first = next((w for w in words if "=" not in w), "")  # skip VAR=value prefixes
+        if first in COMMAND_WORDS and len(words) > 1:  # a bare program name is a name, not a command
+            found.append((span.start(), span.group(1)))
+    return [_normalized(command) for _, command in sorted(found, key=lambda item: item[0])]
+
+
+def documented_commands() -> list[str]:
+    commands = []
+    for path in DOCS:
+        commands += [c for c in shell_commands(path.read_text()) if c not in commands]
+    return commands
+
+
+def test_finds_block_and_inline_commands():
+    text = (
+        "Run `python benchmarks/x.py --a 1` or `OMP_NUM_THREADS=1 rllib-sipo summary D`; not `rllib-sipo`.\n"
+        "```bash\npip install -e . && rllib-sipo train file f.yaml \\\n    --stop '{\"k\": 1}'  # a comment\n```\n"
+    )
+    assert shell_commands(text) == [
+        "python benchmarks/x.py --a 1",
+        "OMP_NUM_THREADS=1 rllib-sipo summary D",
+        "pip install -e .",
+        "rllib-sipo train file f.yaml --stop '{\"k\": 1}'",
+    ]
+
+
+def test_every_documented_command_is_run_here_or_excused():
+    documented = documented_commands()
+    run_here, excused = [_normalized(c) for c in RUN_HERE], {_normalized(c) for c in EXCUSED}
+    unlisted = [c for c in documented if c not in run_here and c not in excused]
+    assert not unlisted, "documented commands neither run by tests/test_readme.py nor excused:\n" + "\n".join(unlisted)
+    stale = [c for c in [*run_here, *excused] if c not in documented]
+    assert not stale, "listed in tests/test_readme.py but no longer in the docs:\n" + "\n".join(stale)
+    assert run_here == [c for c in documented if c in run_here], "RUN_HERE must follow the docs' order"
+
+
+def test_excused_commands_name_what_exists():
+    """The excused install and test commands name extras, markers, files and CI lines that exist."""
+    setup = configparser.ConfigParser()
+    setup.read(REPO / "setup.cfg")
+    extras = set(setup["options.extras_require"])
+    assert {"test", "mujoco", "football"} <= extras, extras
+    football = setup["options.extras_require"]["football"]
+    for pin in ("gfootball==2.10.2", "gym==0.25.2", "six"):
+        assert pin in football, (pin, football)
+    assert "slow:" in setup["tool:pytest"]["markers"]
+    ci = (REPO / ".ci" / "run").read_text().splitlines()
+    assert 'pip install -e ".[test]" && pytest' in ci  # the README's test command, run by CI as written
+    assert (REPO / "tests" / "envs" / "test_football.py").is_file()
+    for command in EXCUSED:
+        for word in shlex.split(command):
+            if word.startswith("tuned_examples/"):
+                assert (REPO / word).is_file(), word
+
+
+# --- running them -------------------------------------------------------------------------------------
+
+
+def smoke_version(command: str) -> list[str]:
+    """The shell words to run for a documented command (see the module docstring)."""
+    words = shlex.split(SYNOPSIS.get(command, command))
+    if words[:2] == ["rllib-sipo", "train"]:
+        words = _replace_option(words, "--stop", json.dumps(SMOKE_STOP))
+        config = json.loads(_option(words, "--config") or "{}")
+        words = _replace_option(words, "--config", json.dumps({**config, **TINY_TRAINING}))
+    elif words[:2] == ["rllib-sipo", "evaluate"]:
+        words = _replace_option(words, "--episodes", SMOKE_EPISODES)
+    script = next((w for w in words if w.startswith("benchmarks/")), None)
+    if script in BENCHMARK_SMOKE_ARGS:
+        words = [*words, *BENCHMARK_SMOKE_ARGS[script]]
+    return words
+
+
+def _option(words: list[str], name: str):
+    return words[words.index(name) + 1] if name in words else None
+
+
+def _replace_option(words: list[str], name: str, value: str) -> list[str]:
+    if name not in words:
+        return [*words, name, value]
+    at = words.index(name)
+    return [*words[: at + 1], value, *words[at + 2 :]]
+
+
+def to_argv(words: list[str], home: Path) -> tuple[dict, list[str]]:
+    """Leading ``VAR=value`` words become the environment; ``python`` is this interpreter, ``rllib-sipo``
+    the console script beside it (else ``python -m rllib_sipo``, the same entry point), ``~`` is ``home``."""
+    env = {}
+    while "=" in words[0] and not words[0].startswith("-"):
+        key, value = words[0].split("=", 1)
+        env[key] = value
+        words = words[1:]
+    words = [str(home) + w[1:] if w.startswith("~/") else w for w in words]
+    if words[0] == "python":
+        words = [sys.executable, *words[1:]]
+    elif words[0] == "rllib-sipo":
+        script = Path(sys.executable).parent / "rllib-sipo"
+        words = [str(script), *words[1:]] if script.exists() else [sys.executable, "-m", "rllib_sipo", *words[1:]]
+    return env, words
+
+
+@pytest.fixture(scope="module")
+def home(tmp_path_factory):
+    """The scratch directory the commands run in: ``$HOME`` and the working directory."""
+    directory = tmp_path_factory.mktemp("readme_home")
+    for name in ("tuned_examples", "benchmarks"):
+        (directory / name).symlink_to(REPO / name)
+    return directory
+
+
+def run_documented(command: str, home: Path) -> subprocess.CompletedProcess:
+    extra_env, argv = to_argv(smoke_version(command), home)
+    env = {
+        **os.environ,
+        "HOME": str(home),
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
+        **extra_env,
+    }
+    return subprocess.run(argv, cwd=home, env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
+
+
+#: What each run must print (beyond exiting 0), so a command that silently does nothing fails.
+EXPECTED_OUTPUT = {
+    "rllib-sipo train": "SIPO population:",
+    "rllib-sipo summary": "SIPO population:",
+    "rllib-sipo evaluate": "report.md",
+    "python -m rllib_sipo": "usage:",
+    "benchmarks/gridworld_measures.py": "state-based measures rate pi_3 farther from pi_1 than pi_2 is: True",
+    "benchmarks/landmarks.py": "distinct",
+    "benchmarks/overhead.py": "SIPO-RBF K=1",
+    "benchmarks/throughput.py": "env_steps_per_s",
+    "benchmarks/intrinsic_reward.py": "states/s",
+}
+
+
+def _marked(command: str):
+    """Benchmark smoke runs take a minute or more each on 2 cores: they run with ``pytest -m slow``."""
+    script = next((w for w in shlex.split(command) if w.startswith("benchmarks/")), None)
+    marks = [pytest.mark.slow] if script in BENCHMARK_SMOKE_ARGS else []
+    return pytest.param(command, marks=marks, id=command[:60])
+
+
+@pytest.mark.parametrize("command", [_marked(c) for c in RUN_HERE])
+def test_documented_command_runs(command, home):
+    result = run_documented(command, home)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, f"{command!r} exited {result.returncode}:\n{output[-4000:]}"
+    expected = [text for key, text in EXPECTED_OUTPUT.items() if key in command]
+    assert expected, f"add what {command!r} prints to EXPECTED_OUTPUT"
+    for text in expected:
+        assert text in output, f"{command!r} did not print {text!r}:\n{output[-4000:]}"
+
+
+def test_the_old_no_file_command_without_a_stop_is_refused(home):
+    """What the README showed before: without a file or --stop the CLI names the missing budget."""
+    env, argv = to_argv(["rllib-sipo", "train", "--env", "Navigation2D", "--num-policies", "2"], home)
+    result = subprocess.run(argv, cwd=home, env={**os.environ, **env}, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "stop" in result.stderr.lower(), result.stderr[-2000:]
+
+
+# --- the Python example -------------------------------------------------------------------------------
 
 
 def _python_usage_block() -> str:
     text = README.read_text()
     section = text.split("## Python usage", 1)[1]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_python_example_uses_the_public_top_level_names():
+    imports = [line for line in _python_usage_block().splitlines() if line.startswith(("import ", "from "))]
+    assert imports == [line for line in imports if line.startswith("from rllib_sipo import ")], imports
 
 
 def test_readme_python_example_runs(ray_session, tmp_path, monkeypatch, capsys):
