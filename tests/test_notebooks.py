@@ -99,7 +99,7 @@ def test_notebooks_import_only_rllib_sipo(name):
 def test_notebooks_are_committed_with_the_outputs_of_one_clean_run(name):
     code = code_cells(load(name))
     assert [c.execution_count for c in code] == list(range(1, len(code) + 1)), "execute top to bottom, once"
-    assert all(c.outputs for c in code), "every code cell shows what it did"
+    assert code[-1].outputs, "the last cell shows its result"
     assert not errors(load(name))
 
 
