@@ -205,6 +205,35 @@ def test_excused_commands_name_what_exists():
                 assert (REPO / word).is_file(), word
 
 
+NAMED_IN = [*DOCS, *sorted((REPO / "tuned_examples").glob("*.yaml")), *sorted((REPO / "notebooks").glob("*.ipynb"))]
+
+
+def test_every_package_path_the_docs_name_exists():
+    """``rllib_sipo/x/y.py`` files and ``rllib_sipo.x.y[.attr]`` names in the docs, tuned examples and
+    notebooks exist (they went stale once when the package moved into one folder per layer)."""
+    import importlib
+
+    missing = []
+    for path in NAMED_IN:
+        text = path.read_text()
+        for file in sorted(set(re.findall(r"rllib_sipo/[\w/]+\.py", text))):
+            if not (REPO / file).is_file():
+                missing.append(f"{path.name}: {file}")
+        for dotted in sorted(set(re.findall(r"\brllib_sipo(?:\.\w+)+", text))):
+            parts = dotted.split(".")
+            for split in range(len(parts), 0, -1):  # the longest importable prefix, then attributes
+                try:
+                    found = importlib.import_module(".".join(parts[:split]))
+                    break
+                except ImportError:
+                    continue
+            for attribute in parts[split:]:
+                found = getattr(found, attribute, None)
+            if found is None:
+                missing.append(f"{path.name}: {dotted}")
+    assert not missing, "the docs name what does not exist:\n" + "\n".join(missing)
+
+
 # --- running them -------------------------------------------------------------------------------------
 
 
