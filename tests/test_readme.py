@@ -12,7 +12,7 @@
   or the benchmark's own size options (:data:`BENCHMARK_SMOKE_ARGS`, appended: argparse keeps the last
   value). The benchmark smoke runs take a minute or more each on 2 cores and are marked ``slow``
   (``pytest -m slow``); every other command runs in the default suite.
-  They run in the order the docs show them, each in a scratch directory that is also ``$HOME`` (so
+  They run in the order the docs show them, all in one scratch directory that is also ``$HOME`` (so
   ``~/ray_results`` lands there), with ``tuned_examples/`` and ``benchmarks/`` linked in.
 
 How these tests were seen to fail: a documented command with a wrong option (``--stops``) fails its run;
