@@ -24,7 +24,20 @@ column              type                        meaning
 
 The schema metadata key ``b"rllib_sipo"`` holds a JSON :class:`ArchiveMetadata`: format version,
 feature spec and per-step feature dimension, stack size, env id, policy index, seed, number of
-episodes and states, and a SHA-256 checksum of the content columns, re-verified on every read.
+episodes and states, and a SHA-256 ``checksum``; ``b"rllib_sipo_sha256"`` holds the SHA-256 of that
+JSON text.
+
+Verification (format 2): ``checksum`` covers every column (name, type, every value, list lengths)
+and the metadata the reader uses (everything but the checksum itself), and is recomputed on every
+:func:`read_archive`; the footer digest lets :func:`read_archive_metadata` verify the metadata
+without reading the states. Any archive that cannot be used (missing, empty, truncated, not
+Parquet, 0 states, a changed byte in any column or in the metadata) is an :class:`ArchiveError` whose
+message names the file, the policy it belongs to and the fix, on every path that reads archives
+(the Python API, the learner, the population driver's resume and adopt steps, evaluation).
+
+Format 1 archives (written before observation, action and metadata were covered) stay readable:
+their checksum over ``episode_id``, ``timestep``, ``reward``, ``is_last`` and ``features`` is still
+verified, so finished populations resume unchanged; the columns it does not cover are not verified.
 """
 
 from __future__ import annotations
@@ -32,24 +45,74 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
+import re
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
+from rllib_sipo.archives import storage
 from rllib_sipo.archives.storage import filesystem_and_path
 from rllib_sipo.diversity.features import FeatureSpec
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this code reads (1: checksum over five columns, see the module docstring).
+READABLE_FORMAT_VERSIONS = (1, 2)
+PARQUET_MAGIC = b"PAR1"
 METADATA_KEY = b"rllib_sipo"
-_CHECKSUMMED_COLUMNS = ("episode_id", "timestep", "reward", "is_last", "features")
+METADATA_DIGEST_KEY = b"rllib_sipo_sha256"
+_V1_CHECKSUMMED_COLUMNS = ("episode_id", "timestep", "reward", "is_last", "features")
+#: Columns every archive has, with their Arrow types (``features``: a fixed-size list of float32).
+REQUIRED_COLUMNS = {
+    "episode_id": pa.int64(),
+    "agent_id": pa.string(),
+    "timestep": pa.int32(),
+    "reward": pa.float32(),
+    "episode_return": pa.float32(),
+    "is_last": pa.bool_(),
+    "terminated": pa.bool_(),
+}
+OPTIONAL_LIST_COLUMNS = ("observation", "action")
+_POLICY_IN_NAME = re.compile(r"archive_(\d+)")
 
 
-class ArchiveMismatchError(ValueError):
+class ArchiveError(ValueError):
+    """An archive cannot be used: missing, unreadable, damaged or not an archive. The message names
+    the file, the policy it belongs to and the fix."""
+
+
+class ArchiveNotFoundError(ArchiveError, FileNotFoundError):
+    """No file at an archive path (also a ``FileNotFoundError``)."""
+
+
+class ArchiveMismatchError(ArchiveError):
     """An archive does not fit the config that wants to use it (feature spec, stack, dim, env)."""
+
+
+def policy_of_path(path: str, metadata: Optional["ArchiveMetadata"] = None) -> str:
+    """``"policy i"`` from the metadata, else from the file name (``archive_<i>``), else ``"unknown policy"``."""
+    if metadata is not None:
+        return f"policy {metadata.policy_index}"
+    match = _POLICY_IN_NAME.search(os.path.basename(str(path)))
+    return f"policy {match.group(1)}" if match else "an unknown policy"
+
+
+def _damage_fix(path: str, policy: str) -> str:
+    return (
+        f"Fix: restore the original file from a copy of the run directory; without one, re-collect {policy}'s "
+        "archive from its final checkpoint (rllib_sipo.collect_archive) and retrain the policies after it, "
+        "which were trained against the lost archive."
+    )
+
+
+def _damaged(path: str, problem: str, metadata: Optional["ArchiveMetadata"] = None) -> ArchiveError:
+    policy = policy_of_path(path, metadata)
+    return ArchiveError(f"Archive {path!r} ({policy}) is damaged: {problem}. " + _damage_fix(path, policy))
 
 
 @dataclass
@@ -104,15 +167,64 @@ class Archive:
         return len(self.table)
 
 
-def _checksum(table: pa.Table) -> str:
+def _checksum_v1(table: pa.Table) -> str:
+    """Format 1's checksum: five content columns only (kept to verify archives written before format 2)."""
     digest = hashlib.sha256()
-    for name in _CHECKSUMMED_COLUMNS:
+    for name in _V1_CHECKSUMMED_COLUMNS:
         column = table.column(name).combine_chunks()
         if pa.types.is_fixed_size_list(column.type):
             column = column.values
         digest.update(name.encode())
         digest.update(np.ascontiguousarray(column.to_numpy(zero_copy_only=False)).tobytes())
     return digest.hexdigest()
+
+
+def _digest_array(digest, array: pa.Array) -> None:
+    """Feeds an array's values (and, for lists, every list's length) into ``digest``, independent of
+    how Arrow chunks, slices or pads them."""
+    digest.update(len(array).to_bytes(8, "little"))
+    kind = array.type
+    if pa.types.is_list(kind) or pa.types.is_large_list(kind):
+        lengths = pc.list_value_length(array).to_numpy(zero_copy_only=False).astype(np.int64)
+        digest.update(np.ascontiguousarray(lengths).tobytes())
+        _digest_array(digest, array.flatten())
+    elif pa.types.is_fixed_size_list(kind):
+        digest.update(kind.list_size.to_bytes(8, "little"))
+        _digest_array(digest, array.flatten())
+    elif pa.types.is_string(kind) or pa.types.is_large_string(kind):
+        values = [value.encode("utf-8") for value in array.to_pylist()]
+        digest.update(np.asarray([len(v) for v in values], dtype=np.int64).tobytes())
+        digest.update(b"".join(values))
+    else:
+        digest.update(np.ascontiguousarray(array.to_numpy(zero_copy_only=False)).tobytes())
+
+
+def _type_name(kind: pa.DataType) -> str:
+    """An Arrow type without its list-child field names (Parquet renames ``item`` to ``element``)."""
+    if pa.types.is_list(kind) or pa.types.is_large_list(kind):
+        return f"list<{_type_name(kind.value_type)}>"
+    if pa.types.is_fixed_size_list(kind):
+        return f"fixed_size_list<{_type_name(kind.value_type)}>[{kind.list_size}]"
+    return str(kind)
+
+
+def _metadata_for_checksum(metadata: "ArchiveMetadata") -> bytes:
+    return dataclasses.replace(metadata, checksum="").to_json().encode()
+
+
+def _checksum(table: pa.Table, metadata: "ArchiveMetadata") -> str:
+    """Format 2's checksum: every column (in schema order, with its name and type) and the metadata."""
+    digest = hashlib.sha256(b"rllib_sipo archive v2\0")
+    digest.update(_metadata_for_checksum(metadata))
+    for name, column in zip(table.column_names, table.columns):
+        digest.update(f"\0{name}\0{_type_name(column.type)}\0".encode())
+        _digest_array(digest, column.combine_chunks())
+    return digest.hexdigest()
+
+
+def compute_checksum(table: pa.Table, metadata: "ArchiveMetadata") -> str:
+    """The checksum an archive of ``metadata.format_version`` records for ``table``."""
+    return _checksum_v1(table) if metadata.format_version == 1 else _checksum(table, metadata)
 
 
 def _list_column(rows: Optional[Sequence[np.ndarray]], n: int) -> Optional[pa.Array]:
@@ -170,62 +282,146 @@ def write_archive(
     lengths = {name: len(col) for name, col in columns.items()}
     if len(set(lengths.values())) != 1:
         raise ValueError(f"write_archive: columns have different lengths {lengths}; pass one value per state.")
+    if n == 0:
+        raise ValueError("write_archive: no states to archive (0 rows); collect at least one episode.")
     table = pa.table(columns)
     metadata = dataclasses.replace(
         metadata,
         num_states=n,
         num_episodes=int(len(np.unique(columns["episode_id"].to_numpy()))),
-        checksum=_checksum(table),
+        format_version=FORMAT_VERSION,
+        checksum="",
     )
-    table = table.replace_schema_metadata({METADATA_KEY: metadata.to_json().encode()})
-    filesystem, fs_path = filesystem_and_path(path)
-    if not overwrite and filesystem.get_file_info(fs_path).type != pafs.FileType.NotFound:
+    metadata = dataclasses.replace(metadata, checksum=_checksum(table, metadata))
+    text = metadata.to_json().encode()
+    table = table.replace_schema_metadata(
+        {METADATA_KEY: text, METADATA_DIGEST_KEY: hashlib.sha256(text).hexdigest().encode()}
+    )
+    buffer = pa.BufferOutputStream()
+    # Page CRCs let pyarrow refuse a damaged page before decoding it; the checksum covers the rest.
+    pq.write_table(table, buffer, write_page_checksum=True)
+    try:
+        # Temp file + rename: a writer killed mid-way leaves no half archive at ``path``.
+        storage.write_bytes_atomic(path, buffer.getvalue().to_pybytes(), overwrite=overwrite)
+    except FileExistsError:
         raise FileExistsError(
             f"Archive {path!r} already exists and archives are never overwritten silently; "
             "choose another path or pass overwrite=True."
-        )
-    parent = fs_path.rsplit("/", 1)[0] if "/" in fs_path else ""
-    if parent:
-        filesystem.create_dir(parent, recursive=True)
-    pq.write_table(table, fs_path, filesystem=filesystem)
+        ) from None
     return metadata
+
+
+def _not_found(path: str) -> ArchiveNotFoundError:
+    return ArchiveNotFoundError(
+        f"Archive {path!r} ({policy_of_path(path)}) does not exist; pass paths written by "
+        "rllib_sipo.archives.format (e.g. by train_population or collect_archive)."
+    )
 
 
 def read_archive_metadata(path: str) -> ArchiveMetadata:
-    """Reads only the metadata (the Parquet footer), without loading the states."""
+    """Reads only the metadata (the Parquet footer), without loading the states, and verifies it
+    against its footer digest (format 2)."""
     filesystem, fs_path = filesystem_and_path(path)
+    info = filesystem.get_file_info(fs_path)
+    if info.type == pafs.FileType.NotFound:
+        raise _not_found(path)
+    if info.type != pafs.FileType.File:
+        raise ArchiveError(
+            f"Archive path {path!r} ({policy_of_path(path)}) is a directory, not an archive file. "
+            "Fix: pass the path of an archive_<i>.parquet file."
+        )
+    if info.size == 0:
+        raise _damaged(path, "the file is empty (0 bytes), e.g. from a copy or sync that did not complete")
+    try:
+        with filesystem.open_input_file(fs_path) as handle:
+            head = handle.read(len(PARQUET_MAGIC))
+    except FileNotFoundError:
+        raise _not_found(path) from None
+    if head != PARQUET_MAGIC:
+        raise _damaged(path, f"it does not start with Parquet's magic bytes {PARQUET_MAGIC!r} (found {head!r})")
     try:
         schema = pq.read_schema(fs_path, filesystem=filesystem)
     except FileNotFoundError:
-        raise FileNotFoundError(
-            f"Archive {path!r} does not exist; pass paths written by rllib_sipo.archives.format "
-            "(e.g. by train_population or collect_archive)."
+        raise _not_found(path) from None
+    except (pa.ArrowException, OSError) as error:
+        raise _damaged(
+            path, f"it is not a readable Parquet file (truncated or overwritten? pyarrow: {error})"
         ) from None
     raw = (schema.metadata or {}).get(METADATA_KEY)
     if raw is None:
-        raise ArchiveMismatchError(
-            f"{path!r} is a Parquet file without rllib_sipo metadata; archives must be written by "
-            "rllib_sipo.archives.format.write_archive."
+        raise ArchiveError(
+            f"{path!r} ({policy_of_path(path)}) is a Parquet file without rllib_sipo metadata, not an archive. "
+            "Fix: pass archives written by rllib_sipo.archives.format.write_archive."
         )
-    metadata = ArchiveMetadata.from_json(raw.decode())
+    digest = schema.metadata.get(METADATA_DIGEST_KEY)
+    if digest is not None and hashlib.sha256(raw).hexdigest().encode() != digest:
+        raise _damaged(path, "its metadata (Parquet footer) does not match its recorded digest")
+    try:
+        metadata = ArchiveMetadata.from_json(raw.decode())
+    except (ValueError, TypeError, UnicodeDecodeError) as error:
+        raise _damaged(path, f"its metadata is not valid archive metadata ({error})") from None
     if metadata.format_version > FORMAT_VERSION:
         raise ArchiveMismatchError(
-            f"Archive {path!r} has format version {metadata.format_version}, newer than this "
-            f"rllib-sipo reads ({FORMAT_VERSION}); upgrade rllib-sipo."
+            f"Archive {path!r} ({policy_of_path(path, metadata)}) has format version {metadata.format_version}, "
+            f"newer than this rllib-sipo reads ({FORMAT_VERSION}). Fix: upgrade rllib-sipo."
         )
+    if metadata.format_version not in READABLE_FORMAT_VERSIONS:
+        raise _damaged(path, f"its format version {metadata.format_version!r} is not one of {READABLE_FORMAT_VERSIONS}")
+    if digest is None and metadata.format_version != 1:
+        raise _damaged(path, "its metadata digest is missing from the Parquet footer")
     return metadata
 
 
+def _check_table(path: str, table: pa.Table, metadata: ArchiveMetadata) -> None:
+    """The columns, types and row count a reader relies on (before the checksum names a changed byte)."""
+    for name, kind in REQUIRED_COLUMNS.items():
+        if name not in table.column_names:
+            raise _damaged(path, f"column {name!r} is missing", metadata)
+        if table.schema.field(name).type != kind:
+            raise _damaged(path, f"column {name!r} has type {table.schema.field(name).type}, not {kind}", metadata)
+    if "features" not in table.column_names:
+        raise _damaged(path, "column 'features' is missing", metadata)
+    features = table.schema.field("features").type
+    if (
+        not pa.types.is_fixed_size_list(features)
+        or features.list_size != metadata.stacked_dim
+        or features.value_type != pa.float32()
+    ):
+        raise _damaged(
+            path,
+            f"column 'features' has type {features}, not fixed_size_list<float>[{metadata.stacked_dim}] "
+            f"(state_stack {metadata.state_stack} x feature_dim {metadata.feature_dim})",
+            metadata,
+        )
+    if len(table) == 0 or len(table) != metadata.num_states:
+        raise _damaged(path, f"it holds {len(table)} states, but its metadata records {metadata.num_states}", metadata)
+    nulls = [name for name, column in zip(table.column_names, table.columns) if column.null_count]
+    if nulls:
+        raise _damaged(path, f"columns {nulls} have missing values, which archives never hold", metadata)
+
+
 def read_archive(path: str, *, verify_checksum: bool = True) -> Archive:
-    """Reads an archive and verifies its content checksum."""
+    """Reads an archive and verifies it whole (columns, row count, checksum); see the module docstring."""
     metadata = read_archive_metadata(path)
     filesystem, fs_path = filesystem_and_path(path)
-    table = pq.read_table(fs_path, filesystem=filesystem)
-    if verify_checksum and _checksum(table) != metadata.checksum:
-        raise ArchiveMismatchError(
-            f"Archive {path!r} fails its checksum: the file changed after it was written. "
-            "Re-collect it (rllib_sipo.algorithm.collect.collect_archive) or restore the original file."
-        )
+    try:
+        table = pq.read_table(fs_path, filesystem=filesystem, page_checksum_verification=True)
+    except FileNotFoundError:
+        raise _not_found(path) from None
+    except (pa.ArrowException, OSError) as error:
+        raise _damaged(path, f"its states cannot be decoded (pyarrow: {error})", metadata) from None
+    _check_table(path, table, metadata)
+    if verify_checksum:
+        try:
+            checksum = compute_checksum(table, metadata)
+        except (pa.ArrowException, ValueError) as error:
+            raise _damaged(path, f"its columns cannot be checksummed ({error})", metadata) from None
+        if checksum != metadata.checksum:
+            raise _damaged(
+                path,
+                f"it fails its checksum (format {metadata.format_version}): the file changed after it was written",
+                metadata,
+            )
     return Archive(path=path, metadata=metadata, table=table)
 
 

@@ -2,9 +2,15 @@
 
 The population driver keeps its manifest, archives and Tune experiments under one run directory.
 On a cluster that directory is shared storage (``s3://``, ``gs://``, NFS), so every file operation
-here goes through :mod:`pyarrow.fs`; local paths (what tests use) take the same code path, with
-one addition: manifests are replaced atomically (temp file + ``os.replace``), so a killed process
-never leaves a half-written manifest. Object stores make single ``PUT``s atomic by themselves.
+here goes through :mod:`pyarrow.fs`; local paths (what tests use) take the same code path.
+
+Every file a run directory holds is written with :func:`write_bytes_atomic` (manifests, archives,
+reports, plots, tables): readers see the old content or the new one, never half a file, whatever
+moment the writer is killed at. Local disks (and ``file://`` URIs) get a temp file in the same
+directory, ``fsync``, then an atomic rename (``os.replace``, or ``os.link`` when an existing file must
+not be replaced) and an ``fsync`` of the directory, so the rename survives a power cut too. Object
+stores (S3, GCS, Azure) publish an object only when its upload completes, so one upload is atomic by
+itself; other pyarrow filesystems get a temp name and a ``move``.
 """
 
 from __future__ import annotations
@@ -65,21 +71,98 @@ def read_text(path: str) -> str:
         return stream.read().decode("utf-8")
 
 
-def write_text_atomic(path: str, text: str) -> None:
-    """Writes ``text`` so that readers see either the old or the new content, never a mix."""
-    if not is_uri(path):
-        path = os.path.abspath(path)
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        tmp = f"{path}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        with open(tmp, "w", encoding="utf-8") as handle:
-            handle.write(text)
+#: pyarrow filesystems whose uploads appear whole or not at all (``FileSystem.type_name``).
+ATOMIC_UPLOAD_FILESYSTEMS = ("s3", "gcs", "abfs")
+TEMP_INFIX = ".tmp-"
+
+
+def temp_name(path: str) -> str:
+    """A unique sibling of ``path`` for writing before the atomic rename (``<path>.tmp-<pid>-<hex>``)."""
+    return f"{path}{TEMP_INFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def _fsync_directory(directory: str) -> None:
+    """Makes a rename in ``directory`` durable (POSIX; a no-op where directories cannot be opened)."""
+    try:
+        descriptor = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
+
+
+def _write_local_atomic(path: str, data: bytes, overwrite: bool) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = temp_name(path)
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        return
+        if overwrite:
+            os.replace(tmp, path)
+        else:
+            # link() fails if ``path`` exists: no check-then-write race with another writer.
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                raise
+            except OSError:  # a filesystem without hard links (some network / FUSE mounts)
+                if os.path.lexists(path):
+                    raise FileExistsError(path) from None
+                os.replace(tmp, path)
+    finally:
+        if os.path.lexists(tmp):
+            os.remove(tmp)
+    _fsync_directory(os.path.dirname(path))
+
+
+def write_bytes_atomic(path: str, data: bytes, *, overwrite: bool = True) -> None:
+    """Writes ``data`` to ``path`` so that readers see either the old or the new content, never a mix.
+
+    ``overwrite=False`` raises ``FileExistsError`` instead of replacing an existing file (atomically
+    on local disks). See the module docstring for how each kind of storage gets there.
+    """
     filesystem, inner = filesystem_and_path(path)
-    with filesystem.open_output_stream(inner) as stream:
-        stream.write(text.encode("utf-8"))
+    if isinstance(filesystem, pafs.LocalFileSystem):
+        try:
+            _write_local_atomic(inner, data, overwrite)
+        except FileExistsError:
+            raise FileExistsError(f"{path!r} already exists and is not replaced.") from None
+        return
+    write_bytes_atomic_on(filesystem, inner, data, overwrite=overwrite, name=path)
+
+
+def write_bytes_atomic_on(
+    filesystem: pafs.FileSystem, inner: str, data: bytes, *, overwrite: bool = True, name: str = ""
+) -> None:
+    """:func:`write_bytes_atomic` on a non-local pyarrow filesystem (``inner``: the path inside it)."""
+    if not overwrite and filesystem.get_file_info(inner).type != pafs.FileType.NotFound:
+        raise FileExistsError(f"{name or inner!r} already exists and is not replaced.")
+    parent = posixpath.dirname(inner)
+    if parent:
+        filesystem.create_dir(parent, recursive=True)
+    if filesystem.type_name in ATOMIC_UPLOAD_FILESYSTEMS:
+        with filesystem.open_output_stream(inner) as stream:
+            stream.write(data)
+        return
+    tmp = temp_name(inner)
+    try:
+        with filesystem.open_output_stream(tmp) as stream:
+            stream.write(data)
+        filesystem.move(tmp, inner)
+    finally:
+        if filesystem.get_file_info(tmp).type != pafs.FileType.NotFound:
+            filesystem.delete_file(tmp)
+
+
+def write_text_atomic(path: str, text: str) -> None:
+    """:func:`write_bytes_atomic` for UTF-8 text (manifests, tables, reports)."""
+    write_bytes_atomic(path, text.encode("utf-8"))
 
 
 def move(source: str, destination: str) -> None:

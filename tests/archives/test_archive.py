@@ -1,10 +1,12 @@
 import dataclasses
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from rllib_sipo.archives.format import (
+    ArchiveError,
     ArchiveMetadata,
     ArchiveMismatchError,
     read_archive,
@@ -66,9 +68,9 @@ def test_never_overwrites_and_detects_tampering(tmp_path):
     with pytest.raises(FileExistsError, match="never overwritten"):
         _write(path)
     table = pq.read_table(path)
-    tampered = table.set_column(table.column_names.index("reward"), "reward", [[9.0] * 6])
+    tampered = table.set_column(table.column_names.index("reward"), "reward", pa.array([9.0] * 6, type=pa.float32()))
     pq.write_table(tampered.replace_schema_metadata(table.schema.metadata), path)
-    with pytest.raises(ArchiveMismatchError, match="fails its checksum"):
+    with pytest.raises(ArchiveError, match="fails its checksum"):
         read_archive(str(path))
 
 
@@ -104,6 +106,19 @@ def test_shape_errors_and_missing_files(tmp_path):
         )
     with pytest.raises(FileNotFoundError, match="does not exist"):
         read_archive(str(tmp_path / "missing.parquet"))
+    with pytest.raises(ValueError, match="no states to archive"):
+        write_archive(
+            str(tmp_path / "empty.parquet"),
+            features=np.zeros((0, 4)),
+            episode_ids=[],
+            timesteps=[],
+            rewards=[],
+            episode_returns=[],
+            is_last=[],
+            terminated=[],
+            metadata=meta,
+        )
+    assert not (tmp_path / "empty.parquet").exists()
 
 
 def test_collected_archive_matches_the_rollouts(two_archives):
