@@ -34,7 +34,6 @@ import base64
 import html
 import json
 import os
-import uuid
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -402,23 +401,10 @@ def render_markdown(report: Dict[str, Any]) -> str:
 # --------------------------------------------------------------------------------------------------
 
 
-def _write_bytes(path: str, data: bytes) -> None:
-    """Atomic for local paths (temp file + ``os.replace``); one PUT for object stores."""
-    if not storage.is_uri(path):
-        tmp = f"{path}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-        with open(tmp, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-        return
-    filesystem, inner = storage.filesystem_and_path(path)
-    with filesystem.open_output_stream(inner) as stream:
-        stream.write(data)
-
-
 def _save_png(fig, path: str) -> None:
     from rllib_sipo.evaluation import plots
 
-    _write_bytes(path, plots.png_bytes(fig))
+    storage.write_bytes_atomic(path, plots.png_bytes(fig))
 
 
 def write_plots(

@@ -200,6 +200,25 @@ def test_bad_run_directories_name_the_path_the_rule_and_the_fix(population, tmp_
         R.write_report(population, sigma_hat=0.0)
 
 
+def test_a_copied_run_directory_is_named_as_passed_not_as_recorded(population, evaluated, tmp_path):
+    """Seen failing without ``load_manifest`` replacing the recorded run_dir: the message named ``population``."""
+    moved, report, result, _ = evaluated
+    assert report[R.RUN_DIR] == moved
+    with open(os.path.join(moved, R.REPORT_DIR, R.REPORT_MD)) as handle:
+        assert population not in handle.read() + json.dumps(report) + result.stdout
+    copy = str(tmp_path / "copy")
+    shutil.copytree(population, copy, ignore=shutil.ignore_patterns("report"))
+    with open(os.path.join(copy, M.MANIFEST_FILE)) as handle:
+        data = json.load(handle)
+    for record in data[M.ITERATIONS]:
+        record[M.STATUS] = M.STATUS_RUNNING
+    with open(os.path.join(copy, M.MANIFEST_FILE), "w") as handle:
+        json.dump(data, handle)
+    with pytest.raises(E.EvaluationError, match="No finished policy") as error:
+        E.finished_records(E.load_manifest(copy))
+    assert copy in str(error.value) and population not in str(error.value)
+
+
 def test_no_plots_replaces_only_the_report_files(evaluated, tmp_path):
     run_dir, _, _, _ = evaluated
     report_dir = str(tmp_path / "custom")
