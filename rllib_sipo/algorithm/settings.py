@@ -3,14 +3,21 @@
 Plain data, no Ray: :class:`SIPOSettings` lists every setting with its type and default, and
 :class:`rllib_sipo.algorithm.sipo.SIPOConfig` takes each of them in ``.training(...)``. The
 allowed names of the choice-valued settings are declared here (the reward forms next to their math).
+:func:`check_settings` holds every rule (one per setting, :data:`SETTING_RULES`), so the CLI can refuse
+a bad setting before Ray starts and ``SIPOConfig.validate()`` refuses the same ones with the same words.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import math
 from dataclasses import dataclass, field
-from typing import Any, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
+import numpy as np
+
+from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
 
@@ -20,8 +27,11 @@ __all__ = [
     "INTRINSIC_REWARD_AT",
     "RBF_REWARD_FORMS",
     "SIPO_SETTING_NAMES",
+    "SETTING_RULES",
     "SIPOSettings",
+    "SIPOSettingsError",
     "WD_REWARD_FORMS",
+    "check_settings",
 ]
 
 DIVERSITY_MEASURES = ("rbf", "wd")
@@ -95,3 +105,238 @@ class SIPOSettings:
 
 
 SIPO_SETTING_NAMES = tuple(f.name for f in dataclasses.fields(SIPOSettings))
+
+
+# --------------------------------------------------------------------------------------------------
+# Validation: one pure function, no Ray, used by SIPOConfig.validate() and by the CLI before Ray starts.
+# --------------------------------------------------------------------------------------------------
+
+
+class SIPOSettingsError(ValueError):
+    """A SIPO setting breaks a rule; the message names the value, the rule and the fix."""
+
+
+def _error(name: str, value: Any, rule: str, fix: str) -> SIPOSettingsError:
+    return SIPOSettingsError(f"SIPOConfig: {name}={value!r} is invalid: {rule}. Fix: {fix}.")
+
+
+def _is_number(value: Any) -> bool:
+    """A finite real number (bools are not numbers here: ``True`` is a typo for a value)."""
+    return (
+        isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, (bool, np.bool_))
+        and math.isfinite(value)
+    )
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _number(
+    minimum: float, *, strict: bool, fix: str, maximum: Optional[float] = None, none_means: Optional[str] = None
+) -> Callable:
+    """A rule: a finite number ``> minimum`` (``strict``) or ``>= minimum``, and ``< maximum`` if given;
+    None too if ``none_means`` says what None does."""
+    bound = f"> {minimum:g}" if strict else f">= {minimum:g}"
+    rule = f"it must be a finite number {bound}" + (f" and < {maximum:g}" if maximum is not None else "")
+    rule += f" or None ({none_means})" if none_means else ""
+
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        if value is None and none_means:
+            return
+        ok = _is_number(value) and (value > minimum if strict else value >= minimum)
+        if not ok or (maximum is not None and value >= maximum):
+            raise _error(name, value, rule, fix)
+
+    return check
+
+
+def _integer(minimum: int, fix: str, *, none_means: Optional[str] = None) -> Callable:
+    """A rule: an int ``>= minimum`` (not a float such as 4.0, not a bool), or None if ``none_means``."""
+    rule = f"it must be an int >= {minimum}" + (f" or None ({none_means})" if none_means else "")
+
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        if value is None and none_means:
+            return
+        if not _is_int(value) or value < minimum:
+            raise _error(name, value, rule, fix)
+
+    return check
+
+
+def _choice(allowed: Sequence[str]) -> Callable:
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        if not isinstance(value, str) or value not in allowed:
+            raise _error(name, value, f"it must be one of {list(allowed)}", f"set {name} to one of {list(allowed)}")
+
+    return check
+
+
+def _boolean(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if not isinstance(value, (bool, np.bool_)):
+        raise _error(name, value, "it must be True or False", f"pass {name}=True or {name}=False")
+
+
+def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """delta is the threshold of D_j >= delta (Eq. 2); its sign must fit the RBF reward form.
+
+    The "log" form's novelty -log(mean_x K(s, x) + eps) is >= 0 (K <= 1), so D_j >= delta holds for
+    every policy when delta <= 0 and the constraint never acts; the "paper" form's reward
+    -(1/H) mean_x K(s, x) is < 0, so delta >= 0 is never met and every multiplier sits at lambda_max.
+    The Wasserstein forms take either sign.
+    """
+    archives = values.get("archives") or []
+    if value is None:
+        if archives:
+            raise _error(
+                name,
+                value,
+                f"with {len(archives)} archive(s) the constraint D_j >= delta needs a number",
+                "set delta, e.g. 1.2-1.4 x the diversity between two unconstrained policies (paper App. B.6)",
+            )
+        return
+    if not _is_number(value):
+        raise _error(name, value, "it must be a finite number (or None before any archive exists)", "pass e.g. 1.5")
+    if values.get("diversity_measure") != "rbf":
+        return
+    form = values.get("rbf_reward_form")
+    if form == "log" and value <= 0:
+        raise _error(
+            name,
+            value,
+            "with rbf_reward_form='log' the diversity D_j (a sum of -log kernel novelties) is >= 0, so "
+            "D_j >= delta always holds and the constraint never acts",
+            "pass delta > 0 (e.g. 1.2-1.4 x D(pi_0, pi_1), paper App. B.6), or rbf_reward_form='paper' for "
+            "a negative threshold, or alpha=0 for unconstrained policies",
+        )
+    if form == "paper" and value >= 0:
+        raise _error(
+            name,
+            value,
+            "with rbf_reward_form='paper' the diversity D_j (a sum of -mean kernel values, Eq. 7) is < 0, "
+            "so D_j >= delta is never met and every multiplier sits at lambda_max",
+            "pass delta < 0 (e.g. 1.2-1.4 x D(pi_0, pi_1), paper App. B.6), or rbf_reward_form='log' for "
+            "a positive threshold",
+        )
+
+
+def _check_lambda_init(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    lambda_max = values.get("lambda_max")
+    if not _is_number(value) or value < 0 or (_is_number(lambda_max) and value > lambda_max):
+        raise _error(
+            name,
+            value,
+            f"it must lie in [0, lambda_max={lambda_max}]",
+            "lower lambda_init or raise lambda_max (Alg. 1 line 6 starts at 0)",
+        )
+
+
+def _check_wd_critic_hidden(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if not isinstance(value, (list, tuple)) or not all(_is_int(h) and h >= 1 for h in value):
+        raise _error(name, value, "it must be a list of positive ints (layer widths)", "pass e.g. [64, 64]")
+
+
+def _check_diversity_features(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    try:
+        FeatureSpec(value)
+    except ValueError as error:
+        raise SIPOSettingsError(f"SIPOConfig: {error}") from None
+
+
+def _check_feature_bounds(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if value is None:
+        return
+    fix = "pass [[low_1, ...], [high_1, ...]] with one finite bound per stacked feature and low <= high, or None"
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise _error(name, value, "it must be (low, high), two lists of equal length", fix)
+    low, high = value
+    if not all(isinstance(side, (list, tuple, np.ndarray)) for side in (low, high)) or len(low) != len(high):
+        raise _error(name, value, "it must be (low, high), two lists of equal length", fix)
+    if not len(low) or not all(_is_number(x) for x in [*low, *high]):
+        raise _error(name, value, "every bound must be a finite number (and there must be at least one)", fix)
+    if any(lo > hi for lo, hi in zip(low, high)):
+        raise _error(name, value, "every low bound must be <= its high bound", fix)
+
+
+def _check_archives(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(p, str) and p for p in value):
+        raise _error(
+            name,
+            value,
+            "it must be a list of archive paths (non-empty str)",
+            "pass e.g. ['run/archives/archive_1.parquet'], or [] for the first policy",
+        )
+
+
+def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if value is not None and (not isinstance(value, str) or not value):
+        raise _error(
+            name,
+            value,
+            "it must be None or a non-empty module id (str)",
+            "pass e.g. shared_policy='shared' (one policy for every agent), or None",
+        )
+
+
+#: One rule per setting: ``rule(name, value, all_values)`` raises :class:`SIPOSettingsError`.
+#: Zeros: alpha = 0 is the repeated-PPO baseline (kept); lambda_max = 0 would clip every multiplier
+#: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
+SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
+    "diversity_measure": _choice(DIVERSITY_MEASURES),
+    "delta": _check_delta,
+    "alpha": _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO)"),
+    "lambda_max": _number(
+        0,
+        strict=True,
+        fix="pass a number > 0 (Table 12: 1; Table 10: 10); for unconstrained policies set alpha=0",
+    ),
+    "lambda_lr": _number(
+        0,
+        strict=True,
+        fix="pass a number > 0 (Table 12: 0.1); to keep the multipliers at lambda_init set fixed_lambda=True",
+    ),
+    "lambda_init": _check_lambda_init,
+    "fixed_lambda": _boolean,
+    "lambda_warmup_iters": _integer(0, "pass an int such as 0 (dual steps from the first iteration) or 10"),
+    "rbf_sigma2": _number(0, strict=True, fix="pass a number > 0, or None", none_means="rbf_gamma x feature dim"),
+    "rbf_gamma": _number(0, strict=True, fix=f"pass a number > 0 (Table 9: {RBF_SIGMA2_PER_DIM})"),
+    "rbf_reward_form": _choice(RBF_REWARD_FORMS),
+    "rbf_chunk_size": _integer(1, "pass an int such as 1024"),
+    "wd_critic_lr": _number(0, strict=True, fix="pass a number > 0 (Table 12: 1e-4)"),
+    "wd_clip": _number(0, strict=True, fix=f"pass a number > 0 (Sec. 5.2: {WD_WEIGHT_CLIP})"),
+    "wd_critic_hidden": _check_wd_critic_hidden,
+    "wd_reward_form": _choice(WD_REWARD_FORMS),
+    "intrinsic_reward_horizon": _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)"),
+    "value_norm_decay": _number(0, strict=False, maximum=1, fix="pass e.g. 0.99"),
+    "intrinsic_reward_at": _choice(INTRINSIC_REWARD_AT),
+    "diversity_features": _check_diversity_features,
+    "feature_normalization": _choice(FEATURE_NORMALIZATIONS),
+    "feature_bounds": _check_feature_bounds,
+    "state_stack": _integer(1, "pass an int such as 4 (paper Sec. 5.2; 1 = no stacking)"),
+    "archives": _check_archives,
+    "archive_max_states": _integer(1, "pass an int such as 20000", none_means="every state"),
+    "shared_policy": _check_shared_policy,
+}
+
+
+def check_settings(values: Mapping[str, Any]) -> None:
+    """Raises :class:`SIPOSettingsError` for the first SIPO setting in ``values`` that breaks its rule.
+
+    ``values`` maps setting names (:data:`SIPO_SETTING_NAMES`) to values; missing ones take their
+    defaults, unknown names are refused with the closest known ones. Pure: no Ray, no files
+    (archive contents are checked by ``SIPOConfig.validate``).
+    """
+    unknown = [name for name in values if name not in SETTING_RULES]
+    if unknown:
+        close = difflib.get_close_matches(str(unknown[0]), SIPO_SETTING_NAMES, n=3)
+        hint = f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
+        raise SIPOSettingsError(
+            f"SIPOConfig: unknown SIPO setting {unknown[0]!r}.{hint} Fix: use one of {list(SIPO_SETTING_NAMES)}."
+        )
+    defaults = SIPOSettings()
+    merged = {name: values.get(name, getattr(defaults, name)) for name in SIPO_SETTING_NAMES}
+    # Settings that others' rules read (the archives, for delta; the reward form) go first.
+    first = ("archives", "diversity_measure", "rbf_reward_form", "lambda_max")
+    for name in (*first, *(n for n in SIPO_SETTING_NAMES if n not in first)):
+        SETTING_RULES[name](name, merged[name], merged)

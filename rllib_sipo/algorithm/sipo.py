@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List
 
 import numpy as np
+from ray.rllib.algorithms.algorithm_config import DEPRECATED_VALUE
 from ray.rllib.algorithms.ppo import PPO, PPOConfig
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.utils.annotations import override
@@ -33,15 +34,7 @@ from ray.rllib.utils.metrics import LEARNER_RESULTS
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.learner import SIPOTorchLearner
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
-from rllib_sipo.algorithm.settings import (
-    DIVERSITY_MEASURES,
-    FEATURE_NORMALIZATIONS,
-    INTRINSIC_REWARD_AT,
-    RBF_REWARD_FORMS,
-    SIPO_SETTING_NAMES,
-    WD_REWARD_FORMS,
-    SIPOSettings,
-)
+from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettings, check_settings
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
 from rllib_sipo.diversity.features import FeatureSpec
 
@@ -150,32 +143,31 @@ class SIPOConfig(PPOConfig):
         }
 
     @override(PPOConfig)
+    def get_state(self) -> Dict[str, Any]:
+        """RLlib's state, plus every attribute it dropped because it equals ``-1``.
+
+        ``AlgorithmConfig.get_state`` removes each attribute ``== DEPRECATED_VALUE`` (the int ``-1``,
+        RLlib's placeholder for deprecated settings), so ``delta=-1`` (or ``-1.0``) vanished from
+        checkpoints and came back as the default ``None``. Real settings that equal ``-1`` are put
+        back; RLlib's deprecated placeholders stay out (they are ``-1`` in a fresh config too).
+        """
+        state = super().get_state()
+        fresh = type(self)().__dict__
+        for key, value in self.__dict__.items():
+            if key in state or key in ("algo_class", "_is_frozen"):
+                continue  # kept by RLlib, or never part of the state
+            placeholder = type(fresh.get(key)) is int and fresh[key] == DEPRECATED_VALUE
+            if not placeholder:
+                state[key] = value
+        return state
+
+    @override(PPOConfig)
     def validate(self) -> None:
         super().validate()
         self._validate_sipo_settings()
 
     def _validate_sipo_settings(self) -> None:
-        def fail(name: str, rule: str, fix: str) -> None:
-            self._value_error(f"SIPOConfig: {name}={getattr(self, name)!r} is invalid: {rule}. Fix: {fix}.")
-
-        def choice(name: str, allowed: Sequence[str]) -> None:
-            if getattr(self, name) not in allowed:
-                fail(name, f"it must be one of {list(allowed)}", f"set {name} to one of {list(allowed)}")
-
-        def positive(name: str, allow_zero: bool = False) -> None:
-            value = getattr(self, name)
-            ok = (
-                isinstance(value, (int, float))
-                and not isinstance(value, bool)
-                and (value >= 0 if allow_zero else value > 0)
-            )
-            if not ok:
-                fail(
-                    name,
-                    "it must be a number " + (">= 0" if allow_zero else "> 0"),
-                    f"pass a {'non-negative' if allow_zero else 'positive'} number",
-                )
-
+        """RLlib-side rules here; every SIPO setting's rule in :func:`~rllib_sipo.algorithm.settings.check_settings`."""
         if self.framework_str != "torch":
             self._value_error(
                 f"SIPOConfig: framework={self.framework_str!r} is invalid: SIPO is torch only. Fix: .framework('torch')."
@@ -184,73 +176,15 @@ class SIPOConfig(PPOConfig):
             self._value_error(
                 "SIPOConfig: the old API stack is not supported. Fix: keep RLlib's default new API stack (.api_stack(...) with both flags True)."
             )
-        choice("diversity_measure", DIVERSITY_MEASURES)
-        choice("rbf_reward_form", RBF_REWARD_FORMS)
-        choice("wd_reward_form", WD_REWARD_FORMS)
-        choice("feature_normalization", FEATURE_NORMALIZATIONS)
-        choice("intrinsic_reward_at", INTRINSIC_REWARD_AT)
-        positive("alpha", allow_zero=True)
-        positive("lambda_max", allow_zero=True)
-        positive("lambda_lr", allow_zero=True)
-        positive("lambda_init", allow_zero=True)
-        positive("rbf_gamma")
-        positive("wd_critic_lr")
-        positive("wd_clip")
-        positive("intrinsic_reward_horizon")
-        positive("lambda_warmup_iters", allow_zero=True)
-        if not (isinstance(self.value_norm_decay, (int, float)) and 0.0 <= self.value_norm_decay < 1.0):
-            fail("value_norm_decay", "it must lie in [0, 1)", "pass e.g. 0.99")
-        if self.lambda_init > self.lambda_max:
-            fail(
-                "lambda_init",
-                f"it must lie in [0, lambda_max={self.lambda_max}]",
-                "lower lambda_init or raise lambda_max",
-            )
-        if self.rbf_sigma2 is not None:
-            positive("rbf_sigma2")
-        if not isinstance(self.rbf_chunk_size, int) or self.rbf_chunk_size < 1:
-            fail("rbf_chunk_size", "it must be an int >= 1", "pass e.g. 1024")
-        if not isinstance(self.state_stack, int) or self.state_stack < 1:
-            fail("state_stack", "it must be an int >= 1 (1 = no stacking)", "pass e.g. 4 (paper Sec. 5.2)")
+        if self._validate_config:  # RLlib's switch for all validation errors (config.experimental)
+            check_settings({name: getattr(self, name) for name in SIPO_SETTING_NAMES})
         if self.episode_lookback_horizon < self.state_stack - 1:
             self._value_error(
                 f"SIPOConfig: episode_lookback_horizon={self.episode_lookback_horizon} is invalid: "
                 f"stacking {self.state_stack} states needs >= {self.state_stack - 1}. Fix: "
                 f".env_runners(episode_lookback_horizon={self.state_stack - 1})."
             )
-        if self.archive_max_states is not None and (
-            not isinstance(self.archive_max_states, int) or self.archive_max_states < 1
-        ):
-            fail("archive_max_states", "it must be None (all states) or an int >= 1", "pass e.g. 20000")
-        if not isinstance(self.wd_critic_hidden, (list, tuple)) or not all(
-            isinstance(h, int) and h > 0 for h in self.wd_critic_hidden
-        ):
-            fail("wd_critic_hidden", "it must be a list of positive ints", "pass e.g. [64, 64]")
-        if self.feature_bounds is not None:
-            ok = (
-                isinstance(self.feature_bounds, (list, tuple))
-                and len(self.feature_bounds) == 2
-                and len(self.feature_bounds[0]) == len(self.feature_bounds[1])
-            )
-            if not ok:
-                fail(
-                    "feature_bounds",
-                    "it must be (low, high), two lists of equal length",
-                    "pass [[lows...], [highs...]] or None",
-                )
-        try:
-            FeatureSpec(self.diversity_features)
-        except ValueError as error:
-            self._value_error(f"SIPOConfig: {error}")
-        if not isinstance(self.archives, (list, tuple)) or not all(isinstance(p, str) for p in self.archives):
-            fail("archives", "it must be a list of archive paths (str)", "pass e.g. ['run/archive_1.parquet']")
         if self.archives:
-            if self.delta is None or isinstance(self.delta, bool) or not isinstance(self.delta, (int, float)):
-                fail(
-                    "delta",
-                    f"with {len(self.archives)} archive(s) the constraint D_j >= delta needs a number",
-                    "set delta, e.g. 1.2-1.4 x the diversity between two unconstrained policies (paper App. B.6)",
-                )
             self._validate_archives()
 
     def _validate_archives(self) -> None:

@@ -63,12 +63,25 @@ class FeatureSpec:
             and value
             and all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in value)
         ):
+            negative = [int(i) for i in value if i < 0]
+            if negative:
+                # numpy would count them from the end: [-5] would silently select some other dimension.
+                raise ValueError(
+                    f"diversity_features={list(value)!r} is invalid: index {negative[0]} is negative, and "
+                    "feature indices count from the start of the flattened observation. Fix: use indices "
+                    ">= 0 (for the last k dimensions of a d-dim observation: d - k, ..., d - 1)."
+                )
             return "indices", [int(i) for i in value]
         elif isinstance(value, dict) and len(value) == 1:
             ((kind, arg),) = value.items()
-            if kind == "slice" and isinstance(arg, (list, tuple)) and len(arg) == 2:
+            if (
+                kind == "slice"
+                and isinstance(arg, (list, tuple))
+                and len(arg) == 2
+                and all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in arg)
+            ):
                 start, stop = int(arg[0]), int(arg[1])
-                if start < stop:
+                if 0 <= start < stop:
                     return "slice", [start, stop]
             elif kind == "indices":
                 return FeatureSpec._parse(list(arg))
@@ -79,9 +92,9 @@ class FeatureSpec:
             elif kind == "observation" and arg is None:
                 return "observation", None
         raise ValueError(
-            f"diversity_features={value!r} is not a feature spec. Use None (whole observation), a "
-            "non-empty list of observation indices such as [0, 1], {'slice': [start, stop]} with "
-            "start < stop, 'info:KEY' (e.g. 'info:global_state'), or 'fn:NAME' for a function "
+            f"diversity_features={value!r} is not a feature spec. Fix: use None (whole observation), a "
+            "non-empty list of observation indices >= 0 such as [0, 1], {'slice': [start, stop]} "
+            "with ints 0 <= start < stop, 'info:KEY' (e.g. 'info:global_state'), or 'fn:NAME' for a function "
             "registered with rllib_sipo.diversity.features.register_feature_fn."
         )
 
@@ -102,6 +115,20 @@ class FeatureSpec:
 
     def __repr__(self) -> str:
         return f"FeatureSpec({self.to_dict()})"
+
+    def check_fits(self, observation_dim: int) -> None:
+        """Raises ``IndexError`` if the indices or the slice reach past a flattened observation of
+        ``observation_dim`` dims (checked by the CLI against the env before training, and on every extract)."""
+        if self.kind == "indices" and max(self.arg) >= observation_dim:
+            raise IndexError(
+                f"diversity_features={self.arg}: index {max(self.arg)} is out of range for observations of "
+                f"{observation_dim} dims. Fix: use indices in [0, {observation_dim - 1}]."
+            )
+        if self.kind == "slice" and self.arg[1] > observation_dim:
+            raise IndexError(
+                f"diversity_features={{'slice': {self.arg}}}: stop {self.arg[1]} exceeds the observation's "
+                f"{observation_dim} dims. Fix: use stop <= {observation_dim}."
+            )
 
     @property
     def uses_infos(self) -> bool:
@@ -134,19 +161,10 @@ class FeatureSpec:
         flat = obs.reshape(obs.shape[0], -1)
         if self.kind == "observation":
             return flat
+        self.check_fits(flat.shape[1])
         if self.kind == "indices":
-            if max(self.arg) >= flat.shape[1] or min(self.arg) < -flat.shape[1]:
-                raise IndexError(
-                    f"diversity_features={self.arg}: index out of range for observations of "
-                    f"{flat.shape[1]} dims; use indices in [0, {flat.shape[1] - 1}]."
-                )
             return flat[:, self.arg]
         start, stop = self.arg
-        if stop > flat.shape[1]:
-            raise IndexError(
-                f"diversity_features={{'slice': {self.arg}}}: stop {stop} exceeds the observation's "
-                f"{flat.shape[1]} dims; use stop <= {flat.shape[1]}."
-            )
         return flat[:, start:stop]
 
 

@@ -1,30 +1,116 @@
-import pytest
+"""SIPO's settings: one rule per setting (``check_settings``, no Ray), the same refusals from
+``SIPOConfig.validate()``, and every setting surviving ``get_state``/``from_state`` and a checkpoint.
 
-from rllib_sipo import SIPOConfig
-from rllib_sipo.algorithm.settings import SIPOSettings
+Seen failing: without ``SIPOConfig.get_state`` (RLlib's alone), the round-trip property test finds
+``delta=-1`` coming back as ``None`` and the checkpoint test fails the same way; dropping a rule
+from ``SETTING_RULES`` fails ``test_every_setting_has_a_rule``; each parametrized case was checked
+against the rule it names by breaking that rule (e.g. ``strict=False`` for lambda_max).
+"""
+
+import math
+import pickle
+import re
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rllib_sipo import SIPO, SIPOConfig
+from rllib_sipo.algorithm.settings import (
+    SETTING_RULES,
+    SIPO_SETTING_NAMES,
+    SIPOSettings,
+    SIPOSettingsError,
+    check_settings,
+)
 from tests.algorithm.helpers import tiny_config
 
+BAD_SETTINGS = [
+    # (settings, the value as the message shows it, the rule, the fix)
+    ({"diversity_measure": "kl"}, "diversity_measure='kl'", r"one of \['rbf', 'wd'\]", "set diversity_measure"),
+    ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp'", "one of", "set rbf_reward_form"),
+    ({"alpha": -0.5}, "alpha=-0.5", "finite number >= 0", "alpha=0 trains unconstrained"),
+    ({"alpha": True}, "alpha=True", "finite number >= 0", "pass a number"),
+    ({"lambda_max": -1.0}, "lambda_max=-1.0", "finite number > 0", "set alpha=0"),
+    ({"lambda_max": 0}, "lambda_max=0", "finite number > 0", "for unconstrained policies set alpha=0"),
+    ({"lambda_lr": -0.1}, "lambda_lr=-0.1", "finite number > 0", "fixed_lambda=True"),
+    ({"lambda_lr": 0.0}, "lambda_lr=0.0", "finite number > 0", "to keep the multipliers at lambda_init"),
+    ({"lambda_init": 2.0, "lambda_max": 1.0}, "lambda_init=2.0", r"lie in \[0, lambda_max=1.0\]", "raise lambda_max"),
+    ({"lambda_init": -0.1}, "lambda_init=-0.1", r"lie in \[0, lambda_max", "lower lambda_init"),
+    ({"fixed_lambda": "yes"}, "fixed_lambda='yes'", "True or False", "fixed_lambda=True"),
+    ({"fixed_lambda": 1}, "fixed_lambda=1", "True or False", "fixed_lambda=True"),
+    ({"lambda_warmup_iters": 2.0}, "lambda_warmup_iters=2.0", "an int >= 0", "pass an int"),
+    ({"lambda_warmup_iters": -1}, "lambda_warmup_iters=-1", "an int >= 0", "pass an int"),
+    ({"state_stack": 0}, "state_stack=0", "an int >= 1", "paper Sec. 5.2"),
+    ({"state_stack": 4.0}, "state_stack=4.0", "an int >= 1", "pass an int such as 4"),
+    ({"rbf_chunk_size": 512.5}, "rbf_chunk_size=512.5", "an int >= 1", "1024"),
+    ({"rbf_chunk_size": 0}, "rbf_chunk_size=0", "an int >= 1", "1024"),
+    ({"rbf_sigma2": 0.0}, "rbf_sigma2=0.0", "> 0 or None", "pass a number > 0"),
+    ({"rbf_gamma": float("nan")}, "rbf_gamma=nan", "finite number > 0", "Table 9"),
+    ({"wd_clip": 0.0}, "wd_clip=0.0", "finite number > 0", "Sec. 5.2"),
+    ({"wd_critic_lr": float("inf")}, "wd_critic_lr=inf", "finite number > 0", "Table 12"),
+    ({"wd_critic_hidden": [64, 0]}, "wd_critic_hidden=[64, 0]", "list of positive ints", "[64, 64]"),
+    ({"wd_critic_hidden": 64}, "wd_critic_hidden=64", "list of positive ints", "[64, 64]"),
+    ({"intrinsic_reward_horizon": 0}, "intrinsic_reward_horizon=0", "finite number > 0", "1 = no scaling"),
+    ({"value_norm_decay": 1.0}, "value_norm_decay=1.0", "finite number >= 0 and < 1", "0.99"),
+    ({"diversity_features": "obs"}, "diversity_features='obs'", "is not a feature spec", "info:KEY"),
+    ({"diversity_features": [-5]}, "diversity_features=[-5]", "index -5 is negative", "use indices >= 0"),
+    ({"feature_bounds": [[0, 0], [1]]}, "feature_bounds=", "two lists of equal length", "one finite bound"),
+    ({"feature_bounds": [[2.0], [1.0]]}, "feature_bounds=", "low bound must be <= its high", "low <= high"),
+    ({"archives": "a.parquet"}, "archives='a.parquet'", "list of archive paths", "or [] for the first"),
+    ({"archives": ["a.parquet"]}, "delta=None", r"with 1 archive\(s\) .* needs a number", "App. B.6"),
+    ({"archive_max_states": 0}, "archive_max_states=0", "an int >= 1 or None", "20000"),
+    ({"shared_policy": ""}, "shared_policy=''", "None or a non-empty module id", "shared_policy='shared'"),
+    ({"shared_policy": 3}, "shared_policy=3", "None or a non-empty module id", "or None"),
+    ({"delta": "1.5"}, "delta='1.5'", "finite number", "pass e.g. 1.5"),
+    ({"delta": -1}, "delta=-1", "rbf_reward_form='log' .* never acts", "pass delta > 0"),
+    ({"delta": 0.0}, "delta=0.0", "rbf_reward_form='log'", "rbf_reward_form='paper' for a negative"),
+    ({"delta": 0, "rbf_reward_form": "paper"}, "delta=0", "'paper' .* is never met", "pass delta < 0"),
+    ({"delta": 0.5, "rbf_reward_form": "paper"}, "delta=0.5", "sits at lambda_max", "rbf_reward_form='log'"),
+]
 
-@pytest.mark.parametrize(
-    "settings, message",
-    [
-        ({"diversity_measure": "kl"}, r"diversity_measure='kl' is invalid: it must be one of \['rbf', 'wd'\]"),
-        ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp' is invalid"),
-        ({"lambda_max": -1.0}, "lambda_max=-1.0 is invalid: it must be a number >= 0"),
-        ({"lambda_init": 2.0, "lambda_max": 1.0}, r"lambda_init=2.0 is invalid: it must lie in \[0, lambda_max=1.0\]"),
-        ({"wd_clip": 0.0}, "wd_clip=0.0 is invalid: it must be a number > 0"),
-        ({"state_stack": 0}, r"state_stack=0 is invalid: it must be an int >= 1"),
-        ({"diversity_features": "obs"}, "is not a feature spec"),
-        ({"archive_max_states": 0}, "archive_max_states=0 is invalid"),
-        ({"value_norm_decay": 1.0}, r"value_norm_decay=1.0 is invalid: it must lie in \[0, 1\)"),
-    ],
-)
-def test_bad_settings_name_value_rule_and_fix(settings, message):
-    with pytest.raises(ValueError, match=message):
-        tiny_config(**settings).validate()
+
+@pytest.mark.parametrize("settings_, value, rule, fix", BAD_SETTINGS, ids=[str(c[0]) for c in BAD_SETTINGS])
+def test_bad_settings_name_value_rule_and_fix(settings_, value, rule, fix):
+    with pytest.raises(SIPOSettingsError) as error:
+        check_settings(settings_)
+    message = str(error.value)
+    assert message.startswith("SIPOConfig: ") and value in message, message
+    assert re.search(rule, message), message
+    assert "Fix:" in message and fix in message.split("Fix:", 1)[1], message
 
 
-def test_archives_need_delta_and_matching_features(two_archives):
+@pytest.mark.parametrize("settings_", [BAD_SETTINGS[2][0], BAD_SETTINGS[5][0], BAD_SETTINGS[27][0]])
+def test_the_config_refuses_what_check_settings_refuses(settings_):
+    with pytest.raises(SIPOSettingsError) as via_config:
+        tiny_config(**settings_).validate()
+    with pytest.raises(SIPOSettingsError) as direct:
+        check_settings(settings_)
+    assert str(via_config.value) == str(direct.value)
+
+
+def test_zeros_and_edges_that_mean_something_are_accepted():
+    check_settings({})  # the defaults
+    check_settings({"alpha": 0})  # repeated PPO: the benchmarks' baseline
+    check_settings({"alpha": 0.0, "lambda_init": 0, "lambda_warmup_iters": 0, "value_norm_decay": 0.0})
+    check_settings({"delta": 0.0, "diversity_measure": "wd"})  # WD forms take either sign
+    check_settings({"delta": -1, "diversity_measure": "wd", "wd_reward_form": "td"})
+    check_settings({"delta": -1, "rbf_reward_form": "paper", "archives": ["a.parquet"]})
+    check_settings({"fixed_lambda": True, "lambda_init": 0.2, "lambda_max": 1e9, "shared_policy": "shared"})
+    check_settings({"diversity_features": [0, 5], "feature_bounds": [[0.0, 1.0], [0.0, 2.0]], "state_stack": 1})
+    check_settings({"wd_critic_hidden": (32,), "archive_max_states": None, "rbf_sigma2": None})
+
+
+def test_unknown_names_are_refused_with_the_closest_ones():
+    with pytest.raises(SIPOSettingsError, match=r"unknown SIPO setting 'dleta'. Did you mean 'delta'"):
+        check_settings({"dleta": 1.0})
+
+
+def test_every_setting_has_a_rule():
+    assert set(SETTING_RULES) == set(SIPO_SETTING_NAMES)
+
+
+def test_archives_need_matching_features(two_archives):
     with pytest.raises(ValueError, match=r"delta=None is invalid: .*2 archive\(s\).*App. B.6"):
         tiny_config(archives=two_archives).validate()
     with pytest.raises(ValueError, match="state_stack 4 != the config's 2"):
@@ -40,3 +126,107 @@ def test_settings_are_plain_config_attributes_for_yaml_and_tune():
     assert config.sipo_settings() == SIPOSettings(delta=0.3, alpha=0.5, diversity_measure="wd", state_stack=6)
     assert config.episode_lookback_horizon >= 5
     assert SIPOConfig().training(state_stack=8).episode_lookback_horizon == 7
+
+
+# --- Every setting survives get_state / from_state and a checkpoint. -----------------------------------------
+#: Values to try per setting: negative, zero, large and None wherever the setting allows them, with
+#: the settings a value needs beside it (e.g. a negative delta needs the "paper" RBF form).
+EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
+PAPER = {"rbf_reward_form": "paper"}
+VALUES = {
+    "diversity_measure": st.sampled_from(["rbf", "wd"]).map(lambda v: ({"diversity_measure": v}, {})),
+    "delta": st.one_of(st.none(), EDGE, st.floats(allow_nan=False, allow_infinity=False)).map(
+        lambda v: ({"delta": v}, {"diversity_measure": "wd"})
+    ),
+    "alpha": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12)).map(lambda v: ({"alpha": v}, {})),
+    "lambda_max": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(lambda v: ({"lambda_max": v}, {})),
+    "lambda_lr": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(lambda v: ({"lambda_lr": v}, {})),
+    "lambda_init": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12)).map(
+        lambda v: ({"lambda_init": v}, {"lambda_max": 1e12})
+    ),
+    "fixed_lambda": st.booleans().map(lambda v: ({"fixed_lambda": v}, {})),
+    "lambda_warmup_iters": st.integers(0, 2**40).map(lambda v: ({"lambda_warmup_iters": v}, {})),
+    "rbf_sigma2": st.one_of(st.none(), st.floats(1e-12, 1e12)).map(lambda v: ({"rbf_sigma2": v}, {})),
+    "rbf_gamma": st.floats(1e-12, 1e12).map(lambda v: ({"rbf_gamma": v}, {})),
+    "rbf_reward_form": st.sampled_from(["paper", "log"]).map(lambda v: ({"rbf_reward_form": v}, {})),
+    "rbf_chunk_size": st.integers(1, 2**40).map(lambda v: ({"rbf_chunk_size": v}, {})),
+    "wd_critic_lr": st.floats(1e-12, 1e12).map(lambda v: ({"wd_critic_lr": v}, {})),
+    "wd_clip": st.floats(1e-12, 1e12).map(lambda v: ({"wd_clip": v}, {})),
+    "wd_critic_hidden": st.lists(st.integers(1, 4096), max_size=4).map(lambda v: ({"wd_critic_hidden": v}, {})),
+    "wd_reward_form": st.sampled_from(["paper", "td"]).map(lambda v: ({"wd_reward_form": v}, {})),
+    "intrinsic_reward_horizon": st.floats(1e-12, 1e12).map(lambda v: ({"intrinsic_reward_horizon": v}, {})),
+    "value_norm_decay": st.one_of(st.just(0), st.just(0.0), st.floats(0, 0.999999)).map(
+        lambda v: ({"value_norm_decay": v}, {})
+    ),
+    "intrinsic_reward_at": st.sampled_from(["every_step", "episode_end"]).map(
+        lambda v: ({"intrinsic_reward_at": v}, {})
+    ),
+    "diversity_features": st.one_of(
+        st.none(), st.lists(st.integers(0, 2**31), min_size=1, max_size=5), st.just("info:global_state")
+    ).map(lambda v: ({"diversity_features": v}, {})),
+    "feature_normalization": st.sampled_from(["minmax", "none"]).map(lambda v: ({"feature_normalization": v}, {})),
+    "feature_bounds": st.one_of(
+        st.none(), st.lists(st.floats(-1e12, 0), min_size=1, max_size=4).map(lambda lo: [lo, [-x for x in lo]])
+    ).map(lambda v: ({"feature_bounds": v}, {})),
+    "state_stack": st.integers(1, 64).map(lambda v: ({"state_stack": v}, {})),
+    "archives": st.lists(st.text(min_size=1, max_size=20), max_size=3).map(
+        lambda v: ({"archives": v}, {"delta": -1, **PAPER})
+    ),
+    "archive_max_states": st.one_of(st.none(), st.integers(1, 2**40)).map(lambda v: ({"archive_max_states": v}, {})),
+    "shared_policy": st.one_of(st.none(), st.text(min_size=1, max_size=10)).map(lambda v: ({"shared_policy": v}, {})),
+}
+
+
+def test_every_setting_has_round_trip_values():
+    assert set(VALUES) == set(SIPO_SETTING_NAMES)
+
+
+def _set(config, values):
+    for name, value in values.items():
+        setattr(config, name, value)  # what update_from_dict / training(...) store
+    return config
+
+
+def _same(a, b):
+    return (a == b and type(a) is type(b)) or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(SIPO_SETTING_NAMES).flatmap(lambda name: VALUES[name]))
+def test_every_setting_survives_get_state_and_from_state(case):
+    chosen, companions = case
+    values = {**companions, **chosen}
+    check_settings(values)
+    config = _set(SIPOConfig(), values)
+    # A checkpoint pickles get_state() (class_and_ctor_args.pkl); from_state rebuilds the config.
+    restored = SIPOConfig.from_state(pickle.loads(pickle.dumps(config.get_state())))
+    for name, value in values.items():
+        assert _same(getattr(restored, name), value), (name, value, getattr(restored, name))
+
+
+def test_edge_values_survive_a_checkpoint_restore(tmp_path):
+    """A real save_to_path / from_checkpoint with negative, zero, large and None settings (delta=-1 included)."""
+    values = {
+        "delta": -1,
+        "rbf_reward_form": "paper",
+        "alpha": 0,
+        "lambda_init": 0.0,
+        "lambda_max": 1e12,
+        "lambda_warmup_iters": 0,
+        "rbf_sigma2": None,
+        "rbf_chunk_size": 2**40,
+        "archive_max_states": None,
+        "value_norm_decay": 0,
+        "fixed_lambda": True,
+    }
+    algo = tiny_config(**values).build_algo()
+    try:
+        checkpoint = algo.save_to_path(str(tmp_path / "checkpoint"))
+    finally:
+        algo.stop()
+    restored = SIPO.from_checkpoint(checkpoint)
+    try:
+        for name, value in values.items():
+            assert _same(getattr(restored.config, name), value), (name, getattr(restored.config, name))
+    finally:
+        restored.stop()

@@ -37,10 +37,22 @@ def test_feature_spec_forms(value, kind, arg):
     assert FeatureSpec.from_dict(spec.to_dict()) == spec
 
 
-@pytest.mark.parametrize("bad", [[], "obs", {"slice": [3, 1]}, {"nope": 1}, [0.5]])
+@pytest.mark.parametrize("bad", [[], "obs", {"slice": [3, 1]}, {"slice": [-2, 1]}, {"nope": 1}, [0.5]])
 def test_bad_feature_spec_names_the_value_and_the_fix(bad):
     with pytest.raises(ValueError, match="is not a feature spec.*info:KEY"):
         FeatureSpec(bad)
+
+
+def test_negative_indices_are_refused_not_counted_from_the_end():
+    """[-5] on a 6-dim observation used to select index 1; seen failing with the check removed."""
+    for bad in ([-5], [0, -1], {"indices": [-5]}):
+        with pytest.raises(ValueError, match=r"index -\d is negative.*Fix: use indices >= 0"):
+            FeatureSpec(bad)
+    with pytest.raises(IndexError, match=r"index 4 is out of range for observations of 4 dims.*\[0, 3\]"):
+        FeatureSpec([0, 4]).check_fits(4)
+    with pytest.raises(IndexError, match="stop 5 exceeds"):
+        FeatureSpec({"slice": [1, 5]}).check_fits(4)
+    FeatureSpec([0, 3]).check_fits(4)
 
 
 def test_extract_each_kind():
