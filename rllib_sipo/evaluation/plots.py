@@ -19,6 +19,7 @@ matrix and the ``lambda_j``/``D_j`` curves of later policies against its archive
 from __future__ import annotations
 
 import io
+import os
 from typing import Dict, List, Optional, Sequence, Union
 
 import matplotlib
@@ -29,6 +30,8 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
+
+from rllib_sipo.archives import storage
 
 DPI = 120
 HEATMAP_BINS = 40
@@ -50,8 +53,12 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, layout: Optional[str] 
 
 
 def _finish(fig, path: Optional[str]):
+    """Saves ``fig`` to ``path`` (format from its extension) atomically, as every file of a run directory."""
     if path is not None:
-        fig.savefig(path, dpi=DPI, bbox_inches="tight")
+        buffer = io.BytesIO()
+        extension = os.path.splitext(str(path))[1].lstrip(".").lower() or "png"
+        fig.savefig(buffer, format=extension, dpi=DPI, bbox_inches="tight")
+        storage.write_bytes_atomic(str(path), buffer.getvalue())
     return fig
 
 
