@@ -5,8 +5,9 @@ The second layer (``diversity <- archives <- algorithm <- ...``), below both the
 evaluation):
 
 - :mod:`~rllib_sipo.archives.format`: the Parquet archive format, its metadata and checksum.
-- :mod:`~rllib_sipo.archives.storage`: file operations on local paths and pyarrow URIs, and the
-  JSON-safe rendering every JSON file of a run directory goes through.
+- :mod:`~rllib_sipo.archives.storage`: file operations on local paths and pyarrow URIs (atomic
+  writes with fsync), and the JSON-safe rendering every JSON file of a run directory goes through.
+- :mod:`~rllib_sipo.archives.lock`: the lock that keeps one driver per run directory.
 
 No Ray imports.
 """
