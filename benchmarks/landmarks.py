@@ -71,7 +71,7 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
     )
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
     policies, env_steps, train_time = [], [], 0.0
-    for record in result.manifest[M.ITERATIONS]:
+    for record in result.manifest[M.POLICIES]:
         counts = landmark_counts(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env)
         policies.append(int(np.argmax(counts[:-1])) if counts[:-1].sum() else -1)
         env_steps.append(record.get(M.ENV_STEPS) or 0)

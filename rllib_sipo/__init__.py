@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 from rllib_sipo.registration import install_lazy_registration
 
+#: The package version, stated only here (setup.cfg reads it: ``version = attr: rllib_sipo.__version__``).
 __version__ = "0.1.0"
 
 #: Public name -> the module that defines it.

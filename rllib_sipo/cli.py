@@ -80,7 +80,7 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
         "--stop",
         default=s,
         metavar="JSON",
-        help="stop criterion of every iteration as a JSON object, replacing the file's stop, e.g. "
+        help="stop criterion of each policy's training as a JSON object, replacing the file's stop, e.g. "
         "'{\"num_env_steps_sampled_lifetime\": 20000}' (stops when any key reaches its value).",
     )
     parser.add_argument(
@@ -332,7 +332,7 @@ def _spec_from_args(args):
     )
     if spec.stop is None:
         raise X.ExperimentSpecError(
-            "No stop criterion: every iteration needs one. Fix: set stop: in the file or pass "
+            "No stop criterion: each policy's training needs one. Fix: set stop: in the file or pass "
             "--stop '{\"num_env_steps_sampled_lifetime\": 20000}'."
         )
     X.validate_spec(spec)

@@ -26,7 +26,7 @@ from tests.tiny import TINY_CONFIG
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TIMEOUT_S = 300
 
-#: Tiny SIPO settings on Navigation2D: ~200-step iterations, short episodes, small networks.
+#: Tiny SIPO settings on Navigation2D: ~200-step training iterations, short episodes, small networks.
 
 
 def write_experiment(tmp_path, name="tiny", stop=600, num_policies=2, checkpoint_frequency=5, **extra):
@@ -233,8 +233,8 @@ def test_cli_trains_two_policy_population(tmp_path):
     run_dir = str(tmp_path / "out" / "two")
     manifest = load_manifest(run_dir)
     assert manifest[M.NUM_POLICIES] == 2 and manifest[M.BASE_SEED] == 0
-    records = manifest[M.ITERATIONS]
-    assert [r[M.ITERATION] for r in records] == [1, 2]
+    records = manifest[M.POLICIES]
+    assert [r[M.POLICY] for r in records] == [1, 2]
     for index, record in enumerate(records, start=1):
         assert record[M.STATUS] == M.STATUS_FINISHED
         assert record[M.SEED] == index - 1
@@ -254,7 +254,7 @@ def test_cli_trains_two_policy_population(tmp_path):
             M.EVENT_FINISHED,
         ]
     assert len(read_archive(os.path.join(run_dir, "archives/archive_1.parquet"))) == records[0][M.ARCHIVE_NUM_STATES]
-    # Iteration 1 is plain PPO; iteration 2 trained against archive 1 and its results say so.
+    # Policy 1 is plain PPO; policy 2 trained against archive 1 and its results say so.
     assert records[0][M.CONFIG]["archives"] == [] and records[0][M.LAMBDA] == {}
     assert records[1][M.CONFIG]["archives"] == ["archives/archive_1.parquet"]
     with open(os.path.join(run_dir, records[1][M.TRIAL_PATH], "params.json")) as handle:
@@ -274,32 +274,32 @@ def test_cli_trains_two_policy_population(tmp_path):
     assert summary.returncode == 0 and "archives/archive_1.parquet" in summary.stdout
 
 
-def test_kill_after_iteration_1_then_rerun_finishes_iteration_2_untouched_1(tmp_path):
+def test_kill_after_policy_1_then_rerun_finishes_policy_2_untouched_1(tmp_path):
     path = write_experiment(tmp_path, name="killed", stop=1000)
     run_dir = str(tmp_path / "out" / "killed")
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
-    finished_1 = manifest_condition(run_dir, lambda m: m[M.ITERATIONS][0][M.STATUS] == M.STATUS_FINISHED)
+    finished_1 = manifest_condition(run_dir, lambda m: m[M.POLICIES][0][M.STATUS] == M.STATUS_FINISHED)
     assert kill_when(command, finished_1, log_path=str(tmp_path / "first.log")), "the run ended before the kill"
     before = load_manifest(run_dir)
-    assert before[M.ITERATIONS][0][M.STATUS] == M.STATUS_FINISHED
-    assert all(r[M.STATUS] != M.STATUS_FINISHED for r in before[M.ITERATIONS][1:])
+    assert before[M.POLICIES][0][M.STATUS] == M.STATUS_FINISHED
+    assert all(r[M.STATUS] != M.STATUS_FINISHED for r in before[M.POLICIES][1:])
     assert not os.path.exists(os.path.join(run_dir, "archives", "archive_2.parquet"))
-    iteration_1 = tree_digest(os.path.join(run_dir, "iteration_1"))
-    checkpoint_1 = tree_digest(os.path.join(run_dir, before[M.ITERATIONS][0][M.CHECKPOINT_PATH]))
+    policy_1 = tree_digest(os.path.join(run_dir, M.policy_dir(1)))
+    checkpoint_1 = tree_digest(os.path.join(run_dir, before[M.POLICIES][0][M.CHECKPOINT_PATH]))
     archive_1 = tree_digest(os.path.join(run_dir, "archives", "archive_1.parquet"))
 
     result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     after = load_manifest(run_dir)
-    assert after[M.ITERATIONS][0] == before[M.ITERATIONS][0]
-    assert tree_digest(os.path.join(run_dir, "iteration_1")) == iteration_1
-    assert tree_digest(os.path.join(run_dir, after[M.ITERATIONS][0][M.CHECKPOINT_PATH])) == checkpoint_1
+    assert after[M.POLICIES][0] == before[M.POLICIES][0]
+    assert tree_digest(os.path.join(run_dir, M.policy_dir(1))) == policy_1
+    assert tree_digest(os.path.join(run_dir, after[M.POLICIES][0][M.CHECKPOINT_PATH])) == checkpoint_1
     assert tree_digest(os.path.join(run_dir, "archives", "archive_1.parquet")) == archive_1
     assert (
         read_archive_metadata(os.path.join(run_dir, "archives", "archive_1.parquet")).checksum
-        == (before[M.ITERATIONS][0][M.ARCHIVE_CHECKSUM])
+        == (before[M.POLICIES][0][M.ARCHIVE_CHECKSUM])
     )
-    second = after[M.ITERATIONS][1]
+    second = after[M.POLICIES][1]
     assert second[M.STATUS] == M.STATUS_FINISHED and second[M.ENV_STEPS] >= 1000
     assert read_archive_metadata(os.path.join(run_dir, second[M.ARCHIVE_PATH])).policy_index == 2
     assert "[policy 1/2] finished earlier: skipped" in result.stdout
@@ -307,23 +307,23 @@ def test_kill_after_iteration_1_then_rerun_finishes_iteration_2_untouched_1(tmp_
     assert second[M.EVENTS][-1][M.EVENT_NAME] == M.EVENT_FINISHED
 
 
-def test_kill_mid_iteration_resumes_from_latest_checkpoint(tmp_path):
+def test_kill_mid_training_resumes_from_latest_checkpoint(tmp_path):
     path = write_experiment(tmp_path, name="mid", stop=4000, num_policies=1, checkpoint_frequency=1)
     run_dir = str(tmp_path / "out" / "mid")
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
 
     def has_checkpoints():
-        return bool(glob.glob(os.path.join(run_dir, "iteration_1", "SIPO_*", "checkpoint_000002")))
+        return bool(glob.glob(os.path.join(run_dir, M.policy_dir(1), "SIPO_*", "checkpoint_000002")))
 
     assert kill_when(command, has_checkpoints, log_path=str(tmp_path / "first.log")), "the run ended before the kill"
-    assert load_manifest(run_dir)[M.ITERATIONS][0][M.STATUS] == M.STATUS_RUNNING
+    assert load_manifest(run_dir)[M.POLICIES][0][M.STATUS] == M.STATUS_RUNNING
 
     result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    record = load_manifest(run_dir)[M.ITERATIONS][0]
+    record = load_manifest(run_dir)[M.POLICIES][0]
     events = [e[M.EVENT_NAME] for e in record[M.EVENTS]]
     assert events == [M.EVENT_STARTED, M.EVENT_RESUMED, M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED]
     assert record[M.ATTEMPTS] == 2 and record[M.ENV_STEPS] == 4000 and record[M.TRAINING_ITERATIONS] == 20
     final = last_result(os.path.join(run_dir, record[M.TRIAL_PATH]))
-    # Restored, not restarted: the trial ran fewer iterations since its restore than in total.
+    # Restored, not restarted: the trial ran fewer training iterations since its restore than in total.
     assert final["training_iteration"] == 20 and 0 < final["iterations_since_restore"] < 20

@@ -27,7 +27,7 @@ def test_quick_navigation_population_reaches_three_landmarks(ray_session, tmp_pa
     run_dir = str(tmp_path / "quick")
     result = train_population(spec.config, spec.settings.num_policies, run_dir, spec.stop, progress_output=False)
     env = Navigation2D(**spec.config["env_config"])
-    found = [_landmarks(run_dir, record, env) for record in result.manifest[M.ITERATIONS]]
+    found = [_landmarks(run_dir, record, env) for record in result.manifest[M.POLICIES]]
     assert len(set(found)) == 3, found
 
 
@@ -42,6 +42,6 @@ def test_sipo_beats_repeated_ppo_on_four_landmarks(ray_session, tmp_path):
         config = {**spec.config, "alpha": alpha}
         result = train_population(config, 4, run_dir, stop, progress_output=False)
         env = Navigation2D(**spec.config["env_config"])
-        found[alpha] = len({_landmarks(run_dir, r, env) for r in result.manifest[M.ITERATIONS]} - {-1})
+        found[alpha] = len({_landmarks(run_dir, r, env) for r in result.manifest[M.POLICIES]} - {-1})
     assert found[spec.config["alpha"]] >= 3
     assert found[spec.config["alpha"]] >= found[0.0]

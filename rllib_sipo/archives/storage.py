@@ -89,11 +89,6 @@ def move(source: str, destination: str) -> None:
     filesystem.move(inner_source, inner_destination)
 
 
-def delete_file(path: str) -> None:
-    filesystem, inner = filesystem_and_path(path)
-    filesystem.delete_file(inner)
-
-
 def free_name(path: str) -> str:
     """``path`` if nothing is there, else ``path.1``, ``path.2``, ... (for setting work aside)."""
     candidate, number = path, 0

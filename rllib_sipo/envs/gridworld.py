@@ -53,7 +53,6 @@ import numpy as np
 
 RIGHT = 0
 DOWN = 1
-ACTION_NAMES = ("right", "down")
 ACTION_EMBEDDINGS = np.array([[1.0, 0.0], [0.0, -1.0]])
 """Row ``a`` is action ``a``'s displacement in ``(x, y)`` and its embedding in App. B.5.2."""
 _MOVES = ACTION_EMBEDDINGS.astype(np.int64)

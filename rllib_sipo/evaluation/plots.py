@@ -281,12 +281,12 @@ def plot_diversity_matrix(
 
 
 def plot_learning_curves(curves, path: Optional[str] = None, *, delta: Optional[float] = None):
-    """Training curves of every iteration, one after another on the population's env-step axis.
+    """Training curves of every policy, one after another on the population's env-step axis.
 
     Panels: mean episode return; every multiplier ``lambda_j``; every measured diversity ``D_j`` with
     ``delta`` as a dashed horizontal line (the constraint is ``D_j >= delta``). The ``lambda_j`` and
     ``D_j`` lines take the colour of policy ``j`` (the archive they are measured against); policy
-    ``i``'s segment of the axis is shaded and labelled ``π_i``. Iteration 1 has no archives (plain
+    ``i``'s segment of the axis is shaded and labelled ``π_i``. Policy 1 has no archives (plain
     PPO), so its ``lambda``/``D`` panels are empty there.
     """
     fig, axes = _subplots(3, 1, figsize=(10, 8.5), sharex=True)
@@ -358,7 +358,7 @@ def plot_learning_curves(curves, path: Optional[str] = None, *, delta: Optional[
         if unique:
             ax.legend(unique.values(), unique.keys(), fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.suptitle(
-        r"Learning curves per iteration ($\lambda_j$, $D_j$: against archive $j$, coloured like policy $j$)", y=0.995
+        r"Learning curves per policy ($\lambda_j$, $D_j$: against archive $j$, coloured like policy $j$)", y=0.995
     )
     fig.tight_layout()
     return _finish(fig, path)

@@ -12,7 +12,7 @@ file                                  content
 ``trajectories.png``                  navigation envs: every episode drawn over the arena, landmarks
 ``visitation_heatmaps.png``           per policy: where its states are (paper Fig. 5 style)
 ``diversity_matrix.png``              pairwise state-based diversity matrices (all / final states)
-``learning_curves.png``               per iteration: return, every ``lambda_j``, every ``D_j`` vs ``delta``
+``learning_curves.png``               per policy: return, every ``lambda_j``, every ``D_j`` vs ``delta``
 ====================================  ==============================================================
 
 Per policy: mean/std episode return, success rate (see ``evaluation.SUCCESS_DEFINITION``), episode

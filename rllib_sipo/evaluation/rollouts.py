@@ -2,7 +2,7 @@
 
 What ``rllib-sipo evaluate RUN_DIR`` measures (issue 4; paper Sec. 4.2, App. B.2, Table 1):
 
-1. **Loading.** Every *finished* iteration of the run's manifest (``population.json``, see
+1. **Loading.** Every *finished* policy of the run's manifest (``population.json``, see
    :mod:`rllib_sipo.population.manifest`) is restored from its final checkpoint without building the whole
    algorithm (no learner group, no Ray cluster, no archive reads by a learner): the algorithm config
    comes from the checkpoint itself (RLlib's ``class_and_ctor_args.pkl``, the file
@@ -53,6 +53,7 @@ import numpy as np
 
 from rllib_sipo.archives import storage
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population.experiment import CONFIG_DELTA
 
 DEFAULT_EPISODES = 10
 DEFAULT_MAX_STATES = 200
@@ -106,7 +107,7 @@ class EnvLayout:
 
 @dataclass
 class PolicyRollouts:
-    """``N`` evaluation episodes of policy ``policy`` (1-based, the manifest's iteration)."""
+    """``N`` evaluation episodes of policy ``policy`` (1-based, the manifest's ``policy``)."""
 
     policy: int
     checkpoint_path: str  # relative to the run directory, as in the manifest
@@ -116,7 +117,7 @@ class PolicyRollouts:
     features: List[np.ndarray]  # per episode (T + 1, d): diversity features of every state, start included
     positions: Optional[List[np.ndarray]]  # per episode (T + 1, n_agents, 2), or None if the env gives none
     landmarks: Optional[List[str]] = None  # per episode: landmark label it ended on (navigation envs)
-    record: Dict[str, Any] = field(default_factory=dict)  # the manifest record of the iteration
+    record: Dict[str, Any] = field(default_factory=dict)  # the manifest record of the policy
 
     @property
     def num_episodes(self) -> int:
@@ -152,7 +153,7 @@ class PopulationEvaluation:
     explore: bool
     seed: int
     feature_spec: Dict[str, Any]
-    skipped: List[str] = field(default_factory=list)  # iterations not evaluated, and why
+    skipped: List[str] = field(default_factory=list)  # policies not evaluated, and why
 
     @property
     def policies(self) -> List[int]:
@@ -274,17 +275,17 @@ def load_manifest(run_dir: str) -> Dict[str, Any]:
 
 
 def finished_records(manifest: Dict[str, Any], policies: Optional[Sequence[int]] = None):
-    """``(records to evaluate, notes on the ones skipped)``: finished iterations with a checkpoint."""
+    """``(records to evaluate, notes on the ones skipped)``: finished policies with a checkpoint."""
     records, skipped = [], []
     wanted = set(policies) if policies else None
-    known = {r[M.ITERATION] for r in manifest[M.ITERATIONS]}
+    known = {r[M.POLICY] for r in manifest[M.POLICIES]}
     if wanted and wanted - known:
         raise EvaluationError(
-            f"policies {sorted(wanted - known)} are not in this run (its manifest has iterations {sorted(known)}). "
+            f"policies {sorted(wanted - known)} are not in this run (its manifest has policies {sorted(known)}). "
             "Fix: pass --policies with indices from that list, or leave it out to evaluate every finished policy."
         )
-    for record in manifest[M.ITERATIONS]:
-        index = record[M.ITERATION]
+    for record in manifest[M.POLICIES]:
+        index = record[M.POLICY]
         if wanted and index not in wanted:
             continue
         if record.get(M.STATUS) != M.STATUS_FINISHED or not record.get(M.CHECKPOINT_PATH):
@@ -293,7 +294,7 @@ def finished_records(manifest: Dict[str, Any], policies: Optional[Sequence[int]]
         records.append(record)
     if not records:
         raise EvaluationError(
-            f"No finished policy to evaluate in {manifest.get(M.RUN_DIR)} ({'; '.join(skipped) or 'no iterations'}). "
+            f"No finished policy to evaluate in {manifest.get(M.RUN_DIR)} ({'; '.join(skipped) or 'no policies'}). "
             "Fix: finish training first (rerun the same `rllib-sipo train` command: it resumes)."
         )
     return records, skipped
@@ -315,8 +316,8 @@ def checkpoint_config(checkpoint_path: str, archives: Sequence[str]):
     except FileNotFoundError:
         raise EvaluationError(
             f"{checkpoint_path} is not an RLlib checkpoint ({Checkpointable.CLASS_AND_CTOR_ARGS_FILE_NAME} is "
-            "missing). The manifest's checkpoint_path must name the final checkpoint of the iteration. Fix: restore "
-            "the checkpoint directory, or retrain that iteration in a new run directory."
+            "missing). The manifest's checkpoint_path must name the final checkpoint of the policy's training. Fix: "
+            "restore the checkpoint directory, or retrain that policy in a new run directory."
         ) from None
     algo_cls = info["class"]
     args, kwargs = info["ctor_args_and_kwargs"]
@@ -344,7 +345,7 @@ def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = Non
     checkpoint = storage.join(run_dir, record[M.CHECKPOINT_PATH])
     if not storage.exists(checkpoint):
         raise EvaluationError(
-            f"Policy {record[M.ITERATION]}'s checkpoint {checkpoint} (population.json: {record[M.CHECKPOINT_PATH]!r}, "
+            f"Policy {record[M.POLICY]}'s checkpoint {checkpoint} (population.json: {record[M.CHECKPOINT_PATH]!r}, "
             "relative to the run directory) does not exist. Fix: restore it, or evaluate the other policies with "
             "--policies."
         )
@@ -517,7 +518,7 @@ def evaluate_population(
     layout = None
     spec = None
     for record in records:
-        index = record[M.ITERATION]
+        index = record[M.POLICY]
         runner, config = _load_runner(run_dir, record, seed=seed + index - 1)
         try:
             if layout is None:
@@ -531,7 +532,7 @@ def evaluate_population(
 
 
 # --------------------------------------------------------------------------------------------------
-# Learning curves from the Tune results of every iteration.
+# Learning curves from the Tune results of every policy.
 # --------------------------------------------------------------------------------------------------
 
 RESULT_FILE = "result.json"
@@ -539,7 +540,8 @@ RESULT_FILE = "result.json"
 
 @dataclass
 class LearningCurve:
-    """One iteration's training results: env steps, mean return and every ``lambda_j`` and ``D_j``."""
+    """One policy's training results, one entry per training iteration: env steps, mean return and
+    every ``lambda_j`` and ``D_j``."""
 
     policy: int
     env_steps: List[float]
@@ -550,13 +552,13 @@ class LearningCurve:
 
 
 def read_learning_curves(run_dir: str, manifest: Dict[str, Any]) -> List[LearningCurve]:
-    """Reads every finished or trained iteration's Tune ``result.json`` (JSON lines, one per training
+    """Reads every finished or trained policy's Tune ``result.json`` (JSON lines, one per training
     iteration) from the trial directory the manifest records (``trial_path``)."""
     from rllib_sipo.algorithm import constants as C
     from rllib_sipo.population import progress
 
     curves = []
-    for record in manifest[M.ITERATIONS]:
+    for record in manifest[M.POLICIES]:
         trial = record.get(M.TRIAL_PATH)
         if not trial:
             continue
@@ -577,8 +579,6 @@ def read_learning_curves(run_dir: str, manifest: Dict[str, Any]) -> List[Learnin
             for target in (lambdas, diversities):
                 for values in target.values():
                     values.extend([None] * (row + 1 - len(values)))
-        delta = (record.get(M.CONFIG) or {}).get("delta")
-        curves.append(
-            LearningCurve(record[M.ITERATION], steps, returns, lambdas, diversities, progress.as_float(delta))
-        )
+        delta = (record.get(M.CONFIG) or {}).get(CONFIG_DELTA)
+        curves.append(LearningCurve(record[M.POLICY], steps, returns, lambdas, diversities, progress.as_float(delta)))
     return curves

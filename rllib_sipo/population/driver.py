@@ -1,24 +1,32 @@
 """The population driver: train M policies one after another, each against the archives of the earlier ones.
 
-Iteration ``i`` (paper Alg. 1, "iterative learning") is one Tune trial of the ``"SIPO"`` trainable,
-so Tune's loggers, checkpoints, reporters and fault tolerance work unchanged. Iteration 1 has no
-archives (plain PPO: "IL runs unconstrained RL at first"); iteration ``i`` uses archives
-``1..i-1`` and seed ``base_seed + i - 1``. When the trial reaches the stop criterion the driver
-records its final checkpoint, restores the policy from it (``SIPO.from_checkpoint``) and rolls it
-out to write archive ``i``; then iteration ``i + 1`` starts.
+Policy ``i`` (paper Alg. 1, "iterative learning": the ``i``-th policy, 1-based) is trained by one
+Tune trial of the ``"SIPO"`` trainable, so Tune's loggers, checkpoints, reporters and fault
+tolerance work unchanged ("iteration" in this package always means one RLlib training iteration of
+such a trial). Policy 1 has no archives (plain PPO: "IL runs unconstrained RL at first"); policy
+``i`` uses archives ``1..i-1`` and seed ``base_seed + i - 1``. When the trial reaches the stop
+criterion the driver records its final checkpoint, restores the policy from it
+(``SIPO.from_checkpoint``) and rolls it out to write archive ``i``; then policy ``i + 1`` starts.
 
 Run directory (a local path or any pyarrow filesystem URI)::
 
     <run_dir>/population.json               manifest (rllib_sipo.population.manifest), rewritten atomically
-    <run_dir>/iteration_<i>/SIPO_.../...      Tune experiment of iteration i (checkpoints, logs)
+    <run_dir>/policy_<i>/SIPO_.../...         Tune experiment of policy i (checkpoints, result.json,
+                                              TensorBoard events: one TensorBoard run per policy)
     <run_dir>/archives/archive_<i>.parquet    archive i (immutable once written)
     <run_dir>/summary.md                      the summary table
 
-Resume: rerunning the same call on the same directory skips finished iterations (after checking
+``tensorboard --logdir <run_dir>`` shows the population in one view, each policy its own run
+(``policy_<i>/SIPO_...``) with its own training-iteration step axis. Run directories written
+before the rename (manifest format 1) keep their ``iteration_<i>/`` experiments; the manifest
+records where each one is.
+
+Resume: rerunning the same call on the same directory skips finished policies (after checking
 that their archives still have the recorded checksum and that the config has not changed),
 resumes an interrupted trial from its latest checkpoint with ``Tuner.restore``, or, if the kill
 came before the trial's first checkpoint, sets the partial directory aside (never deletes it)
-and starts the iteration again. The manifest's per-iteration ``events`` say which happened.
+and trains the policy again. The manifest's per-policy ``events`` say which happened; each call's
+``sessions`` entry lists the policies that were finished before it (and so skipped).
 
 Sweeps of whole populations are in :mod:`rllib_sipo.population.sweep`.
 """
@@ -39,6 +47,7 @@ import numpy as np
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.archives import storage
 from rllib_sipo.archives.storage import jsonable
+from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress
 from rllib_sipo.population.experiment import (
@@ -56,6 +65,7 @@ ARCHIVE_DIR = "archives"
 SUMMARY_FILE = "summary.md"
 TRAINABLE = "SIPO"
 DEFAULT_BASE_SEED = 0
+_POLICY_INDEX = "policy_index"  # key of _archive_summary: the policy the archive says it holds
 
 
 class PopulationError(RuntimeError):
@@ -63,11 +73,11 @@ class PopulationError(RuntimeError):
 
 
 class PopulationInterrupted(PopulationError):
-    """The Tune run of an iteration ended before its stop criterion (e.g. Ctrl-C). Rerun to resume."""
+    """The Tune run of a policy ended before its stop criterion (e.g. Ctrl-C). Rerun to resume."""
 
 
 class PopulationConfigMismatch(ExperimentSpecError):
-    """The run directory holds finished iterations made with another config or stop criterion."""
+    """The run directory holds finished policies made with another config or stop criterion."""
 
 
 @dataclass
@@ -78,18 +88,18 @@ class PopulationResult:
     manifest: Dict[str, Any]
 
     @property
-    def iterations(self) -> List[Dict[str, Any]]:
-        return self.manifest[M.ITERATIONS]
+    def policies(self) -> List[Dict[str, Any]]:
+        return self.manifest[M.POLICIES]
 
     def path(self, relative: str) -> str:
         """A manifest path (relative to the run directory) as a full path or URI."""
         return storage.join(self.run_dir, relative)
 
     def archive_paths(self) -> List[str]:
-        return [self.path(r[M.ARCHIVE_PATH]) for r in self.iterations if r.get(M.STATUS) == M.STATUS_FINISHED]
+        return [self.path(r[M.ARCHIVE_PATH]) for r in self.policies if r.get(M.STATUS) == M.STATUS_FINISHED]
 
     def checkpoint_paths(self) -> List[str]:
-        return [self.path(r[M.CHECKPOINT_PATH]) for r in self.iterations if r.get(M.CHECKPOINT_PATH)]
+        return [self.path(r[M.CHECKPOINT_PATH]) for r in self.policies if r.get(M.CHECKPOINT_PATH)]
 
     def summary(self) -> str:
         return progress.population_table(self.manifest)
@@ -104,12 +114,12 @@ def archive_path(run_dir: str, index: int) -> str:
     )
 
 
-def iteration_config(base: Mapping[str, Any], run_dir: str, index: int, base_seed: int) -> Dict[str, Any]:
-    """The config dict of iteration ``index``: the base config, seed ``base_seed + index - 1``,
+def policy_config(base: Mapping[str, Any], run_dir: str, index: int, base_seed: int) -> Dict[str, Any]:
+    """The config dict of policy ``index``: the base config, seed ``base_seed + index - 1``,
     archives ``1..index-1`` (under ``run_dir``; ``""`` gives the relative paths the manifest records)."""
     config = copy.deepcopy(dict(base))
-    config["seed"] = base_seed + index - 1
-    config["archives"] = [archive_path(run_dir, j) for j in range(1, index)]
+    config[X.CONFIG_SEED] = base_seed + index - 1
+    config[X.CONFIG_ARCHIVES] = [archive_path(run_dir, j) for j in range(1, index)]
     return config
 
 
@@ -162,7 +172,7 @@ def _archive_summary(path: str) -> Dict[str, Any]:
         M.ARCHIVE_NUM_STATES: archive.metadata.num_states,
         M.ARCHIVE_RETURN_MEAN: float(np.mean(returns)) if len(returns) else None,
         M.FINAL_STATE_FEATURES_MEAN: [float(x) for x in features.mean(axis=0)] if len(features) else None,
-        "policy_index": archive.metadata.policy_index,
+        _POLICY_INDEX: archive.metadata.policy_index,
     }
 
 
@@ -188,19 +198,19 @@ class _Population:
                 "Fix: call rllib_sipo.population.sweep.train_sweep (one population per sample), or resolve them first."
             )
         check_config_keys(self.base_config)
-        self.base_seed = self.base_config.pop("seed", None)
+        self.base_seed = self.base_config.pop(X.CONFIG_SEED, None)
         self.base_seed = DEFAULT_BASE_SEED if self.base_seed is None else self.base_seed
         if isinstance(self.base_seed, bool) or not isinstance(self.base_seed, int):
             raise ExperimentSpecError(
-                f"seed={self.base_seed!r} is invalid: it must be an int (iteration i uses seed + i - 1). Fix: seed: 0."
+                f"seed={self.base_seed!r} is invalid: it must be an int (policy i uses seed + i - 1). Fix: seed: 0."
             )
         settings = dataclasses.replace(settings, num_policies=num_policies)
         settings.validate()
         self.settings = settings
         self.stop = validate_stop(stop)
-        if num_policies >= 2 and self.base_config.get("delta") is None:
+        if num_policies >= 2 and self.base_config.get(X.CONFIG_DELTA) is None:
             raise ExperimentSpecError(
-                f"delta is not set, but num_policies={num_policies} means iterations 2..{num_policies} train under "
+                f"delta is not set, but num_policies={num_policies} means policies 2..{num_policies} train under "
                 "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
                 "the diversity between two unconstrained policies (paper App. B.6)."
             )
@@ -231,49 +241,49 @@ class _Population:
         if manifest is None:
             return M.Manifest.create(self.run_dir, self._header())
         self._check_compatible(manifest)
-        # The header describes the latest call (finished iterations keep their own records).
+        # The header describes the latest call (finished policies keep their own records).
         manifest.data.update(self._header())
         manifest.data[M.RUN_DIR] = self.run_dir
         manifest.save()
         return manifest
 
     def _check_compatible(self, manifest: M.Manifest) -> None:
-        """Finished iterations are immutable: refuse a rerun whose settings would have made them differently."""
-        finished = manifest.finished_iterations()
+        """Finished policies are immutable: refuse a rerun whose settings would have made them differently."""
+        finished = manifest.finished_policies()
         if not finished:
             return
         problems = []
         for record in finished:
-            index = record[M.ITERATION]
-            wanted = jsonable(iteration_config(self.base_config, "", index, self.base_seed))
+            index = record[M.POLICY]
+            wanted = jsonable(policy_config(self.base_config, "", index, self.base_seed))
             paths = config_differences(record.get(M.CONFIG), wanted)
             if paths:
                 problems.append(
-                    f"iteration {index} config differs at {paths} (recorded: {_describe(record.get(M.CONFIG), paths)}; "
+                    f"policy {index} config differs at {paths} (recorded: {_describe(record.get(M.CONFIG), paths)}; "
                     f"now: {_describe(wanted, paths)})"
                 )
             if record.get(M.STOP) != jsonable(self.stop):
-                problems.append(f"iteration {index} stop was {record.get(M.STOP)}, now {jsonable(self.stop)}")
+                problems.append(f"policy {index} stop was {record.get(M.STOP)}, now {jsonable(self.stop)}")
         recorded_archive = manifest.data.get(M.ARCHIVE_SETTINGS)
         if recorded_archive != self.settings.archive_settings():
             paths = config_differences(recorded_archive, self.settings.archive_settings())
             problems.append(f"archive settings differ at {paths} (recorded: {recorded_archive})")
         if problems:
             raise PopulationConfigMismatch(
-                f"The run directory {self.run_dir} holds {len(finished)} finished iteration(s) made with other "
-                "settings: " + "; ".join(problems) + ". Finished iterations are never retrained or overwritten. "
+                f"The run directory {self.run_dir} holds {len(finished)} finished policies made with other "
+                "settings: " + "; ".join(problems) + ". Finished policies are never retrained or overwritten. "
                 "Fix: rerun with the recorded settings (see population.json) to continue this population, or "
                 "pass another --storage-path / experiment name for the new settings."
             )
 
-    # --- one iteration ---------------------------------------------------------------------------
+    # --- one policy ------------------------------------------------------------------------------
     def _verify_finished(self, record: Dict[str, Any]) -> None:
-        index = record[M.ITERATION]
+        index = record[M.POLICY]
         path = self._path(record.get(M.ARCHIVE_PATH))
         if not path or not storage.exists(path):
             raise PopulationError(
-                f"Iteration {index} is finished in {self.manifest.path}, but its archive {path!r} is missing. "
-                "Later iterations depend on it, so it is not re-collected silently. Fix: restore the file, or start "
+                f"Policy {index} is finished in {self.manifest.path}, but its archive {path!r} is missing. "
+                "Later policies depend on it, so it is not re-collected silently. Fix: restore the file, or start "
                 "the population in a new run directory."
             )
         from rllib_sipo.archives.format import ArchiveMismatchError
@@ -281,17 +291,17 @@ class _Population:
         try:
             summary = _archive_summary(path)
         except ArchiveMismatchError as error:
-            raise PopulationError(f"Iteration {index}'s archive is damaged: {error}") from None
+            raise PopulationError(f"Policy {index}'s archive is damaged: {error}") from None
         if summary[M.ARCHIVE_CHECKSUM] != record.get(M.ARCHIVE_CHECKSUM):
             raise PopulationError(
-                f"Iteration {index}'s archive {path} has checksum {summary[M.ARCHIVE_CHECKSUM][:12]}..., but the "
-                f"manifest recorded {str(record.get(M.ARCHIVE_CHECKSUM))[:12]}...: it was replaced after iteration "
+                f"Policy {index}'s archive {path} has checksum {summary[M.ARCHIVE_CHECKSUM][:12]}..., but the "
+                f"manifest recorded {str(record.get(M.ARCHIVE_CHECKSUM))[:12]}...: it was replaced after policy "
                 f"{index} finished. Fix: restore the original file, or start a new run directory."
             )
 
     def run(self) -> PopulationResult:
         self.manifest = self.open_manifest()
-        finished = [r[M.ITERATION] for r in self.manifest.finished_iterations()]
+        finished = [r[M.POLICY] for r in self.manifest.finished_policies()]
         self.manifest.data.setdefault(M.SESSIONS, []).append(
             {
                 M.EVENT_TIME: M.now(),
@@ -301,7 +311,7 @@ class _Population:
         )
         self.manifest.save()
         for index in range(1, self.settings.num_policies + 1):
-            record = self.manifest.iteration(index)
+            record = self.manifest.policy(index)
             if record is not None and record.get(M.STATUS) == M.STATUS_FINISHED:
                 self._verify_finished(record)
                 if self.show_progress:
@@ -311,7 +321,7 @@ class _Population:
                         flush=True,
                     )
                 continue
-            self._run_iteration(index)
+            self._run_policy(index)
         summary = progress.population_table(self.manifest.data)
         self._write_summary()
         if self.show_progress:
@@ -323,21 +333,22 @@ class _Population:
             storage.join(self.run_dir, SUMMARY_FILE), progress.population_markdown(self.manifest.data)
         )
 
-    def _run_iteration(self, index: int) -> None:
+    def _run_policy(self, index: int) -> None:
         started = time.time()
-        record = self.manifest.ensure_iteration(index)
-        wanted = iteration_config(self.base_config, self.run_dir, index, self.base_seed)
-        recorded = jsonable(iteration_config(self.base_config, "", index, self.base_seed))
+        record = self.manifest.ensure_policy(index)
+        wanted = policy_config(self.base_config, self.run_dir, index, self.base_seed)
+        recorded = jsonable(policy_config(self.base_config, "", index, self.base_seed))
         config_changed = record.get(M.CONFIG) is not None and (
             record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
         )
         record.update(
             {
-                M.SEED: wanted["seed"],
+                M.SEED: wanted[X.CONFIG_SEED],
                 M.CONFIG: recorded,
                 M.STOP: jsonable(self.stop),
-                M.ARCHIVES_USED: list(recorded["archives"]),
-                M.TUNE_EXPERIMENT_PATH: f"iteration_{index}",
+                M.ARCHIVES_USED: list(recorded[X.CONFIG_ARCHIVES]),
+                # A record keeps the experiment it already has (format-1 runs: iteration_<i>/, never moved).
+                M.TUNE_EXPERIMENT_PATH: record.get(M.TUNE_EXPERIMENT_PATH) or M.policy_dir(index),
             }
         )
         record[M.ATTEMPTS] = record.get(M.ATTEMPTS, 0) + 1
@@ -401,7 +412,7 @@ class _Population:
                 )
         else:
             self.manifest.add_event(
-                index, M.EVENT_STARTED, f"seed {wanted['seed']}, {len(wanted['archives'])} archive(s)"
+                index, M.EVENT_STARTED, f"seed {wanted[X.CONFIG_SEED]}, {len(wanted[X.CONFIG_ARCHIVES])} archive(s)"
             )
         config = build_sipo_config(wanted)
         config.validate()
@@ -409,7 +420,7 @@ class _Population:
         if self.show_progress:
             callbacks.insert(0, progress.PopulationProgress(index, self.settings.num_policies, self.stop, self.label))
         run_config = tune.RunConfig(
-            name=f"iteration_{index}",
+            name=os.path.basename(record[M.TUNE_EXPERIMENT_PATH]),
             storage_path=self.run_dir,
             stop=dict(self.stop),
             verbose=self.tune_verbose,
@@ -445,9 +456,9 @@ class _Population:
             record[M.ERROR] = f"{type(result.error).__name__}: {result.error}"[:2000]
             self.manifest.add_event(index, M.EVENT_FAILED, record[M.ERROR][:300])
             raise PopulationError(
-                f"Iteration {index} failed in its Tune trial ({result.path}): {record[M.ERROR][:1500]}\n"
-                "Its checkpoints are kept. Fix the cause and rerun the same command: the iteration resumes from its "
-                "latest checkpoint; finished iterations stay as they are."
+                f"Policy {index} failed in its Tune trial ({result.path}): {record[M.ERROR][:1500]}\n"
+                "Its checkpoints are kept. Fix the cause and rerun the same command: its training resumes from its "
+                "latest checkpoint; finished policies stay as they are."
             )
         metrics = result.metrics or {}
         if not _stop_reached(metrics, self.stop) or result.checkpoint is None:
@@ -455,10 +466,10 @@ class _Population:
             self.manifest.add_event(
                 index,
                 M.EVENT_INTERRUPTED,
-                f"Tune ended at training_iteration {metrics.get('training_iteration')} before {self.stop}",
+                f"Tune ended at training_iteration {metrics.get(progress.TRAINING_ITERATION_KEY)} before {self.stop}",
             )
             raise PopulationInterrupted(
-                f"Iteration {index} ended before its stop criterion {self.stop} (interrupted). Rerun the same command "
+                f"Policy {index}'s training ended before its stop criterion {self.stop} (interrupted). Rerun the same command "
                 "to resume it from its latest checkpoint."
             )
         _, inner_run_dir = storage.filesystem_and_path(self.run_dir)
@@ -470,8 +481,8 @@ class _Population:
                 M.TRIAL_PATH: trial_relative,
                 M.CHECKPOINT_PATH: relative,
                 M.ENV_STEPS: progress.as_float(progress.lookup(metrics, progress.ENV_STEPS_KEY)),
-                M.TRAINING_ITERATIONS: metrics.get("training_iteration"),
-                M.TRAIN_TIME_S: progress.as_float(metrics.get("time_total_s")),
+                M.TRAINING_ITERATIONS: metrics.get(progress.TRAINING_ITERATION_KEY),
+                M.TRAIN_TIME_S: progress.as_float(metrics.get(progress.TIME_TOTAL_KEY)),
                 M.FINAL_RETURN: progress.as_float(progress.lookup(metrics, progress.RETURN_KEY)),
                 M.LAMBDA: progress.per_archive(sipo, C.LAMBDA),
                 M.DIVERSITY: progress.per_archive(sipo, C.DIVERSITY),
@@ -508,9 +519,9 @@ class _Population:
                     f"{final} exists but is not a valid archive ({error}). It is not overwritten. Fix: move it away "
                     "and rerun: the archive is collected again from the final checkpoint."
                 ) from None
-            if summary["policy_index"] != index:
+            if summary[_POLICY_INDEX] != index:
                 raise PopulationError(
-                    f"{final} holds the archive of policy {summary['policy_index']}, not {index}; it is not overwritten. "
+                    f"{final} holds the archive of policy {summary[_POLICY_INDEX]}, not {index}; it is not overwritten. "
                     "Fix: move it away and rerun."
                 )
             event, detail = M.EVENT_ARCHIVE_ADOPTED, f"{final} was complete (checksum verified)"
@@ -540,7 +551,7 @@ class _Population:
                     f"explore={self.settings.archive_explore}"
                 ),
             )
-        summary.pop("policy_index")
+        summary.pop(_POLICY_INDEX)
         record[M.ARCHIVE_PATH] = archive_path("", index)
         record.update(summary)
         self.manifest.add_event(index, event, detail)
@@ -556,11 +567,11 @@ def train_population(
     storage_path: str,
     stop: Mapping[str, Any],
     *,
-    archive_episodes: int = 20,
-    archive_explore: bool = True,
-    archive_keep_observations: bool = True,
-    checkpoint_frequency: int = 5,
-    checkpoint_num_to_keep: Optional[int] = 2,
+    archive_episodes: int = X.DEFAULT_ARCHIVE_EPISODES,
+    archive_explore: bool = X.DEFAULT_ARCHIVE_EXPLORE,
+    archive_keep_observations: bool = X.DEFAULT_ARCHIVE_KEEP_OBSERVATIONS,
+    checkpoint_frequency: int = X.DEFAULT_CHECKPOINT_FREQUENCY,
+    checkpoint_num_to_keep: Optional[int] = X.DEFAULT_CHECKPOINT_NUM_TO_KEEP,
     progress_output: bool = True,
     tune_verbose: int = 0,
     callbacks: Optional[Sequence[Any]] = None,
@@ -571,15 +582,15 @@ def train_population(
     Args:
         config: a ``SIPOConfig`` or a dict of its settings (env, env_config, delta, alpha, ...), without
             ``archives`` (the driver sets them) and without Tune search spaces (see :func:`rllib_sipo.population.sweep.train_sweep`).
-            ``seed`` is the base seed (default 0): iteration ``i`` uses ``seed + i - 1``.
+            ``seed`` is the base seed (default 0): policy ``i`` uses ``seed + i - 1``.
         num_policies: M >= 1. Rerunning with a larger M extends a finished population.
         storage_path: the run directory (local path or pyarrow URI); holds the manifest, Tune runs, archives.
-        stop: Tune stop dict per iteration, e.g. ``{"num_env_steps_sampled_lifetime": 20000}``.
+        stop: Tune stop dict of each policy's training, e.g. ``{"num_env_steps_sampled_lifetime": 20000}``.
         archive_episodes, archive_explore, archive_keep_observations: how each archive is collected.
-        checkpoint_frequency, checkpoint_num_to_keep: Tune checkpointing within an iteration.
+        checkpoint_frequency, checkpoint_num_to_keep: Tune checkpointing within a policy's training.
         progress_output: print a line per result and the summary table.
         tune_verbose: Tune's own verbosity (0 = quiet, 1, 2).
-        callbacks: extra Tune callbacks for every iteration.
+        callbacks: extra Tune callbacks for every policy's Tune run.
         label: prefix of the progress lines (the sweep passes the sample name).
 
     Returns:

@@ -5,7 +5,7 @@ Ray 2.61 removed the ``rllib`` command; ``rllib-sipo train file X.yaml`` reads t
     navigation-sipo-rbf:            # experiment name: the run directory is <storage_path>/<name>
       run: SIPO                     # must be SIPO
       env: Navigation2D             # or config.env
-      stop: {num_env_steps_sampled_lifetime: 20000}   # per iteration (per policy)
+      stop: {num_env_steps_sampled_lifetime: 20000}   # of each policy's training
       num_samples: 1                # Tune's: repeats of the search space (sweeps)
       checkpoint_config: {checkpoint_frequency: 5, num_to_keep: 2}
       config:                       # any SIPOConfig / PPOConfig key, as in classic rllib YAML
@@ -49,10 +49,28 @@ NUM_TO_KEEP = "num_to_keep"
 CHECKPOINT_AT_END = "checkpoint_at_end"
 CHECKPOINT_KEYS = (CHECKPOINT_FREQUENCY, NUM_TO_KEEP, CHECKPOINT_AT_END)
 
-#: Config keys the driver sets per iteration; a user value would be silently replaced, so it is an error.
-DRIVER_OWNED_KEYS = ("archives",)
+# --- SIPOConfig keys the population layer reads or sets. ------------------------------------------
+CONFIG_SEED = "seed"  # the base seed: policy i trains with seed + i - 1
+CONFIG_ARCHIVES = "archives"  # set by the driver: policy i uses archives 1..i-1
+CONFIG_DELTA = "delta"
+CONFIG_ALPHA = "alpha"
+CONFIG_MODEL = "model_config"
+#: Config keys the driver sets per policy; a user value would be silently replaced, so it is an error.
+DRIVER_OWNED_KEYS = (CONFIG_ARCHIVES,)
 GRID_SEARCH = "grid_search"
-DEFAULT_EXPERIMENT_NAME = "sipo"
+
+# --- Keys of the ``sipo:`` block (SIPOPopulationSettings fields) and their defaults. -----------------
+NUM_POLICIES = "num_policies"
+ARCHIVE_EPISODES = "archive_episodes"
+ARCHIVE_EXPLORE = "archive_explore"
+ARCHIVE_KEEP_OBSERVATIONS = "archive_keep_observations"
+SIPO_BLOCK_KEYS = (NUM_POLICIES, ARCHIVE_EPISODES, ARCHIVE_EXPLORE, ARCHIVE_KEEP_OBSERVATIONS)
+DEFAULT_ARCHIVE_EPISODES = 20
+DEFAULT_ARCHIVE_EXPLORE = True
+DEFAULT_ARCHIVE_KEEP_OBSERVATIONS = True
+DEFAULT_CHECKPOINT_FREQUENCY = 5
+DEFAULT_CHECKPOINT_NUM_TO_KEEP = 2
+DEFAULT_NUM_SAMPLES = 1
 
 
 class ExperimentSpecError(ValueError):
@@ -65,16 +83,16 @@ class SIPOPopulationSettings:
 
     #: M, the number of policies trained one after another (paper Alg. 1). Required.
     num_policies: Optional[int] = None
-    #: Episodes rolled out with the final policy of each iteration to build its archive (Alg. 1 l. 30).
-    archive_episodes: int = 20
+    #: Episodes rolled out with each final policy to build its archive (Alg. 1 l. 30).
+    archive_episodes: int = DEFAULT_ARCHIVE_EPISODES
     #: Sample actions (True, the policy's state distribution) or take the mode (False) when archiving.
-    archive_explore: bool = True
+    archive_explore: bool = DEFAULT_ARCHIVE_EXPLORE
     #: Also store raw observations and actions in the archive (for evaluation and plots).
-    archive_keep_observations: bool = True
-    #: Tune checkpoint every N training iterations (a killed iteration resumes from the latest one).
-    checkpoint_frequency: int = 5
-    #: Checkpoints kept per iteration (the final one is always kept: it is the last written).
-    checkpoint_num_to_keep: Optional[int] = 2
+    archive_keep_observations: bool = DEFAULT_ARCHIVE_KEEP_OBSERVATIONS
+    #: Tune checkpoint every N training iterations (a killed policy's training resumes from the latest one).
+    checkpoint_frequency: int = DEFAULT_CHECKPOINT_FREQUENCY
+    #: Checkpoints kept per policy (the final one is always kept: it is the last written).
+    checkpoint_num_to_keep: Optional[int] = DEFAULT_CHECKPOINT_NUM_TO_KEEP
 
     def validate(self) -> None:
         if self.num_policies is None:
@@ -82,10 +100,10 @@ class SIPOPopulationSettings:
                 "num_policies is not set: a population needs M >= 1 policies. Fix: set sipo.num_policies in "
                 "the YAML file or pass --num-policies M."
             )
-        _require_int("num_policies", self.num_policies, 1, "e.g. --num-policies 3")
-        _require_int("archive_episodes", self.archive_episodes, 1, "e.g. sipo.archive_episodes: 20")
-        _require_bool("archive_explore", self.archive_explore)
-        _require_bool("archive_keep_observations", self.archive_keep_observations)
+        _require_int(NUM_POLICIES, self.num_policies, 1, "e.g. --num-policies 3")
+        _require_int(ARCHIVE_EPISODES, self.archive_episodes, 1, f"e.g. sipo.{ARCHIVE_EPISODES}: 20")
+        _require_bool(ARCHIVE_EXPLORE, self.archive_explore)
+        _require_bool(ARCHIVE_KEEP_OBSERVATIONS, self.archive_keep_observations)
         _require_int(
             CHECKPOINT_FREQUENCY, self.checkpoint_frequency, 1, "e.g. checkpoint_config: {checkpoint_frequency: 5}"
         )
@@ -95,13 +113,10 @@ class SIPOPopulationSettings:
     def archive_settings(self) -> Dict[str, Any]:
         """The settings that change what an archive holds (compared on resume)."""
         return {
-            "archive_episodes": self.archive_episodes,
-            "archive_explore": self.archive_explore,
-            "archive_keep_observations": self.archive_keep_observations,
+            ARCHIVE_EPISODES: self.archive_episodes,
+            ARCHIVE_EXPLORE: self.archive_explore,
+            ARCHIVE_KEEP_OBSERVATIONS: self.archive_keep_observations,
         }
-
-
-SIPO_BLOCK_KEYS = ("num_policies", "archive_episodes", "archive_explore", "archive_keep_observations")
 
 
 @dataclass
@@ -112,7 +127,7 @@ class ExperimentSpec:
     config: Dict[str, Any]
     stop: Dict[str, Any]
     settings: SIPOPopulationSettings = field(default_factory=SIPOPopulationSettings)
-    num_samples: int = 1
+    num_samples: int = DEFAULT_NUM_SAMPLES
     storage_path: Optional[str] = None
     source: str = "<command line>"
 
@@ -146,7 +161,7 @@ def validate_stop(stop: Any, where: str = "stop") -> Dict[str, Any]:
     if not ok:
         raise ExperimentSpecError(
             f"{where}={stop!r} is invalid: it must be a non-empty mapping from a result key to a number "
-            "(each iteration stops when any key reaches its value). Fix: e.g. "
+            "(each policy's training stops when any key reaches its value). Fix: e.g. "
             "--stop '{\"num_env_steps_sampled_lifetime\": 20000}'."
         )
     return dict(stop)
@@ -222,7 +237,7 @@ def experiment_from_dict(name: str, body: Mapping[str, Any], source: str = "<dic
     if run != RUN_NAME:
         raise ExperimentSpecError(
             f"{where}: run={run!r} is not supported: rllib-sipo trains SIPO populations. Fix: set run: SIPO "
-            "(a population with num_policies: 1 is plain PPO, since iteration 1 has no archives)."
+            "(a population with num_policies: 1 is plain PPO, since policy 1 has no archives)."
         )
     config = body.get(CONFIG) or {}
     if not isinstance(config, Mapping):
@@ -265,7 +280,7 @@ def experiment_from_dict(name: str, body: Mapping[str, Any], source: str = "<dic
     settings.checkpoint_frequency = checkpoint.get(CHECKPOINT_FREQUENCY, settings.checkpoint_frequency)
     settings.checkpoint_num_to_keep = checkpoint.get(NUM_TO_KEEP, settings.checkpoint_num_to_keep)
     stop = body.get(STOP)
-    num_samples = body.get(NUM_SAMPLES, 1)
+    num_samples = body.get(NUM_SAMPLES, DEFAULT_NUM_SAMPLES)
     _require_int(NUM_SAMPLES, num_samples, 1, "num_samples: 1")
     return ExperimentSpec(
         name=name,
@@ -326,7 +341,7 @@ def validate_spec(spec: ExperimentSpec) -> None:
 
 
 #: Config keys that are read-only properties of AlgorithmConfig, applied through their method instead.
-METHOD_KEYS = ("model_config",)
+METHOD_KEYS = (CONFIG_MODEL,)
 
 
 def known_config_keys() -> set:
@@ -352,14 +367,14 @@ def check_config_keys(config: Mapping[str, Any], where: str = "config") -> None:
                 where,
                 key,
                 sorted(k for k in known if not k.startswith("_")),
-                "use a SIPOConfig / PPOConfig setting name (SIPO's are listed in rllib_sipo/config.py::SIPOSettings)",
+                "use a SIPOConfig / PPOConfig setting name (SIPO's are listed in rllib_sipo/algorithm/settings.py::SIPOSettings)",
                 list_allowed=False,
             )
     for key in DRIVER_OWNED_KEYS:
         if config.get(key):
             raise ExperimentSpecError(
-                f"{where}: {key}={config[key]!r} is set by the population driver (iteration i uses the archives "
-                "of iterations 1..i-1). Fix: remove it; to train against existing archives, use SIPOConfig directly."
+                f"{where}: {key}={config[key]!r} is set by the population driver (policy i uses the archives "
+                "of policies 1..i-1). Fix: remove it; to train against existing archives, use SIPOConfig directly."
             )
 
 
@@ -382,7 +397,7 @@ def config_to_dict(config) -> Dict[str, Any]:
     """A config dict from a SIPOConfig (its non-default settings) or a dict (copied).
 
     The non-default part is what the user chose; it is what the manifest records and compares
-    on resume, and what every iteration's SIPOConfig is rebuilt from.
+    on resume, and what every policy's SIPOConfig is rebuilt from.
     """
     from rllib_sipo.algorithm.sipo import SIPOConfig
 
@@ -412,7 +427,7 @@ def build_sipo_config(config: Mapping[str, Any]):
 
     rest = copy.deepcopy(dict(config))
     sipo = {name: rest.pop(name) for name in SIPO_SETTING_NAMES if name in rest}
-    model_config = rest.pop("model_config", None)
+    model_config = rest.pop(CONFIG_MODEL, None)
     built = SIPOConfig().update_from_dict(rest)
     if model_config is not None:
         built.rl_module(model_config=model_config)

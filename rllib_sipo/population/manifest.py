@@ -1,22 +1,23 @@
-"""The population manifest ``population.json``: what every iteration of a population run did.
+"""The population manifest ``population.json``: what the training of every policy of a population did.
 
 A population run (:func:`rllib_sipo.population.driver.train_population`) keeps one JSON manifest in its run
-directory. It is the single source of truth for resuming: an iteration whose status is
-``"finished"`` (and whose archive still has the recorded checksum) is never retrained or
-overwritten. Every key the manifest uses is a constant below; the layout is::
+directory. It is the single source of truth for resuming: a policy whose status is ``"finished"``
+(and whose archive still has the recorded checksum) is never retrained or overwritten. "Policy ``i``"
+is Alg. 1's index ``i`` (1-based); "iteration" always means one RLlib training iteration
+(``training_iterations``). Every key the manifest uses is a constant below; the layout is::
 
     {
-      "format_version": 1,
+      "format_version": 2,
       "kind": "sipo_population",
       "run_dir": "...", "created": "...", "updated": "...",
       "num_policies": M, "base_seed": 0,
       "stop": {...}, "archive_settings": {...}, "config": {...},     (of the latest call)
       "sessions": [{"time": "...", "num_policies": M, "finished_before": [1]}, ...],
-      "iterations": [
-        {"iteration": 1, "status": "finished", "seed": 0,
+      "policies": [
+        {"policy": 1, "status": "finished", "seed": 0,
          "config": {...}, "stop": {...}, "archives_used": [],
-         "tune_experiment_path": "iteration_1", "trial_path": "iteration_1/SIPO_...",
-         "checkpoint_path": "iteration_1/SIPO_.../checkpoint_000003",
+         "tune_experiment_path": "policy_1", "trial_path": "policy_1/SIPO_...",
+         "checkpoint_path": "policy_1/SIPO_.../checkpoint_000003",
          "archive_path": "archives/archive_1.parquet", "archive_checksum": "...",
          "archive_num_episodes": 20, "archive_num_states": 812, "archive_return_mean": 1.0,
          "final_state_features_mean": [x, y],
@@ -32,6 +33,12 @@ overwritten. Every key the manifest uses is a constant below; the layout is::
 Paths are relative to the run directory (the one holding the manifest), so a run directory can be
 moved or synced to other storage. Per-archive dicts are keyed by ``j`` (1-based, as in the paper); multi-agent runs with several
 SIPO modules key them ``"<module_id>/<j>"``.
+
+Format version 1 (rllib-sipo 0.1.0 before the rename) called the list ``"iterations"``, each
+record's index ``"iteration"`` and the Tune experiments ``iteration_<i>/``. :meth:`Manifest.load`
+migrates such a manifest in memory (:func:`migrate`); its Tune directories stay where they are
+(``tune_experiment_path``, ``trial_path`` and ``checkpoint_path`` keep naming them), and the driver
+writes version 2 the next time it saves, with ``migrated_from_format_version: 1``.
 """
 
 from __future__ import annotations
@@ -43,8 +50,10 @@ from typing import Any, Dict, List, Optional
 from rllib_sipo.archives import storage
 
 MANIFEST_FILE = "population.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 KIND = "sipo_population"
+#: The Tune experiment directory of policy ``i`` is ``<run_dir>/policy_<i>/`` (one TensorBoard run each).
+POLICY_DIR_PREFIX = "policy_"
 
 # --- Top-level keys. ------------------------------------------------------------------------------
 FORMAT_VERSION_KEY = "format_version"
@@ -57,12 +66,13 @@ BASE_SEED = "base_seed"
 STOP = "stop"
 ARCHIVE_SETTINGS = "archive_settings"
 CONFIG = "config"
-ITERATIONS = "iterations"
-SESSIONS = "sessions"  # one entry per driver call: when, M, which iterations were already finished
+POLICIES = "policies"
+SESSIONS = "sessions"  # one entry per driver call: when, M, which policies were finished (so skipped)
 SESSION_FINISHED_BEFORE = "finished_before"
+MIGRATED_FROM = "migrated_from_format_version"
 
-# --- Per-iteration keys. --------------------------------------------------------------------------
-ITERATION = "iteration"
+# --- Per-policy keys. -----------------------------------------------------------------------------
+POLICY = "policy"
 STATUS = "status"
 SEED = "seed"
 ARCHIVES_USED = "archives_used"
@@ -76,7 +86,7 @@ ARCHIVE_NUM_STATES = "archive_num_states"
 ARCHIVE_RETURN_MEAN = "archive_return_mean"
 FINAL_STATE_FEATURES_MEAN = "final_state_features_mean"
 ENV_STEPS = "env_steps"
-TRAINING_ITERATIONS = "training_iterations"
+TRAINING_ITERATIONS = "training_iterations"  # RLlib training iterations of the policy's Tune trial
 TRAIN_TIME_S = "train_time_s"
 WALL_TIME_S = "wall_time_s"
 FINAL_RETURN = "final_return"
@@ -88,9 +98,9 @@ ATTEMPTS = "attempts"
 EVENTS = "events"
 ERROR = "error"
 
-#: The order of the keys in an iteration record (events last: they grow).
+#: The order of the keys in a policy record (events last: they grow).
 RECORD_KEYS = (
-    ITERATION,
+    POLICY,
     STATUS,
     SEED,
     ENV_STEPS,
@@ -130,16 +140,51 @@ EVENT_TRAINED = "trained"
 EVENT_ARCHIVE_COLLECTED = "archive_collected"
 EVENT_ARCHIVE_ADOPTED = "archive_adopted"  # archive written, then killed before the manifest said so
 EVENT_FINISHED = "finished"
-EVENT_SKIPPED = "skipped_finished"
 EVENT_INTERRUPTED = "interrupted"
 EVENT_FAILED = "failed"
 
 # --- Status values. -------------------------------------------------------------------------------
 STATUS_RUNNING = "running"  # Tune run started (or resumed); not known to have ended
 STATUS_TRAINED = "trained"  # Tune run reached the stop criterion; final checkpoint recorded
-STATUS_FINISHED = "finished"  # archive collected and recorded: this iteration is immutable now
+STATUS_FINISHED = "finished"  # archive collected and recorded: this policy's record is immutable now
 STATUS_FAILED = "failed"  # the trial errored; rerunning resumes it from its latest checkpoint
 STATUS_INTERRUPTED = "interrupted"  # Tune ended before the stop criterion (Ctrl-C); rerunning resumes it
+
+# --- Format version 1 (read, migrated on load, never written). -----------------------------------
+LEGACY_FORMAT_VERSION = 1
+LEGACY_POLICIES = "iterations"
+LEGACY_POLICY = "iteration"
+
+
+def policy_dir(index: int) -> str:
+    """The Tune experiment directory of policy ``index`` (1-based), relative to the run directory."""
+    return f"{POLICY_DIR_PREFIX}{index}"
+
+
+def migrate(data: Dict[str, Any]) -> Dict[str, Any]:
+    """A manifest dict in the current format: version 1's ``iterations``/``iteration`` keys renamed.
+
+    Only keys are renamed; every path stays as recorded, so the Tune directories of a version-1
+    run (``iteration_<i>/``) are still found where they are. The input is not changed.
+    """
+    version = data.get(FORMAT_VERSION_KEY, LEGACY_FORMAT_VERSION)
+    if version == FORMAT_VERSION:
+        return data
+    if version != LEGACY_FORMAT_VERSION:
+        raise ValueError(
+            f"population manifest format_version={version!r} is unknown: this rllib-sipo reads versions "
+            f"{LEGACY_FORMAT_VERSION} and {FORMAT_VERSION}. Fix: use the rllib-sipo version that wrote it."
+        )
+    migrated = {}
+    for key, value in data.items():
+        if key == LEGACY_POLICIES:
+            value = [{(POLICY if k == LEGACY_POLICY else k): v for k, v in record.items()} for record in value or []]
+            key = POLICIES
+        migrated[key] = value
+    migrated[FORMAT_VERSION_KEY] = FORMAT_VERSION
+    migrated[MIGRATED_FROM] = version
+    migrated.setdefault(POLICIES, [])
+    return migrated
 
 
 def now() -> str:
@@ -175,18 +220,24 @@ class Manifest:
                 f"{path!r} is not an rllib-sipo population manifest (kind={data.get(KIND_KEY)!r}, "
                 f"expected {KIND!r}); pass another run directory."
             )
-        if data.get(FORMAT_VERSION_KEY, 0) > FORMAT_VERSION:
+        version = data.get(FORMAT_VERSION_KEY)
+        if not isinstance(version, int) or isinstance(version, bool) or version < LEGACY_FORMAT_VERSION:
             raise ValueError(
-                f"The manifest {path!r} has format version {data.get(FORMAT_VERSION_KEY)}, newer than this "
+                f"The manifest {path!r} has format_version={version!r}: it must be an integer >= "
+                f"{LEGACY_FORMAT_VERSION}. It is written atomically, so it was edited by hand; restore it."
+            )
+        if version > FORMAT_VERSION:
+            raise ValueError(
+                f"The manifest {path!r} has format version {version}, newer than this "
                 f"rllib-sipo writes ({FORMAT_VERSION}); upgrade rllib-sipo."
             )
-        return cls(path, data)
+        return cls(path, migrate(data))
 
     @classmethod
     def create(cls, run_dir: str, header: Dict[str, Any]) -> "Manifest":
         data = {FORMAT_VERSION_KEY: FORMAT_VERSION, KIND_KEY: KIND, RUN_DIR: run_dir, CREATED: now()}
         data.update(header)
-        data[ITERATIONS] = []
+        data[POLICIES] = []
         manifest = cls(cls.path_in(run_dir), data)
         manifest.save()
         return manifest
@@ -196,29 +247,29 @@ class Manifest:
         storage.write_text_atomic(self.path, json.dumps(self.data, indent=2, sort_keys=False, default=str) + "\n")
 
     @property
-    def iterations(self) -> List[Dict[str, Any]]:
-        return self.data[ITERATIONS]
+    def policies(self) -> List[Dict[str, Any]]:
+        return self.data[POLICIES]
 
-    def iteration(self, index: int) -> Optional[Dict[str, Any]]:
-        """The record of iteration ``index`` (1-based), or None."""
-        for record in self.iterations:
-            if record[ITERATION] == index:
+    def policy(self, index: int) -> Optional[Dict[str, Any]]:
+        """The record of policy ``index`` (1-based), or None."""
+        for record in self.policies:
+            if record[POLICY] == index:
                 return record
         return None
 
-    def ensure_iteration(self, index: int) -> Dict[str, Any]:
-        record = self.iteration(index)
+    def ensure_policy(self, index: int) -> Dict[str, Any]:
+        record = self.policy(index)
         if record is None:
             record = {key: None for key in RECORD_KEYS}
-            record.update({ITERATION: index, STATUS: STATUS_RUNNING, ATTEMPTS: 0, WALL_TIME_S: 0.0, EVENTS: []})
-            self.iterations.append(record)
-            self.iterations.sort(key=lambda r: r[ITERATION])
+            record.update({POLICY: index, STATUS: STATUS_RUNNING, ATTEMPTS: 0, WALL_TIME_S: 0.0, EVENTS: []})
+            self.policies.append(record)
+            self.policies.sort(key=lambda r: r[POLICY])
         return record
 
     def add_event(self, index: int, event: str, detail: str = "") -> None:
-        """Appends an event to iteration ``index`` and saves."""
-        self.ensure_iteration(index)[EVENTS].append({EVENT_TIME: now(), EVENT_NAME: event, EVENT_DETAIL: detail})
+        """Appends an event to policy ``index``'s record and saves."""
+        self.ensure_policy(index)[EVENTS].append({EVENT_TIME: now(), EVENT_NAME: event, EVENT_DETAIL: detail})
         self.save()
 
-    def finished_iterations(self) -> List[Dict[str, Any]]:
-        return [r for r in self.iterations if r.get(STATUS) == STATUS_FINISHED]
+    def finished_policies(self) -> List[Dict[str, Any]]:
+        return [r for r in self.policies if r.get(STATUS) == STATUS_FINISHED]

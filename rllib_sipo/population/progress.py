@@ -1,7 +1,7 @@
 """What a population run shows on the terminal: one line per training result, tables at the end.
 
 :class:`PopulationProgress` is a Tune callback (it runs on the driver, next to Tune's own loggers):
-every result of iteration ``i`` of ``M`` prints the env steps against the stop criterion, the
+every training result of policy ``i`` of ``M`` prints the env steps against the stop criterion, the
 current return and each multiplier ``lambda_j`` with its measured diversity ``D_j``. At the end,
 :func:`population_table` renders the manifest as a one-screen summary and :func:`sweep_table`
 renders one row per sweep sample.
@@ -14,13 +14,19 @@ import sys
 import time
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
+from ray.air.constants import TRAINING_ITERATION
+from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN, NUM_ENV_STEPS_SAMPLED_LIFETIME
 from ray.tune import Callback
+from ray.tune.result import TIME_TOTAL_S
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.population import manifest as M
 
-RETURN_KEY = ("env_runners", "episode_return_mean")
-ENV_STEPS_KEY = "num_env_steps_sampled_lifetime"
+# --- Tune/RLlib result keys the population layer reads (RLlib's own constants). -------------------
+RETURN_KEY = (ENV_RUNNER_RESULTS, EPISODE_RETURN_MEAN)
+ENV_STEPS_KEY = NUM_ENV_STEPS_SAMPLED_LIFETIME
+TRAINING_ITERATION_KEY = TRAINING_ITERATION
+TIME_TOTAL_KEY = TIME_TOTAL_S
 
 
 def lookup(result: Mapping[str, Any], key) -> Any:
@@ -87,10 +93,10 @@ def _archive_sort_key(key: str):
 
 
 class PopulationProgress(Callback):
-    """Prints one line per Tune result of iteration ``i`` of ``M`` (pickled with the Tuner: plain data)."""
+    """Prints one line per Tune result of policy ``i`` of ``M`` (pickled with the Tuner: plain data)."""
 
-    def __init__(self, iteration: int, num_policies: int, stop: Mapping[str, Any], label: str = ""):
-        self.iteration = iteration
+    def __init__(self, policy: int, num_policies: int, stop: Mapping[str, Any], label: str = ""):
+        self.policy = policy
         self.num_policies = num_policies
         self.stop = dict(stop)
         self.label = label
@@ -101,31 +107,27 @@ class PopulationProgress(Callback):
 
     def on_trial_start(self, iteration, trials, trial, **info):
         self._started = time.time()
-        archives = self.iteration - 1
+        archives = self.policy - 1
         self._print(
-            f"{self.label}[policy {self.iteration}/{self.num_policies}] training against {archives} archive(s)"
+            f"{self.label}[policy {self.policy}/{self.num_policies}] training against {archives} archive(s)"
             f"; stop at {self._stop_text()}"
         )
 
     def on_trial_restore(self, iteration, trials, trial, **info):
-        self._print(f"{self.label}[policy {self.iteration}/{self.num_policies}] resumed from its latest checkpoint")
+        self._print(f"{self.label}[policy {self.policy}/{self.num_policies}] resumed from its latest checkpoint")
 
     def on_trial_result(self, iteration, trials, trial, result, **info):
         self._print(self.line(result))
 
     def on_trial_error(self, iteration, trials, trial, **info):
-        self._print(
-            f"{self.label}[policy {self.iteration}/{self.num_policies}] trial errored: see {trial.path}/error.txt"
-        )
+        self._print(f"{self.label}[policy {self.policy}/{self.num_policies}] trial errored: see {trial.path}/error.txt")
 
     def _stop_text(self) -> str:
         return ", ".join(f"{k} >= {fmt(v)}" for k, v in self.stop.items())
 
     def line(self, result: Mapping[str, Any]) -> str:
         """``[policy 2/3] it 7 | num_env_steps_sampled_lifetime 1400/2000 (70%) | return 0.85 | ...``."""
-        parts = [
-            f"{self.label}[policy {self.iteration}/{self.num_policies}] it {result.get('training_iteration', '?')}"
-        ]
+        parts = [f"{self.label}[policy {self.policy}/{self.num_policies}] it {result.get(TRAINING_ITERATION_KEY, '?')}"]
         for key, target in self.stop.items():
             value = as_float(lookup(result, key))
             share = f" ({100 * value / target:.0f}%)" if value is not None and target else ""
@@ -137,7 +139,7 @@ class PopulationProgress(Callback):
         lambdas, diversities = per_archive(flat, C.LAMBDA), per_archive(flat, C.DIVERSITY)
         if lambdas:
             parts.append(" ".join(f"lambda_{j} {fmt(v)} D_{j} {fmt(diversities.get(j))}" for j, v in lambdas.items()))
-        elapsed = as_float(result.get("time_total_s"))
+        elapsed = as_float(result.get(TIME_TOTAL_KEY))
         if elapsed is not None:
             parts.append(f"{elapsed:.0f}s")
         return " | ".join(parts)
@@ -178,14 +180,14 @@ POPULATION_HEADERS = (
 
 def population_rows(manifest: Mapping[str, Any], relative_to: Optional[str] = None) -> List[List[str]]:
     rows = []
-    for record in manifest.get(M.ITERATIONS, []):
+    for record in manifest.get(M.POLICIES, []):
         archive = record.get(M.ARCHIVE_PATH) or "-"
         if relative_to and archive.startswith(relative_to):
             archive = archive[len(relative_to) :].lstrip("/")
         features = record.get(M.FINAL_STATE_FEATURES_MEAN)
         rows.append(
             [
-                str(record.get(M.ITERATION)),
+                str(record.get(M.POLICY)),
                 str(record.get(M.STATUS)),
                 str(record.get(M.SEED)),
                 fmt(record.get(M.ENV_STEPS)),
@@ -204,9 +206,7 @@ def population_rows(manifest: Mapping[str, Any], relative_to: Optional[str] = No
 def population_table(manifest: Mapping[str, Any]) -> str:
     """The one-screen summary of a population run (one row per policy)."""
     run_dir = manifest.get(M.RUN_DIR, "")
-    title = (
-        f"SIPO population: {run_dir}  ({len(manifest.get(M.ITERATIONS, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
-    )
+    title = f"SIPO population: {run_dir}  ({len(manifest.get(M.POLICIES, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
     legend = (
         "return: training episode_return_mean at the end; archive return: mean over the archive's episodes; "
         "lambda_j, D_j: final multiplier and diversity against archive j; final state: mean last-state features."
@@ -221,4 +221,8 @@ def population_markdown(manifest: Mapping[str, Any]) -> str:
 
 def sweep_table(headers: Sequence[str], rows: Sequence[Sequence[str]], sweep_dir: str) -> str:
     """The end-of-sweep table (one row per sample)."""
-    return "\n".join([f"SIPO sweep: {sweep_dir}  ({len(rows)} samples)", _render(headers, rows)])
+    legend = (
+        "archive_return_i: mean episode return over policy i's archive episodes (its final policy's rollouts); "
+        "train_return_i: its training episode_return_mean at the end; D_j: final diversity against archive j."
+    )
+    return "\n".join([f"SIPO sweep: {sweep_dir}  ({len(rows)} samples)", _render(headers, rows), legend])

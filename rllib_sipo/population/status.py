@@ -8,7 +8,7 @@ from rllib_sipo.archives import storage
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress
 from rllib_sipo.population.experiment import ExperimentSpecError
-from rllib_sipo.population.sweep import SWEEP_MANIFEST_FILE, SWEEP_TABLE_MD
+from rllib_sipo.population.sweep import SAMPLE_DIR, SAMPLES, SWEEP_MANIFEST_FILE, SWEEP_TABLE_MD
 
 
 def population_status(run_dir: str) -> str:
@@ -21,11 +21,13 @@ def population_status(run_dir: str) -> str:
     if storage.exists(sweep_path):
         table = storage.join(run_dir, SWEEP_TABLE_MD)
         recorded = json.loads(storage.read_text(sweep_path))
-        parts = [f"SIPO sweep: {run_dir} ({len(recorded['samples'])} samples)"]
-        for sample in recorded["samples"]:
-            sample_manifest = M.Manifest.load(storage.join(run_dir, sample["dir"]))
+        parts = [f"SIPO sweep: {run_dir} ({len(recorded[SAMPLES])} samples)"]
+        for sample in recorded[SAMPLES]:
+            sample_manifest = M.Manifest.load(storage.join(run_dir, sample[SAMPLE_DIR]))
             parts.append(
-                progress.population_table(sample_manifest.data) if sample_manifest else f"{sample['dir']}: not started"
+                progress.population_table(sample_manifest.data)
+                if sample_manifest
+                else f"{sample[SAMPLE_DIR]}: not started"
             )
         if storage.exists(table):
             parts.append(storage.read_text(table))

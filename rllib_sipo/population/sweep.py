@@ -36,12 +36,28 @@ from rllib_sipo.population.driver import (
     ensure_ray,
     train_population,
 )
-from rllib_sipo.population.experiment import ExperimentSpecError, check_config_keys, config_to_dict
+from rllib_sipo.population.experiment import (
+    CONFIG_ALPHA,
+    CONFIG_DELTA,
+    DEFAULT_NUM_SAMPLES,
+    NUM_SAMPLES,
+    ExperimentSpecError,
+    check_config_keys,
+    config_to_dict,
+)
 
 SWEEP_MANIFEST_FILE = "sweep.json"
 SWEEP_TABLE_CSV = "sweep.csv"
 SWEEP_TABLE_MD = "sweep.md"
 SWEEP_KIND = "sipo_sweep"
+
+# --- Keys of sweep.json (its "kind" key is the population manifest's ``KIND_KEY``; ``num_samples``
+# the experiment spec's ``NUM_SAMPLES``). ----------------------------------------------------------
+SEARCH_SPACE = "search_space"
+SAMPLES = "samples"
+SAMPLE_INDEX = "index"
+SAMPLE_DIR = "dir"  # relative to the sweep directory: the sample's population run directory
+SAMPLE_RESOLVED = "resolved"
 
 
 @dataclass
@@ -89,7 +105,9 @@ def _flat_keys(config: Mapping[str, Any], prefix: str = "") -> List[str]:
     return keys
 
 
-def resolve_samples(config: Mapping[str, Any], num_samples: int = 1, seed: int = 0) -> List[SweepSample]:
+def resolve_samples(
+    config: Mapping[str, Any], num_samples: int = DEFAULT_NUM_SAMPLES, seed: int = 0
+) -> List[SweepSample]:
     """Tune's variant generator over a config dict: ``grid_search`` expands, domains sample.
 
     Random domains (``tune.choice``, ``tune.uniform`` ...) are drawn with ``seed``, so rerunning the
@@ -110,16 +128,21 @@ def resolve_samples(config: Mapping[str, Any], num_samples: int = 1, seed: int =
     return samples
 
 
-SWEEP_FIXED_COLUMNS = ("delta", "alpha")
+SWEEP_FIXED_COLUMNS = (CONFIG_DELTA, CONFIG_ALPHA)
+#: Column of policy i's mean episode return over its archive's episodes (the final policy's rollouts).
+ARCHIVE_RETURN_COLUMN = "archive_return_{}"
+#: Column of policy i's training episode_return_mean at its last training iteration.
+TRAIN_RETURN_COLUMN = "train_return_{}"
 
 
 def _sweep_rows(samples, populations, errors, num_policies) -> Tuple[List[str], List[List[str]]]:
     swept = [k for k in dict.fromkeys(k for s in samples for k in s.resolved) if k not in SWEEP_FIXED_COLUMNS]
+    policies = range(1, num_policies + 1)
     headers = [
         "sample",
         *SWEEP_FIXED_COLUMNS,
         *swept,
-        *[f"return_{i}" for i in range(1, num_policies + 1)],
+        *[column.format(i) for i in policies for column in (ARCHIVE_RETURN_COLUMN, TRAIN_RETURN_COLUMN)],
         "mean D_j",
         "min D_j",
         "constraints met",
@@ -129,18 +152,23 @@ def _sweep_rows(samples, populations, errors, num_policies) -> Tuple[List[str], 
     defaults = dataclasses.asdict(SIPOSettings())
     rows = []
     for sample, population, error in zip(samples, populations, errors):
-        records = population.iterations if population else []
-        returns = {r[M.ITERATION]: r.get(M.ARCHIVE_RETURN_MEAN, r.get(M.FINAL_RETURN)) for r in records}
-        diversities = [v for r in records for v in (r.get(M.DIVERSITY) or {}).values() if v is not None]
-        satisfied = [v for r in records for v in (r.get(M.CONSTRAINT_SATISFIED) or {}).values() if v is not None]
-        finished = sum(r.get(M.STATUS) == M.STATUS_FINISHED for r in records)
+        records = {r[M.POLICY]: r for r in (population.policies if population else [])}
+        diversities = [v for r in records.values() for v in (r.get(M.DIVERSITY) or {}).values() if v is not None]
+        satisfied = [
+            v for r in records.values() for v in (r.get(M.CONSTRAINT_SATISFIED) or {}).values() if v is not None
+        ]
+        finished = sum(r.get(M.STATUS) == M.STATUS_FINISHED for r in records.values())
         status = f"error: {error[:60]}" if error else f"{finished}/{num_policies} finished"
         rows.append(
             [
                 str(sample.index),
                 *[_short_value(sample.config.get(key, defaults.get(key))) for key in SWEEP_FIXED_COLUMNS],
                 *[_short_value(sample.resolved.get(key, "-")) for key in swept],
-                *[progress.fmt(returns.get(i)) for i in range(1, num_policies + 1)],
+                *[
+                    progress.fmt(records.get(i, {}).get(key))
+                    for i in policies
+                    for key in (M.ARCHIVE_RETURN_MEAN, M.FINAL_RETURN)
+                ],
                 progress.fmt(float(np.mean(diversities)) if diversities else None),
                 progress.fmt(min(diversities) if diversities else None),
                 f"{int(sum(satisfied))}/{len(satisfied)}" if satisfied else "-",
@@ -168,9 +196,9 @@ def _open_sweep_manifest(
     path = storage.join(sweep_dir, SWEEP_MANIFEST_FILE)
     wanted = {
         M.KIND_KEY: SWEEP_KIND,
-        "search_space": jsonable(search_space),
-        "num_samples": num_samples,
-        "samples": [{"index": s.index, "dir": s.name, "resolved": jsonable(s.resolved)} for s in samples],
+        SEARCH_SPACE: jsonable(search_space),
+        NUM_SAMPLES: num_samples,
+        SAMPLES: [{SAMPLE_INDEX: s.index, SAMPLE_DIR: s.name, SAMPLE_RESOLVED: jsonable(s.resolved)} for s in samples],
     }
     if storage.exists(path):
         recorded = json.loads(storage.read_text(path))
@@ -192,7 +220,7 @@ def train_sweep(
     storage_path: str,
     stop: Mapping[str, Any],
     *,
-    num_samples: int = 1,
+    num_samples: int = DEFAULT_NUM_SAMPLES,
     sample_seed: int = 0,
     progress_output: bool = True,
     **population_kwargs,
@@ -204,8 +232,9 @@ def train_sweep(
     ``{"delta": tune.grid_search([0.5, 1.0]), "alpha": tune.grid_search([0.5, 1.0])}``. Sample ``k``
     trains in ``<storage_path>/sample_<k>_<desc>/`` with :func:`train_population` (so each sample
     resumes on its own). A failed sample is reported in the table and the sweep goes on; an
-    interruption stops the sweep. The table (one row per sample: delta, alpha, swept keys, return
-    of every policy, D_j summary) is printed and written to ``sweep.csv`` and ``sweep.md``.
+    interruption stops the sweep. The table (one row per sample: delta, alpha, swept keys, per
+    policy ``i`` its archive return ``archive_return_i`` and its final training return
+    ``train_return_i``, D_j summary) is printed and written to ``sweep.csv`` and ``sweep.md``.
     """
     search_space = config_to_dict(config)
     check_config_keys(search_space)

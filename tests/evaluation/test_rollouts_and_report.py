@@ -77,7 +77,7 @@ def test_report_has_every_policy_with_its_episodes(evaluated):
     entries = report[R.POLICIES]
     assert [e[R.POLICY] for e in entries] == [1, 2]
     with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
-        records = json.load(handle)[M.ITERATIONS]
+        records = json.load(handle)[M.POLICIES]
     for entry, record in zip(entries, records):
         assert entry[R.EPISODES] == 3 and len(entry[R.RETURNS]) == 3 and len(entry[R.LENGTHS]) == 3
         assert entry[R.CHECKPOINT_PATH] == record[M.CHECKPOINT_PATH]
@@ -120,9 +120,9 @@ def test_learning_curves_are_the_trial_results(evaluated):
     curves = report[R.LEARNING_CURVES]
     assert set(curves) == {"1", "2"}
     with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
-        records = json.load(handle)[M.ITERATIONS]
+        records = json.load(handle)[M.POLICIES]
     for record in records:
-        curve = curves[str(record[M.ITERATION])]
+        curve = curves[str(record[M.POLICY])]
         assert len(curve[R.ENV_STEPS]) == record[M.TRAINING_ITERATIONS] == 2
         assert curve[R.ENV_STEPS][-1] == record[M.ENV_STEPS] == 400
         assert curve[R.RETURN][-1] == pytest.approx(record[M.FINAL_RETURN])
@@ -167,7 +167,7 @@ def test_greedy_rollouts_use_the_trained_weights(population):
     (rollouts,) = evaluation.rollouts
     assert rollouts.policy == 2 and rollouts.num_episodes == 2
     np.testing.assert_array_equal(rollouts.features[0], rollouts.features[1])  # greedy + fixed start
-    record = evaluation.manifest[M.ITERATIONS][1]
+    record = evaluation.manifest[M.POLICIES][1]
     algo = Algorithm.from_checkpoint(os.path.join(population, record[M.CHECKPOINT_PATH]))
     try:
         module = algo.get_module()

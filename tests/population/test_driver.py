@@ -5,6 +5,7 @@ finished run directory (manifests hold paths relative to the run directory, so c
 """
 
 import copy
+import hashlib
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ from rllib_sipo.archives.format import read_archive, read_archive_metadata, writ
 from rllib_sipo.population import driver, progress, status, sweep
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.experiment import ExperimentSpecError
+from tests.population.test_manifest import format_1
 from tests.tiny import TINY
 
 STOP = {"num_env_steps_sampled_lifetime": 400}
@@ -30,10 +32,10 @@ def manifest_of(run_dir):
 
 @pytest.fixture(scope="module")
 def finished_run(ray_session, tmp_path_factory):
-    """A finished 1-policy population whose run directory held a stale, unrestorable iteration_1/."""
+    """A finished 1-policy population whose run directory held a stale, unrestorable policy_1/."""
     run_dir = str(tmp_path_factory.mktemp("population") / "run")
-    os.makedirs(os.path.join(run_dir, "iteration_1"))
-    with open(os.path.join(run_dir, "iteration_1", "stale.txt"), "w") as handle:
+    os.makedirs(os.path.join(run_dir, M.policy_dir(1)))
+    with open(os.path.join(run_dir, M.policy_dir(1), "stale.txt"), "w") as handle:
         handle.write("left by a process killed before Tune wrote its state")
     result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
     return run_dir, result
@@ -46,10 +48,43 @@ def copy_run(finished_run, tmp_path):
     return target
 
 
+def tree_digest(path):
+    digest = hashlib.sha256()
+    for root, dirs, names in os.walk(path):
+        dirs.sort()
+        for name in sorted(names):
+            full = os.path.join(root, name)
+            digest.update(os.path.relpath(full, path).encode())
+            with open(full, "rb") as handle:
+                digest.update(handle.read())
+    return digest.hexdigest()
+
+
+def to_format_1(run_dir):
+    """Rewrites a finished run directory as rllib-sipo wrote it before the rename (manifest format 1):
+    ``policy_<i>/`` becomes ``iteration_<i>/``, the manifest's list ``iterations`` and its index ``iteration``."""
+    data = manifest_of(run_dir)
+    for record in data[M.POLICIES]:
+        new, old = M.policy_dir(record[M.POLICY]), f"iteration_{record[M.POLICY]}"
+        os.rename(os.path.join(run_dir, new), os.path.join(run_dir, old))
+        for key in (M.TUNE_EXPERIMENT_PATH, M.TRIAL_PATH, M.CHECKPOINT_PATH):
+            record[key] = old + record[key][len(new) :]
+    data[M.FORMAT_VERSION_KEY] = 1
+    data[M.LEGACY_POLICIES] = [
+        {(M.LEGACY_POLICY if k == M.POLICY else k): v for k, v in r.items()} for r in data.pop(M.POLICIES)
+    ]
+    # The same layout as a manifest that the old code wrote.
+    real = format_1()
+    assert set(data) == set(real) and [list(r) for r in data[M.LEGACY_POLICIES]] == [list(real[M.LEGACY_POLICIES][0])]
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "w") as handle:
+        json.dump(data, handle, indent=2)
+    return data
+
+
 def test_population_result_and_manifest(finished_run):
     run_dir, result = finished_run
-    assert result.run_dir == run_dir and len(result.iterations) == 1
-    record = manifest_of(run_dir)[M.ITERATIONS][0]
+    assert result.run_dir == run_dir and len(result.policies) == 1
+    record = manifest_of(run_dir)[M.POLICIES][0]
     assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] == 400
     assert result.archive_paths() == [os.path.join(run_dir, "archives", "archive_1.parquet")]
     assert read_archive_metadata(result.archive_paths()[0]).checksum == record[M.ARCHIVE_CHECKSUM]
@@ -63,9 +98,9 @@ def test_population_result_and_manifest(finished_run):
 
 def test_unrestorable_partial_directory_is_set_aside_not_deleted(finished_run):
     run_dir, _ = finished_run
-    record = manifest_of(run_dir)[M.ITERATIONS][0]
+    record = manifest_of(run_dir)[M.POLICIES][0]
     assert record[M.EVENTS][0][M.EVENT_NAME] == M.EVENT_RESTARTED
-    assert os.path.isfile(os.path.join(run_dir, "iteration_1.incomplete", "stale.txt"))
+    assert os.path.isfile(os.path.join(run_dir, f"{M.policy_dir(1)}.incomplete", "stale.txt"))
     assert [e[M.EVENT_NAME] for e in record[M.EVENTS][1:]] == [
         M.EVENT_TRAINED,
         M.EVENT_ARCHIVE_COLLECTED,
@@ -73,15 +108,69 @@ def test_unrestorable_partial_directory_is_set_aside_not_deleted(finished_run):
     ]
 
 
-def test_rerun_skips_finished_iterations_in_a_moved_directory(finished_run, tmp_path):
+def test_rerun_skips_finished_policies_in_a_moved_directory(finished_run, tmp_path):
     run_dir = copy_run(finished_run, tmp_path)
     before = manifest_of(run_dir)
     listing = sorted(os.listdir(run_dir))
     result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
     after = manifest_of(run_dir)
-    assert after[M.ITERATIONS] == before[M.ITERATIONS]
+    assert after[M.POLICIES] == before[M.POLICIES]
     assert sorted(os.listdir(run_dir)) == listing
     assert result.archive_paths() == [os.path.join(run_dir, "archives", "archive_1.parquet")]
+
+
+def test_format_1_run_directory_summary_evaluate_and_resume(finished_run, tmp_path):
+    """A run directory of rllib-sipo before the rename: read as it is, extended without moving its Tune directory."""
+    from rllib_sipo.evaluation import report as R
+
+    run_dir = copy_run(finished_run, tmp_path)
+    old = to_format_1(run_dir)
+    old_dir = os.path.join(run_dir, "iteration_1")
+    old_digest = tree_digest(old_dir)
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "rb") as handle:
+        old_bytes = handle.read()
+    # rllib-sipo summary
+    text = status.population_status(run_dir)
+    assert "(1/1 policies)" in text and "archives/archive_1.parquet" in text.splitlines()[3]
+    # rllib-sipo evaluate (restores the checkpoint under iteration_1/, reads its result.json)
+    evaluation = R.write_report(run_dir, episodes=2, plots=False)
+    assert [e[R.POLICY] for e in evaluation.report[R.POLICIES]] == [1]
+    assert evaluation.report[R.POLICIES][0][R.CHECKPOINT_PATH].startswith("iteration_1/SIPO_")
+    assert len(evaluation.report[R.LEARNING_CURVES]["1"][R.ENV_STEPS]) == 2
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "rb") as handle:
+        assert handle.read() == old_bytes  # reading never rewrites the manifest
+    # Resume with M = 2: policy 1 is skipped where it is, policy 2 trains in policy_2/.
+    result = driver.train_population(dict(TINY), 2, run_dir, STOP, **KWARGS)
+    on_disk = manifest_of(run_dir)
+    assert on_disk[M.FORMAT_VERSION_KEY] == M.FORMAT_VERSION and on_disk[M.MIGRATED_FROM] == 1
+    assert M.LEGACY_POLICIES not in on_disk and on_disk[M.POLICIES] == result.policies
+    first, second = on_disk[M.POLICIES]
+    assert first == {(M.POLICY if k == M.LEGACY_POLICY else k): v for k, v in old[M.LEGACY_POLICIES][0].items()}
+    assert tree_digest(old_dir) == old_digest and not os.path.exists(os.path.join(run_dir, M.policy_dir(1)))
+    assert second[M.STATUS] == M.STATUS_FINISHED and second[M.TUNE_EXPERIMENT_PATH] == M.policy_dir(2)
+    assert second[M.CHECKPOINT_PATH].startswith(f"{M.policy_dir(2)}/SIPO_")
+    assert second[M.ARCHIVES_USED] == ["archives/archive_1.parquet"]
+    assert [s[M.SESSION_FINISHED_BEFORE] for s in on_disk[M.SESSIONS]][-1] == [1]
+
+
+def test_unfinished_format_1_policy_resumes_in_its_own_tune_directory(finished_run, tmp_path):
+    run_dir = copy_run(finished_run, tmp_path)
+    old = to_format_1(run_dir)
+    # As a kill after training, before the archive was collected, would have left it.
+    record = old[M.LEGACY_POLICIES][0]
+    record[M.STATUS] = M.STATUS_RUNNING
+    for key in (M.ARCHIVE_PATH, M.ARCHIVE_CHECKSUM, M.CHECKPOINT_PATH):
+        record[key] = None
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "w") as handle:
+        json.dump(old, handle)
+    os.remove(os.path.join(run_dir, "archives", "archive_1.parquet"))
+    result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
+    record = result.policies[0]
+    assert record[M.STATUS] == M.STATUS_FINISHED and record[M.TUNE_EXPERIMENT_PATH] == "iteration_1"
+    resumed = [e for e in record[M.EVENTS] if e[M.EVENT_NAME] == M.EVENT_RESUMED]
+    assert len(resumed) == 1 and "iteration_1" in resumed[0][M.EVENT_DETAIL]
+    assert record[M.CHECKPOINT_PATH].startswith("iteration_1/SIPO_")
+    assert not os.path.exists(os.path.join(run_dir, M.policy_dir(1)))
 
 
 def test_changed_config_is_refused_naming_the_keys(finished_run, tmp_path):
@@ -102,7 +191,7 @@ def test_changed_config_is_refused_naming_the_keys(finished_run, tmp_path):
         assert handle.read() == before
 
 
-def test_replaced_archive_of_finished_iteration_is_refused(finished_run, tmp_path):
+def test_replaced_archive_of_finished_policy_is_refused(finished_run, tmp_path):
     run_dir = copy_run(finished_run, tmp_path)
     path = os.path.join(run_dir, "archives", "archive_1.parquet")
     archive = read_archive(path)
@@ -129,7 +218,7 @@ def test_replaced_archive_of_finished_iteration_is_refused(finished_run, tmp_pat
 def test_archive_written_before_a_kill_is_adopted(finished_run, tmp_path):
     run_dir = copy_run(finished_run, tmp_path)
     data = manifest_of(run_dir)
-    record = data[M.ITERATIONS][0]
+    record = data[M.POLICIES][0]
     checksum = record[M.ARCHIVE_CHECKSUM]
     # The state a kill between "archive renamed into place" and "manifest says finished" leaves.
     record[M.STATUS] = M.STATUS_TRAINED
@@ -140,7 +229,7 @@ def test_archive_written_before_a_kill_is_adopted(finished_run, tmp_path):
         json.dump(data, handle)
     open(os.path.join(run_dir, "archives", ".archive_1.partial-dead.parquet"), "w").close()
     result = driver.train_population(dict(TINY), 1, run_dir, STOP, **KWARGS)
-    record = result.iterations[0]
+    record = result.policies[0]
     assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ARCHIVE_CHECKSUM] == checksum
     assert [e[M.EVENT_NAME] for e in record[M.EVENTS][-2:]] == [M.EVENT_ARCHIVE_ADOPTED, M.EVENT_FINISHED]
     assert record[M.ATTEMPTS] == 2
@@ -180,16 +269,27 @@ def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session
     assert [s.name for s in result.samples] == ["sample_1_delta=-0.1,alpha=0.5", "sample_2_delta=-0.6,alpha=0.5"]
     assert result.errors == [None, None]
     for sample in result.samples:
-        records = manifest_of(os.path.join(sweep_dir, sample.name))[M.ITERATIONS]
+        records = manifest_of(os.path.join(sweep_dir, sample.name))[M.POLICIES]
         assert [r[M.STATUS] for r in records] == [M.STATUS_FINISHED] * 2
         assert records[1][M.CONFIG]["delta"] == sample.config["delta"] and records[1][M.CONFIG]["alpha"] == 0.5
         assert set(records[1][M.DIVERSITY]) == {"1"}
-    assert result.headers[:5] == ["sample", "delta", "alpha", "return_1", "return_2"]
+    assert result.headers[:7] == [
+        "sample",
+        "delta",
+        "alpha",
+        "archive_return_1",
+        "train_return_1",
+        "archive_return_2",
+        "train_return_2",
+    ]
     with open(os.path.join(sweep_dir, sweep.SWEEP_TABLE_CSV)) as handle:
         lines = handle.read().strip().splitlines()
     assert len(lines) == 3 and lines[1].startswith("1,-0.1,0.5,") and lines[2].startswith("2,-0.6,0.5,")
     for row, population in zip(result.rows, result.populations):
-        d_1 = population.iterations[1][M.DIVERSITY]["1"]
+        for i, record in enumerate(population.policies, start=1):
+            assert row[result.headers.index(f"archive_return_{i}")] == progress.fmt(record[M.ARCHIVE_RETURN_MEAN])
+            assert row[result.headers.index(f"train_return_{i}")] == progress.fmt(record[M.FINAL_RETURN])
+        d_1 = population.policies[1][M.DIVERSITY]["1"]
         assert row[result.headers.index("mean D_j")] == progress.fmt(d_1)
         assert row[result.headers.index("status")] == "2/2 finished"
     assert "SIPO sweep:" in result.table() and os.path.isfile(os.path.join(sweep_dir, sweep.SWEEP_TABLE_MD))
@@ -201,7 +301,7 @@ def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session
     assert "SIPO sweep:" in status.population_status(sweep_dir)
 
 
-def test_progress_line_shows_iteration_steps_return_and_multipliers():
+def test_progress_line_shows_training_iteration_steps_return_and_multipliers():
     line = progress.PopulationProgress(2, 3, {"num_env_steps_sampled_lifetime": 1000}).line(
         {
             "training_iteration": 4,
@@ -220,9 +320,9 @@ def test_population_table_has_one_row_per_policy():
     manifest = {
         M.RUN_DIR: "/r",
         M.NUM_POLICIES: 3,
-        M.ITERATIONS: [
+        M.POLICIES: [
             {
-                M.ITERATION: 1,
+                M.POLICY: 1,
                 M.STATUS: "finished",
                 M.SEED: 0,
                 M.ENV_STEPS: 100.0,
@@ -234,7 +334,7 @@ def test_population_table_has_one_row_per_policy():
                 M.FINAL_STATE_FEATURES_MEAN: [0.25, -0.5],
                 M.ARCHIVE_PATH: "archives/archive_1.parquet",
             },
-            {M.ITERATION: 2, M.STATUS: "running", M.SEED: 1, M.LAMBDA: {"1": 0.2}, M.DIVERSITY: {"1": -0.05}},
+            {M.POLICY: 2, M.STATUS: "running", M.SEED: 1, M.LAMBDA: {"1": 0.2}, M.DIVERSITY: {"1": -0.05}},
         ],
     }
     lines = progress.population_table(copy.deepcopy(manifest)).splitlines()
@@ -260,7 +360,7 @@ def test_population_table_has_one_row_per_policy():
 def test_population_with_remote_env_runners(ray_session, tmp_path):
     run_dir = str(tmp_path / "remote")
     result = driver.train_population(dict(TINY, num_env_runners=1), 1, run_dir, STOP, **KWARGS)
-    record = result.iterations[0]
+    record = result.policies[0]
     assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] >= 400
     assert record[M.CONFIG]["num_env_runners"] == 1
     assert read_archive_metadata(result.archive_paths()[0]).num_episodes == 4
