@@ -385,6 +385,7 @@ def _train(args) -> int:
         )
         if verbose < 1:
             print(result.table())
+        print(_tensorboard_hint(run_dir), flush=True)
         failed = [e for e in result.errors if e]
         if failed:
             print(
@@ -395,7 +396,13 @@ def _train(args) -> int:
     result = driver.train_population(spec.config, settings.num_policies, run_dir, spec.stop, **kwargs)
     if verbose < 1:
         print(result.summary())
+    print(_tensorboard_hint(run_dir), flush=True)
     return EXIT_OK
+
+
+def _tensorboard_hint(run_dir: str) -> str:
+    """Where the population's TensorBoard view is (Tune's own hint names its driver artifacts instead)."""
+    return f"rllib-sipo: TensorBoard of the whole population, one run per policy: tensorboard --logdir {run_dir}"
 
 
 def main(argv: Optional[List[str]] = None) -> int:

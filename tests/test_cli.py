@@ -269,6 +269,7 @@ def test_cli_trains_two_policy_population(tmp_path):
     assert "[policy 2/2] it 3 | num_env_steps_sampled_lifetime 600/600 (100%)" in result.stdout
     assert "lambda_1" in result.stdout and "SIPO population:" in result.stdout
     assert "archives/archive_2.parquet" in result.stdout.split("SIPO population:")[-1]
+    assert f"tensorboard --logdir {run_dir}" in result.stdout
     assert os.path.isfile(os.path.join(run_dir, "summary.md"))
     summary = run_cli("summary", run_dir, timeout=60)
     assert summary.returncode == 0 and "archives/archive_1.parquet" in summary.stdout

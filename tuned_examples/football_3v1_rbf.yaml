@@ -21,7 +21,7 @@
 #   delta 0.03, alpha 0.001: Table 9 (3v1, SIPO-RBF). Untuned here: our D_j sums the per-step novelty
 #     over each episode (docs/metrics.md); recalibrate delta as 1.2-1.4 x D(pi_0, pi_1) (App. B.6).
 #   lambda_max 1, lambda_lr 0.1: Table 12.
-#   stop 20M env steps per policy: Fig. 6 ("each iteration runs for 20 million environment frames").
+#   stop 20M env steps per policy: Fig. 6 ("each iteration runs for 20 million environment frames": the paper's iteration is one policy).
 #   num_policies 4: Table 4 (M = 4).
 #   num_env_runners 2: speed only (the bare env runs ~300 env steps/s per core here,
 #     docs/football.md; use one runner per free core).

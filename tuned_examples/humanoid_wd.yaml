@@ -1,4 +1,4 @@
-# SIPO-WD on MuJoCo Humanoid (paper Sec. 6, Fig. 8 right: "different gaits" over 3 iterations; App. C.2).
+# SIPO-WD on MuJoCo Humanoid (paper Sec. 6, Fig. 8 right: "different gaits" of 3 policies; App. C.2).
 #   pip install "rllib-sipo[mujoco]"
 #   rllib-sipo train file tuned_examples/humanoid_wd.yaml
 # NOT TUNED HERE: Humanoid needs millions of env steps per policy, more than this project's CPU machines

@@ -1,6 +1,6 @@
 # README main job: 3 SIPO-RBF policies on Navigation2D with 3 landmarks, a few minutes on 2 CPU cores.
 #   rllib-sipo train file tuned_examples/navigation_quick.yaml
-# Iteration 1 is plain PPO and reaches the nearest landmark; iterations 2 and 3 must end their
+# Policy 1 is plain PPO and reaches the nearest landmark; policies 2 and 3 must end their
 # episodes more than sqrt(2 * sigma^2 * ln 10) ~ 0.43 away from every earlier policy's final states.
 # Diversity: Eq. 7 as written ("paper" form RBF: -mean_x exp(-||s - x||^2 / 2 sigma^2), in [-1, 0], so
 # delta < 0) of the episode's final agent position only (intrinsic_reward_at: episode_end, paper

@@ -60,6 +60,22 @@ def tree_digest(path):
     return digest.hexdigest()
 
 
+#: The TensorBoard tag Tune's TBX logger gives the training return.
+RETURN_TAG = "ray/tune/" + "/".join(progress.RETURN_KEY)
+
+
+def tensorboard_runs(logdir, tag=RETURN_TAG):
+    """What ``tensorboard --logdir logdir`` shows: ``{run name: [(step, value of tag), ...]}``."""
+    from tensorboard.backend.event_processing.event_multiplexer import EventMultiplexer
+
+    multiplexer = EventMultiplexer().AddRunsFromDirectory(logdir)
+    multiplexer.Reload()
+    return {
+        run.replace(os.sep, "/"): [(event.step, event.value) for event in multiplexer.Scalars(run, tag)]
+        for run in multiplexer.Runs()
+    }
+
+
 def to_format_1(run_dir):
     """Rewrites a finished run directory as rllib-sipo wrote it before the rename (manifest format 1):
     ``policy_<i>/`` becomes ``iteration_<i>/``, the manifest's list ``iterations`` and its index ``iteration``."""
@@ -293,6 +309,22 @@ def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session
         assert row[result.headers.index("mean D_j")] == progress.fmt(d_1)
         assert row[result.headers.index("status")] == "2/2 finished"
     assert "SIPO sweep:" in result.table() and os.path.isfile(os.path.join(sweep_dir, sweep.SWEEP_TABLE_MD))
+    # `tensorboard --logdir <run dir>` shows each policy as its own run, named policy_<i>/<trial>, its step
+    # axis the policy's training iterations; `--logdir <sweep dir>` shows every policy of every sample.
+    all_runs = tensorboard_runs(sweep_dir)
+    for sample, population in zip(result.samples, result.populations):
+        runs = tensorboard_runs(os.path.join(sweep_dir, sample.name))
+        trials = [record[M.TRIAL_PATH] for record in population.policies]
+        assert sorted(runs) == trials and [t.split("/")[0] for t in trials] == ["policy_1", "policy_2"]
+        for trial in trials:
+            returns = [
+                progress.as_float(progress.lookup(json.loads(line), progress.RETURN_KEY))
+                for line in open(os.path.join(sweep_dir, sample.name, trial, "result.json"))
+            ]
+            assert [step for step, _ in runs[trial]] == [1, 2]
+            np.testing.assert_allclose([value for _, value in runs[trial]], returns, rtol=1e-6)
+            assert all_runs[f"{sample.name}/{trial}"] == runs[trial]
+    assert len(all_runs) == 4
     # A rerun resumes (nothing to do) and a different search space is refused.
     again = sweep.train_sweep(config, 2, sweep_dir, STOP, **dict(KWARGS, checkpoint_frequency=5))
     assert again.rows == result.rows
