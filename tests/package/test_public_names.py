@@ -16,6 +16,20 @@ def test_every_public_name_resolves_to_its_module():
         assert value.__module__ == module, (name, value.__module__)
 
 
+def test_version_is_stated_once():
+    """setup.cfg takes the version from ``rllib_sipo.__version__`` rather than repeating it."""
+    import configparser
+    import os
+
+    from setuptools.config.setupcfg import read_configuration
+
+    setup_cfg = os.path.join(os.path.dirname(os.path.dirname(rllib_sipo.__file__)), "setup.cfg")
+    parser = configparser.ConfigParser()
+    parser.read(setup_cfg)
+    assert parser["metadata"]["version"] == "attr: rllib_sipo.__version__"
+    assert read_configuration(setup_cfg)["metadata"]["version"] == rllib_sipo.__version__
+
+
 def test_unknown_name_is_an_attribute_error():
     try:
         rllib_sipo.not_a_name  # noqa: B018
