@@ -143,9 +143,6 @@ def interrupted_run(cmd: List[str], run_dir: str, signal_number: int, at_s: floa
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
             return "hung", doing, snapshot
-    if signal_number == signal.SIGKILL:
-        # The driver is gone; Ray's own processes die with their process group.
-        pass
     return process.returncode, doing, snapshot
 
 
@@ -206,6 +203,7 @@ def main(argv=None) -> int:
     rng = random.Random(args.seed)
     names = [s.strip().upper() for s in args.signals.split(",") if s.strip()]
     workdir = args.workdir or tempfile.mkdtemp(prefix="sipo-chaos-")
+    os.makedirs(workdir, exist_ok=True)
     experiment_file = os.path.join(workdir, "chaos.yaml")
     with open(experiment_file, "w") as handle:
         yaml.safe_dump({NAME: EXPERIMENT}, handle)
@@ -213,7 +211,8 @@ def main(argv=None) -> int:
     # An uninterrupted run: how long the whole population takes (the range of the kill moments).
     started = time.time()
     baseline = run_to_exit(
-        command(experiment_file, os.path.join(workdir, "baseline"), args.num_cpus), os.path.join(workdir, "baseline.log")
+        command(experiment_file, os.path.join(workdir, "baseline"), args.num_cpus),
+        os.path.join(workdir, "baseline.log"),
     )
     duration = time.time() - started
     if baseline.returncode != 0:

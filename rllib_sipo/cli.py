@@ -10,7 +10,9 @@ Ray 2.61 ships no ``rllib`` command; ``rllib-sipo train file X.yaml`` takes the 
 * ``rllib-sipo evaluate RUN_DIR [--episodes N]``: roll out every policy, write ``RUN_DIR/report/``
   (see :mod:`rllib_sipo.evaluation.report`).
 
-Exit codes: 0 done, 1 training failed (rerun resumes), 2 bad input, 130 interrupted (rerun resumes).
+Exit codes: 0 done, 1 training failed (rerun resumes), 2 bad input (found before Ray starts; nothing
+written), 3 the run directory is in use by another driver (nothing changed), 130 stopped by SIGINT
+(Ctrl-C) and 143 by SIGTERM, at any moment (rerun resumes).
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ import sys
 from typing import List, Optional
 
 from rllib_sipo.evaluation import report, rollouts
+from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
 EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
+EXIT_RUN_DIR_IN_USE = 3
+EXIT_INTERRUPTED = 130  # = signals.EXIT_CODES[SIGINT]; SIGTERM gives 143
 DEFAULT_STORAGE_PATH = "~/ray_results"
 
 _TRAIN_EPILOG = """\
@@ -378,7 +382,23 @@ def _train(args) -> int:
         f"{settings.num_policies} polic{'y' if settings.num_policies == 1 else 'ies'}, stop {spec.stop}, run dir {run_dir}",
         flush=True,
     )
-    _init_ray(args)
+    # Everything that can be refused is refused before Ray starts (exit 2), and a second driver on the
+    # same directory at once (exit 3); the driver takes the same lock again (it is reentrant).
+    if sweep:
+        sweep_module.check_sweep(spec.config, settings.num_policies, spec.stop, spec.num_samples, **kwargs)
+    else:
+        driver.check_population(spec.config, settings.num_policies, spec.stop, **kwargs)
+    lock = driver.hold_run_directory(run_dir, f"`rllib-sipo train` ({'sweep' if sweep else 'population'})")
+    try:
+        _init_ray(args)
+        with StopSignals():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
+            return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
+    finally:
+        lock.release()
+
+
+def _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver) -> int:
+    settings = spec.settings
     if sweep:
         result = sweep_module.train_sweep(
             spec.config, settings.num_policies, run_dir, spec.stop, num_samples=spec.num_samples, **kwargs
@@ -407,11 +427,16 @@ def _tensorboard_hint(run_dir: str) -> str:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point of the ``rllib-sipo`` console script; returns the exit code."""
-    from rllib_sipo.population.driver import PopulationError, PopulationInterrupted
-    from rllib_sipo.population.experiment import ExperimentSpecError
-
     parser = build_parser()
     args = parser.parse_args(argv)
+    with StopSignals():
+        return _main(args)
+
+
+def _main(args) -> int:
+    from rllib_sipo.population.driver import PopulationError, PopulationInterrupted, RunDirectoryInUse
+    from rllib_sipo.population.experiment import ExperimentSpecError
+
     try:
         if args.command == "evaluate":
             return evaluate_command(args)
@@ -424,14 +449,20 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ExperimentSpecError as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RunDirectoryInUse as error:
+        print(f"rllib-sipo: error: {error}", file=sys.stderr)
+        return EXIT_RUN_DIR_IN_USE
+    except DriverStopped as stop:
+        print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
+        return stop.exit_code
     except PopulationInterrupted as error:
         print(f"rllib-sipo: interrupted: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except PopulationError as error:
         print(f"rllib-sipo: training failed: {error}", file=sys.stderr)
         return EXIT_TRAINING_FAILED
-    except KeyboardInterrupt:
-        print("rllib-sipo: interrupted; rerun the same command to resume.", file=sys.stderr)
+    except KeyboardInterrupt:  # a Ctrl-C the driver's handlers did not see (e.g. while Ray starts)
+        print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -328,3 +328,161 @@ def test_kill_mid_training_resumes_from_latest_checkpoint(tmp_path):
     final = last_result(os.path.join(run_dir, record[M.TRIAL_PATH]))
     # Restored, not restarted: the trial ran fewer training iterations since its restore than in total.
     assert final["training_iteration"] == 20 and 0 < final["iterations_since_restore"] < 20
+
+
+# --- reliability: bad input before Ray, one driver per run directory, signals, random kills ---------------
+def test_bad_settings_and_envs_exit_2_before_ray_with_nothing_written(tmp_path):
+    """Seen failing before preflight: exit 1 with a Tune traceback after Ray started, policy 1 'running'."""
+    storage = tmp_path / "out"
+    cases = [
+        ('{"diversity_features": [0, 99]}', "index 99 is out of range for observations of 8 dims"),
+        ('{"alpha": -1}', "alpha=-1 is invalid"),
+        ('{"env": "NoSuchEnv-v0"}', "env='NoSuchEnv-v0' does not exist"),
+    ]
+    for config, expected in cases:
+        path = write_experiment(tmp_path, num_policies=2)
+        result = run_cli("train", "file", path, "--storage-path", str(storage), "--config", config, timeout=120)
+        assert result.returncode == cli.EXIT_BAD_INPUT, result.stderr[-2000:]
+        assert f"rllib-sipo: error: SIPOConfig: {expected}" in result.stderr or expected in result.stderr
+        assert "Traceback" not in result.stderr and "Started a local Ray instance" not in result.stderr
+        assert not storage.exists()
+    result = run_cli("train", "file", path, "--storage-path", str(storage), "--stop", "{oops", timeout=60)
+    assert result.returncode == cli.EXIT_BAD_INPUT
+    assert "--stop '{\"num_env_steps_sampled_lifetime\": 20000}'" in result.stderr and "lr" not in result.stderr
+
+
+def start_cli(command, log_path):
+    log = open(log_path, "w")
+    return subprocess.Popen(command, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, start_new_session=True), log
+
+
+def wait_for(condition, process, timeout=TIMEOUT_S):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if condition():
+            return True
+        assert process.poll() is None, f"the driver ended (exit {process.returncode}) before the condition"
+        time.sleep(0.1)
+    raise AssertionError("timed out")
+
+
+def test_second_driver_is_refused_at_once_and_sigterm_stops_the_first_which_resumes(tmp_path):
+    path = write_experiment(tmp_path, name="locked", stop=3000, num_policies=1, checkpoint_frequency=1)
+    run_dir = str(tmp_path / "out" / "locked")
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+    first, log = start_cli(command, tmp_path / "first.log")
+    try:
+        wait_for(manifest_condition(run_dir, lambda m: m[M.POLICIES][0][M.STATUS] == M.STATUS_RUNNING), first)
+        before = load_manifest(run_dir)
+        started = time.time()
+        second = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+        assert second.returncode == cli.EXIT_RUN_DIR_IN_USE, second.stderr[-2000:]
+        assert "is in use by `rllib-sipo train` (population) started" in second.stderr
+        assert f"by pid {first.pid} on host" in second.stderr and "Fix: wait for that run to finish" in second.stderr
+        assert time.time() - started < 60 and "Started a local Ray instance" not in second.stderr
+        assert load_manifest(run_dir)[M.SESSIONS] == before[M.SESSIONS]  # the second driver wrote nothing
+        wait_for(lambda: glob.glob(os.path.join(run_dir, "policy_1", "SIPO_*", "checkpoint_000001")), first)
+        first.send_signal(signal.SIGTERM)  # `kill PID`
+        assert first.wait(timeout=TIMEOUT_S) == 143
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+            first.wait()
+        log.close()
+    output = (tmp_path / "first.log").read_text()
+    assert "rllib-sipo: interrupted: stopped by SIGTERM while training policy 1. Rerun the same command" in output
+    record = load_manifest(run_dir)[M.POLICIES][0]
+    assert record[M.STATUS] == M.STATUS_INTERRUPTED
+    assert record[M.EVENTS][-1][M.EVENT_DETAIL] == "SIGTERM while training policy 1"
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    events = [e[M.EVENT_NAME] for e in load_manifest(run_dir)[M.POLICIES][0][M.EVENTS]]
+    assert events[:3] == [M.EVENT_STARTED, M.EVENT_INTERRUPTED, M.EVENT_RESUMED] and events[-1] == M.EVENT_FINISHED
+
+
+def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tmp_path):
+    """Seen failing before StopSignals: the SIGINT was swallowed by Tune's handler and the run exited 0."""
+    path = write_experiment(tmp_path, name="collect", stop=400, num_policies=2, checkpoint_frequency=5)
+    body = yaml.safe_load(open(path))
+    body["collect"]["sipo"]["archive_episodes"] = 400  # a collection long enough to be interrupted
+    open(path, "w").write(yaml.safe_dump(body))
+    run_dir = str(tmp_path / "out" / "collect")
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+    first, log = start_cli(command, tmp_path / "first.log")
+    try:
+        wait_for(manifest_condition(run_dir, lambda m: m[M.POLICIES][0][M.STATUS] == M.STATUS_TRAINED), first)
+        os.killpg(first.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole foreground process group
+        assert first.wait(timeout=TIMEOUT_S) == 130
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+            first.wait()
+        log.close()
+    output = (tmp_path / "first.log").read_text()
+    assert "stopped by SIGINT while collecting archive 1. Rerun the same command to resume" in output
+    manifest = load_manifest(run_dir)
+    assert [r[M.STATUS] for r in manifest[M.POLICIES]] == [M.STATUS_TRAINED]  # policy 2 never started
+    assert manifest[M.POLICIES][0][M.EVENTS][-1][M.EVENT_DETAIL] == "SIGINT while collecting archive 1"
+    assert not os.path.exists(os.path.join(run_dir, "archives", "archive_1.parquet"))
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    first_record = load_manifest(run_dir)[M.POLICIES][0]
+    events = [e[M.EVENT_NAME] for e in first_record[M.EVENTS]]
+    assert events == [
+        M.EVENT_STARTED,
+        M.EVENT_TRAINED,
+        M.EVENT_INTERRUPTED,
+        M.EVENT_ARCHIVE_COLLECTED,
+        M.EVENT_FINISHED,
+    ]
+    assert read_archive(os.path.join(run_dir, first_record[M.ARCHIVE_PATH])).metadata.num_episodes == 400
+
+
+def finished_state(run_dir):
+    """Finished records and their archive bytes: what no later run may change."""
+    state = {}
+    for record in (load_manifest(run_dir) or {}).get(M.POLICIES, []):
+        if record[M.STATUS] == M.STATUS_FINISHED:
+            state[record[M.POLICY]] = (record, tree_digest(os.path.join(run_dir, record[M.ARCHIVE_PATH])))
+    return state
+
+
+def check_chained_kills(tmp_path, kills, seed):
+    """SIGKILLs the driver's process group at random moments, rerunning after each, then runs to the end."""
+    import random
+
+    rng = random.Random(seed)
+    path = write_experiment(tmp_path, name="chaos", stop=600, num_policies=2, checkpoint_frequency=1)
+    run_dir = str(tmp_path / "out" / "chaos")
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+    moments = []
+    for kill in range(kills):
+        before = finished_state(run_dir) if os.path.exists(run_dir) else {}
+        at = rng.uniform(3.0, 30.0)
+        moments.append(at)
+        started = time.time()
+        deadline = started + at
+        kill_when(
+            command, lambda deadline=deadline: time.time() > deadline, log_path=str(tmp_path / f"kill_{kill}.log")
+        )
+        for index, (record, digest) in before.items():  # a finished policy is never touched again
+            assert finished_state(run_dir)[index] == (record, digest), f"kill {kill} at {at:.1f}s changed {index}"
+    before = finished_state(run_dir)
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 0, f"kills at {moments}: " + result.stdout[-3000:] + result.stderr[-3000:]
+    after = finished_state(run_dir)
+    assert sorted(after) == [1, 2] and all(after[i] == before[i] for i in before)
+    for record, _ in after.values():
+        assert (
+            read_archive(os.path.join(run_dir, record[M.ARCHIVE_PATH])).metadata.checksum == record[M.ARCHIVE_CHECKSUM]
+        )
+        assert [e[M.EVENT_NAME] for e in record[M.EVENTS]].count(M.EVENT_TRAINED) == 1, record[M.EVENTS]
+
+
+def test_two_random_sigkills_then_the_rerun_finishes_intact(tmp_path):
+    check_chained_kills(tmp_path, kills=2, seed=1)
+
+
+@pytest.mark.slow
+def test_five_random_sigkills_then_the_rerun_finishes_intact(tmp_path):
+    check_chained_kills(tmp_path, kills=5, seed=2)

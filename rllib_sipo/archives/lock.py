@@ -17,7 +17,9 @@ trials aside and train the same policy twice, so the population driver and the s
   make sure no other driver's write replaced it.
 
 Either way ``<dir>/.rllib-sipo.lock.json`` says who holds the directory (host, pid, start time,
-command), which is what a refused driver prints.
+command), which is what a refused driver prints. Within one process the lock is reentrant: the CLI
+takes it before Ray starts (so a second driver is refused at once) and the driver it calls takes
+it again.
 """
 
 from __future__ import annotations
@@ -51,6 +53,10 @@ COMMAND = "command"
 TOKEN = "token"
 HEARTBEAT = "heartbeat"  # epoch s of the holder's last refresh (leases)
 PURPOSE = "purpose"
+
+
+#: Locks this process holds, by filesystem and path: nested acquires by the same driver share one.
+_HELD: Dict[Any, "RunDirectoryLock"] = {}
 
 
 class RunDirectoryLocked(RuntimeError):
@@ -123,7 +129,12 @@ class RunDirectoryLock:
         self._filelock: Optional[filelock.BaseFileLock] = None
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
+        self._outer: Optional["RunDirectoryLock"] = None  # the lock this process already holds, if nested
         self.held = False
+
+    @property
+    def _key(self):
+        return (self._filesystem.type_name, self._inner.rstrip("/"))
 
     # --- the owner file -------------------------------------------------------------------------------
     @property
@@ -169,12 +180,17 @@ class RunDirectoryLock:
 
     # --- acquire / release ----------------------------------------------------------------------------
     def acquire(self) -> "RunDirectoryLock":
+        outer = _HELD.get(self._key)
+        if outer is not None:  # this process already holds it (the CLI around the driver)
+            self._outer, self.held, self.took_over = outer, True, outer.took_over
+            return self
         self._filesystem.create_dir(self._inner, recursive=True)
         if self._local:
             self._acquire_flock()
         else:
             self._acquire_lease()
         self.held = True
+        _HELD[self._key] = self
         return self
 
     def _acquire_flock(self) -> None:
@@ -220,6 +236,10 @@ class RunDirectoryLock:
     def release(self) -> None:
         if not self.held:
             return
+        if self._outer is not None:
+            self._outer, self.held = None, False
+            return
+        _HELD.pop(self._key, None)
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=self.heartbeat_s + 5)

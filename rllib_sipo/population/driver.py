@@ -46,6 +46,8 @@ import numpy as np
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.archives import storage
+from rllib_sipo.archives.format import ArchiveError
+from rllib_sipo.archives.lock import RunDirectoryLock, RunDirectoryLocked
 from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
@@ -59,6 +61,8 @@ from rllib_sipo.population.experiment import (
     has_search_space,
     validate_stop,
 )
+from rllib_sipo.population.preflight import check_population_config
+from rllib_sipo.population.signals import DriverStopped, StopSignals
 from rllib_sipo.registration import register_with_ray
 
 ARCHIVE_DIR = "archives"
@@ -78,6 +82,18 @@ class PopulationInterrupted(PopulationError):
 
 class PopulationConfigMismatch(ExperimentSpecError):
     """The run directory holds finished policies made with another config or stop criterion."""
+
+
+class RunDirectoryInUse(PopulationError):
+    """Another driver holds the run directory (:mod:`rllib_sipo.archives.lock`); nothing was changed."""
+
+
+def hold_run_directory(directory: str, purpose: str) -> RunDirectoryLock:
+    """Takes the run-directory lock (see :mod:`rllib_sipo.archives.lock`) or raises :class:`RunDirectoryInUse`."""
+    try:
+        return RunDirectoryLock(directory, purpose=purpose).acquire()
+    except RunDirectoryLocked as error:
+        raise RunDirectoryInUse(str(error)) from None
 
 
 @dataclass
@@ -214,12 +230,16 @@ class _Population:
                 "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
                 "the diversity between two unconstrained policies (paper App. B.6)."
             )
+        # Before Ray starts and before anything is written (the CLI exits 2 on these).
+        check_population_config(self.base_config, policy_config(self.base_config, "", 1, self.base_seed))
         self.run_dir = storage.normalize(storage_path)
         self.show_progress = show_progress
         self.tune_verbose = tune_verbose
         self.label = label
         self.callbacks = list(callbacks or [])
         self.manifest: Optional[M.Manifest] = None
+        self.signals = StopSignals()
+        self.lock: Optional[RunDirectoryLock] = None
 
     def _path(self, relative: Optional[str]) -> Optional[str]:
         """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
@@ -286,12 +306,13 @@ class _Population:
                 "Later policies depend on it, so it is not re-collected silently. Fix: restore the file, or start "
                 "the population in a new run directory."
             )
-        from rllib_sipo.archives.format import ArchiveMismatchError
-
         try:
             summary = _archive_summary(path)
-        except ArchiveMismatchError as error:
-            raise PopulationError(f"Policy {index}'s archive is damaged: {error}") from None
+        except ArchiveError as error:
+            raise PopulationError(
+                f"Policy {index} is finished in {self.manifest.path}, but its archive cannot be used, and the "
+                f"policies after it train against it, so it is never re-collected silently. {error}"
+            ) from None
         if summary[M.ARCHIVE_CHECKSUM] != record.get(M.ARCHIVE_CHECKSUM):
             raise PopulationError(
                 f"Policy {index}'s archive {path} has checksum {summary[M.ARCHIVE_CHECKSUM][:12]}..., but the "
@@ -300,6 +321,17 @@ class _Population:
             )
 
     def run(self) -> PopulationResult:
+        """Trains the missing policies, holding the run-directory lock and the stop signals throughout."""
+        lock = hold_run_directory(
+            self.run_dir, f"a population driver{f' ({self.label.strip()})' if self.label else ''}"
+        )
+        try:
+            with self.signals:
+                return self._run(lock)
+        finally:
+            lock.release()
+
+    def _run(self, lock: RunDirectoryLock) -> PopulationResult:
         self.manifest = self.open_manifest()
         finished = [r[M.POLICY] for r in self.manifest.finished_policies()]
         self.manifest.data.setdefault(M.SESSIONS, []).append(
@@ -307,9 +339,11 @@ class _Population:
                 M.EVENT_TIME: M.now(),
                 M.NUM_POLICIES: self.settings.num_policies,
                 M.SESSION_FINISHED_BEFORE: finished,
+                M.SESSION_STALE_LOCK: lock.took_over,
             }
         )
         self.manifest.save()
+        self._remove_dead_writers_temp_files()
         for index in range(1, self.settings.num_policies + 1):
             record = self.manifest.policy(index)
             if record is not None and record.get(M.STATUS) == M.STATUS_FINISHED:
@@ -327,6 +361,19 @@ class _Population:
         if self.show_progress:
             print(summary, flush=True)
         return PopulationResult(self.run_dir, copy.deepcopy(self.manifest.data))
+
+    def _remove_dead_writers_temp_files(self) -> None:
+        """Temp files of atomic writes (``<file>.tmp-<pid>-<hex>``) left by a killed driver; with the lock
+        held, no live writer owns one. The files they were meant to replace are intact."""
+        import pyarrow.fs as pafs
+
+        for directory in (self.run_dir, storage.join(self.run_dir, ARCHIVE_DIR)):
+            filesystem, inner = storage.filesystem_and_path(directory)
+            if filesystem.get_file_info(inner).type != pafs.FileType.Directory:
+                continue
+            for info in filesystem.get_file_info(pafs.FileSelector(inner)):
+                if info.type == pafs.FileType.File and storage.TEMP_INFIX in info.base_name:
+                    filesystem.delete_file(info.path)
 
     def _write_summary(self) -> None:
         storage.write_text_atomic(
@@ -368,8 +415,14 @@ class _Population:
                 and record.get(M.CHECKPOINT_PATH)
                 and storage.exists(self._path(record[M.CHECKPOINT_PATH]))
             ):
+                self.signals.where = f"while training policy {index}"
                 self._train(index, record, wanted, config_changed)
+            self.signals.where = f"while collecting archive {index}"
             self._collect(index, record)
+            self.signals.where = ""
+        except DriverStopped as stop:
+            self.manifest.add_event(index, M.EVENT_INTERRUPTED, f"{stop.signal_name} {stop.where}".strip())
+            raise
         finally:
             record[M.WALL_TIME_S] = float(record.get(M.WALL_TIME_S) or 0.0) + (time.time() - started)
             self.manifest.save()
@@ -449,7 +502,8 @@ class _Population:
         tuner = self._tuner(index, record, wanted, config_changed)
         record[M.STATUS] = M.STATUS_RUNNING
         self.manifest.save()
-        results = tuner.fit()
+        with self.signals.tune_run():
+            results = tuner.fit()
         result = results[0]
         if result.error is not None:
             record[M.STATUS] = M.STATUS_FAILED
@@ -463,6 +517,9 @@ class _Population:
         metrics = result.metrics or {}
         if not _stop_reached(metrics, self.stop) or result.checkpoint is None:
             record[M.STATUS] = M.STATUS_INTERRUPTED
+            if self.signals.received:  # Tune stopped the trial for a SIGINT / SIGTERM; the event follows
+                self.manifest.save()
+                raise DriverStopped(self.signals.received, self.signals.where)
             self.manifest.add_event(
                 index,
                 M.EVENT_INTERRUPTED,
@@ -492,6 +549,8 @@ class _Population:
             }
         )
         self.manifest.add_event(index, M.EVENT_TRAINED, f"final checkpoint {record[M.CHECKPOINT_PATH]}")
+        if self.signals.received:  # it came as the trial reached its stop: trained, archive not yet collected
+            raise DriverStopped(self.signals.received, self.signals.where)
 
     @staticmethod
     def _remove_partial_archives(archive_dir: str, index: int) -> None:
@@ -507,18 +566,21 @@ class _Population:
         """Writes archive ``index`` from the final checkpoint (to a temp name first, then renamed)."""
         from rllib_sipo.algorithm.collect import collect_archive
         from rllib_sipo.algorithm.sipo import SIPO
-        from rllib_sipo.archives.format import ArchiveMismatchError
 
         final = archive_path(self.run_dir, index)
+        summary = None
         if storage.exists(final):
             # Written by an earlier attempt that was killed before the manifest said so.
             try:
                 summary = _archive_summary(final)
-            except ArchiveMismatchError as error:
-                raise PopulationError(
-                    f"{final} exists but is not a valid archive ({error}). It is not overwritten. Fix: move it away "
-                    "and rerun: the archive is collected again from the final checkpoint."
-                ) from None
+            except ArchiveError as error:
+                # Never recorded, so nothing depends on it: set it aside (not deleted) and collect again.
+                aside = storage.free_name(f"{final}.damaged")
+                storage.move(final, aside)
+                self.manifest.add_event(
+                    index, M.EVENT_RESTARTED, f"an unrecorded, unreadable archive was moved to {aside}: {error}"[:600]
+                )
+        if summary is not None:
             if summary[_POLICY_INDEX] != index:
                 raise PopulationError(
                     f"{final} holds the archive of policy {summary[_POLICY_INDEX]}, not {index}; it is not overwritten. "
@@ -596,6 +658,45 @@ def train_population(
     Returns:
         A :class:`PopulationResult` with the run directory and the manifest.
     """
+    population = _make_population(
+        config,
+        num_policies,
+        storage_path,
+        stop,
+        archive_episodes=archive_episodes,
+        archive_explore=archive_explore,
+        archive_keep_observations=archive_keep_observations,
+        checkpoint_frequency=checkpoint_frequency,
+        checkpoint_num_to_keep=checkpoint_num_to_keep,
+        progress_output=progress_output,
+        tune_verbose=tune_verbose,
+        callbacks=callbacks,
+        label=label,
+    )
+    lock = hold_run_directory(population.run_dir, "a population driver")  # a second driver: refused at once
+    try:
+        ensure_ray()
+        return population.run()
+    finally:
+        lock.release()
+
+
+def _make_population(
+    config,
+    num_policies,
+    storage_path,
+    stop,
+    *,
+    archive_episodes: int = X.DEFAULT_ARCHIVE_EPISODES,
+    archive_explore: bool = X.DEFAULT_ARCHIVE_EXPLORE,
+    archive_keep_observations: bool = X.DEFAULT_ARCHIVE_KEEP_OBSERVATIONS,
+    checkpoint_frequency: int = X.DEFAULT_CHECKPOINT_FREQUENCY,
+    checkpoint_num_to_keep: Optional[int] = X.DEFAULT_CHECKPOINT_NUM_TO_KEEP,
+    progress_output: bool = True,
+    tune_verbose: int = 0,
+    callbacks: Optional[Sequence[Any]] = None,
+    label: str = "",
+) -> _Population:
     settings = SIPOPopulationSettings(
         num_policies=num_policies,
         archive_episodes=archive_episodes,
@@ -604,11 +705,15 @@ def train_population(
         checkpoint_frequency=checkpoint_frequency,
         checkpoint_num_to_keep=checkpoint_num_to_keep,
     )
-    population = _Population(
+    return _Population(
         config, num_policies, storage_path, stop, settings, progress_output, tune_verbose, label, callbacks
     )
-    ensure_ray()
-    return population.run()
+
+
+def check_population(config, num_policies: int, stop: Mapping[str, Any], **population_kwargs) -> None:
+    """Every check :func:`train_population` makes before Ray starts (settings, RLlib's validation, the env
+    and its features), training nothing and writing nothing; raises ``ExperimentSpecError``."""
+    _make_population(config, num_policies, "", stop, **population_kwargs)
 
 
 def ensure_ray() -> None:

@@ -167,6 +167,13 @@ def validate_stop(stop: Any, where: str = "stop") -> Dict[str, Any]:
     return dict(stop)
 
 
+#: A valid value of each JSON option, for error messages (a stop criterion is not a config).
+JSON_OPTION_EXAMPLES = {
+    "--stop": '{"num_env_steps_sampled_lifetime": 20000}',
+    "--config": '{"lr": 0.0003, "delta": 1.5}',
+}
+
+
 def parse_json_option(option: str, text: Optional[str]) -> Optional[Any]:
     """Parses a CLI JSON option (``--config``, ``--stop``) with an error that shows the text."""
     if text is None:
@@ -176,7 +183,7 @@ def parse_json_option(option: str, text: Optional[str]) -> Optional[Any]:
     except json.JSONDecodeError as error:
         raise ExperimentSpecError(
             f"{option} {text!r} is not valid JSON ({error.msg} at column {error.colno}). Fix: quote it for the "
-            "shell and use double quotes inside, e.g. " + option + " '{\"lr\": 0.0003}'."
+            f"shell and use double quotes inside, e.g. {option} '{JSON_OPTION_EXAMPLES.get(option, '{}')}'."
         ) from None
 
 

@@ -69,6 +69,7 @@ CONFIG = "config"
 POLICIES = "policies"
 SESSIONS = "sessions"  # one entry per driver call: when, M, which policies were finished (so skipped)
 SESSION_FINISHED_BEFORE = "finished_before"
+SESSION_STALE_LOCK = "stale_lock_taken_over"  # the lock record of a killed driver this call replaced, or null
 MIGRATED_FROM = "migrated_from_format_version"
 
 # --- Per-policy keys. -----------------------------------------------------------------------------
@@ -231,7 +232,11 @@ class Manifest:
                 f"The manifest {path!r} has format version {version}, newer than this "
                 f"rllib-sipo writes ({FORMAT_VERSION}); upgrade rllib-sipo."
             )
-        return cls(path, migrate(data))
+        data = migrate(data)
+        # Paths inside are relative to the directory holding the manifest; a copied or synced run
+        # directory is where it was loaded from now, whatever it recorded when it was written.
+        data[RUN_DIR] = run_dir
+        return cls(path, data)
 
     @classmethod
     def create(cls, run_dir: str, header: Dict[str, Any]) -> "Manifest":

@@ -32,8 +32,10 @@ from rllib_sipo.population.driver import (
     PopulationError,
     PopulationInterrupted,
     PopulationResult,
+    check_population,
     config_differences,
     ensure_ray,
+    hold_run_directory,
     train_population,
 )
 from rllib_sipo.population.experiment import (
@@ -45,6 +47,7 @@ from rllib_sipo.population.experiment import (
     check_config_keys,
     config_to_dict,
 )
+from rllib_sipo.population.signals import StopSignals
 
 SWEEP_MANIFEST_FILE = "sweep.json"
 SWEEP_TABLE_CSV = "sweep.csv"
@@ -214,6 +217,26 @@ def _open_sweep_manifest(
     storage.write_text_atomic(path, json.dumps(wanted, indent=2) + "\n")
 
 
+def check_sweep(
+    search_space: Mapping[str, Any],
+    num_policies: int,
+    stop: Mapping[str, Any],
+    num_samples: int = 1,
+    sample_seed: int = 0,
+    **population_kwargs,
+) -> List[SweepSample]:
+    """The sweep's samples, each checked as :func:`~rllib_sipo.population.driver.check_population` does
+    (before Ray starts, writing nothing); raises ``ExperimentSpecError`` naming the sample."""
+    check_config_keys(search_space)
+    samples = resolve_samples(search_space, num_samples=num_samples, seed=sample_seed)
+    for sample in samples:
+        try:
+            check_population(sample.config, num_policies, stop, **population_kwargs)
+        except ExperimentSpecError as error:
+            raise ExperimentSpecError(f"sweep sample {sample.name} ({sample.resolved}): {error}") from None
+    return samples
+
+
 def train_sweep(
     config,
     num_policies: int,
@@ -238,8 +261,21 @@ def train_sweep(
     """
     search_space = config_to_dict(config)
     check_config_keys(search_space)
-    samples = resolve_samples(search_space, num_samples=num_samples, seed=sample_seed)
+    samples = check_sweep(search_space, num_policies, stop, num_samples, sample_seed, **population_kwargs)
     sweep_dir = storage.normalize(storage_path)
+    lock = hold_run_directory(sweep_dir, "a sweep driver")
+    try:
+        with StopSignals():
+            return _train_samples(
+                search_space, samples, num_samples, sweep_dir, num_policies, stop, progress_output, population_kwargs
+            )
+    finally:
+        lock.release()
+
+
+def _train_samples(
+    search_space, samples, num_samples, sweep_dir, num_policies, stop, progress_output, population_kwargs
+) -> SweepResult:
     _open_sweep_manifest(sweep_dir, search_space, samples, num_samples)
     ensure_ray()
     populations: List[Optional[PopulationResult]] = []

@@ -36,8 +36,23 @@ time.sleep(600)
 """
 
 
+REFUSED = """
+import sys
+from rllib_sipo.archives.lock import RunDirectoryLock, RunDirectoryLocked, PID
+try:
+    RunDirectoryLock(sys.argv[1]).acquire()
+    print("acquired")
+except RunDirectoryLocked as error:
+    print("refused by", error.holder[PID])
+"""
+
+
+def _env():
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")]))
+
+
 def start_holder(directory, mode):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")]))
+    env = _env()
     process = subprocess.Popen(
         [sys.executable, "-c", HOLDER, str(directory), mode], stdout=subprocess.PIPE, text=True, env=env
     )
@@ -72,12 +87,18 @@ def test_second_driver_is_refused_then_takes_over_a_killed_holders_lock(tmp_path
     assert not (directory / L.OWNER_FILE).exists()  # released: nobody holds it
 
 
-def test_a_file_uri_takes_the_flock_path(tmp_path):
+def test_a_file_uri_takes_the_flock_path_and_one_process_may_nest(tmp_path):
     uri = f"file://{tmp_path}/run"
     with L.RunDirectoryLock(uri):
         assert (tmp_path / "run" / L.LOCK_FILE).exists()
-        with pytest.raises(L.RunDirectoryLocked, match=f"pid {os.getpid()}"):
-            L.RunDirectoryLock(str(tmp_path / "run")).acquire()
+        with L.RunDirectoryLock(str(tmp_path / "run")):  # the driver inside the CLI that holds it
+            pass
+        assert (tmp_path / "run" / L.OWNER_FILE).exists()  # the outer lock still holds the directory
+        other = subprocess.run(
+            [sys.executable, "-c", REFUSED, str(tmp_path / "run")], capture_output=True, text=True, env=_env()
+        )
+        assert other.stdout.strip() == f"refused by {os.getpid()}", other.stderr
+    assert not (tmp_path / "run" / L.OWNER_FILE).exists()
 
 
 def _write_record(root, **record):

@@ -39,8 +39,11 @@ def test_format_1_manifest_is_migrated_in_memory_and_left_as_it_is_on_disk(tmp_p
         assert record[M.TUNE_EXPERIMENT_PATH] == f"iteration_{record[M.POLICY]}"
         assert record[M.CHECKPOINT_PATH].startswith(f"iteration_{record[M.POLICY]}/SIPO_")
     assert manifest.policy(2)[M.STATUS] == M.STATUS_FINISHED and len(manifest.finished_policies()) == 2
-    assert {k: v for k, v in data.items() if k not in (M.POLICIES, M.FORMAT_VERSION_KEY, M.MIGRATED_FROM)} == {
-        k: v for k, v in old.items() if k not in (M.LEGACY_POLICIES, M.FORMAT_VERSION_KEY)
+    # run_dir: where the manifest was loaded from (a copied run directory names itself).
+    assert data[M.RUN_DIR] == str(tmp_path)
+    skip = (M.POLICIES, M.FORMAT_VERSION_KEY, M.MIGRATED_FROM, M.RUN_DIR)
+    assert {k: v for k, v in data.items() if k not in skip} == {
+        k: v for k, v in old.items() if k not in (M.LEGACY_POLICIES, M.FORMAT_VERSION_KEY, M.RUN_DIR)
     }
     assert (tmp_path / M.MANIFEST_FILE).read_bytes() == before  # loading writes nothing
     table = progress.population_table(data)

@@ -1,0 +1,158 @@
+"""Everything about a population's config that can be checked before Ray starts.
+
+A typo must not cost a trained policy: :func:`check_population_config` runs before Ray starts and
+before anything is written to the run directory (the CLI exits 2 with ``rllib-sipo: error: ...``):
+
+1. every SIPO setting's rule (:func:`rllib_sipo.algorithm.settings.check_settings`);
+2. RLlib's own validation of the SIPOConfig the first policy trains with (PPO's batch sizes, ...);
+3. the env, built once with the creator the env runners use (Tune's env registry, else
+   ``gymnasium.make``) and reset once: the env name must exist, and the ``diversity_features``
+   must fit what the env returns (indices and slices within the flattened observation of every
+   agent, an ``info:KEY`` present in the reset infos), where policy 1 would only fail after
+   training, when its archive is collected.
+
+Every refusal is an :class:`~rllib_sipo.population.experiment.ExperimentSpecError` naming the value,
+the rule and the fix.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+from typing import Any, Dict, Mapping, Tuple
+
+import numpy as np
+
+from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettingsError, check_settings
+from rllib_sipo.diversity.features import FeatureSpec
+from rllib_sipo.population import experiment as X
+
+
+def check_population_config(config: Mapping[str, Any], first_policy_config: Mapping[str, Any]) -> None:
+    """Raises ``ExperimentSpecError`` for the first problem (see the module docstring).
+
+    ``config`` is the population's base config (no archives), ``first_policy_config`` the config
+    policy 1 trains with (the base config plus its seed).
+    """
+    try:
+        check_settings({name: config[name] for name in SIPO_SETTING_NAMES if name in config})
+    except SIPOSettingsError as error:
+        raise X.ExperimentSpecError(str(error)) from None
+    try:
+        X.build_sipo_config(first_policy_config).validate()
+    except SIPOSettingsError as error:
+        raise X.ExperimentSpecError(str(error)) from None
+    except (ValueError, TypeError) as error:
+        raise X.ExperimentSpecError(
+            f"RLlib refuses the config policy 1 would train with: {_first_line(error)} Fix: change the setting "
+            "it names in config: (or --config)."
+        ) from None
+    check_env_and_features(config.get(X.ENV), config.get("env_config") or {}, config.get("diversity_features"))
+
+
+def _first_line(error: Exception) -> str:
+    """RLlib appends how to switch validation off to every message; the rule and fix come first."""
+    text = str(error)
+    return text.split("\nTo suppress all validation errors", 1)[0]
+
+
+_ENV_CACHE: Dict[Tuple[str, str], Tuple[Dict[Any, np.ndarray], Dict[Any, dict]]] = {}
+
+
+def check_env_and_features(env: Any, env_config: Mapping[str, Any], diversity_features: Any) -> None:
+    """Builds the env once (cached per env and env config), checks the feature spec against it."""
+    if env is None:
+        return
+    key = (repr(env), json.dumps(env_config, sort_keys=True, default=repr))
+    if key not in _ENV_CACHE:
+        _ENV_CACHE[key] = _reset_once(env, env_config)
+    observations, infos = _ENV_CACHE[key]
+    spec = FeatureSpec(diversity_features)
+    for agent, observation in observations.items():
+        who = f" (agent {agent!r})" if agent is not None else ""
+        if spec.kind in ("indices", "slice"):
+            try:
+                spec.check_fits(observation.size)
+            except IndexError as error:
+                raise X.ExperimentSpecError(
+                    f"{error} The env {env!r}{who} returns observations of {observation.size} dims "
+                    f"(env_config {dict(env_config)})."
+                ) from None
+        if spec.kind == "info_key" and spec.arg not in infos.get(agent, {}):
+            raise X.ExperimentSpecError(
+                f"diversity_features='info:{spec.arg}' is invalid: the info dict that {env!r}{who} returns from "
+                f"reset() has no key {spec.arg!r} (keys: {sorted(infos.get(agent, {}))}). Fix: use one of those "
+                "keys, or make the env put it into every info dict, including reset()'s."
+            )
+
+
+def _known_env_names() -> list:
+    import gymnasium as gym
+
+    from rllib_sipo.envs import registration as R
+
+    ours = [R.NAVIGATION_2D_RLLIB_NAME, R.GRID_WORLD_RLLIB_NAME, R.COOPERATIVE_LANDMARKS_RLLIB_NAME]
+    return sorted(set(ours + [R.HUMANOID_RLLIB_NAME, R.FOOTBALL_RLLIB_NAME]) | set(gym.registry))
+
+
+def _make(env: Any, env_config: Mapping[str, Any]):
+    import gymnasium as gym
+    from ray.rllib.env.env_context import EnvContext
+    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    from rllib_sipo.registration import register_with_ray
+
+    register_with_ray()
+    context = EnvContext(dict(env_config), worker_index=0, num_workers=0)
+    if callable(env):
+        return env(context)
+    if isinstance(env, str) and _global_registry.contains(ENV_CREATOR, env):
+        return _global_registry.get(ENV_CREATOR, env)(context)
+    if not isinstance(env, str):
+        raise X.ExperimentSpecError(
+            f"env={env!r} is invalid: it must be an env name (RLlib or gymnasium) or an env class. "
+            "Fix: e.g. env: Navigation2D."
+        )
+    try:
+        return gym.make(env, **dict(env_config))
+    except gym.error.Error as error:
+        close = difflib.get_close_matches(env, _known_env_names(), n=3, cutoff=0.5)
+        hint = f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
+        raise X.ExperimentSpecError(
+            f"env={env!r} does not exist: it is neither registered with RLlib (ray.tune.registry.register_env) nor "
+            f"a gymnasium id ({error}).{hint} Fix: use a registered name, e.g. Navigation2D, GridWorld, "
+            "CooperativeLandmarks, or a gymnasium id such as CartPole-v1, or register your env first."
+        ) from None
+
+
+def _reset_once(env: Any, env_config: Mapping[str, Any]):
+    """``({agent: flat observation}, {agent: info})`` of one reset (agent ``None`` for single-agent envs)."""
+    from ray.rllib.env.multi_agent_env import MultiAgentEnv
+
+    try:
+        instance = _make(env, env_config)
+    except X.ExperimentSpecError:
+        raise
+    except Exception as error:  # noqa: BLE001  (whatever the env's constructor raises: it would fail in training)
+        raise X.ExperimentSpecError(
+            f"env={env!r} with env_config {dict(env_config)} cannot be built: {type(error).__name__}: {error}. "
+            "Fix: check env and env_config (the env runners would fail the same way)."
+        ) from None
+    try:
+        observation, info = instance.reset(seed=0)
+    finally:
+        close = getattr(instance, "close", None)
+        if callable(close):
+            close()
+    if isinstance(instance, MultiAgentEnv):
+        pairs = [(agent, obs, (info or {}).get(agent)) for agent, obs in observation.items()]
+    else:
+        pairs = [(None, observation, info)]
+    observations, infos = {}, {}
+    for agent, obs, agent_info in pairs:
+        try:
+            observations[agent] = np.asarray(obs, dtype=np.float32).reshape(-1)
+        except (TypeError, ValueError):
+            continue  # a structured (Dict/Tuple) observation: indices are checked when features are extracted
+        infos[agent] = dict(agent_info or {})
+    return observations, infos

@@ -1,0 +1,104 @@
+"""SIGINT and SIGTERM stop the driver at any moment, the same way: exit 130 / 143 and "rerun to resume".
+
+Tune's ``fit`` puts its own SIGINT handler in place (a graceful stop of the trial) and leaves it there
+after ``fit`` returns, until a SIGINT comes; a Ctrl-C after a trial ended (while its archive was
+collected) only set Tune's flag of a finished run and was lost: the driver trained the next policy.
+:class:`StopSignals` owns both signals while a driver runs:
+
+* outside a Tune run, a signal raises :class:`DriverStopped` at once. Every file of a run directory
+  is written atomically and the manifest records each step before the next, so any moment is a
+  consistent one to stop at (the same property that makes SIGKILL safe), and the next run resumes;
+* during a Tune run (:meth:`StopSignals.tune_run`), SIGINT reaches Tune's graceful stop and SIGTERM
+  is handed to it as well; when ``fit`` returns, :attr:`StopSignals.received` says which signal
+  came, the driver records what the trial reached and then raises :class:`DriverStopped`.
+
+``DriverStopped`` is a ``KeyboardInterrupt``, so no ``except Exception`` on the way swallows it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Optional
+
+#: Exit status of a driver stopped by each signal (128 + the signal number, as shells report it).
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+RESUME_HINT = "Rerun the same command to resume: finished policies are kept, the interrupted one continues."
+
+
+class DriverStopped(KeyboardInterrupt):
+    """The driver was stopped by SIGINT or SIGTERM; the run directory is consistent, a rerun resumes."""
+
+    def __init__(self, signal_number: int, where: str = ""):
+        self.signal_number = signal_number
+        self.where = where
+        super().__init__(self.message)
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signal_number).name
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES.get(self.signal_number, 128 + self.signal_number)
+
+    @property
+    def message(self) -> str:
+        where = f" {self.where}" if self.where else ""
+        return f"stopped by {self.signal_name}{where}. {RESUME_HINT}"
+
+
+class StopSignals:
+    """Installs the driver's SIGINT/SIGTERM handlers (main thread only); a context manager that
+    restores the previous handlers. Nested uses (a sweep around its populations) are fine."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.received: Optional[int] = None
+        self.where = ""  # what the driver is doing, for the message (e.g. "while collecting archive 2")
+        self._previous = {}
+        self._in_tune = False
+        self._pending: Optional[int] = None
+        self._installed = False
+
+    def _handle(self, signum, frame) -> None:
+        if self._in_tune:
+            tune_handler = signal.getsignal(signal.SIGINT)
+            if signum == signal.SIGTERM and callable(tune_handler) and tune_handler != self._handle:
+                # Tune's graceful stop of the trial, as for Ctrl-C (it puts our SIGINT handler back).
+                self._pending = signum
+                tune_handler(signal.SIGINT, frame)
+                return
+        raise DriverStopped(signum, self.where)
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for number in self.SIGNALS:
+                self._previous[number] = signal.getsignal(number)
+                signal.signal(number, self._handle)
+            self._installed = True
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._installed:
+            for number, handler in self._previous.items():
+                signal.signal(number, handler)
+            self._installed = False
+
+    @contextmanager
+    def tune_run(self):
+        """Around ``Tuner.fit``: afterwards :attr:`received` is the signal that stopped it, or None."""
+        self._in_tune, self._pending, self.received = True, None, None
+        tune_catches_sigint = not int(os.getenv("TUNE_DISABLE_SIGINT_HANDLER", "0"))
+        try:
+            yield self
+        finally:
+            self._in_tune = False
+            if self._installed:
+                # Tune puts the previous SIGINT handler (ours) back only when a SIGINT reached it.
+                sigint_came = tune_catches_sigint and signal.getsignal(signal.SIGINT) == self._handle
+                signal.signal(signal.SIGINT, self._handle)
+                self.received = self._pending or (signal.SIGINT if sigint_came else None)
