@@ -271,9 +271,6 @@ def load_manifest(run_dir: str) -> Dict[str, Any]:
         manifest = M.Manifest.load(run_dir)
     except ValueError as error:
         raise EvaluationError(str(error)) from None
-    # The manifest records where it was written; a copied or synced run directory lives here now, and
-    # every path in it is relative to the directory holding it, so messages and the report name this one.
-    manifest.data[M.RUN_DIR] = run_dir
     return manifest.data
 
 

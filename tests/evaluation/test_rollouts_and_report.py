@@ -201,7 +201,7 @@ def test_bad_run_directories_name_the_path_the_rule_and_the_fix(population, tmp_
 
 
 def test_a_copied_run_directory_is_named_as_passed_not_as_recorded(population, evaluated, tmp_path):
-    """Seen failing without ``load_manifest`` replacing the recorded run_dir: the message named ``population``."""
+    """Seen failing without ``Manifest.load`` replacing the recorded run_dir: the message named ``population``."""
     moved, report, result, _ = evaluated
     assert report[R.RUN_DIR] == moved
     with open(os.path.join(moved, R.REPORT_DIR, R.REPORT_MD)) as handle:
@@ -210,7 +210,7 @@ def test_a_copied_run_directory_is_named_as_passed_not_as_recorded(population, e
     shutil.copytree(population, copy, ignore=shutil.ignore_patterns("report"))
     with open(os.path.join(copy, M.MANIFEST_FILE)) as handle:
         data = json.load(handle)
-    for record in data[M.ITERATIONS]:
+    for record in data[M.POLICIES]:
         record[M.STATUS] = M.STATUS_RUNNING
     with open(os.path.join(copy, M.MANIFEST_FILE), "w") as handle:
         json.dump(data, handle)
