@@ -76,6 +76,14 @@ ATOMIC_UPLOAD_FILESYSTEMS = ("s3", "gcs", "abfs")
 TEMP_INFIX = ".tmp-"
 
 
+_TEMP_NAME = re.compile(r".+" + re.escape(TEMP_INFIX) + r"\d+-[0-9a-f]{8}")
+
+
+def is_temp_name(name: str) -> bool:
+    """Whether a file name is one :func:`temp_name` makes (a write that never reached its rename)."""
+    return _TEMP_NAME.fullmatch(name) is not None
+
+
 def temp_name(path: str) -> str:
     """A unique sibling of ``path`` for writing before the atomic rename (``<path>.tmp-<pid>-<hex>``)."""
     return f"{path}{TEMP_INFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}"

@@ -28,6 +28,11 @@ came before the trial's first checkpoint, sets the partial directory aside (neve
 and trains the policy again. The manifest's per-policy ``events`` say which happened; each call's
 ``sessions`` entry lists the policies that were finished before it (and so skipped).
 
+Reliability: the driver holds a lock on the run directory (:mod:`rllib_sipo.archives.lock`; a
+second driver is refused at once with who holds it), SIGINT and SIGTERM stop it at any moment with
+the manifest consistent (:mod:`rllib_sipo.population.signals`), and every setting, the env and the
+features are checked before Ray starts (:mod:`rllib_sipo.population.preflight`).
+
 Sweeps of whole populations are in :mod:`rllib_sipo.population.sweep`.
 """
 
@@ -239,7 +244,6 @@ class _Population:
         self.callbacks = list(callbacks or [])
         self.manifest: Optional[M.Manifest] = None
         self.signals = StopSignals()
-        self.lock: Optional[RunDirectoryLock] = None
 
     def _path(self, relative: Optional[str]) -> Optional[str]:
         """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
@@ -372,7 +376,7 @@ class _Population:
             if filesystem.get_file_info(inner).type != pafs.FileType.Directory:
                 continue
             for info in filesystem.get_file_info(pafs.FileSelector(inner)):
-                if info.type == pafs.FileType.File and storage.TEMP_INFIX in info.base_name:
+                if info.type == pafs.FileType.File and storage.is_temp_name(info.base_name):
                     filesystem.delete_file(info.path)
 
     def _write_summary(self) -> None:

@@ -44,6 +44,12 @@ def test_killed_writers_leave_whole_files(tmp_path):
         assert len(data) == PAYLOAD and data == data[:1] * PAYLOAD, f"kill {kill}: a half-written file"
 
 
+def test_temp_names_are_recognised():
+    name = os.path.basename(storage.temp_name("/run/population.json"))
+    assert storage.is_temp_name(name) and name.startswith("population.json.tmp-")
+    assert not storage.is_temp_name("population.json") and not storage.is_temp_name("notes.tmp-draft")
+
+
 def test_overwrite_false_never_replaces(tmp_path):
     for path in (str(tmp_path / "a.bin"), f"file://{tmp_path}/b.bin"):
         storage.write_bytes_atomic(path, b"first", overwrite=False)

@@ -149,6 +149,8 @@ def test_an_unreadable_unrecorded_archive_is_set_aside_and_collected_again(finis
     path = os.path.join(run_dir, "archives", "archive_1.parquet")
     with open(path, "r+b") as handle:
         handle.truncate(os.path.getsize(path) // 2)
+    left_over = os.path.join(run_dir, "population.json.tmp-4242-0123abcd")  # a killed writer's temp file
+    open(left_over, "w").close()
     result = driver.train_population(dict(TINY), 1, run_dir, STOP, progress_output=False, **KWARGS)
     record = result.policies[0]
     assert record[M.STATUS] == M.STATUS_FINISHED
@@ -158,3 +160,4 @@ def test_an_unreadable_unrecorded_archive_is_set_aside_and_collected_again(finis
     assert any("unreadable archive was moved to" in d and "(policy 1) is damaged" in d for d in details)
     assert [e[M.EVENT_NAME] for e in record[M.EVENTS]].count(M.EVENT_TRAINED) == 1  # not retrained
     assert np.isfinite(record[M.ARCHIVE_RETURN_MEAN])
+    assert not os.path.exists(left_over)
