@@ -230,3 +230,27 @@ def test_edge_values_survive_a_checkpoint_restore(tmp_path):
             assert _same(getattr(restored.config, name), value), (name, getattr(restored.config, name))
     finally:
         restored.stop()
+
+
+def test_a_damaged_archive_stops_the_learners_build_with_an_archive_error(two_archives, tmp_path):
+    """The learner reads every archive whole (read_archive): a changed value is refused, naming the file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from rllib_sipo.archives.format import ArchiveError
+
+    path = str(tmp_path / "archive_1.parquet")
+    table = pq.read_table(two_archives[0])
+    observations = table.column("observation").to_pylist()
+    observations[0] = [value + 1.0 for value in observations[0]]
+    changed = table.set_column(
+        table.column_names.index("observation"),
+        "observation",
+        pa.array(observations, type=table.schema.field("observation").type),
+    )
+    pq.write_table(changed.replace_schema_metadata(table.schema.metadata), path)
+    config = tiny_config(archives=[path, two_archives[1]], delta=1.0)
+    config.validate()  # the footer (metadata) is intact: only reading the states shows the change
+    with pytest.raises(ArchiveError, match=r"\(policy 1\) is damaged: it fails its checksum") as error:
+        config.build_algo()
+    assert path in str(error.value)

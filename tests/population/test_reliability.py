@@ -161,3 +161,37 @@ def test_an_unreadable_unrecorded_archive_is_set_aside_and_collected_again(finis
     assert [e[M.EVENT_NAME] for e in record[M.EVENTS]].count(M.EVENT_TRAINED) == 1  # not retrained
     assert np.isfinite(record[M.ARCHIVE_RETURN_MEAN])
     assert not os.path.exists(left_over)
+
+
+HOLD = """
+import sys, time
+from rllib_sipo.archives.lock import RunDirectoryLock
+RunDirectoryLock(sys.argv[1], purpose="another driver").acquire()
+print("held", flush=True)
+time.sleep(600)
+"""
+
+
+def test_populations_and_sweeps_refuse_a_directory_another_driver_holds(tmp_path):
+    """The Python API refuses as the CLI does (the CLI test runs two real drivers), before writing anything."""
+    from ray import tune
+
+    from rllib_sipo.population import sweep
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")]))
+    for directory, train in [
+        (tmp_path / "run", lambda d: driver.train_population(dict(TINY), 1, d, STOP, progress_output=False)),
+        (
+            tmp_path / "sweep",
+            lambda d: sweep.train_sweep(dict(TINY, delta=tune.grid_search([-0.1, -0.2])), 1, d, STOP),
+        ),
+    ]:
+        holder = subprocess.Popen([sys.executable, "-c", HOLD, str(directory)], stdout=subprocess.PIPE, env=env)
+        try:
+            assert holder.stdout.readline().strip() == b"held"
+            with pytest.raises(driver.RunDirectoryInUse, match=f"another driver started .* by pid {holder.pid}"):
+                train(str(directory))
+        finally:
+            holder.kill()
+            holder.wait()
+        assert sorted(os.listdir(directory)) == [".rllib-sipo.lock", ".rllib-sipo.lock.json"]  # nothing written
