@@ -61,7 +61,7 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
     )
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
     policies, env_steps, train_time = [], [], 0.0
-    for record in result.manifest[M.ITERATIONS]:
+    for record in result.manifest[M.POLICIES]:
         policies.append(archive_main_landmark(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env))
         env_steps.append(record.get(M.ENV_STEPS) or 0)
         train_time += record.get(M.WALL_TIME_S) or 0.0

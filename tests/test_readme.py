@@ -40,7 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
 DOCS = [README, *sorted((REPO / "docs").rglob("*.md"))]
 #: What a command in an inline code span starts with (prose names commands in code spans too).
-COMMAND_WORDS = ("python", "rllib-sipo", "pip", "pytest", "apt-get", "jupyter")
+COMMAND_WORDS = ("python", "rllib-sipo", "pip", "pytest", "apt-get", "jupyter", "tensorboard")
 TIMEOUT_S = 600
 
 SMOKE_STOP = {"num_env_steps_sampled_lifetime": 200}
@@ -123,6 +123,10 @@ EXCUSED = {
     ): "needs gfootball; tests/envs/test_football.py runs the same short training when it is installed",
     "OMP_NUM_THREADS=1 python benchmarks/football_speed.py": "needs gfootball (not installable in CI)",
     "python -m pytest -q tests/envs/test_football.py": "part of the default suite (checked below that it exists)",
+    "tensorboard --logdir RUN_DIR": (
+        "a server that runs until stopped; tests/population/test_driver.py reads the run directory's event "
+        "files with TensorBoard's own loader and checks one run per policy"
+    ),
     ("OMP_NUM_THREADS=1 jupyter execute --inplace notebooks/quickstart.ipynb notebooks/diversity_measures.ipynb"): (
         "rewrites the committed notebooks at their learning budget (minutes); tests/test_notebooks.py checks "
         "those outputs and executes both notebooks again at a tiny budget"
@@ -151,7 +155,8 @@ def shell_commands(text: str) -> list[str]:
     for span in re.finditer(r"`([^`\n]+)`", prose):
         words = span.group(1).split()
         first = next((w for w in words if "=" not in w), "")  # skip VAR=value prefixes
-        if first in COMMAND_WORDS and len(words) > 1:  # a bare program name is a name, not a command
+        # A bare program name (`rllib-sipo`) or subcommand name (`rllib-sipo train`) is a name, not a command.
+        if first in COMMAND_WORDS and len(words) > (2 if first == "rllib-sipo" else 1):
             found.append((span.start(), span.group(1)))
     return [_normalized(command) for _, command in sorted(found, key=lambda item: item[0])]
 
@@ -165,7 +170,8 @@ def documented_commands() -> list[str]:
 
 def test_finds_block_and_inline_commands():
     text = (
-        "Run `python benchmarks/x.py --a 1` or `OMP_NUM_THREADS=1 rllib-sipo summary D`; not `rllib-sipo`.\n"
+        "Run `python benchmarks/x.py --a 1` or `OMP_NUM_THREADS=1 rllib-sipo summary D`; not `rllib-sipo`, "
+        "not `rllib-sipo train`.\n"
         "```bash\npip install -e . && rllib-sipo train file f.yaml \\\n    --stop '{\"k\": 1}'  # a comment\n```\n"
     )
     assert shell_commands(text) == [

@@ -77,7 +77,7 @@ def test_report_has_every_policy_with_its_episodes(evaluated):
     entries = report[R.POLICIES]
     assert [e[R.POLICY] for e in entries] == [1, 2]
     with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
-        records = json.load(handle)[M.ITERATIONS]
+        records = json.load(handle)[M.POLICIES]
     for entry, record in zip(entries, records):
         assert entry[R.EPISODES] == 3 and len(entry[R.RETURNS]) == 3 and len(entry[R.LENGTHS]) == 3
         assert entry[R.CHECKPOINT_PATH] == record[M.CHECKPOINT_PATH]
@@ -120,9 +120,9 @@ def test_learning_curves_are_the_trial_results(evaluated):
     curves = report[R.LEARNING_CURVES]
     assert set(curves) == {"1", "2"}
     with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
-        records = json.load(handle)[M.ITERATIONS]
+        records = json.load(handle)[M.POLICIES]
     for record in records:
-        curve = curves[str(record[M.ITERATION])]
+        curve = curves[str(record[M.POLICY])]
         assert len(curve[R.ENV_STEPS]) == record[M.TRAINING_ITERATIONS] == 2
         assert curve[R.ENV_STEPS][-1] == record[M.ENV_STEPS] == 400
         assert curve[R.RETURN][-1] == pytest.approx(record[M.FINAL_RETURN])
@@ -167,7 +167,7 @@ def test_greedy_rollouts_use_the_trained_weights(population):
     (rollouts,) = evaluation.rollouts
     assert rollouts.policy == 2 and rollouts.num_episodes == 2
     np.testing.assert_array_equal(rollouts.features[0], rollouts.features[1])  # greedy + fixed start
-    record = evaluation.manifest[M.ITERATIONS][1]
+    record = evaluation.manifest[M.POLICIES][1]
     algo = Algorithm.from_checkpoint(os.path.join(population, record[M.CHECKPOINT_PATH]))
     try:
         module = algo.get_module()
@@ -198,6 +198,25 @@ def test_bad_run_directories_name_the_path_the_rule_and_the_fix(population, tmp_
         E.evaluate_population(population, episodes=0)
     with pytest.raises(E.EvaluationError, match=r"sigma_hat=0.0 is invalid"):
         R.write_report(population, sigma_hat=0.0)
+
+
+def test_a_copied_run_directory_is_named_as_passed_not_as_recorded(population, evaluated, tmp_path):
+    """Seen failing without ``Manifest.load`` replacing the recorded run_dir: the message named ``population``."""
+    moved, report, result, _ = evaluated
+    assert report[R.RUN_DIR] == moved
+    with open(os.path.join(moved, R.REPORT_DIR, R.REPORT_MD)) as handle:
+        assert population not in handle.read() + json.dumps(report) + result.stdout
+    copy = str(tmp_path / "copy")
+    shutil.copytree(population, copy, ignore=shutil.ignore_patterns("report"))
+    with open(os.path.join(copy, M.MANIFEST_FILE)) as handle:
+        data = json.load(handle)
+    for record in data[M.POLICIES]:
+        record[M.STATUS] = M.STATUS_RUNNING
+    with open(os.path.join(copy, M.MANIFEST_FILE), "w") as handle:
+        json.dump(data, handle)
+    with pytest.raises(E.EvaluationError, match="No finished policy") as error:
+        E.finished_records(E.load_manifest(copy))
+    assert copy in str(error.value) and population not in str(error.value)
 
 
 def test_no_plots_replaces_only_the_report_files(evaluated, tmp_path):
