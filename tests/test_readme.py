@@ -364,5 +364,5 @@ def test_readme_python_example_runs(ray_session, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     exec(compile(_python_usage_block(), str(README), "exec"), {"__name__": "__readme__"})
     out = capsys.readouterr().out
-    assert "lambda_1" in out and "D_1" in out  # iteration 2 was constrained by archive 1
+    assert "lambda_1" in out and "D_1" in out  # policy 2 was constrained by archive 1
     assert (tmp_path / "archive_1.parquet").exists() and (tmp_path / "archive_2.parquet").exists()
