@@ -392,7 +392,12 @@ def _train(args) -> int:
     try:
         _init_ray(args)
         with StopSignals():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
-            return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
+            try:
+                return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
+            finally:
+                import ray
+
+                ray.shutdown()  # here, where a signal is still reported as one, not at interpreter exit
     finally:
         lock.release()
 
@@ -426,11 +431,21 @@ def _tensorboard_hint(run_dir: str) -> str:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Entry point of the ``rllib-sipo`` console script; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of the ``rllib-sipo`` console script; returns the exit code.
+
+    SIGINT and SIGTERM are the driver's from the first line on (:mod:`rllib_sipo.population.signals`):
+    whenever one comes, even while modules load or Ray starts or stops, the command prints the same
+    "rerun to resume" line and returns 130 / 143.
+    """
     with StopSignals():
-        return _main(args)
+        try:
+            return _main(build_parser().parse_args(argv))
+        except DriverStopped as stop:
+            print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
+            return stop.exit_code
+        except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
+            print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
+            return EXIT_INTERRUPTED
 
 
 def _main(args) -> int:
@@ -452,18 +467,12 @@ def _main(args) -> int:
     except RunDirectoryInUse as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_RUN_DIR_IN_USE
-    except DriverStopped as stop:
-        print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
-        return stop.exit_code
     except PopulationInterrupted as error:
         print(f"rllib-sipo: interrupted: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except PopulationError as error:
         print(f"rllib-sipo: training failed: {error}", file=sys.stderr)
         return EXIT_TRAINING_FAILED
-    except KeyboardInterrupt:  # a Ctrl-C the driver's handlers did not see (e.g. while Ray starts)
-        print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
-        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":
