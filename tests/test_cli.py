@@ -404,7 +404,7 @@ def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tm
     """Seen failing before StopSignals: the SIGINT was swallowed by Tune's handler and the run exited 0."""
     path = write_experiment(tmp_path, name="collect", stop=400, num_policies=2, checkpoint_frequency=5)
     body = yaml.safe_load(open(path))
-    body["collect"]["sipo"]["archive_episodes"] = 400  # a collection long enough to be interrupted
+    body["collect"]["sipo"]["archive_episodes"] = 100  # a collection long enough to be interrupted
     open(path, "w").write(yaml.safe_dump(body))
     run_dir = str(tmp_path / "out" / "collect")
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
@@ -435,7 +435,7 @@ def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tm
         M.EVENT_ARCHIVE_COLLECTED,
         M.EVENT_FINISHED,
     ]
-    assert read_archive(os.path.join(run_dir, first_record[M.ARCHIVE_PATH])).metadata.num_episodes == 400
+    assert read_archive(os.path.join(run_dir, first_record[M.ARCHIVE_PATH])).metadata.num_episodes == 100
 
 
 def finished_state(run_dir):

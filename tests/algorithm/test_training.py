@@ -10,14 +10,15 @@ from tests.algorithm.helpers import tiny_config
 
 # With the log-form RBF reward D_j is a positive novelty (tens to hundreds here); the WD paper
 # form gives D_j close to 0. A delta far above any reachable D_j violates the constraint,
-# one far below satisfies it.
+# one far below satisfies it. The log form's delta must be > 0 (check_settings: D_j >= 0 always
+# holds otherwise), so its trivial threshold is a tiny positive one.
 UNREACHABLE = 1e6
-TRIVIAL = -1e6
+TRIVIAL = {"rbf": 1e-6, "wd": -1e6}
 
 
 @pytest.mark.parametrize("measure", ["rbf", "wd"])
 def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two_archives, measure):
-    for delta, direction in ((UNREACHABLE, +1), (TRIVIAL, -1)):
+    for delta, direction in ((UNREACHABLE, +1), (TRIVIAL[measure], -1)):
         config = tiny_config(
             diversity_measure=measure,
             delta=delta,
