@@ -351,8 +351,12 @@ def _init_ray(args) -> None:
     address = _option(args, "ray_address") or os.environ.get("RAY_ADDRESS")
     if address:
         kwargs["address"] = address
-    elif _option(args, "num_cpus") is not None:
-        kwargs["num_cpus"] = args.num_cpus
+    else:
+        # A local Ray of our own, as --help says: without "local", ray.init() joins any cluster that
+        # `ray start` left on this machine (and then refuses --num-cpus).
+        kwargs["address"] = "local"
+        if _option(args, "num_cpus") is not None:
+            kwargs["num_cpus"] = args.num_cpus
     ray.init(**kwargs)
 
 
