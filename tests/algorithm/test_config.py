@@ -23,7 +23,7 @@ from rllib_sipo.algorithm.settings import (
     SIPOSettingsError,
     check_settings,
 )
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 BAD_SETTINGS = [
     # (settings, the value as the message shows it, the rule, the fix)
