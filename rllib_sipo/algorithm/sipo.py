@@ -22,11 +22,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from ray.rllib.algorithms.algorithm_config import NotProvided
 from ray.rllib.algorithms.ppo import PPO, PPOConfig
+from ray.rllib.core import DEFAULT_POLICY_ID
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.policy.policy import PolicySpec
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import LEARNER_RESULTS
 
@@ -59,6 +62,62 @@ class MapEveryAgentTo:
         return isinstance(other, MapEveryAgentTo) and other.module_id == self.module_id
 
 
+class _DerivedFromSettings:
+    """A PPO config attribute whose value RLlib reads is derived from the user's value and SIPO's settings.
+
+    The user's value is stored in the instance ``__dict__`` under the attribute's own name, so
+    ``to_dict``, ``get_state``/``from_state``, ``update_from_dict`` (YAML, Tune) and pickling see
+    exactly what the user set, as for any PPO config; reading the attribute (as RLlib's env
+    runners, learners and module-spec code do) returns ``derive(config, user_value)``. Nothing is
+    written into another config section, so the derived value always follows the current settings
+    (e.g. lowering ``state_stack`` again lowers the lookback again).
+    """
+
+    def __init__(self, derive):
+        self.derive = derive
+        self.__doc__ = derive.__doc__
+
+    def __set_name__(self, owner, name) -> None:
+        self.name = name
+
+    def __get__(self, config, owner=None):
+        if config is None:
+            return self
+        return self.derive(config, config.__dict__[self.name])
+
+    def __set__(self, config, value) -> None:
+        config.__dict__[self.name] = value
+
+
+def _stacking_lookback(config: "SIPOConfig", user_value):
+    """``max(user value, state_stack - 1)``: stacking k states needs the k - 1 states before an
+    episode chunk's first one in the episode's lookback buffer (see ``diversity.features``)."""
+    stack = config.__dict__.get("state_stack")
+    if isinstance(stack, int) and not isinstance(stack, bool) and isinstance(user_value, int) and stack >= 1:
+        return max(user_value, stack - 1)
+    return user_value  # validate() reports a bad state_stack
+
+
+def _shared_policies(config: "SIPOConfig", user_value):
+    """With ``shared_policy`` set: one module, ``{shared_policy: spec}`` (the user's spec for that id if
+    given, else a default one); otherwise the user's ``multi_agent(policies=...)``."""
+    shared = config.__dict__.get("shared_policy")
+    if not shared:
+        return user_value
+    spec = user_value.get(shared) if isinstance(user_value, dict) else None
+    return {shared: spec if spec is not None else PolicySpec()}
+
+
+def _shared_policy_mapping(config: "SIPOConfig", user_value):
+    """With ``shared_policy`` set: every agent maps to it; otherwise the user's ``policy_mapping_fn``."""
+    shared = config.__dict__.get("shared_policy")
+    return MapEveryAgentTo(shared) if shared else user_value
+
+
+#: Private attribute of the archive-metadata cache (kept out of to_dict/get_state, see below).
+_ARCHIVE_METADATA_CACHE = "_sipo_archive_metadata_cache"
+
+
 class SIPOConfig(PPOConfig):
     """PPO's config plus SIPO's settings (:class:`SIPOSettings`).
 
@@ -70,36 +129,140 @@ class SIPOConfig(PPOConfig):
             .training(diversity_measure="rbf", delta=0.5, alpha=1.0, archives=["run/archive_1.parquet"])
         )
         algo = config.build_algo()
+
+    Two PPO settings follow from SIPO's where RLlib reads them, without ever being overwritten:
+    ``episode_lookback_horizon`` is at least ``state_stack - 1``, and ``shared_policy`` makes
+    ``policies`` one module and ``policy_mapping_fn`` map every agent to it.
     """
+
+    episode_lookback_horizon = _DerivedFromSettings(_stacking_lookback)
+    policies = _DerivedFromSettings(_shared_policies)
+    policy_mapping_fn = _DerivedFromSettings(_shared_policy_mapping)
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or SIPO)
         for f in dataclasses.fields(SIPOSettings):
             default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
             setattr(self, f.name, default)
-        # Stacking needs the k - 1 states before an episode chunk's first state (features.py).
-        self.episode_lookback_horizon = max(self.episode_lookback_horizon, self.state_stack - 1)
 
     @override(PPOConfig)
-    def training(self, **kwargs) -> "SIPOConfig":
-        """PPO's ``training(...)`` plus every :class:`SIPOSettings` field as a keyword."""
-        for name in SIPO_SETTING_NAMES:
-            if name in kwargs:
-                value = kwargs.pop(name)
-                setattr(self, name, list(value) if name == "archives" else value)
-        if "state_stack" in self.__dict__:
-            self.episode_lookback_horizon = max(self.episode_lookback_horizon, int(self.state_stack) - 1)
-        if getattr(self, "shared_policy", None):
-            self.multi_agent(policies={self.shared_policy}, policy_mapping_fn=MapEveryAgentTo(self.shared_policy))
-        return super().training(**kwargs)
+    def training(
+        self,
+        *,
+        diversity_measure: str = NotProvided,
+        delta: Optional[float] = NotProvided,
+        alpha: float = NotProvided,
+        lambda_max: float = NotProvided,
+        lambda_lr: float = NotProvided,
+        lambda_init: float = NotProvided,
+        fixed_lambda: bool = NotProvided,
+        lambda_warmup_iters: int = NotProvided,
+        rbf_sigma2: Optional[float] = NotProvided,
+        rbf_gamma: float = NotProvided,
+        rbf_reward_form: str = NotProvided,
+        rbf_chunk_size: int = NotProvided,
+        wd_critic_lr: float = NotProvided,
+        wd_clip: float = NotProvided,
+        wd_critic_hidden: Tuple[int, ...] = NotProvided,
+        wd_reward_form: str = NotProvided,
+        intrinsic_reward_horizon: float = NotProvided,
+        value_norm_decay: float = NotProvided,
+        intrinsic_reward_at: str = NotProvided,
+        diversity_features: Any = NotProvided,
+        feature_normalization: str = NotProvided,
+        feature_bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = NotProvided,
+        state_stack: int = NotProvided,
+        archives: List[str] = NotProvided,
+        archive_max_states: Optional[int] = NotProvided,
+        shared_policy: Optional[str] = NotProvided,
+        **kwargs,
+    ) -> "SIPOConfig":
+        """Sets the training related configuration: SIPO's settings, then PPO's.
+
+        Every SIPO setting is a field of :class:`~rllib_sipo.algorithm.settings.SIPOSettings`
+        (its type and default); what it means is written here, once.
+
+        Args:
+            diversity_measure: "rbf" (SIPO-RBF, Eq. 7) or "wd" (SIPO-WD, Eq. 8).
+            delta: Diversity threshold delta of the constraint D_j >= delta (Eq. 2). Required once
+                archives are given: it depends on the env and reward form; App. B.6 sets
+                delta = 1.2-1.4 x D(pi_0, pi_1).
+            alpha: Intrinsic reward scale alpha (Alg. 1 line 21). Table 9: 1.0 for SIPO-WD in 3v1
+                and corner.
+            lambda_max: Upper clip of every multiplier (Table 12: 1; Table 10, navigation: 10).
+            lambda_lr: Dual ascent step eta_lambda (Table 12: 0.1; Table 10, navigation: 0.5).
+            lambda_init: Initial multiplier (Alg. 1 line 6: 0; App. D.4 fix-L ablation: 0.2 with
+                fixed_lambda=True).
+            fixed_lambda: Keep the multipliers at lambda_init (the paper's fix-L ablation, Sec. 6.3).
+            lambda_warmup_iters: Iterations before the first dual step (the multipliers stay at
+                lambda_init meanwhile).
+            rbf_sigma2: Explicit RBF variance sigma^2; None = rbf_gamma x stacked feature dim
+                (authors' code).
+            rbf_gamma: Per-dimension RBF variance (Table 9: sigma^2 = 0.02; App. B.6 "performs
+                robustly well").
+            rbf_reward_form: "paper": Eq. 7, -(1/H) mean exp(-d^2 / 2 sigma^2) (negative,
+                delta < 0); "log": the authors' code, -log(mean exp(...) + eps) (a positive
+                novelty, delta > 0).
+            rbf_chunk_size: Archive chunk size of the vectorized RBF computation (bounds memory to
+                chunk x batch).
+            wd_critic_lr: Wasserstein critic learning rate (Table 12: discriminator lr 1e-4);
+                RMSprop as in WGAN.
+            wd_clip: Weight clip of the WD critics (Sec. 5.2: [-0.01, 0.01], following Arjovsky
+                et al. 2017).
+            wd_critic_hidden: Hidden layers of each WD critic (App. D.3: 2-layer network with 64
+                units).
+            wd_reward_form: "paper": Eq. 8, (1/H)(f(s) - mean f(archive)); "td": authors' code,
+                f(s_{t+1}) - f(s_t).
+            intrinsic_reward_horizon: H in Eq. 7 and 8 (the "paper" forms divide by it); 1 = no
+                scaling.
+            value_norm_decay: EMA decay of the archive heads' value normalization (MAPPO's
+                ValueNorm, App. D.2 "all practical tricks of Yu et al. 2021"); per training
+                iteration.
+            intrinsic_reward_at: "every_step" (Alg. 1) or "episode_end": only the final state is
+                scored (App. D.1, navigation).
+            diversity_features: Where the diversity features come from (see
+                rllib_sipo.diversity.features): None = whole observation, [indices],
+                {"slice": [a, b]}, "info:KEY" (e.g. "info:global_state"), "fn:NAME".
+            feature_normalization: "minmax": scale every feature to [-1, 1] with bounds from the
+                archives (authors' code) or feature_bounds; "none": raw features.
+            feature_bounds: Optional fixed (low, high) bounds per stacked feature (lists of equal
+                length) for "minmax".
+            state_stack: Number of recent states stacked into one feature vector (Sec. 5.2: 4).
+                The env runners' ``episode_lookback_horizon`` is at least ``state_stack - 1``
+                (the states stacked before a chunk's first one), whatever it is set to.
+            archives: Archive paths (or pyarrow URIs) of the earlier policies 1..i-1; empty =
+                plain PPO (iteration 1).
+            archive_max_states: Uniform subsample cap on the states used from each archive
+                (bounds the reward's cost).
+            shared_policy: Multi-agent envs: the module id of ONE policy shared by every agent
+                (paper Sec. 5.2: an agent-ID-conditioned policy shared across agents). Then
+                ``policies`` is that one module and ``policy_mapping_fn`` maps every agent to it,
+                so YAML files need no Python mapping function. None = configure
+                ``multi_agent()`` yourself.
+            **kwargs: PPO's and RLlib's training settings, forwarded to ``PPOConfig.training()``.
+
+        Returns:
+            This updated SIPOConfig object.
+        """
+        settings = {
+            name: value for name, value in locals().items() if name in SIPO_SETTING_NAMES and value is not NotProvided
+        }
+        super().training(**kwargs)
+        for name, value in settings.items():
+            setattr(self, name, list(value) if name == "archives" and isinstance(value, tuple) else value)
+        return self
 
     @override(PPOConfig)
-    def update_from_dict(self, config_dict) -> "SIPOConfig":
-        """PPO's ``update_from_dict`` (YAML ``config:`` blocks, Tune trials), with SIPO's settings
-        routed through :meth:`training` so derived values (the lookback for stacking) follow."""
-        super().update_from_dict(config_dict)
-        sipo = {k: v for k, v in config_dict.items() if k in SIPO_SETTING_NAMES}
-        return self.training(**sipo) if sipo else self
+    def get_state(self) -> Dict[str, Any]:
+        state = super().get_state()
+        state.pop(_ARCHIVE_METADATA_CACHE, None)
+        return state
+
+    @override(PPOConfig)
+    def to_dict(self) -> Dict[str, Any]:
+        config = super().to_dict()
+        config.pop(_ARCHIVE_METADATA_CACHE, None)
+        return config
 
     def sipo_settings(self) -> SIPOSettings:
         """The SIPO settings as one dataclass (for logging and manifests)."""
@@ -114,9 +277,19 @@ class SIPOConfig(PPOConfig):
         return len(self.archives)
 
     def archive_metadata(self):
-        """Metadata of every archive (reads only the Parquet footers: milliseconds)."""
+        """Metadata of every archive: read once per list of paths (the Parquet footers) and cached.
+
+        ``validate()`` and the model config (feature dim) ask for it repeatedly; the cache is keyed
+        by the paths, so changing ``archives`` reads again. It travels with copies and pickles of
+        this config (to env runners and learners), not with ``get_state``/``to_dict``, so a
+        restored checkpoint or a Tune trial reads the files again (and fails clearly if they moved).
+        """
+        key = tuple(self.archives)
+        cached = self.__dict__.get(_ARCHIVE_METADATA_CACHE)
+        if cached is not None and cached[0] == key:
+            return list(cached[1])
         try:
-            return [read_archive_metadata(p) for p in self.archives]
+            metas = [read_archive_metadata(p) for p in key]
         except FileNotFoundError as error:
             raise FileNotFoundError(
                 f"{error} The config (or the checkpoint being restored) lists archives={list(self.archives)!r}. "
@@ -125,6 +298,8 @@ class SIPOConfig(PPOConfig):
                 "archives=[...]); algo = config.build_algo(); algo.restore_from_path(checkpoint) "
                 "('rllib-sipo evaluate' does this from the run directory's manifest)."
             ) from None
+        self.__dict__[_ARCHIVE_METADATA_CACHE] = (key, metas)
+        return list(metas)
 
     def stacked_feature_dim(self) -> int:
         """Dimension of one (stacked) feature vector, from the archives; 0 without archives."""
@@ -153,6 +328,19 @@ class SIPOConfig(PPOConfig):
     def validate(self) -> None:
         super().validate()
         self._validate_sipo_settings()
+        self._validate_shared_policy()
+
+    def _validate_shared_policy(self) -> None:
+        """``shared_policy`` replaces ``policies``: a ``multi_agent(policies=...)`` naming other modules
+        would be ignored, so it is an error rather than a silent override."""
+        shared = self.__dict__.get("shared_policy")
+        user_policies = set(self.__dict__.get("policies") or ())
+        if shared and user_policies - {shared, DEFAULT_POLICY_ID}:
+            self._value_error(
+                f"SIPOConfig: shared_policy={shared!r} maps every agent to one module, but "
+                f"multi_agent(policies=...) lists {sorted(user_policies)}. Fix: drop shared_policy and keep your "
+                f"multi_agent() setup, or drop multi_agent(policies=...) (or list only {shared!r})."
+            )
 
     def _validate_sipo_settings(self) -> None:
         def fail(name: str, rule: str, fix: str) -> None:
@@ -212,12 +400,6 @@ class SIPOConfig(PPOConfig):
             fail("rbf_chunk_size", "it must be an int >= 1", "pass e.g. 1024")
         if not isinstance(self.state_stack, int) or self.state_stack < 1:
             fail("state_stack", "it must be an int >= 1 (1 = no stacking)", "pass e.g. 4 (paper Sec. 5.2)")
-        if self.episode_lookback_horizon < self.state_stack - 1:
-            self._value_error(
-                f"SIPOConfig: episode_lookback_horizon={self.episode_lookback_horizon} is invalid: "
-                f"stacking {self.state_stack} states needs >= {self.state_stack - 1}. Fix: "
-                f".env_runners(episode_lookback_horizon={self.state_stack - 1})."
-            )
         if self.archive_max_states is not None and (
             not isinstance(self.archive_max_states, int) or self.archive_max_states < 1
         ):
