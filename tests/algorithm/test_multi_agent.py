@@ -56,3 +56,29 @@ def test_shared_policy_trains_against_two_global_state_archives(ray_session, tmp
         assert SHARED in results[-1]["learners"]
     finally:
         algo.stop()
+
+
+def test_shared_policy_setting_alone_maps_every_agent_and_keeps_stacking_lookback(ray_session):
+    """``shared_policy`` with no multi_agent()/rl_module() call: the env runner maps both agents to
+    that module, the learner holds only it, and later episode chunks carry state_stack - 1 = 3
+    lookback states (the default state_stack=4, with no user action). Fails if either derived
+    setting is not read by RLlib (e.g. agents land on "default_policy", or lookback 1)."""
+    config = (
+        SIPOConfig()
+        .environment("CooperativeLandmarks", env_config={"max_episode_steps": 30})
+        .env_runners(num_env_runners=0, rollout_fragment_length=25)
+        .training(train_batch_size_per_learner=50, minibatch_size=50, num_epochs=1, shared_policy="shared")
+    )
+    algo = config.build_algo()
+    try:
+        assert set(algo.learner_group._learner.module.keys()) == {"shared"}
+        algo.env_runner.sample(num_timesteps=25, explore=True)  # ends mid-episode (30 steps)
+        episodes = algo.env_runner.sample(num_timesteps=25, explore=True)
+        continued = [e for e in episodes if e.env_t_started > 0]
+        assert continued, "expected the second sample to continue an episode"
+        for episode in continued:
+            assert set(episode.module_for(aid) for aid in episode.agent_ids) == {"shared"}
+            for agent_episode in episode.agent_episodes.values():
+                assert agent_episode.observations.lookback == 3
+    finally:
+        algo.stop()
