@@ -1,8 +1,10 @@
 """``SIPOTorchLearner``: PPO's learner plus SIPO's archive heads, WD critics and multipliers.
 
-* ``build`` loads the archives once (validated, subsampled to ``archive_max_states``, on the
-  learner's device), sets the normalization bounds and ``lambda_init`` in the module, and puts
-  SIPO's connector pieces into the learner pipeline (see :mod:`rllib_sipo.algorithm.connectors`).
+* ``build`` loads the archives once into one :class:`~rllib_sipo.algorithm.archive_states.ArchiveStates`
+  (subsampled to ``archive_max_states``, on the learner's device), which both the
+  ``IntrinsicRewards`` connector piece and the WD critic loss use; sets the normalization bounds
+  and ``lambda_init`` in the module, and puts SIPO's connector pieces into the learner pipeline
+  (see :mod:`rllib_sipo.algorithm.connectors`).
 * The loss is RLlib's PPO loss (whose value term covers the env head) plus the value loss of every
   archive head and, for SIPO-WD, the critics' dual objective (Eq. 8, Alg. 1 line 25). The critics
   have their own RMSprop optimizer; their weights are clipped to ``[-wd_clip, wd_clip]`` after
@@ -23,37 +25,10 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
-from rllib_sipo.archives.format import read_archive
 from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
-from rllib_sipo.diversity.features import minmax_bounds
 from rllib_sipo.diversity.lagrange import dual_ascent_step
-
-
-def load_archive_states(config) -> tuple[List[np.ndarray], np.ndarray, np.ndarray]:
-    """The archives' states as used for rewards, plus (low, high) normalization bounds.
-
-    Bounds come from ``feature_bounds`` or from all states of all archives (before subsampling);
-    the reward then uses at most ``archive_max_states`` states per archive, drawn uniformly with
-    the config's seed, and only episodes' final states for ``intrinsic_reward_at="episode_end"``.
-    """
-    rng = np.random.default_rng(config.seed if config.seed is not None else 0)
-    full, used = [], []
-    for path in config.archives:
-        archive = read_archive(path)
-        features = archive.features
-        full.append(features)
-        if config.intrinsic_reward_at == "episode_end":
-            features = features[archive.final_state_mask()]
-        cap = config.archive_max_states
-        if cap is not None and len(features) > cap:
-            features = features[np.sort(rng.choice(len(features), size=cap, replace=False))]
-        used.append(features)
-    if config.feature_bounds is not None:
-        low, high = (np.asarray(b, dtype=np.float32) for b in config.feature_bounds)
-    else:
-        low, high = minmax_bounds(full)
-    return used, low, high
 
 
 class SIPOTorchLearner(PPOTorchLearner):
@@ -61,14 +36,14 @@ class SIPOTorchLearner(PPOTorchLearner):
     def build(self) -> None:
         super().build()
         config = self.config
-        self._sipo_intrinsic: Optional[IntrinsicRewards] = None
-        archive_states: List[np.ndarray] = []
-        if config.archives:
-            archive_states, low, high = load_archive_states(config)
+        #: The archives (and their normalized copies), shared by the connector and the WD loss.
+        self._sipo_archives: Optional[ArchiveStates] = (
+            ArchiveStates.from_config(config, self._device) if config.archives else None
+        )
         for module in self._sipo_modules().values():
             module.set_lambdas(np.full(module.num_archives, config.lambda_init))
-            if archive_states:
-                module.set_feature_bounds(low, high)
+            if self._sipo_archives is not None:
+                self._sipo_archives.install(module)
             if module.wd_critics is not None:
                 clip_critic_weights_(module.wd_critics, config.wd_clip)
 
@@ -81,14 +56,15 @@ class SIPOTorchLearner(PPOTorchLearner):
                 gamma=config.gamma, lambda_=config.lambda_, alpha=config.alpha, value_norm_decay=config.value_norm_decay
             )
         )
-        if archive_states:
+        if self._sipo_archives is not None:
             sigma2 = (
-                config.rbf_sigma2 if config.rbf_sigma2 is not None else rbf_sigma2(len(low), gamma=config.rbf_gamma)
+                config.rbf_sigma2
+                if config.rbf_sigma2 is not None
+                else rbf_sigma2(self._sipo_archives.feature_dim, gamma=config.rbf_gamma)
             )
-            self._sipo_intrinsic = IntrinsicRewards(
-                archive_states=[torch.from_numpy(a).to(self._device) for a in archive_states],
+            intrinsic = IntrinsicRewards(
+                archives=self._sipo_archives,
                 diversity_measure=config.diversity_measure,
-                normalize=config.feature_normalization == "minmax",
                 rbf_sigma2=sigma2,
                 rbf_reward_form=config.rbf_reward_form,
                 rbf_chunk_size=config.rbf_chunk_size,
@@ -96,7 +72,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
             )
-            pipeline.insert_after(AddOneTsToEpisodesAndTruncate, self._sipo_intrinsic)
+            pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))
 
     def _sipo_modules(self) -> Dict[str, Any]:
@@ -164,8 +140,7 @@ class SIPOTorchLearner(PPOTorchLearner):
         critics = module.wd_critics
         if len(states) == 0:
             return sum(p.sum() for p in critics.parameters()) * 0.0  # keeps every grad defined
-        archives = self._sipo_intrinsic.normalized_archives(module_id, module)
-        samples = torch.stack([a[torch.randint(len(a), (len(states),), device=a.device)] for a in archives])
+        samples = self._sipo_archives.sample(module_id, module, len(states))
         losses = wasserstein_critic_loss(critics, states, samples)
         for j, loss in enumerate(losses.detach()):
             self.metrics.log_value((module_id, C.per_archive_key(C.WD_CRITIC_LOSS, j + 1)), loss, window=1)

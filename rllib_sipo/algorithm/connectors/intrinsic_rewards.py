@@ -2,8 +2,9 @@
 
 Position: right after ``AddOneTsToEpisodesAndTruncate`` (so every episode chunk already has its
 artificial extra timestep) and before RLlib's batching pieces.
-Reads: ``shared_data`` written by :class:`~rllib_sipo.algorithm.connectors.DiversityFeatures`; the module's
-normalization bounds and WD critics.
+Reads: ``shared_data`` written by :class:`~rllib_sipo.algorithm.connectors.DiversityFeatures`; the
+archives (:class:`~rllib_sipo.algorithm.archive_states.ArchiveStates`, shared with the learner's
+WD critic loss), the module's normalization bounds and WD critics.
 Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 
 * ``INTRINSIC_REWARDS`` ``(T + 1, K)``: ``r_int_j`` of step t scores the reached state ``s_{t+1}``
@@ -16,11 +17,17 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 Metrics (per module, ``reduce="sum"``, so they add up over learners): ``sipo_episode_diversity_sum_j``
 (sum over complete episodes of their intrinsic return against archive j),
 ``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j``.
+
+The row bookkeeping is plain numpy, unit-tested on hand-built inputs: :func:`scored_rows` (which
+feature row each step reaches, which steps are scored), :func:`pad_chunks` (one zero row per chunk
+for the artificial step) and :func:`diversity_sums` (the sums behind ``D_j``). The rewards of a
+batch of states against every archive come from one method, :meth:`IntrinsicRewards.rewards_for_states`.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
@@ -30,8 +37,92 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.diversity import rbf_intrinsic_reward, wd_intrinsic_reward
-from rllib_sipo.diversity.features import minmax_normalize
+
+
+@dataclass(frozen=True)
+class ScoredRows:
+    """Where one module's per-step rewards come from, for its episode chunks laid end to end.
+
+    Chunk i has ``T_i`` real steps and ``T_i + 1`` feature rows (states ``s_0..s_T``); the rows of
+    all chunks are concatenated. ``reached[n]`` is the feature row of the state ``s_{t+1}`` that
+    step n (step t of its chunk) reaches, so ``reached[n] - 1`` is ``s_t``; ``scored[n]`` says
+    whether the intrinsic reward scores that state (else its reward is 0).
+    """
+
+    lengths: np.ndarray  # (n_chunks,) int64: T_i
+    reached: np.ndarray  # (sum T_i,) int64
+    scored: np.ndarray  # (sum T_i,) bool
+
+
+def scored_rows(lengths: Sequence[int], ends: Sequence[bool], *, episode_end_only: bool) -> ScoredRows:
+    """The :class:`ScoredRows` of chunks with ``lengths`` real steps.
+
+    Every step is scored (Alg. 1), or with ``episode_end_only`` only the last step of a chunk that
+    ends its episode (``ends[i]``: terminated or env-truncated; App. D.1, navigation).
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    chunk_of_step = np.repeat(np.arange(len(lengths)), lengths)
+    # Step n of chunk i sits at row n + i of the concatenated steps (each earlier chunk adds one
+    # row, its s_0); the state it reaches is the next row.
+    reached = np.arange(int(lengths.sum()), dtype=np.int64) + chunk_of_step + 1
+    scored = np.ones(len(reached), dtype=bool)
+    if episode_end_only:
+        scored[:] = False
+        last_steps = np.cumsum(lengths) - 1
+        scored[last_steps[np.asarray(ends, dtype=bool) & (lengths > 0)]] = True
+    return ScoredRows(lengths=lengths, reached=reached, scored=scored)
+
+
+def pad_chunks(values: np.ndarray, lengths: Sequence[int]) -> List[np.ndarray]:
+    """Splits per-step ``values`` ``(sum T_i, ...)`` into chunks of ``T_i + 1`` rows, the last row 0
+    (the artificial timestep ``AddOneTsToEpisodesAndTruncate`` appended, masked out of the loss)."""
+    chunks, offset = [], 0
+    for length in lengths:
+        padded = np.zeros((length + 1,) + values.shape[1:], values.dtype)
+        padded[:length] = values[offset : offset + length]
+        chunks.append(padded)
+        offset += length
+    return chunks
+
+
+@dataclass(frozen=True)
+class DiversitySums:
+    """One module's batch sums behind ``D_j`` and ``intrinsic_reward_mean_j`` (summed over learners)."""
+
+    num_complete_episodes: int
+    episode_diversity_sum: np.ndarray  # (K,): sum over complete episodes of sum_t r_int_j
+    num_scored_states: int
+    intrinsic_reward_sum: np.ndarray  # (K,): sum of r_int_j over the scored steps
+
+
+def diversity_sums(rewards: np.ndarray, rows: ScoredRows, is_complete: Sequence[bool]) -> DiversitySums:
+    """The sums of per-step ``rewards`` ``(sum T_i, K)``, in float64.
+
+    ``D_j`` (Sec. 5.2: ``E[sum_h r_int_j(s_h)]``) is an expectation over whole episodes, so only
+    chunks that are complete episodes (``is_complete``: started at t = 0 and ended) count.
+    """
+    rewards = np.asarray(rewards, dtype=np.float64)
+    per_episode = np.zeros((len(rows.lengths), rewards.shape[1]))
+    np.add.at(per_episode, np.repeat(np.arange(len(rows.lengths)), rows.lengths), rewards)
+    complete = np.asarray(is_complete, dtype=bool)
+    archives = range(rewards.shape[1])  # column by column: numpy's pairwise sum of a 1-D array
+    return DiversitySums(
+        num_complete_episodes=int(complete.sum()),
+        episode_diversity_sum=np.array([per_episode[complete, j].sum() for j in archives]),
+        num_scored_states=int(rows.scored.sum()),
+        intrinsic_reward_sum=np.array([rewards[rows.scored, j].sum() for j in archives]),
+    )
+
+
+def log_diversity_sums(metrics, module_id, sums: DiversitySums) -> None:
+    """Logs the sums with ``reduce="sum"``, so they add up over minibatches and learners."""
+    metrics.log_value((module_id, C.NUM_COMPLETE_EPISODES), sums.num_complete_episodes, reduce="sum")
+    metrics.log_value((module_id, C.NUM_SCORED_STATES), sums.num_scored_states, reduce="sum")
+    for j, (diversity, reward) in enumerate(zip(sums.episode_diversity_sum, sums.intrinsic_reward_sum), start=1):
+        metrics.log_value((module_id, C.per_archive_key(C.DIVERSITY_SUM, j)), float(diversity), reduce="sum")
+        metrics.log_value((module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j)), float(reward), reduce="sum")
 
 
 class IntrinsicRewards(ConnectorV2):
@@ -40,9 +131,8 @@ class IntrinsicRewards(ConnectorV2):
         input_observation_space=None,
         input_action_space=None,
         *,
-        archive_states: Sequence[torch.Tensor],
+        archives: ArchiveStates,
         diversity_measure: str,
-        normalize: bool,
         rbf_sigma2: float,
         rbf_reward_form: str,
         rbf_chunk_size: int,
@@ -51,40 +141,21 @@ class IntrinsicRewards(ConnectorV2):
         episode_end_only: bool,
         **kwargs,
     ):
-        """``archive_states``: one raw (unnormalized) ``(N_j, D)`` tensor per archive, on the
-        learner's device, already restricted to final states when ``episode_end_only``."""
+        """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
+        ``episode_end_only``); the other arguments are the SIPO settings of the same names."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
-        self.archive_states = list(archive_states)
+        self.archives = archives
         self.diversity_measure = diversity_measure
-        self.normalize = normalize
         self.rbf_sigma2 = rbf_sigma2
         self.rbf_reward_form = rbf_reward_form
         self.rbf_chunk_size = rbf_chunk_size
         self.wd_reward_form = wd_reward_form
         self.horizon = horizon
         self.episode_end_only = episode_end_only
-        # Normalized archives per module, recomputed only when that module's bounds change
-        # (e.g. after a checkpoint restore), never per training step.
-        self._normalized_cache: Dict[Any, tuple] = {}
-
-    def normalized_archives(self, module_id, module) -> List[torch.Tensor]:
-        """The archives in the module's normalized feature space (cached)."""
-        if not self.normalize:
-            return self.archive_states
-        low, high = module.feature_bounds
-        cached = self._normalized_cache.get(module_id)
-        if cached is None or not (torch.equal(cached[0], low) and torch.equal(cached[1], high)):
-            archives = [minmax_normalize(a, low, high) for a in self.archive_states]
-            cached = (low.clone(), high.clone(), archives)
-            self._normalized_cache[module_id] = cached
-        return cached[2]
-
-    def _normalize(self, states: torch.Tensor, module) -> torch.Tensor:
-        return minmax_normalize(states, *module.feature_bounds) if self.normalize else states
 
     def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
         """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD)."""
-        archives = self.normalized_archives(module_id, module)
+        archives = self.archives.normalized(module_id, module)
         with torch.no_grad():
             if self.diversity_measure == "wd":
                 # All K critics at once: scores (K, N) -> rewards (N, K).
@@ -130,81 +201,42 @@ class IntrinsicRewards(ConnectorV2):
         ends = shared_data.pop(C.SHARED_EPISODE_ENDS)
         sa_episodes = list(self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False))
         assert len(sa_episodes) == len(features), "Episode order changed between SIPO's connector pieces."
-
         by_module = defaultdict(list)
         for i, episode in enumerate(sa_episodes):
             by_module[episode.module_id or DEFAULT_MODULE_ID].append(i)
 
         for module_id, indices in by_module.items():
             module = rl_module[module_id].unwrapped()
-            lengths = [len(features[i]) - 1 for i in indices]
-            for i, length in zip(indices, lengths):
-                assert len(sa_episodes[i]) == length + 1, (
-                    "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
-                )
+            chunks = [sa_episodes[i] for i in indices]
+            rows = scored_rows(
+                [len(features[i]) - 1 for i in indices],
+                [ends[i] for i in indices],
+                episode_end_only=self.episode_end_only,
+            )
+            assert all(len(e) == n + 1 for e, n in zip(chunks, rows.lengths)), (
+                "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
+            )
             device = module.lambdas.device
-            states_all = self._normalize(
+            states = self.archives.normalize(
                 torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
             )
-            starts = np.concatenate([[0], np.cumsum(np.asarray(lengths) + 1)[:-1]]).astype(np.int64)
-            scored = np.concatenate([s + 1 + np.arange(n) for s, n in zip(starts, lengths)]).astype(np.int64)
-            scored_mask = np.ones(len(scored), dtype=bool)
-            if self.episode_end_only:
-                last_rows = np.cumsum(lengths) - 1
-                scored_mask[:] = False
-                ended = np.asarray([ends[i] for i in indices], dtype=bool) & (np.asarray(lengths) > 0)
-                scored_mask[last_rows[ended]] = True
-            rewards = torch.zeros((len(scored), module.num_archives), device=device)
-            chosen = torch.from_numpy(scored[scored_mask]).to(device)
+            rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
+            chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
             if len(chosen):
-                rewards[torch.from_numpy(scored_mask).to(device)] = self.rewards_for_states(
-                    states_all[chosen], states_all[chosen - 1], module_id, module
+                rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
+                    states[chosen], states[chosen - 1], module_id, module
                 )
-            # Only SIPO-WD trains on the scored states; RBF needs no copy of them in the batch.
-            scored_states = states_all[torch.from_numpy(scored).to(device)] if self.diversity_measure == "wd" else None
-            self._add_to_batch(batch, [sa_episodes[i] for i in indices], lengths, rewards, scored_states, scored_mask)
+            rewards_np = rewards.cpu().numpy().astype(np.float32)
+            self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
+            if self.diversity_measure == "wd":  # only SIPO-WD trains on the scored states
+                reached = states[torch.from_numpy(rows.reached).to(device)].cpu().numpy().astype(np.float32)
+                self._add(batch, C.FEATURES, reached, rows, chunks)
+                self._add(batch, C.SCORED_MASK, rows.scored, rows, chunks)
             if metrics is not None:
-                self._log(metrics, module_id, rewards, lengths, [is_complete[i] for i in indices], scored_mask)
+                sums = diversity_sums(rewards_np, rows, [is_complete[i] for i in indices])
+                log_diversity_sums(metrics, module_id, sums)
         return batch
 
-    def _add_to_batch(self, batch, episodes, lengths, rewards, scored_states, scored_mask) -> None:
-        """Per episode: the rewards (and, for SIPO-WD, the scored states and their mask), padded by one row."""
-        rewards_np = rewards.cpu().numpy().astype(np.float32)
-        wd = scored_states is not None
-        states_np = scored_states.cpu().numpy().astype(np.float32) if wd else None
-        offset = 0
-        for episode, length in zip(episodes, lengths):
-            rows = slice(offset, offset + length)
-            offset += length
-            padded = np.zeros((length + 1, rewards_np.shape[1]), np.float32)
-            padded[:length] = rewards_np[rows]
-            self.add_n_batch_items(batch, C.INTRINSIC_REWARDS, padded, length + 1, episode)
-            if wd:
-                padded_states = np.zeros((length + 1, states_np.shape[1]), np.float32)
-                padded_states[:length] = states_np[rows]
-                mask = np.zeros(length + 1, dtype=bool)
-                mask[:length] = scored_mask[rows]
-                self.add_n_batch_items(batch, C.FEATURES, padded_states, length + 1, episode)
-                self.add_n_batch_items(batch, C.SCORED_MASK, mask, length + 1, episode)
-
-    @staticmethod
-    def _log(metrics, module_id, rewards: torch.Tensor, lengths, is_complete, scored_mask) -> None:
-        rewards_np = rewards.cpu().numpy().astype(np.float64)
-        episode_index = np.repeat(np.arange(len(lengths)), lengths)
-        complete = np.asarray(is_complete, dtype=bool)
-        per_episode = np.zeros((len(lengths), rewards_np.shape[1]))
-        np.add.at(per_episode, episode_index, rewards_np)
-        metrics.log_value((module_id, C.NUM_COMPLETE_EPISODES), int(complete.sum()), reduce="sum")
-        metrics.log_value((module_id, C.NUM_SCORED_STATES), int(scored_mask.sum()), reduce="sum")
-        for j in range(rewards_np.shape[1]):
-            archive = j + 1
-            metrics.log_value(
-                (module_id, C.per_archive_key(C.DIVERSITY_SUM, archive)),
-                float(per_episode[complete, j].sum()),
-                reduce="sum",
-            )
-            metrics.log_value(
-                (module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, archive)),
-                float(rewards_np[scored_mask, j].sum()),
-                reduce="sum",
-            )
+    def _add(self, batch, column: str, values: np.ndarray, rows: ScoredRows, chunks) -> None:
+        for chunk, episode in zip(pad_chunks(values, rows.lengths), chunks):
+            self.add_n_batch_items(batch, column, chunk, len(chunk), episode)

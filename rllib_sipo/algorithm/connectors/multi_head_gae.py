@@ -9,11 +9,15 @@ Writes: ``MULTI_HEAD_VALUE_TARGETS`` ``(B, 1 + K)`` (GAE targets of every head: 
 ``ADVANTAGES`` = standardize(``A_env + alpha * sum_j lambda_j A_j``): the Lagrangian of Eq. 6 with
 the reward ``r + alpha * sum_j lambda_j r_int_j`` of Alg. 1 line 21, decomposed per head.
 With no archives this is exactly RLlib's GAE (same targets, same standardization).
+
+The math is plain numpy, unit-tested on hand-built inputs: :func:`unpad` (a recurrent module's
+zero-padded batch to flat rows), :func:`multi_head_gae` (per-head targets and the combined
+advantage) and :func:`pad` (back to the padded layout).
 """
 
 from __future__ import annotations
 
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Tuple
 
 import numpy as np
 import torch
@@ -47,13 +51,47 @@ def multi_head_value_targets(values, rewards, terminateds, truncateds, *, gamma:
     )
 
 
-def _unpad(episode_lens: List[int], data: np.ndarray, stateful: bool) -> np.ndarray:
-    """Undo RLlib's zero-padding of stateful modules, for data with an optional trailing dim."""
+def multi_head_gae(
+    values: np.ndarray,
+    rewards: np.ndarray,
+    terminateds: np.ndarray,
+    truncateds: np.ndarray,
+    lambdas: np.ndarray,
+    *,
+    gamma: float,
+    lambda_: float,
+    alpha: float,
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Per-head GAE targets ``(N, 1 + K)`` and the combined advantage ``(N,)`` of flat (unpadded) rows.
+
+    ``values``/``rewards`` ``(N, 1 + K)``: column 0 the env head and reward, column j the archive-j
+    head (de-normalized) and ``r_int_j``. The advantage is
+    ``standardize(A_env + alpha * sum_j lambda_j A_j)`` with ``A_h = target_h - value_h``.
+    """
+    targets = multi_head_value_targets(
+        values,
+        rewards,
+        np.asarray(terminateds, dtype=np.float32),
+        np.asarray(truncateds, dtype=np.float32),
+        gamma=gamma,
+        lambda_=lambda_,
+    )
+    return targets, combine_advantages(targets - values, lambdas, alpha)
+
+
+def unpad(episode_lens: List[int], data: np.ndarray, stateful: bool) -> np.ndarray:
+    """Flat rows from RLlib's zero-padded ``(B, max_seq_len, ...)`` batch of a stateful module (no-op
+    otherwise); ``episode_lens`` counts each chunk's rows, artificial step included."""
     if not stateful:
         return data
     if data.ndim == 3:
         return np.stack([unpad_data_if_necessary(episode_lens, data[..., h]) for h in range(data.shape[-1])], axis=-1)
     return unpad_data_if_necessary(episode_lens, data)
+
+
+def pad(episode_lens: List[int], data: np.ndarray, max_seq_len: int) -> np.ndarray:
+    """The inverse of :func:`unpad`: each chunk split into ``max_seq_len`` rows, the last zero-padded."""
+    return np.stack(split_and_zero_pad_n_episodes(data, episode_lens=episode_lens, max_seq_len=max_seq_len), 0)
 
 
 class MultiHeadGAE(ConnectorV2):
@@ -78,52 +116,16 @@ class MultiHeadGAE(ConnectorV2):
     @override(ConnectorV2)
     def __call__(self, *, rl_module, episodes: List[Any], batch: Dict[str, Any], **kwargs) -> Any:
         sa_episodes = list(self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False))
-        device = None
-        outputs = {}
+        outputs, device = {}, None
         for module_id, module_batch in batch.items():
             module = rl_module[module_id].unwrapped()
             if not hasattr(module, "compute_multi_head_values"):
                 continue
-            stateful = module.is_stateful()
             with torch.no_grad():
-                values_t = module.compute_multi_head_values(module_batch)
-            device = values_t.device
+                values = module.compute_multi_head_values(module_batch)
+            device = values.device
             episode_lens = [len(e) for e in sa_episodes if e.module_id in (None, module_id)]
-            values = _unpad(episode_lens, convert_to_numpy(values_t), stateful)
-            env_rewards = _unpad(episode_lens, convert_to_numpy(module_batch[Columns.REWARDS]), stateful)
-            if C.INTRINSIC_REWARDS in module_batch:
-                intrinsic = _unpad(episode_lens, convert_to_numpy(module_batch[C.INTRINSIC_REWARDS]), stateful)
-            else:
-                intrinsic = np.zeros((len(env_rewards), 0), np.float32)
-            rewards = np.concatenate([env_rewards[:, None], intrinsic], axis=1)
-            assert rewards.shape == values.shape, (
-                f"Module {module_id!r} has {values.shape[1]} value heads but the batch has "
-                f"{rewards.shape[1]} reward streams (1 env + {intrinsic.shape[1]} archives)."
-            )
-            targets = multi_head_value_targets(
-                values,
-                rewards,
-                _unpad(episode_lens, convert_to_numpy(module_batch[Columns.TERMINATEDS]), stateful).astype(np.float32),
-                _unpad(episode_lens, convert_to_numpy(module_batch[Columns.TRUNCATEDS]), stateful).astype(np.float32),
-                gamma=self.gamma,
-                lambda_=self.lambda_,
-            )
-            if module.num_archives:
-                module.update_value_statistics(torch.from_numpy(targets[:, 1:]).to(device), self.value_norm_decay)
-            advantages = combine_advantages(targets - values, convert_to_numpy(module.lambdas), self.alpha)
-            if stateful:
-                max_seq_len = module.model_config["max_seq_len"]
-                advantages = np.stack(
-                    split_and_zero_pad_n_episodes(advantages, episode_lens=episode_lens, max_seq_len=max_seq_len), 0
-                )
-                targets = np.stack(
-                    split_and_zero_pad_n_episodes(targets, episode_lens=episode_lens, max_seq_len=max_seq_len), 0
-                )
-            outputs[module_id] = {
-                Postprocessing.ADVANTAGES: advantages,
-                Postprocessing.VALUE_TARGETS: np.ascontiguousarray(targets[..., 0]),
-                C.MULTI_HEAD_VALUE_TARGETS: targets,
-            }
+            outputs[module_id] = self._module_outputs(module_id, module, module_batch, values, episode_lens)
         if not outputs:
             return batch
         if self._numpy_to_tensor is None:
@@ -132,3 +134,43 @@ class MultiHeadGAE(ConnectorV2):
         for module_id, module_tensors in tensors.items():
             batch[module_id].update(module_tensors)
         return batch
+
+    def _module_outputs(self, module_id, module, module_batch, values, episode_lens) -> Dict[str, np.ndarray]:
+        """Unpad, :func:`multi_head_gae`, update the archive heads' value statistics, pad."""
+        stateful = module.is_stateful()
+        columns = [Columns.REWARDS, Columns.TERMINATEDS, Columns.TRUNCATEDS]
+        flat = {c: unpad(episode_lens, convert_to_numpy(module_batch[c]), stateful) for c in columns}
+        num_rows = len(flat[Columns.REWARDS])
+        intrinsic = (
+            unpad(episode_lens, convert_to_numpy(module_batch[C.INTRINSIC_REWARDS]), stateful)
+            if C.INTRINSIC_REWARDS in module_batch
+            else np.zeros((num_rows, 0), np.float32)
+        )
+        values = unpad(episode_lens, convert_to_numpy(values), stateful)
+        rewards = np.concatenate([flat[Columns.REWARDS][:, None], intrinsic], axis=1)
+        assert rewards.shape == values.shape, (
+            f"Module {module_id!r} has {values.shape[1]} value heads but the batch has "
+            f"{rewards.shape[1]} reward streams (1 env + {intrinsic.shape[1]} archives)."
+        )
+        targets, advantages = multi_head_gae(
+            values,
+            rewards,
+            flat[Columns.TERMINATEDS],
+            flat[Columns.TRUNCATEDS],
+            convert_to_numpy(module.lambdas),
+            gamma=self.gamma,
+            lambda_=self.lambda_,
+            alpha=self.alpha,
+        )
+        if module.num_archives:
+            module.update_value_statistics(
+                torch.from_numpy(targets[:, 1:]).to(module.lambdas.device), self.value_norm_decay
+            )
+        if stateful:
+            max_seq_len = module.model_config["max_seq_len"]
+            advantages, targets = pad(episode_lens, advantages, max_seq_len), pad(episode_lens, targets, max_seq_len)
+        return {
+            Postprocessing.ADVANTAGES: advantages,
+            Postprocessing.VALUE_TARGETS: np.ascontiguousarray(targets[..., 0]),
+            C.MULTI_HEAD_VALUE_TARGETS: targets,
+        }
