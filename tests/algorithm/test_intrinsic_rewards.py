@@ -12,11 +12,12 @@ from rllib_sipo.diversity.features import FeatureSpec, episode_state_features, m
 from tests.algorithm.helpers import tiny_config
 
 
-def _brute_force_log_rbf(states, archive, sigma2, eps=1e-8):
+def _brute_force_rbf(states, archive, sigma2, form, horizon, eps=1e-8):
+    """Eq. 7 ("paper": -(1/H) mean_x k(s, x)) or the authors' "log" form, one state at a time."""
     out = np.empty(len(states))
     for i, s in enumerate(states):
         k = [np.exp(-np.sum((s - x) ** 2) / (2 * sigma2)) for x in archive]
-        out[i] = -np.log(np.mean(k) + eps)
+        out[i] = -np.log(np.mean(k) + eps) if form == "log" else -np.mean(k) / horizon
     return out
 
 
@@ -30,14 +31,19 @@ def _through_learner_pipeline(algo):
     return episodes, batch, learner.module[DEFAULT_MODULE_ID].unwrapped()
 
 
-@pytest.mark.parametrize("reward_at", ["every_step", "episode_end"])
-def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at):
+@pytest.mark.parametrize(
+    "reward_at, form, horizon", [("every_step", "log", 1.0), ("episode_end", "log", 1.0), ("every_step", "paper", 40.0)]
+)
+def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at, form, horizon):
+    """Both RBF forms (the paper form with H = 40: dropping 1/H fails it) against a brute force."""
     config = tiny_config(
         diversity_measure="rbf",
-        delta=1.0,
+        delta=1.0 if form == "log" else -0.01,
         archives=two_archives,
         intrinsic_reward_at=reward_at,
         archive_max_states=None,
+        rbf_reward_form=form,
+        intrinsic_reward_horizon=horizon,
     )
     algo = config.build_algo()
     try:
@@ -54,8 +60,8 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
             per_archive = []
             for archive, archive_file in zip(archives, loaded):
                 scored = archive if reward_at == "every_step" else archive[archive_file.final_state_mask()]
-                r = _brute_force_log_rbf(
-                    minmax_normalize(states, low, high), minmax_normalize(scored, low, high), sigma2
+                r = _brute_force_rbf(
+                    minmax_normalize(states, low, high), minmax_normalize(scored, low, high), sigma2, form, horizon
                 )
                 if reward_at == "episode_end":
                     r[:-1] = 0.0
@@ -73,13 +79,20 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
         algo.stop()
 
 
-@pytest.mark.parametrize("form", ["paper", "td"])
-def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form):
-    """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j (Eq. 8) or s_t (TD form)."""
+@pytest.mark.parametrize("form, horizon", [("paper", 10.0), ("td", 10.0)])
+def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form, horizon):
+    """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j, divided by H (Eq. 8), or
+    against s_t (TD form, no 1/H). Dropping 1/H from the paper form, or applying it to the TD form,
+    fails."""
     import torch
 
     config = tiny_config(
-        diversity_measure="wd", delta=1.0, archives=two_archives, wd_reward_form=form, archive_max_states=None
+        diversity_measure="wd",
+        delta=1.0,
+        archives=two_archives,
+        wd_reward_form=form,
+        archive_max_states=None,
+        intrinsic_reward_horizon=horizon,
     )
     algo = config.build_algo()
     try:
@@ -97,7 +110,9 @@ def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, fo
                 for j, archive in enumerate(archives):
                     score = lambda x, j=j: module.wd_critics.score(j, torch.as_tensor(x, dtype=torch.float32))  # noqa: E731
                     if form == "paper":
-                        columns.append(score(states[1:]) - score(minmax_normalize(archive, low, high)).mean())
+                        columns.append(
+                            (score(states[1:]) - score(minmax_normalize(archive, low, high)).mean()) / horizon
+                        )
                     else:
                         columns.append(score(states[1:]) - score(states[:-1]))
                 expected_rows.append(torch.stack(columns, dim=1).numpy())

@@ -26,7 +26,6 @@ from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.utils.metrics.metrics_logger import MetricsLogger
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.collect import collect_archive
 from rllib_sipo.archives.format import read_archive
 from rllib_sipo.diversity.features import FeatureSpec, episode_state_features, minmax_bounds, minmax_normalize
 from tests.algorithm.helpers import NAV_ENV_CONFIG, tiny_config
@@ -45,22 +44,6 @@ def value_statistics(ema_mean, ema_mean_sq, debias):
     debias = max(float(debias), 1e-5)
     mean, mean_sq = np.asarray(ema_mean, np.float64) / debias, np.asarray(ema_mean_sq, np.float64) / debias
     return mean, np.sqrt(np.maximum(mean_sq - mean**2, 1e-2))
-
-
-@pytest.fixture(scope="module")
-def three_archives(tmp_path_factory, ray_session):
-    """Three different archives: one policy, trained one more iteration before each collection."""
-    directory = tmp_path_factory.mktemp("three_archives")
-    algo = tiny_config().build_algo()
-    try:
-        paths = []
-        for j in (1, 2, 3):
-            algo.train()
-            paths.append(str(directory / f"archive_{j}.parquet"))
-            collect_archive(algo, paths[-1], num_episodes=3, policy_index=j, explore=True)
-        return paths
-    finally:
-        algo.stop()
 
 
 @dataclass

@@ -90,3 +90,61 @@ def test_discrete_actions_grid_world(ray_session, tmp_path):
         assert math.isfinite(sipo["D_1"]) and sipo["lambda_1"] > 0.1
     finally:
         algo.stop()
+
+
+@pytest.mark.parametrize("factor", [0.8, 1.0, 1.25])
+def test_reported_multiplier_is_the_clipped_dual_step_from_the_reported_diversity(three_archives, factor):
+    """For deltas around the measured diversity D_0 (App. B.6 sets delta = 1.2-1.4 x D), every
+    iteration reports lambda_j = clip(lambda_j(previous) + lr (delta - D_j), 0, lambda_max) with the
+    D_j it reports, and D_j = the learners' summed episode diversity / their complete episodes.
+    A sign flip, a missing clip, or a D_j from another iteration fails; the three deltas between
+    them move the multipliers up, down and into both clips."""
+    archives = three_archives[:2]
+    probe = tiny_config(delta=1.0, archives=archives, fixed_lambda=True).build_algo()
+    try:
+        d0 = probe.train()["sipo"]["D_1"]
+    finally:
+        probe.stop()
+    lr, lambda_max, delta = 0.01, 1.0, factor * d0
+    algo = tiny_config(
+        delta=delta, archives=archives, lambda_init=0.5, lambda_lr=lr, lambda_max=lambda_max
+    ).build_algo()
+    try:
+        previous = [0.5, 0.5]
+        for _ in range(3):
+            result = algo.train()
+            sipo, learner = result["sipo"], result["learners"][DEFAULT_MODULE_ID]
+            for j in (1, 2):
+                d = sipo[f"D_{j}"]
+                assert d == pytest.approx(
+                    learner[f"sipo_episode_diversity_sum_{j}"] / learner["sipo_num_complete_episodes"], rel=1e-12
+                )
+                expected = min(max(previous[j - 1] + lr * (delta - d), 0.0), lambda_max)
+                assert sipo[f"lambda_{j}"] == pytest.approx(expected, abs=1e-6)  # float32 in the module
+                assert sipo[f"constraint_satisfied_{j}"] == float(d >= delta)
+                previous[j - 1] = sipo[f"lambda_{j}"]
+            assert sipo["D_1"] != sipo["D_2"]  # two different archives
+    finally:
+        algo.stop()
+
+
+def test_wd_critic_weights_are_clipped_after_every_learner_step(three_archives):
+    """Sec. 5.2: the critics' weights stay in [-wd_clip, wd_clip] after each update. With a step
+    (lr 0.05) far larger than the clip (1e-3) the update moves them out of it, so the test fails
+    without the clip in apply_gradients; the critics did train (their weights changed)."""
+    clip = 1e-3
+    algo = tiny_config(
+        diversity_measure="wd", delta=1.0, archives=three_archives[:2], wd_clip=clip, wd_critic_lr=0.05
+    ).build_algo()
+    try:
+        critics = algo.learner_group._learner.module[DEFAULT_MODULE_ID].unwrapped().wd_critics
+        before = [p.detach().clone() for p in critics.parameters()]
+        bound = torch.tensor(clip, dtype=before[0].dtype)
+        assert all(p.abs().max() <= bound for p in before)  # clipped at build
+        algo.train()
+        after = list(critics.parameters())
+        assert any(not torch.equal(a, b) for a, b in zip(after, before))
+        assert max(p.abs().max().item() for p in after) == pytest.approx(clip)
+        assert all(p.abs().max() <= bound for p in after)
+    finally:
+        algo.stop()
