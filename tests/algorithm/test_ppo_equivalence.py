@@ -1,5 +1,9 @@
-"""With zero archives SIPO is exactly PPO (paper: iteration 1 is unconstrained RL), and its
-multi-head GAE equals RLlib's single-head GAE on the env head."""
+"""With zero archives SIPO is exactly PPO (paper: iteration 1 is unconstrained RL): the same
+advantages, value targets and loss as RLlib's own PPO learner on the same episodes and weights.
+
+With archives, each head's targets are compared with RLlib's PPO learner on that head's reward
+stream in ``test_reference_math.py``.
+"""
 
 import copy
 
@@ -9,10 +13,9 @@ import torch
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.evaluation.postprocessing import Postprocessing
-from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.connectors.multi_head_gae import combine_advantages, multi_head_value_targets
+from rllib_sipo.algorithm.connectors.multi_head_gae import combine_advantages
 from tests.algorithm.helpers import NAV_ENV_CONFIG, tiny_config
 
 
@@ -60,19 +63,6 @@ def test_zero_archives_gives_ppo_advantages_targets_and_loss(ray_session):
     finally:
         sipo.stop()
         ppo.stop()
-
-
-def test_multi_head_targets_equal_single_head_gae_per_head():
-    rng = np.random.default_rng(0)
-    n = 50
-    values, rewards = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
-    terminateds = np.zeros(n, np.float32)
-    truncateds = np.zeros(n, np.float32)
-    terminateds[19], truncateds[39] = 1.0, 1.0
-    targets = multi_head_value_targets(values, rewards, terminateds, truncateds, gamma=0.99, lambda_=0.95)
-    for h in range(3):
-        expected = compute_value_targets(values[:, h], rewards[:, h], terminateds, truncateds, gamma=0.99, lambda_=0.95)
-        np.testing.assert_allclose(targets[:, h], expected, rtol=1e-6)
 
 
 def test_combined_advantage_weights_heads_by_alpha_lambda_then_standardizes():
