@@ -33,6 +33,7 @@ VALUE_LOSS_PER_HEAD = "sipo_vf_loss_head"  # per head: head 0 = env, head j = ar
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
 LAMBDA = "lambda"  # Lagrange multiplier lambda_j after this iteration's dual step
+LAMBDA_SPREAD = "lambda_spread"  # max - min of lambda_j over the learners (0 when they agree)
 DIVERSITY = "D"  # measured per-episode diversity D_j this iteration
 CONSTRAINT_SATISFIED = "constraint_satisfied"  # 1.0 if D_j >= delta else 0.0
 INTRINSIC_REWARD = "intrinsic_reward_mean"  # mean r_int_j per timestep this iteration

@@ -11,8 +11,9 @@ aggregated sums become ``D_j`` (mean intrinsic return of the complete episodes o
 Computing ``D_j`` once from aggregated sums keeps it identical with ``num_learners > 1``.
 
 Results carry, under ``result["sipo"]`` (one scalar per archive j; see docs/metrics.md):
-``lambda_j``, ``D_j``, ``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives``
-and ``dual_update_skipped``. With several SIPO modules (multi-agent, not shared) the keys are
+``lambda_j``, ``lambda_spread_j`` (max - min of lambda_j over the learners, 0 when healthy),
+``D_j``, ``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives`` and
+``dual_update_skipped``. With several SIPO modules (multi-agent, not shared) the keys are
 nested one level deeper by module id.
 
 Config and algorithm share this module, as RLlib's ``ppo.py`` does: each refers to the other.
@@ -453,11 +454,21 @@ class SIPOConfig(PPOConfig):
             )
 
 
-def _first_result(results):
-    """The value of the first learner's answer in a ``RemoteCallResults``."""
-    for result in results:
-        return result.get()
-    raise RuntimeError("No learner answered the SIPO dual-update call; check the learners' health.")
+def _every_result(results) -> list:
+    """The values of every learner's answer in a ``RemoteCallResults`` (at least one)."""
+    values = [result.get() for result in results]
+    if not values:
+        raise RuntimeError("No learner answered the SIPO dual-update call; check the learners' health.")
+    return values
+
+
+def lambda_spread(per_learner: Sequence[Dict[str, List[float]]]) -> Dict[str, List[float]]:
+    """Per module and archive, ``max - min`` of ``lambda_j`` over the learners' answers: 0 while every
+    learner holds the same multipliers (they all take the same dual step from the aggregated D_j)."""
+    return {
+        mid: [float(np.ptp([answer[mid][j] for answer in per_learner])) for j in range(len(per_learner[0][mid]))]
+        for mid in per_learner[0]
+    }
 
 
 class SIPO(PPO):
@@ -493,16 +504,19 @@ class SIPO(PPO):
         self.metrics.log_value((C.RESULTS_KEY, C.NUM_ARCHIVES), config.num_archives, window=1)
         if not config.num_archives:
             return
-        current = _first_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
-        module_ids = sorted(current)
+        current = _every_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
+        module_ids = sorted(current[0])
         measured = {mid: self.measured_diversities(mid) for mid in module_ids}
         step_now = not config.fixed_lambda and self.training_iteration >= config.lambda_warmup_iters
         diversities = {mid: measured[mid]["D"] for mid in module_ids}
-        lambdas = (
-            _first_result(self.learner_group.foreach_learner(lambda learner: learner.apply_dual_update(diversities)))
+        # Every learner takes the same step from the same aggregated D_j; their answers give the
+        # reported multipliers (the first learner's) and how far the learners disagree (0 if healthy).
+        per_learner = (
+            _every_result(self.learner_group.foreach_learner(lambda learner: learner.apply_dual_update(diversities)))
             if step_now
             else current
         )
+        lambdas, spread = per_learner[0], lambda_spread(per_learner)
         for mid in module_ids:
             prefix = (C.RESULTS_KEY,) if len(module_ids) == 1 else (C.RESULTS_KEY, mid)
             skipped = (not step_now) or all(np.isnan(measured[mid]["D"]))
@@ -511,6 +525,7 @@ class SIPO(PPO):
                 d = measured[mid]["D"][j]
                 values = {
                     C.LAMBDA: lambdas[mid][j],
+                    C.LAMBDA_SPREAD: spread[mid][j],
                     C.DIVERSITY: d,
                     C.CONSTRAINT_SATISFIED: math.nan if math.isnan(d) else float(d >= config.delta),
                     C.INTRINSIC_REWARD: measured[mid]["r"][j],
