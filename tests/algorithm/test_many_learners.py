@@ -15,6 +15,7 @@ import ray
 import torch
 from ray.rllib.core import DEFAULT_MODULE_ID
 
+from rllib_sipo.algorithm import constants as C
 from tests.algorithm.helpers import tiny_config
 
 BATCH_PER_LEARNER = 100
@@ -70,7 +71,17 @@ def many_learner_run(three_archives, ray_with_six_cpus):
             results.append(algo.train())
             answers = algo.learner_group.foreach_learner(lambda learner: learner.get_lambdas())
             per_learner.append([answer.get()[DEFAULT_MODULE_ID] for answer in answers])
-        return results, per_learner
+        # Then one learner's multipliers diverge between two steps (torch DDP re-broadcasts module
+        # buffers from the first learner at every forward pass, so this lasts until the next update)
+        # and the algorithm takes its dual step.
+        second = algo.learner_group._worker_manager.actor_ids()[1]
+        algo.learner_group.foreach_learner(
+            lambda learner: learner.module[DEFAULT_MODULE_ID].unwrapped().set_lambdas([0.9, 0.1]),
+            remote_actor_ids=[second],
+        )
+        algo._sipo_dual_step()
+        spread = [algo.metrics.peek((C.RESULTS_KEY, C.per_archive_key(C.LAMBDA_SPREAD, j))) for j in (1, 2)]
+        return results, per_learner, spread
     finally:
         algo.stop()
 
@@ -79,7 +90,7 @@ def test_diversity_is_aggregated_over_every_learners_shard(many_learner_run):
     """The learners' sums cover the whole batch (both shards: 2 x 100 scored states, not 100), D_j is
     their ratio, and the complete-episode count matches what the env runners sampled, less at most
     one episode that RLlib's sharding split between the two learners."""
-    results, _ = many_learner_run
+    results, _, _ = many_learner_run
     for result in results:
         learner = result["learners"][DEFAULT_MODULE_ID]
         assert learner["sipo_num_scored_states"] == NUM_LEARNERS * BATCH_PER_LEARNER
@@ -97,7 +108,7 @@ def test_diversity_is_aggregated_over_every_learners_shard(many_learner_run):
 def test_every_learner_holds_the_reported_multipliers_after_every_step(many_learner_run):
     """After each iteration both learners' modules hold the same lambda_j, the reported one, and
     lambda_spread_j is 0; the multipliers did move (from 0.5) by the dual step."""
-    results, per_learner = many_learner_run
+    results, per_learner, _ = many_learner_run
     previous = [0.5, 0.5]
     for result, learners in zip(results, per_learner):
         sipo = result["sipo"]
@@ -111,6 +122,13 @@ def test_every_learner_holds_the_reported_multipliers_after_every_step(many_lear
             assert reported[j - 1] == pytest.approx(expected, abs=1e-6)
         previous = reported
     assert previous != [0.5, 0.5]
+
+
+def test_lambda_spread_reports_a_learner_whose_multipliers_diverged(many_learner_run):
+    """Both learners take the same (unclipped) step, so the spread stays the gap they started with."""
+    results, _, spread = many_learner_run
+    before = [results[-1]["sipo"]["lambda_1"], results[-1]["sipo"]["lambda_2"]]
+    np.testing.assert_allclose(spread, [abs(0.9 - before[0]), abs(0.1 - before[1])], atol=1e-6)
 
 
 def test_lambda_spread_is_max_minus_min_over_learners():
