@@ -6,6 +6,7 @@ import math
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
+from rllib_sipo import SIPOConfig
 from rllib_sipo.algorithm.collect import collect_archive
 from rllib_sipo.archives.format import read_archive
 from tests.tiny import tiny_config
