@@ -43,9 +43,19 @@ def _add_sipo_to_rllib_algorithms(module) -> None:
 
 
 def _register_env_names(module) -> None:
+    """Registers the env names now and again after every ``ray.init``.
+
+    Tune keeps registered names in the Ray cluster's key-value store, so a ``ray.shutdown()`` and a new
+    ``ray.init()`` (a notebook restarting Ray, a test starting its own cluster) forget them; Tune
+    re-flushes its own registry through the same post-init hook list.
+    """
+    import ray._private.worker
+
     from rllib_sipo.envs.registration import register_envs
 
     register_envs()
+    if register_envs not in ray._private.worker._post_init_hooks:
+        ray._private.worker._post_init_hooks.append(register_envs)
 
 
 def register_with_ray() -> None:

@@ -78,3 +78,17 @@ def test_readme_tuner_call_builds_with_the_registered_names():
         algo.stop()
     """)
     assert out.split()[0] == "SIPO"
+
+
+def test_env_names_survive_a_ray_restart():
+    """Tune's registry lives in the cluster's key-value store: a new ``ray.init`` must see the names again."""
+    out = run_python("""
+        import ray
+        import rllib_sipo
+        from ray.tune.registry import ENV_CREATOR, _global_registry
+        for _ in range(2):
+            ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+            print(_global_registry.contains(ENV_CREATOR, "Navigation2D"))
+            ray.shutdown()
+    """)
+    assert out.split() == ["True", "True"]
