@@ -56,6 +56,7 @@ BENCHMARK_SMOKE_ARGS = {
     ],
     "benchmarks/throughput.py": ["--rounds", "1"],
     "benchmarks/intrinsic_reward.py": ["--device", "cpu", "--rounds", "1"],
+    "benchmarks/chaos.py": ["--trials", "1"],
 }
 """Size options appended to a documented benchmark command (the same script, a tiny budget)."""
 
@@ -73,6 +74,7 @@ RUN_HERE = [
     ),
     "rllib-sipo summary runs/navigation-4-rbf",
     "rllib-sipo evaluate runs/sipo-Navigation2D --episodes 20",
+    "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
     "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
     "rllib-sipo evaluate ~/ray_results/navigation-quick",
     "python benchmarks/gridworld_measures.py",
@@ -318,6 +320,7 @@ EXPECTED_OUTPUT = {
     "benchmarks/overhead.py": "SIPO-RBF K=1",
     "benchmarks/throughput.py": "env_steps_per_s",
     "benchmarks/intrinsic_reward.py": "states/s",
+    "benchmarks/chaos.py": "trials recovered completely",
 }
 
 
