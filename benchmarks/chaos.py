@@ -263,6 +263,9 @@ def main(argv=None) -> int:
             ]
         )
         print(f"trial {trial}: " + " | ".join(rows[-1]), flush=True)
+        if args.markdown:  # after every trial, so a run stopped part way keeps its rows
+            with open(args.markdown, "w") as handle:
+                handle.write(markdown_table(headers, rows) + "\n")
     table = markdown_table(headers, rows)
     print()
     print(table)
