@@ -87,7 +87,7 @@ def test_env_names_survive_a_ray_restart():
         import rllib_sipo
         from ray.tune.registry import ENV_CREATOR, _global_registry
         for _ in range(2):
-            ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+            ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
             print(_global_registry.contains(ENV_CREATOR, "Navigation2D"))
             ray.shutdown()
     """)
