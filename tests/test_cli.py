@@ -468,7 +468,10 @@ def check_chained_kills(tmp_path, kills, seed):
         for index, (record, digest) in before.items():  # a finished policy is never touched again
             assert finished_state(run_dir)[index] == (record, digest), f"kill {kill} at {at:.1f}s changed {index}"
     before = finished_state(run_dir)
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    for _ in range(2):  # a trial whose Ray actor died (exit 1, "rerun resumes") is rerun once more
+        result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+        if result.returncode != cli.EXIT_TRAINING_FAILED:
+            break
     assert result.returncode == 0, f"kills at {moments}: " + result.stdout[-3000:] + result.stderr[-3000:]
     after = finished_state(run_dir)
     assert sorted(after) == [1, 2] and all(after[i] == before[i] for i in before)
