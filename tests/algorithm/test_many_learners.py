@@ -16,6 +16,7 @@ import torch
 from ray.rllib.core import DEFAULT_MODULE_ID
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.registration import register_with_ray
 from tests.algorithm.helpers import tiny_config
 
 BATCH_PER_LEARNER = 100
@@ -28,12 +29,15 @@ COMPLETE_CHUNKS = "test_complete_chunks"
 @pytest.fixture(scope="module")
 def ray_with_six_cpus(ray_session):
     """A Ray instance with room for the driver, 2 env runners and 2 learners (1 CPU each); the
-    session's 2-CPU instance is restored afterwards for the tests that follow."""
+    session's 2-CPU instance is restored afterwards for the tests that follow. Tune's registry
+    lives in the Ray instance, so the package's names are registered again after each start."""
     ray.shutdown()
-    ray.init(num_cpus=6, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    ray.init(address="local", num_cpus=6, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    register_with_ray()
     yield
     ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    register_with_ray()
 
 
 def _complete_chunk_counter():
