@@ -1,0 +1,277 @@
+"""SIPO on tasks nobody tuned (issue 15): PyPI environments with several good strategies.
+
+Each task is an env from PyPI that this package does not ship, wrapped only as a user would wrap it
+(a compact observation, the actions that matter), plus a rule in code that names the *strategy* of
+an episode, so "distinct strategies per population" can be counted without looking at pictures:
+
+``minigrid-empty8`` (``minigrid``, ``MiniGrid-Empty-8x8-v0``)
+    An 8 x 8 room (6 x 6 free cells), start at the top-left cell ``(1, 1)`` facing east, goal at the
+    bottom-right ``(6, 6)``; reward ``1 - 0.9 * steps / 256`` on reaching it, episodes end after 256
+    steps. Every route is a monotone walk right/down, so routes differ by which side of the diagonal
+    they keep to. The strategy of an episode that reaches the goal is the mean signed offset
+    ``m = mean(x - y)`` over its visited cells: ``"upper"`` (``m > 1.5``: along the top edge, then
+    down the right edge), ``"lower"`` (``m < -1.5``: down the left edge first) or ``"diagonal"``
+    (staircases in between). The upper L takes 11 actions, the lower L 12 (one extra turn), so
+    PPO has a slight, consistent preference; the others are as good up to a step or two.
+
+A policy's strategy is the most common strategy of its archive episodes that reached the goal
+("none" if none did); a population's score is the number of distinct strategies among its policies.
+
+    python benchmarks/own_envs.py --task minigrid-empty8 --methods ppo --seeds 0 1 2 3
+    python benchmarks/own_envs.py --task minigrid-empty8 --methods rbf --set delta=0.5 --seeds 0
+
+``--set KEY=VALUE`` overrides any SIPO/PPO setting (YAML-typed), so the research runs of issue 15
+are this script with other settings. Every seed is reported, with the per-iteration multiplier and
+diversity history of each policy (from the Tune trial's ``result.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+#: Result keys read from each Tune trial's result.json (driver-side SIPO results, see docs/metrics.md).
+SIPO_RESULTS = "sipo"
+RETURN_KEY = ("env_runners", "episode_return_mean")
+LENGTH_KEY = ("env_runners", "episode_len_mean")
+
+UPPER, LOWER, DIAGONAL, NONE = "upper", "lower", "diagonal", "none"
+#: |mean(x - y)| above which a route counts as keeping to one side of the diagonal (cells).
+SIDE_OFFSET = 1.5
+
+
+class MiniGridPosition(gym.ObservationWrapper):
+    """MiniGrid with the agent's state as observation and only the moving actions.
+
+    Observation ``[x / (W - 1), y / (H - 1), one-hot direction (4)]`` (float32): in an empty room this
+    is the full state. Actions ``0 = turn left, 1 = turn right, 2 = forward`` (MiniGrid's first three;
+    pickup/drop/toggle/done do nothing here). The diversity features are observation indices ``[0, 1]``.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.action_space = gym.spaces.Discrete(3)
+        self.observation_space = gym.spaces.Box(0.0, 1.0, (6,), np.float32)
+
+    def observation(self, observation):
+        base = self.env.unwrapped
+        x, y = base.agent_pos
+        obs = np.zeros(6, np.float32)
+        obs[0] = x / (base.width - 1)
+        obs[1] = y / (base.height - 1)
+        obs[2 + int(base.agent_dir)] = 1.0
+        return obs
+
+
+def make_minigrid_empty8(env_config: Optional[Mapping[str, Any]] = None) -> gym.Env:
+    import minigrid  # noqa: F401  (registers the MiniGrid ids)
+
+    return MiniGridPosition(gym.make("MiniGrid-Empty-8x8-v0"))
+
+
+def cells_from_observations(observations: np.ndarray, width: int = 8, height: int = 8) -> np.ndarray:
+    """Integer cells ``(x, y)`` from :class:`MiniGridPosition` observations (rows ``[x/(W-1), y/(H-1), ...]``)."""
+    observations = np.asarray(observations, dtype=np.float64)
+    return np.rint(observations[:, :2] * [width - 1, height - 1]).astype(np.int64)
+
+
+def empty8_route(cells: np.ndarray) -> str:
+    """The route of one goal-reaching episode from its visited cells ``(n, 2)``: upper / lower / diagonal."""
+    offset = float(np.mean(cells[:, 0] - cells[:, 1]))
+    if offset > SIDE_OFFSET:
+        return UPPER
+    if offset < -SIDE_OFFSET:
+        return LOWER
+    return DIAGONAL
+
+
+class Task:
+    """One benchmark task: env creator, base config, and the strategy of an archive episode."""
+
+    def __init__(
+        self,
+        name: str,
+        env_creator: Callable,
+        config: Dict[str, Any],
+        episode_strategy: Callable[[Any], str],
+        steps_per_policy: int,
+        num_policies: int,
+    ):
+        self.name = name
+        self.env_creator = env_creator
+        self.config = config
+        self.episode_strategy = episode_strategy
+        self.steps_per_policy = steps_per_policy
+        self.num_policies = num_policies
+
+    @property
+    def env_name(self) -> str:
+        return f"own-{self.name}"
+
+
+def _empty8_episode_strategy(episode) -> str:
+    """Strategy of one archive episode (a pandas frame of its rows) of ``minigrid-empty8``."""
+    if not bool(episode["terminated"].any()) or float(episode["episode_return"].iloc[0]) <= 0.0:
+        return NONE
+    return empty8_route(cells_from_observations(np.stack(episode["observation"].to_numpy())))
+
+
+#: PPO settings a user would pick for a small discrete task (not SIPO tuning): the same for every method.
+PPO_DEFAULTS = {
+    "num_env_runners": 0,
+    "num_envs_per_env_runner": 8,
+    "model_config": {"fcnet_hiddens": [64, 64]},
+    "train_batch_size_per_learner": 2000,
+    "minibatch_size": 250,
+    "num_epochs": 10,
+    "lr": 0.0003,
+    "gamma": 0.99,
+    "lambda_": 0.95,
+    "entropy_coeff": 0.01,
+}
+
+TASKS = {
+    "minigrid-empty8": Task(
+        "minigrid-empty8",
+        make_minigrid_empty8,
+        {**PPO_DEFAULTS, "diversity_features": [0, 1]},
+        _empty8_episode_strategy,
+        steps_per_policy=60000,
+        num_policies=3,
+    ),
+}
+
+METHODS = {"rbf": {"diversity_measure": "rbf"}, "wd": {"diversity_measure": "wd"}, "ppo": {"alpha": 0.0}}
+
+
+def policy_strategies(task: Task, archive_path: str) -> Counter:
+    """How many archive episodes of one policy took each strategy."""
+    from rllib_sipo.archives.format import read_archive
+
+    table = read_archive(archive_path).table.to_pandas()
+    return Counter(task.episode_strategy(episode) for _, episode in table.groupby("episode_id", sort=True))
+
+
+def policy_strategy(counts: Counter) -> str:
+    """The most common goal-reaching strategy of a policy, or ``"none"``."""
+    reached = {k: v for k, v in counts.items() if k != NONE}
+    return max(sorted(reached), key=reached.get) if reached else NONE
+
+
+def trial_history(trial_path: str) -> List[Dict[str, Any]]:
+    """Per training iteration: env steps, return, length and the SIPO results (lambda_j, D_j)."""
+    rows = []
+    path = Path(trial_path) / "result.json"
+    if not path.exists():
+        return rows
+    for line in path.read_text().splitlines():
+        result = json.loads(line)
+        row = {
+            "iter": result.get("training_iteration"),
+            "steps": result.get("num_env_steps_sampled_lifetime"),
+            "return": result.get(RETURN_KEY[0], {}).get(RETURN_KEY[1]),
+            "length": result.get(LENGTH_KEY[0], {}).get(LENGTH_KEY[1]),
+        }
+        row.update({k: v for k, v in (result.get(SIPO_RESULTS) or {}).items() if isinstance(v, (int, float))})
+        rows.append(row)
+    return rows
+
+
+def parse_overrides(items: List[str]) -> Dict[str, Any]:
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE, e.g. --set delta=0.5")
+        overrides[key] = yaml.safe_load(value)
+    return overrides
+
+
+def run_population(task: Task, method: str, seed: int, steps: int, out: Path, overrides: Dict[str, Any]) -> Dict:
+    from rllib_sipo.population import manifest as M
+    from rllib_sipo.population.driver import train_population
+
+    config = copy.deepcopy(task.config)
+    config.update({"env": task.env_name, "seed": 1000 * seed, "delta": 0.0})
+    config.update(METHODS[method])
+    config.update(overrides)
+    tag = "-".join(f"{k}={v}" for k, v in sorted(overrides.items())) or "default"
+    run_dir = out / task.name / method / tag / f"seed{seed}"
+    start = time.time()
+    result = train_population(
+        config,
+        task.num_policies,
+        str(run_dir),
+        {"num_env_steps_sampled_lifetime": steps},
+        archive_episodes=20,
+        archive_explore=True,
+        progress_output=False,
+    )
+    strategies, histories = [], []
+    for record in result.manifest[M.ITERATIONS]:
+        counts = policy_strategies(task, os.path.join(str(run_dir), record[M.ARCHIVE_PATH]))
+        strategies.append(policy_strategy(counts))
+        trial = os.path.join(str(run_dir), record[M.TRIAL_PATH]) if record.get(M.TRIAL_PATH) else ""
+        histories.append({"counts": dict(counts), "history": trial_history(trial)})
+    distinct = len({s for s in strategies if s != NONE})
+    row = {
+        "task": task.name,
+        "method": method,
+        "settings": tag,
+        "seed": seed,
+        "distinct": distinct,
+        "policy_strategies": " ".join(strategies),
+        "wall_s": round(time.time() - start, 1),
+    }
+    (run_dir / "own_envs_row.json").write_text(json.dumps({**row, "policies": histories}, indent=1, default=str))
+    return row
+
+
+def register_tasks() -> None:
+    from ray.tune.registry import register_env
+
+    for task in TASKS.values():
+        register_env(task.env_name, task.env_creator)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=sorted(TASKS), default="minigrid-empty8")
+    parser.add_argument("--methods", nargs="+", default=["rbf", "ppo"], choices=sorted(METHODS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    parser.add_argument("--steps", type=int, default=None, help="env steps per policy (default: the task's)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], help="KEY=VALUE setting override")
+    parser.add_argument("--out", type=Path, default=Path("runs/own_envs"))
+    args = parser.parse_args(argv)
+    overrides = parse_overrides(args.overrides)
+
+    import ray
+
+    import rllib_sipo  # noqa: F401
+
+    ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
+    register_tasks()
+    task = TASKS[args.task]
+    rows = []
+    for method in args.methods:
+        for seed in args.seeds:
+            row = run_population(task, method, seed, args.steps or task.steps_per_policy, args.out, overrides)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    for method in args.methods:
+        scores = [r["distinct"] for r in rows if r["method"] == method]
+        print(f"{task.name} {method}: distinct {np.mean(scores):.2f} ({np.std(scores):.2f}) per seed {scores}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,348 @@
+"""``delta="auto"`` and ``alpha="auto"``: the constraint's scale from data (paper App. B.6, issue 15).
+
+App. B.6 sets ``delta = c1 * D(pi_0, pi_1)`` from two *unconstrained* runs, with ``c1`` in 1.2-1.4:
+the diversity that "the same strategy again" reaches, plus a margin. That needs two extra runs, and
+misleads when those runs happen to find different strategies (then ``D(pi_0, pi_1)`` already is the
+"different strategy" level). This module measures the same-strategy level from *one* archive:
+
+* **Self-spread** (:func:`self_spread`): every archived episode's ``D`` against the rest of its own
+  archive. For SIPO-RBF (:func:`rbf_leave_one_out`) the rest is the archive minus that episode
+  (leave one episode out), so each value is exactly what the training-time ``D_j`` would be for a
+  policy that repeats the archived policy's episodes. For SIPO-WD there is no closed form: a critic
+  with SIPO's architecture, weight clip and optimizer is trained to tell one half of the archive's
+  episodes from the other half (:func:`wd_split_half`, twice, so every episode is scored once by a
+  critic it was not the reference of). Its gap is the level a critic reaches between two samples of
+  one strategy: what the training-time ``D_j`` of a repeated strategy looks like.
+  Whether other archives differ never enters: the level comes from one policy's own episodes.
+* **Threshold** (:func:`threshold_from_level`): App. B.6's ``c1`` applied to the self-level ``m``
+  (the mean over episodes, the expected ``D_j`` of a policy repeating the strategy), in the direction
+  of "more diverse": ``delta = c1 * m`` for measures with ``D >= 0`` (log-form RBF, WD) and
+  ``delta = m / c1`` for the paper's RBF form (``D <= 0``: ``-D`` is a mean kernel similarity, and the
+  threshold asks for ``c1`` times less of it).
+* **Scale** (:func:`alpha_from_balance`): App. B.6's balance ``max J = alpha * c2 * lambda_max * delta``
+  (``c2`` 0.8-1.0), with the task side estimated from policy 1's training and the intrinsic side
+  converted to a per-episode return when ``D`` is a per-step mean.
+
+Pure torch/numpy, no Ray; features must already be normalized the way training normalizes them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+import torch
+
+from rllib_sipo.diversity.checks import check_positive
+from rllib_sipo.diversity.episode_diversity import aggregate_episode, check_aggregate
+from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, rbf_intrinsic_reward
+from rllib_sipo.diversity.wasserstein import (
+    WD_CRITIC_HIDDEN,
+    WD_REWARD_FORMS,
+    WD_WEIGHT_CLIP,
+    WassersteinCritic,
+    clip_critic_weights_,
+    wasserstein_critic_loss,
+)
+
+#: App. B.6: "c1 = 1.2 or 1.4 are universal proper solutions"; the middle of that range.
+DEFAULT_C1 = 1.3
+#: App. B.6: "we set c2 = 0.8 ~ 1.0"; the middle of that range.
+DEFAULT_C2 = 0.9
+#: Critic updates for the WD split-half estimate (RMSprop at SIPO's wd_critic_lr; see wd_split_half).
+DEFAULT_WD_CRITIC_STEPS = 2000
+DEFAULT_WD_CRITIC_LR = 1e-4
+#: Orientation of D per measure and form: +1 when D >= 0 (more diverse = larger), -1 when D <= 0.
+ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
+
+RULE_TEXT = (
+    "delta = c1 x (mean self-spread) for D >= 0, (mean self-spread) / c1 for D <= 0 (App. B.6 with the "
+    "same-strategy level measured from the archive's own episodes); alpha = J_range / (c2 x lambda_max x "
+    "|delta| x L), L = episode length when D is a per-step mean, 1 when it is an episode sum (App. B.6 balance)"
+)
+
+
+def measure_orientation(diversity_measure: str, rbf_reward_form: str = "log") -> int:
+    """+1 if the measure's ``D`` is >= 0 and grows with diversity, -1 if ``D <= 0`` (paper RBF form)."""
+    if diversity_measure == "rbf":
+        if rbf_reward_form not in RBF_REWARD_FORMS:
+            raise ValueError(f"rbf_reward_form={rbf_reward_form!r}; choose one of {RBF_REWARD_FORMS}.")
+        return ORIENTATION_NEGATIVE if rbf_reward_form == "paper" else ORIENTATION_POSITIVE
+    if diversity_measure == "wd":
+        return ORIENTATION_POSITIVE
+    raise ValueError(f"diversity_measure={diversity_measure!r}; choose 'rbf' or 'wd'.")
+
+
+@dataclass
+class SelfSpread:
+    """The ``D`` of each archived episode against the rest of its archive ("the same strategy again")."""
+
+    values: np.ndarray  # (n_episodes,)
+    aggregate: str
+    measure: str
+
+    @property
+    def mean(self) -> float:
+        return float(np.nanmean(self.values))
+
+    @property
+    def std(self) -> float:
+        return float(np.nanstd(self.values))
+
+    def summary(self) -> Dict[str, float]:
+        v = self.values[np.isfinite(self.values)]
+        return {
+            "episodes": int(len(v)),
+            "mean": float(v.mean()),
+            "std": float(v.std()),
+            "min": float(v.min()),
+            "max": float(v.max()),
+        }
+
+
+def _check_episodes(episodes: Sequence[np.ndarray], minimum: int) -> List[np.ndarray]:
+    out = [np.asarray(e, dtype=np.float32) for e in episodes]
+    out = [e for e in out if len(e)]
+    if len(out) < minimum:
+        raise ValueError(
+            f"the self-spread needs at least {minimum} non-empty archived episodes, got {len(out)}; "
+            "collect more archive episodes (archive_episodes, e.g. 20)."
+        )
+    dims = {e.shape[1] if e.ndim == 2 else None for e in out}
+    if len(dims) != 1 or None in dims:
+        raise ValueError(
+            f"archived episodes must be 2-D (T, D) with one feature width, got widths {sorted(map(str, dims))}."
+        )
+    return out
+
+
+def rbf_leave_one_out(
+    episodes: Sequence[np.ndarray],
+    *,
+    sigma2: float,
+    form: str,
+    aggregate: str,
+    horizon: float = 1.0,
+) -> SelfSpread:
+    """SIPO-RBF self-spread: each episode's ``D`` (Eq. 7 rewards, aggregated) against all *other* episodes.
+
+    ``episodes``: the archive's normalized feature rows, one ``(T_e, D)`` array per episode (>= 2).
+    """
+    check_aggregate(aggregate)
+    eps = _check_episodes(episodes, 2)
+    values = np.empty(len(eps))
+    for i, episode in enumerate(eps):
+        rest = np.concatenate([e for k, e in enumerate(eps) if k != i])
+        rewards = rbf_intrinsic_reward(
+            torch.from_numpy(episode).double(),
+            torch.from_numpy(rest).double(),
+            sigma2=sigma2,
+            form=form,
+            horizon=horizon,
+        )
+        values[i] = aggregate_episode(rewards.numpy(), aggregate)
+    return SelfSpread(values, aggregate, "rbf")
+
+
+def _train_critic(current: torch.Tensor, reference: torch.Tensor, *, steps, lr, clip, hidden, batch_size, generator):
+    critic = WassersteinCritic(current.shape[1], hidden).double()
+    clip_critic_weights_(critic, clip)
+    optimizer = torch.optim.RMSprop(critic.parameters(), lr=lr)
+    for _ in range(steps):
+        a = current[torch.randint(len(current), (batch_size,), generator=generator)]
+        b = reference[torch.randint(len(reference), (batch_size,), generator=generator)]
+        optimizer.zero_grad()
+        wasserstein_critic_loss(critic, a, b).backward()
+        optimizer.step()
+        clip_critic_weights_(critic, clip)
+    return critic
+
+
+def wd_split_half(
+    episodes: Sequence[np.ndarray],
+    *,
+    form: str,
+    aggregate: str,
+    horizon: float = 1.0,
+    steps: int = DEFAULT_WD_CRITIC_STEPS,
+    lr: float = DEFAULT_WD_CRITIC_LR,
+    clip: float = WD_WEIGHT_CLIP,
+    hidden: Sequence[int] = WD_CRITIC_HIDDEN,
+    batch_size: int = 256,
+    seed: int = 0,
+) -> SelfSpread:
+    """SIPO-WD self-spread: per episode, the Eq. 8 ``D`` under a critic trained to separate its half from the other.
+
+    The episodes are split at random into halves A and B (>= 2 episodes each needs >= 4 episodes;
+    with 2-3 the smaller half has one). A critic with SIPO's architecture, weight clip and RMSprop
+    (Alg. 1 lines 25-26) is trained for ``steps`` minibatches with A as the "current policy" and B as
+    the archive; every episode of A is then scored by it against B (``form="paper"``:
+    ``f(s) - mean f(B)``; ``form="td"``: ``f(s_{t+1}) - f(s_t)`` within the episode), and the roles
+    are swapped for B. Training on the very states it scores is what SIPO's critic does too, so the
+    result includes the critic's fit to sampling noise: the level two samples of one strategy reach.
+    """
+    check_aggregate(aggregate)
+    if form not in WD_REWARD_FORMS:
+        raise ValueError(f"form={form!r}; choose one of {WD_REWARD_FORMS}.")
+    check_positive(horizon, "horizon", "pass the episode horizon H of Eq. 8 (or 1.0).")
+    eps = _check_episodes(episodes, 2)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(eps))
+    halves = [order[: len(eps) // 2], order[len(eps) // 2 :]]
+    generator = torch.Generator().manual_seed(seed)
+    values = np.full(len(eps), np.nan)
+    for own, other in (halves, halves[::-1]):
+        current = torch.from_numpy(np.concatenate([eps[i] for i in own])).double()
+        reference = torch.from_numpy(np.concatenate([eps[i] for i in other])).double()
+        critic = _train_critic(
+            current,
+            reference,
+            steps=steps,
+            lr=lr,
+            clip=clip,
+            hidden=tuple(hidden),
+            batch_size=batch_size,
+            generator=generator,
+        )
+        with torch.no_grad():
+            reference_mean = float(critic(reference).mean())
+            for i in own:
+                scores = critic(torch.from_numpy(eps[i]).double()).numpy()
+                rewards = (scores - reference_mean) / horizon if form == "paper" else np.diff(scores)
+                values[i] = aggregate_episode(rewards, aggregate)
+    return SelfSpread(values, aggregate, "wd")
+
+
+def threshold_from_level(level: float, orientation: int, c1: float = DEFAULT_C1) -> float:
+    """App. B.6's ``delta = c1 * level``, applied in the direction of more diversity (see the module docstring)."""
+    check_positive(c1, "c1", "pass App. B.6's margin, e.g. c1=1.3 (1.2-1.4).")
+    if c1 < 1.0:
+        raise ValueError(f"c1={c1!r} must be >= 1: a threshold below the same-strategy level is met by repeating it.")
+    if not math.isfinite(level):
+        raise ValueError(f"the self-spread level is {level!r}; the archive gave no finite episode diversity.")
+    if orientation == ORIENTATION_POSITIVE:
+        if level <= 0:
+            raise ValueError(
+                f"the same-strategy level is {level:.4g} <= 0 for a measure whose D is >= 0; no multiple of it is a "
+                "useful threshold. Check the features (constant features give no diversity) or set delta by hand."
+            )
+        return c1 * level
+    if orientation == ORIENTATION_NEGATIVE:
+        if level >= 0:
+            raise ValueError(
+                f"the same-strategy level is {level:.4g} >= 0 for the paper RBF form (D <= 0); the archive's own "
+                "episodes share no states. Check sigma^2 and the features, or set delta by hand."
+            )
+        return level / c1
+    raise ValueError(f"orientation={orientation!r}; pass +1 (D >= 0) or -1 (D <= 0).")
+
+
+def task_return_range(returns: Sequence[float]) -> float:
+    """``max J - J(first iteration)`` of policy 1's per-iteration mean returns (NaNs ignored).
+
+    App. B.6 balances ``max J``; measured from the first (random) policy's return instead of from 0,
+    so a constant added to every reward (e.g. a negative per-step cost) does not change ``alpha``.
+    """
+    values = np.asarray([r for r in returns if r is not None], dtype=np.float64)
+    values = values[np.isfinite(values)]
+    if len(values) == 0:
+        raise ValueError("policy 1 has no finite episode return; alpha='auto' needs its training returns.")
+    span = float(values.max() - values[0])
+    if span <= 0:
+        raise ValueError(
+            f"policy 1's return never rose above its first value ({values[0]:.4g}); it learned nothing to balance "
+            "against. Train it longer or set alpha by hand."
+        )
+    return span
+
+
+def alpha_from_balance(
+    task_return: float,
+    delta: float,
+    lambda_max: float,
+    *,
+    episode_length: float = 1.0,
+    c2: float = DEFAULT_C2,
+) -> float:
+    """App. B.6: ``alpha`` with ``task_return = alpha * c2 * lambda_max * |delta| * episode_length``.
+
+    ``alpha * lambda_max * |delta|`` is the intrinsic term of the episode objective at the threshold
+    when ``D`` is an episode sum (pass ``episode_length=1``); when ``D`` is a per-step mean, the
+    episode's intrinsic return is ``L`` times it (pass the typical episode length ``L``, e.g. policy
+    1's mean archive episode length).
+    """
+    check_positive(task_return, "task_return", "pass max J - J(first iteration) of policy 1 (> 0).")
+    check_positive(abs(delta) if isinstance(delta, (int, float)) else delta, "|delta|", "pass a non-zero delta.")
+    check_positive(lambda_max, "lambda_max", "pass the multiplier bound (> 0).")
+    check_positive(episode_length, "episode_length", "pass the typical episode length (>= 1), or 1 for summed D.")
+    check_positive(c2, "c2", "pass App. B.6's c2, e.g. 0.9 (0.8-1.0).")
+    return float(task_return / (c2 * lambda_max * abs(delta) * episode_length))
+
+
+@dataclass
+class Calibration:
+    """The chosen ``delta`` (and ``alpha``), their inputs and the rule: printed, stored in the manifest."""
+
+    delta: float
+    level: float
+    spread: Dict[str, float]
+    c1: float
+    orientation: int
+    aggregate: str
+    measure: str
+    alpha: Optional[float] = None
+    task_return: Optional[float] = None
+    episode_length: Optional[float] = None
+    c2: Optional[float] = None
+    lambda_max: Optional[float] = None
+    rule: str = RULE_TEXT
+
+    def to_dict(self) -> Dict:
+        return dataclasses.asdict(self)
+
+    def describe(self) -> str:
+        text = (
+            f"delta={self.delta:.4g} from the {self.measure.upper()} self-spread of archive 1 "
+            f"({self.spread['episodes']} episodes, {self.aggregate} D: mean {self.spread['mean']:.4g}, "
+            f"std {self.spread['std']:.3g}, range [{self.spread['min']:.4g}, {self.spread['max']:.4g}]), c1={self.c1}"
+        )
+        if self.alpha is not None:
+            text += (
+                f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "
+                f"lambda_max={self.lambda_max}, L={self.episode_length:.4g}"
+            )
+        return text
+
+
+def calibrate(
+    spread: SelfSpread,
+    *,
+    orientation: int,
+    c1: float = DEFAULT_C1,
+    task_returns: Optional[Sequence[float]] = None,
+    lambda_max: Optional[float] = None,
+    episode_length: float = 1.0,
+    c2: float = DEFAULT_C2,
+) -> Calibration:
+    """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6)."""
+    delta = threshold_from_level(spread.mean, orientation, c1)
+    result = Calibration(
+        delta=delta,
+        level=spread.mean,
+        spread=spread.summary(),
+        c1=c1,
+        orientation=orientation,
+        aggregate=spread.aggregate,
+        measure=spread.measure,
+    )
+    if task_returns is not None:
+        if lambda_max is None:
+            raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
+        result.task_return = task_return_range(task_returns)
+        length = episode_length if spread.aggregate == "mean" else 1.0
+        result.alpha = alpha_from_balance(result.task_return, delta, lambda_max, episode_length=length, c2=c2)
+        result.episode_length, result.c2, result.lambda_max = length, c2, lambda_max
+    return result

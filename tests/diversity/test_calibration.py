@@ -1,0 +1,132 @@
+"""delta='auto' / alpha='auto' estimators (rllib_sipo.diversity.calibration) against hand-computed values.
+
+Seen failing: with the leave-one-out using the whole archive (not excluding the episode) the hand
+values below are off by > 0.3; with the threshold multiplied instead of divided for the paper form,
+test_paper_form_threshold fails; with the return range taken from 0 instead of the first iteration,
+test_alpha_from_balance fails.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from rllib_sipo.diversity.calibration import (
+    ORIENTATION_NEGATIVE,
+    ORIENTATION_POSITIVE,
+    alpha_from_balance,
+    calibrate,
+    measure_orientation,
+    rbf_leave_one_out,
+    task_return_range,
+    threshold_from_level,
+    wd_split_half,
+)
+
+# Three 1-D episodes; sigma2 = 0.5 makes the kernel exp(-(s - x)^2).
+EPISODES = [np.array([[0.0]]), np.array([[1.0]]), np.array([[0.0], [2.0]])]
+E = math.exp
+
+
+def _hand_log_novelty():
+    a = -math.log((E(-1) + 1 + E(-4)) / 3 + 1e-8)  # [0] against {1, 0, 2}
+    b = -math.log((E(-1) + E(-1) + E(-4 + 3)) / 3 + 1e-8)  # [1] against {0, 0, 2}: all at distance 1
+    c0 = -math.log((1 + E(-1)) / 2 + 1e-8)  # 0 against {0, 1}
+    c2 = -math.log((E(-4) + E(-1)) / 2 + 1e-8)  # 2 against {0, 1}
+    return a, b, c0, c2
+
+
+def test_rbf_leave_one_out_log_form_matches_hand_values():
+    a, b, c0, c2 = _hand_log_novelty()
+    spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
+    np.testing.assert_allclose(spread.values, [a, b, (c0 + c2) / 2], rtol=1e-9)
+    summed = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="sum")
+    np.testing.assert_allclose(summed.values, [a, b, c0 + c2], rtol=1e-9)
+    result = calibrate(spread, orientation=ORIENTATION_POSITIVE, c1=1.3)
+    assert result.delta == pytest.approx(1.3 * (a + b + (c0 + c2) / 2) / 3, rel=1e-9)
+    assert result.delta == pytest.approx(1.2065, abs=1e-3)
+
+
+def test_rbf_leave_one_out_paper_form_and_threshold():
+    spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="paper", aggregate="mean", horizon=2.0)
+    expected = np.array([-(E(-1) + 1 + E(-4)) / 3, -E(-1), -((1 + E(-1)) / 2 + (E(-4) + E(-1)) / 2) / 2]) / 2.0
+    np.testing.assert_allclose(spread.values, expected, rtol=1e-9)
+    result = calibrate(spread, orientation=measure_orientation("rbf", "paper"), c1=1.3)
+    assert result.delta == pytest.approx(expected.mean() / 1.3, rel=1e-9)
+    assert expected.mean() < result.delta < 0  # less similar than the archive's own episodes
+
+
+def test_paper_form_threshold():
+    assert threshold_from_level(-0.5, ORIENTATION_NEGATIVE, 1.25) == pytest.approx(-0.4)
+    assert threshold_from_level(2.0, ORIENTATION_POSITIVE, 1.25) == pytest.approx(2.5)
+
+
+def test_self_spread_ignores_other_archives_and_a_distinct_archive_lies_far_above_it():
+    """The level comes from one archive's own episodes, so two archives that already differ do not
+    raise it; the D of the other archive's episodes against this one lies far above the threshold."""
+    rng = np.random.default_rng(0)
+    route_a = [rng.normal(0.0, 0.05, size=(10, 2)) for _ in range(6)]
+    route_b = [rng.normal(1.0, 0.05, size=(10, 2)) + [0.0, -2.0] for _ in range(6)]
+    spread = rbf_leave_one_out(route_a, sigma2=0.04, form="log", aggregate="mean")
+    delta = calibrate(spread, orientation=ORIENTATION_POSITIVE).delta
+    import torch
+
+    from rllib_sipo.diversity.rbf import rbf_intrinsic_reward
+
+    d_b = float(
+        rbf_intrinsic_reward(
+            torch.from_numpy(np.concatenate(route_b)),
+            torch.from_numpy(np.concatenate(route_a)),
+            sigma2=0.04,
+            form="log",
+        ).mean()
+    )
+    assert spread.mean < delta < d_b
+    assert d_b > 5 * delta
+
+
+def test_wd_split_half_is_zero_on_identical_episodes_and_positive_on_two_clusters():
+    same = [np.array([[0.1, 0.2], [0.3, -0.4]])] * 6
+    flat = wd_split_half(same, form="paper", aggregate="mean", steps=50)
+    np.testing.assert_allclose(flat.values, 0.0, atol=1e-12)
+    rng = np.random.default_rng(1)
+    mixed = [rng.normal(0.0 if i % 2 else 3.0, 0.1, size=(8, 2)) for i in range(8)]
+    spread = wd_split_half(mixed, form="paper", aggregate="mean", steps=300, lr=1e-3, seed=3)
+    assert np.isfinite(spread.values).all()
+    assert spread.mean > 1e-6
+    # TD form: each episode's D telescopes to f(last) - f(first): one value per half's critic.
+    td = wd_split_half(same, form="td", aggregate="sum", steps=20)
+    assert len(np.unique(np.round(td.values, 12))) <= 2
+
+
+def test_alpha_from_balance():
+    assert task_return_range([0.1, 0.5, 0.9, 0.7]) == pytest.approx(0.8)
+    assert task_return_range([-500.0, -200.0, -90.0]) == pytest.approx(410.0)
+    assert alpha_from_balance(0.8, 2.0, 1.0, episode_length=10.0, c2=0.9) == pytest.approx(0.8 / 18.0)
+    assert alpha_from_balance(0.8, -0.5, 10.0, c2=0.8) == pytest.approx(0.2)
+    spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
+    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], lambda_max=1.0, episode_length=12.0, c2=0.9)
+    assert result.alpha == pytest.approx(0.8 / (0.9 * 1.0 * result.delta * 12.0))
+    summed = calibrate(
+        rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="sum"),
+        orientation=1, task_returns=[0.1, 0.9], lambda_max=1.0, episode_length=12.0,
+    )  # fmt: skip
+    assert summed.episode_length == 1.0  # an episode-sum D already is an episode return
+    assert "delta=" in result.describe() and "alpha=" in result.describe()
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: rbf_leave_one_out([np.zeros((3, 1))], sigma2=1.0, form="log", aggregate="mean"), "at least 2"),
+        (lambda: rbf_leave_one_out(EPISODES, sigma2=1.0, form="log", aggregate="median"), "diversity_aggregate"),
+        (lambda: threshold_from_level(0.0, ORIENTATION_POSITIVE), "<= 0"),
+        (lambda: threshold_from_level(0.2, ORIENTATION_NEGATIVE), ">= 0"),
+        (lambda: threshold_from_level(1.0, ORIENTATION_POSITIVE, c1=0.9), "c1=0.9"),
+        (lambda: task_return_range([1.0, 0.5]), "never rose"),
+        (lambda: alpha_from_balance(1.0, 0.0, 1.0), "delta"),
+    ],
+)
+def test_bad_input_names_the_value_and_the_fix(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
