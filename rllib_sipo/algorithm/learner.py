@@ -26,6 +26,7 @@ from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
 from rllib_sipo.archives.format import read_archive
 from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
+from rllib_sipo.diversity.episode_diversity import episode_start_mask
 from rllib_sipo.diversity.features import minmax_bounds
 from rllib_sipo.diversity.lagrange import dual_ascent_step
 
@@ -45,6 +46,11 @@ def load_archive_states(config) -> tuple[List[np.ndarray], np.ndarray, np.ndarra
         full.append(features)
         if config.intrinsic_reward_at == "episode_end":
             features = features[archive.final_state_mask()]
+        elif config.archive_start_fraction:
+            # Every policy starts in the same states: drop them (authors' warmup_fraction, Sec. 5.2 code).
+            table = archive.table
+            ids, steps = (table.column(name).to_numpy() for name in ("episode_id", "timestep"))
+            features = features[episode_start_mask(ids, steps, config.archive_start_fraction)]
         cap = config.archive_max_states
         if cap is not None and len(features) > cap:
             features = features[np.sort(rng.choice(len(features), size=cap, replace=False))]
@@ -95,6 +101,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 wd_reward_form=config.wd_reward_form,
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
+                aggregate=config.diversity_aggregate,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, self._sipo_intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))

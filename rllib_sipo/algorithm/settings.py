@@ -72,6 +72,13 @@ class SIPOSettings:
     #: EMA decay of the archive heads' value normalization (MAPPO's ValueNorm, App. D.2 "all
     #: practical tricks of Yu et al. 2021"); per training iteration.
     value_norm_decay: float = 0.99
+    #: How an episode's intrinsic rewards make its D_j (rllib_sipo.diversity.episode_diversity): "sum"
+    #: (Eq. 7/8 summed over the actual length) or "mean" (per step: Eq. 7/8 with H = the episode's own
+    #: length; length-independent, like the authors' per-step threshold).
+    diversity_aggregate: str = "sum"
+    #: Drop archive states with timestep <= this fraction of the mean archive episode length (the
+    #: shared start of every policy; the authors' code: 0.05). 0 keeps every state.
+    archive_start_fraction: float = 0.0
     #: "every_step" (Alg. 1) or "episode_end": only the final state is scored (App. D.1, navigation).
     intrinsic_reward_at: str = "every_step"
     #: Where the diversity features come from (see rllib_sipo.diversity.features): None = whole observation,

@@ -43,6 +43,7 @@ from rllib_sipo.algorithm.settings import (
     SIPOSettings,
 )
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
+from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 
 
@@ -189,6 +190,10 @@ class SIPOConfig(PPOConfig):
         choice("wd_reward_form", WD_REWARD_FORMS)
         choice("feature_normalization", FEATURE_NORMALIZATIONS)
         choice("intrinsic_reward_at", INTRINSIC_REWARD_AT)
+        choice("diversity_aggregate", EPISODE_AGGREGATES)
+        fraction = self.archive_start_fraction
+        if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction < 1.0:
+            fail("archive_start_fraction", "it must be a number in [0, 1)", "pass e.g. 0.05 (the authors' code) or 0")
         positive("alpha", allow_zero=True)
         positive("lambda_max", allow_zero=True)
         positive("lambda_lr", allow_zero=True)

@@ -31,6 +31,7 @@ from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.diversity import rbf_intrinsic_reward, wd_intrinsic_reward
+from rllib_sipo.diversity.episode_diversity import check_aggregate
 from rllib_sipo.diversity.features import minmax_normalize
 
 
@@ -49,10 +50,16 @@ class IntrinsicRewards(ConnectorV2):
         wd_reward_form: str,
         horizon: float,
         episode_end_only: bool,
+        aggregate: str = "sum",
         **kwargs,
     ):
         """``archive_states``: one raw (unnormalized) ``(N_j, D)`` tensor per archive, on the
-        learner's device, already restricted to final states when ``episode_end_only``."""
+        learner's device, already restricted to final states when ``episode_end_only``.
+        ``aggregate``: ``"sum"`` writes the rewards as they are (``D_j`` = episode sum); ``"mean"``
+        divides each by its episode's number of scored states (Eq. 7/8 with ``H`` = the episode's own
+        length), so an episode's intrinsic return and ``D_j`` are its mean reward per step
+        (:mod:`rllib_sipo.diversity.episode_diversity`). For a chunk of a running episode the length
+        so far stands in for the final length."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archive_states = list(archive_states)
         self.diversity_measure = diversity_measure
@@ -63,6 +70,8 @@ class IntrinsicRewards(ConnectorV2):
         self.wd_reward_form = wd_reward_form
         self.horizon = horizon
         self.episode_end_only = episode_end_only
+        check_aggregate(aggregate)
+        self.aggregate = aggregate
         # Normalized archives per module, recomputed only when that module's bounds change
         # (e.g. after a checkpoint restore), never per training step.
         self._normalized_cache: Dict[Any, tuple] = {}
@@ -160,12 +169,31 @@ class IntrinsicRewards(ConnectorV2):
                 rewards[torch.from_numpy(scored_mask).to(device)] = self.rewards_for_states(
                     states_all[chosen], states_all[chosen - 1], module_id, module
                 )
+            per_step = rewards
+            if self.aggregate == "mean" and len(chosen):
+                rewards = (
+                    rewards
+                    / self._episode_divisors([sa_episodes[i] for i in indices], lengths, scored_mask, device)[:, None]
+                )
             # Only SIPO-WD trains on the scored states; RBF needs no copy of them in the batch.
             scored_states = states_all[torch.from_numpy(scored).to(device)] if self.diversity_measure == "wd" else None
             self._add_to_batch(batch, [sa_episodes[i] for i in indices], lengths, rewards, scored_states, scored_mask)
             if metrics is not None:
-                self._log(metrics, module_id, rewards, lengths, [is_complete[i] for i in indices], scored_mask)
+                self._log(
+                    metrics, module_id, rewards, per_step, lengths, [is_complete[i] for i in indices], scored_mask
+                )
         return batch
+
+    def _episode_divisors(self, episodes, lengths, scored_mask, device) -> torch.Tensor:
+        """Per row: the number of scored states of its episode (``"mean"`` aggregate), at least 1.
+
+        Every-step rewards: the episode's length, ``t_started + chunk length`` (exact for a chunk that
+        ends its episode, the length so far otherwise). Episode-end rewards: 1 (one scored state).
+        """
+        if self.episode_end_only:
+            return torch.ones(len(scored_mask), device=device)
+        totals = [max(1, int(e.t_started) + n) for e, n in zip(episodes, lengths)]
+        return torch.from_numpy(np.repeat(np.asarray(totals, np.float32), lengths)).to(device)
 
     def _add_to_batch(self, batch, episodes, lengths, rewards, scored_states, scored_mask) -> None:
         """Per episode: the rewards (and, for SIPO-WD, the scored states and their mask), padded by one row."""
@@ -188,8 +216,11 @@ class IntrinsicRewards(ConnectorV2):
                 self.add_n_batch_items(batch, C.SCORED_MASK, mask, length + 1, episode)
 
     @staticmethod
-    def _log(metrics, module_id, rewards: torch.Tensor, lengths, is_complete, scored_mask) -> None:
+    def _log(metrics, module_id, rewards: torch.Tensor, per_step, lengths, is_complete, scored_mask) -> None:
+        """``rewards``: as written to the batch (their episode sums are the D_j samples); ``per_step``:
+        before the ``"mean"`` aggregate's division (their mean is ``intrinsic_reward_mean_j``)."""
         rewards_np = rewards.cpu().numpy().astype(np.float64)
+        per_step_np = per_step.cpu().numpy().astype(np.float64)
         episode_index = np.repeat(np.arange(len(lengths)), lengths)
         complete = np.asarray(is_complete, dtype=bool)
         per_episode = np.zeros((len(lengths), rewards_np.shape[1]))
@@ -205,6 +236,6 @@ class IntrinsicRewards(ConnectorV2):
             )
             metrics.log_value(
                 (module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, archive)),
-                float(rewards_np[scored_mask, j].sum()),
+                float(per_step_np[scored_mask, j].sum()),
                 reduce="sum",
             )
