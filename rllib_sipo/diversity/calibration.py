@@ -147,7 +147,9 @@ def rbf_leave_one_out(
     return SelfSpread(values, aggregate, "rbf")
 
 
-def _train_critic(current: torch.Tensor, reference: torch.Tensor, *, steps, lr, clip, hidden, batch_size, generator):
+def train_critic(current: torch.Tensor, reference: torch.Tensor, *, steps, lr, clip, hidden, batch_size, generator):
+    """A :class:`WassersteinCritic` trained as SIPO trains its critics (Alg. 1 lines 25-26): RMSprop on
+    ``mean f(current) - mean f(reference)`` over ``steps`` random minibatches, weights clipped after each."""
     critic = WassersteinCritic(current.shape[1], hidden).double()
     clip_critic_weights_(critic, clip)
     optimizer = torch.optim.RMSprop(critic.parameters(), lr=lr)
@@ -197,7 +199,7 @@ def wd_split_half(
     for own, other in (halves, halves[::-1]):
         current = torch.from_numpy(np.concatenate([eps[i] for i in own])).double()
         reference = torch.from_numpy(np.concatenate([eps[i] for i in other])).double()
-        critic = _train_critic(
+        critic = train_critic(
             current,
             reference,
             steps=steps,

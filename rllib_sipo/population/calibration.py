@@ -1,0 +1,242 @@
+"""Calibrating the constraint from a population's archives: ``delta="auto"``, ``alpha="auto"``, ``rllib-sipo calibrate``.
+
+The math lives in :mod:`rllib_sipo.diversity.calibration`; this module feeds it the archives exactly
+as training sees them: the population's diversity measure, reward form, features (already stacked
+in the archive), min-max normalization with bounds from the archives, ``rbf_sigma2`` from
+``rbf_gamma`` x stacked feature dim, the start-of-episode cut, episode-end scoring, and the
+per-episode aggregate (:mod:`rllib_sipo.diversity.episode_diversity`).
+
+* :func:`auto_calibration`: after policy 1, the ``delta`` (and ``alpha``) the rest of the population uses.
+* :func:`diversity_report`: for ``rllib-sipo calibrate RUN_DIR``: the ``D`` matrix between archives,
+  each archive's self-spread and threshold, and a verdict per pair.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+import torch
+
+from rllib_sipo.archives.format import read_archive
+from rllib_sipo.diversity.calibration import (
+    DEFAULT_C1,
+    DEFAULT_C2,
+    DEFAULT_WD_CRITIC_STEPS,
+    Calibration,
+    SelfSpread,
+    calibrate,
+    measure_orientation,
+    rbf_leave_one_out,
+    threshold_from_level,
+    train_critic,
+    wd_split_half,
+)
+from rllib_sipo.diversity.episode_diversity import aggregate_episode, episode_start_mask
+from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
+from rllib_sipo.diversity.rbf import rbf_intrinsic_reward, rbf_sigma2
+
+#: The value of ``delta`` / ``alpha`` that asks for calibration.
+AUTO = "auto"
+SAME, CLOSE, DIFFERENT = "same strategy", "close", "different"
+
+
+@dataclass
+class MeasureSettings:
+    """The settings that decide how ``D`` is measured, read off a ``SIPOConfig`` (or anything with its attributes)."""
+
+    diversity_measure: str
+    rbf_reward_form: str
+    wd_reward_form: str
+    rbf_sigma2: Optional[float]
+    rbf_gamma: float
+    diversity_aggregate: str
+    intrinsic_reward_horizon: float
+    intrinsic_reward_at: str
+    feature_normalization: str
+    feature_bounds: Optional[Any]
+    archive_start_fraction: float
+    wd_critic_lr: float
+    wd_clip: float
+    wd_critic_hidden: Sequence[int]
+    seed: int = 0
+    extra: Dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_config(cls, config) -> "MeasureSettings":
+        names = [f for f in cls.__dataclass_fields__ if f not in ("seed", "extra")]
+        values = {name: getattr(config, name) for name in names}
+        return cls(**values, seed=int(getattr(config, "seed", None) or 0))
+
+    @property
+    def orientation(self) -> int:
+        return measure_orientation(self.diversity_measure, self.rbf_reward_form)
+
+    @property
+    def form(self) -> str:
+        return self.rbf_reward_form if self.diversity_measure == "rbf" else self.wd_reward_form
+
+
+def load_archive_episodes(paths: Sequence[str], settings: MeasureSettings) -> List[List[np.ndarray]]:
+    """Per archive, its episodes' scored feature rows, normalized as training normalizes them.
+
+    Bounds: ``feature_bounds`` or the min/max over all rows of all ``paths`` (the learner's rule for
+    the archives it is given). Episode-end scoring keeps each episode's final state; otherwise the
+    first ``archive_start_fraction`` of an average episode is dropped.
+    """
+    archives = [read_archive(p) for p in paths]
+    if settings.feature_bounds is not None:
+        low, high = (np.asarray(b, dtype=np.float32) for b in settings.feature_bounds)
+    else:
+        low, high = minmax_bounds([a.features for a in archives])
+    out = []
+    for archive in archives:
+        table = archive.table
+        ids = table.column("episode_id").to_numpy()
+        steps = table.column("timestep").to_numpy()
+        features = archive.features
+        if settings.feature_normalization == "minmax":
+            features = minmax_normalize(features, low, high)
+        if settings.intrinsic_reward_at == "episode_end":
+            keep = archive.final_state_mask()
+        else:
+            keep = episode_start_mask(ids, steps, settings.archive_start_fraction)
+        out.append([features[(ids == e) & keep] for e in np.unique(ids)])
+    return out
+
+
+def _sigma2(settings: MeasureSettings, dim: int) -> float:
+    return settings.rbf_sigma2 if settings.rbf_sigma2 is not None else rbf_sigma2(dim, gamma=settings.rbf_gamma)
+
+
+def self_spread(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> SelfSpread:
+    """ "The same strategy again": leave-one-episode-out (RBF) or split-half critic (WD) per episode."""
+    horizon = settings.intrinsic_reward_horizon
+    if settings.diversity_measure == "rbf":
+        dim = next(len(e[0]) for e in episodes if len(e))
+        return rbf_leave_one_out(
+            episodes,
+            sigma2=_sigma2(settings, dim),
+            form=settings.rbf_reward_form,
+            aggregate=settings.diversity_aggregate,
+            horizon=horizon,
+        )
+    return wd_split_half(
+        episodes,
+        form=settings.wd_reward_form,
+        aggregate=settings.diversity_aggregate,
+        horizon=horizon,
+        lr=settings.wd_critic_lr,
+        clip=settings.wd_clip,
+        hidden=tuple(settings.wd_critic_hidden),
+        seed=settings.seed,
+    )
+
+
+def cross_diversity(
+    current: Sequence[np.ndarray], reference: Sequence[np.ndarray], settings: MeasureSettings
+) -> np.ndarray:
+    """``D`` of each episode of ``current`` against the whole ``reference`` archive (what training measures).
+
+    SIPO-WD trains a critic with ``current`` as the policy's states and ``reference`` as the archive
+    (as :func:`~rllib_sipo.diversity.calibration.wd_split_half` does for two halves of one archive).
+    """
+    current = [np.asarray(e, np.float64) for e in current if len(e)]
+    ref = torch.from_numpy(np.concatenate([np.asarray(e, np.float64) for e in reference if len(e)]))
+    horizon = settings.intrinsic_reward_horizon
+    if settings.diversity_measure == "rbf":
+        sigma2 = _sigma2(settings, ref.shape[1])
+        per_episode = [
+            rbf_intrinsic_reward(
+                torch.from_numpy(e), ref, sigma2=sigma2, form=settings.rbf_reward_form, horizon=horizon
+            ).numpy()
+            for e in current
+        ]
+    else:
+        generator = torch.Generator().manual_seed(settings.seed)
+        critic = train_critic(
+            torch.from_numpy(np.concatenate(current)),
+            ref,
+            steps=DEFAULT_WD_CRITIC_STEPS,
+            lr=settings.wd_critic_lr,
+            clip=settings.wd_clip,
+            hidden=tuple(settings.wd_critic_hidden),
+            batch_size=256,
+            generator=generator,
+        )
+        with torch.no_grad():
+            ref_mean = float(critic(ref).mean())
+            scores = [critic(torch.from_numpy(e)).numpy() for e in current]
+        per_episode = [(s - ref_mean) / horizon if settings.wd_reward_form == "paper" else np.diff(s) for s in scores]
+    return np.asarray([aggregate_episode(r, settings.diversity_aggregate) for r in per_episode])
+
+
+def auto_calibration(
+    config,
+    archive_path: str,
+    *,
+    policy_returns: Optional[Sequence[float]] = None,
+    episode_length: float = 1.0,
+    c1: float = DEFAULT_C1,
+    c2: float = DEFAULT_C2,
+) -> Calibration:
+    """``delta`` from archive 1's self-spread and, given policy 1's per-iteration returns, ``alpha`` (App. B.6).
+
+    ``episode_length``: policy 1's mean archive episode length (the ``L`` of the balance rule for a
+    per-step-mean ``D``).
+    """
+    settings = MeasureSettings.from_config(config)
+    (episodes,) = load_archive_episodes([archive_path], settings)
+    spread = self_spread(episodes, settings)
+    return calibrate(
+        spread,
+        orientation=settings.orientation,
+        c1=c1,
+        task_returns=policy_returns,
+        lambda_max=config.lambda_max if policy_returns is not None else None,
+        episode_length=episode_length,
+        c2=c2,
+    )
+
+
+def verdict(d: float, level: float, delta: float) -> str:
+    """``different`` at or beyond the threshold, ``same strategy`` at or below the self-level, ``close`` between."""
+    if d >= delta:
+        return DIFFERENT
+    if d <= level:
+        return SAME
+    return CLOSE
+
+
+def diversity_report(config, archive_paths: Sequence[str], *, c1: float = DEFAULT_C1) -> Dict[str, Any]:
+    """The ``D`` matrix between archives (row i's episodes against archive j), self-spreads, thresholds, verdicts."""
+    settings = MeasureSettings.from_config(config)
+    episodes = load_archive_episodes(archive_paths, settings)
+    n = len(episodes)
+    spreads = [self_spread(e, settings) for e in episodes]
+    levels = [s.mean for s in spreads]
+    deltas = []
+    for level in levels:
+        try:
+            deltas.append(threshold_from_level(level, settings.orientation, c1))
+        except ValueError:
+            deltas.append(float("nan"))
+    matrix = np.full((n, n), np.nan)
+    for i in range(n):
+        for j in range(n):
+            if i != j:
+                matrix[i, j] = float(np.nanmean(cross_diversity(episodes[i], episodes[j], settings)))
+    verdicts = {
+        f"{i + 1}-{j + 1}": verdict(matrix[i, j], levels[j], deltas[j]) for i in range(n) for j in range(n) if i != j
+    }
+    return {
+        "measure": settings.diversity_measure,
+        "form": settings.form,
+        "aggregate": settings.diversity_aggregate,
+        "c1": c1,
+        "self_spread": [s.summary() for s in spreads],
+        "delta": deltas,
+        "matrix": matrix.tolist(),
+        "verdicts": verdicts,
+    }
