@@ -197,7 +197,9 @@ def parse_overrides(items: List[str]) -> Dict[str, Any]:
     return overrides
 
 
-def run_population(task: Task, method: str, seed: int, steps: int, out: Path, overrides: Dict[str, Any]) -> Dict:
+def run_population(
+    task: Task, method: str, seed: int, steps: int, out: Path, overrides: Dict[str, Any], num_policies: int
+) -> Dict:
     from rllib_sipo.population import manifest as M
     from rllib_sipo.population.driver import train_population
 
@@ -210,7 +212,7 @@ def run_population(task: Task, method: str, seed: int, steps: int, out: Path, ov
     start = time.time()
     result = train_population(
         config,
-        task.num_policies,
+        num_policies,
         str(run_dir),
         {"num_env_steps_sampled_lifetime": steps},
         archive_episodes=20,
@@ -250,6 +252,7 @@ def main(argv=None):
     parser.add_argument("--methods", nargs="+", default=["rbf", "ppo"], choices=sorted(METHODS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     parser.add_argument("--steps", type=int, default=None, help="env steps per policy (default: the task's)")
+    parser.add_argument("--policies", type=int, default=None, help="policies per population (default: the task's)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], help="KEY=VALUE setting override")
     parser.add_argument("--out", type=Path, default=Path("runs/own_envs"))
     args = parser.parse_args(argv)
@@ -265,7 +268,8 @@ def main(argv=None):
     rows = []
     for method in args.methods:
         for seed in args.seeds:
-            row = run_population(task, method, seed, args.steps or task.steps_per_policy, args.out, overrides)
+            steps = args.steps or task.steps_per_policy
+            row = run_population(task, method, seed, steps, args.out, overrides, args.policies or task.num_policies)
             rows.append(row)
             print(json.dumps(row), flush=True)
     for method in args.methods:

@@ -20,8 +20,10 @@ misleads when those runs happen to find different strategies (then ``D(pi_0, pi_
   ``delta = m / c1`` for the paper's RBF form (``D <= 0``: ``-D`` is a mean kernel similarity, and the
   threshold asks for ``c1`` times less of it).
 * **Scale** (:func:`alpha_from_balance`): App. B.6's balance ``max J = alpha * c2 * lambda_max * delta``
-  (``c2`` 0.8-1.0), with the task side estimated from policy 1's training and the intrinsic side
-  converted to a per-episode return when ``D`` is a per-step mean.
+  (``c2`` 0.8-1.0), with the task side estimated from policy 1's training. ``D`` is an episode's
+  intrinsic return in both aggregates (the ``"mean"`` aggregate divides each reward by the episode's
+  length), so ``alpha * lambda_max * delta`` is the intrinsic part of the episode objective at the
+  threshold, the quantity App. B.6 balances against the task return.
 
 Pure torch/numpy, no Ray; features must already be normalized the way training normalizes them.
 """
@@ -60,8 +62,8 @@ ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
 
 RULE_TEXT = (
     "delta = c1 x (mean self-spread) for D >= 0, (mean self-spread) / c1 for D <= 0 (App. B.6 with the "
-    "same-strategy level measured from the archive's own episodes); alpha = J_range / (c2 x lambda_max x "
-    "|delta| x L), L = episode length when D is a per-step mean, 1 when it is an episode sum (App. B.6 balance)"
+    "same-strategy level measured from the archive's own episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
+    "J_range = policy 1's best mean return minus its first (App. B.6 balance)"
 )
 
 
@@ -261,27 +263,17 @@ def task_return_range(returns: Sequence[float]) -> float:
     return span
 
 
-def alpha_from_balance(
-    task_return: float,
-    delta: float,
-    lambda_max: float,
-    *,
-    episode_length: float = 1.0,
-    c2: float = DEFAULT_C2,
-) -> float:
-    """App. B.6: ``alpha`` with ``task_return = alpha * c2 * lambda_max * |delta| * episode_length``.
+def alpha_from_balance(task_return: float, delta: float, lambda_max: float, *, c2: float = DEFAULT_C2) -> float:
+    """App. B.6: the ``alpha`` with ``task_return = alpha * c2 * lambda_max * |delta|``.
 
-    ``alpha * lambda_max * |delta|`` is the intrinsic term of the episode objective at the threshold
-    when ``D`` is an episode sum (pass ``episode_length=1``); when ``D`` is a per-step mean, the
-    episode's intrinsic return is ``L`` times it (pass the typical episode length ``L``, e.g. policy
-    1's mean archive episode length).
+    ``alpha * lambda_max * |delta|`` is the largest intrinsic term of the episode objective at the
+    threshold (``lambda_j <= lambda_max``, ``D_j`` = the episode's intrinsic return).
     """
     check_positive(task_return, "task_return", "pass max J - J(first iteration) of policy 1 (> 0).")
     check_positive(abs(delta) if isinstance(delta, (int, float)) else delta, "|delta|", "pass a non-zero delta.")
     check_positive(lambda_max, "lambda_max", "pass the multiplier bound (> 0).")
-    check_positive(episode_length, "episode_length", "pass the typical episode length (>= 1), or 1 for summed D.")
     check_positive(c2, "c2", "pass App. B.6's c2, e.g. 0.9 (0.8-1.0).")
-    return float(task_return / (c2 * lambda_max * abs(delta) * episode_length))
+    return float(task_return / (c2 * lambda_max * abs(delta)))
 
 
 @dataclass
@@ -297,7 +289,6 @@ class Calibration:
     measure: str
     alpha: Optional[float] = None
     task_return: Optional[float] = None
-    episode_length: Optional[float] = None
     c2: Optional[float] = None
     lambda_max: Optional[float] = None
     rule: str = RULE_TEXT
@@ -314,7 +305,7 @@ class Calibration:
         if self.alpha is not None:
             text += (
                 f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "
-                f"lambda_max={self.lambda_max}, L={self.episode_length:.4g}"
+                f"lambda_max={self.lambda_max}"
             )
         return text
 
@@ -326,7 +317,6 @@ def calibrate(
     c1: float = DEFAULT_C1,
     task_returns: Optional[Sequence[float]] = None,
     lambda_max: Optional[float] = None,
-    episode_length: float = 1.0,
     c2: float = DEFAULT_C2,
 ) -> Calibration:
     """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6)."""
@@ -344,7 +334,6 @@ def calibrate(
         if lambda_max is None:
             raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
-        length = episode_length if spread.aggregate == "mean" else 1.0
-        result.alpha = alpha_from_balance(result.task_return, delta, lambda_max, episode_length=length, c2=c2)
-        result.episode_length, result.c2, result.lambda_max = length, c2, lambda_max
+        result.alpha = alpha_from_balance(result.task_return, delta, lambda_max, c2=c2)
+        result.c2, result.lambda_max = c2, lambda_max
     return result

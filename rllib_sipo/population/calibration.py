@@ -177,15 +177,10 @@ def auto_calibration(
     archive_path: str,
     *,
     policy_returns: Optional[Sequence[float]] = None,
-    episode_length: float = 1.0,
     c1: float = DEFAULT_C1,
     c2: float = DEFAULT_C2,
 ) -> Calibration:
-    """``delta`` from archive 1's self-spread and, given policy 1's per-iteration returns, ``alpha`` (App. B.6).
-
-    ``episode_length``: policy 1's mean archive episode length (the ``L`` of the balance rule for a
-    per-step-mean ``D``).
-    """
+    """``delta`` from archive 1's self-spread and, given policy 1's per-iteration returns, ``alpha`` (App. B.6)."""
     settings = MeasureSettings.from_config(config)
     (episodes,) = load_archive_episodes([archive_path], settings)
     spread = self_spread(episodes, settings)
@@ -195,7 +190,6 @@ def auto_calibration(
         c1=c1,
         task_returns=policy_returns,
         lambda_max=config.lambda_max if policy_returns is not None else None,
-        episode_length=episode_length,
         c2=c2,
     )
 

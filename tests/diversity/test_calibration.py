@@ -102,16 +102,11 @@ def test_wd_split_half_is_zero_on_identical_episodes_and_positive_on_two_cluster
 def test_alpha_from_balance():
     assert task_return_range([0.1, 0.5, 0.9, 0.7]) == pytest.approx(0.8)
     assert task_return_range([-500.0, -200.0, -90.0]) == pytest.approx(410.0)
-    assert alpha_from_balance(0.8, 2.0, 1.0, episode_length=10.0, c2=0.9) == pytest.approx(0.8 / 18.0)
+    assert alpha_from_balance(0.8, 2.0, 1.0, c2=0.9) == pytest.approx(0.8 / 1.8)
     assert alpha_from_balance(0.8, -0.5, 10.0, c2=0.8) == pytest.approx(0.2)
     spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
-    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], lambda_max=1.0, episode_length=12.0, c2=0.9)
-    assert result.alpha == pytest.approx(0.8 / (0.9 * 1.0 * result.delta * 12.0))
-    summed = calibrate(
-        rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="sum"),
-        orientation=1, task_returns=[0.1, 0.9], lambda_max=1.0, episode_length=12.0,
-    )  # fmt: skip
-    assert summed.episode_length == 1.0  # an episode-sum D already is an episode return
+    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], lambda_max=2.0, c2=0.9)
+    assert result.alpha == pytest.approx(0.8 / (0.9 * 2.0 * result.delta))
     assert "delta=" in result.describe() and "alpha=" in result.describe()
 
 
