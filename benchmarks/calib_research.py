@@ -22,7 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.own_envs import TASKS, parse_overrides, policy_strategies, policy_strategy, register_tasks, trial_history
+from benchmarks.own_envs import (
+    TASKS,
+    parse_overrides,
+    policy_strategies,
+    policy_strategy,
+    register_tasks,
+    trial_history,
+)
 
 #: Research-only override: lambda_lr = lambda_lr_rel / |delta| (a deficit of one delta moves lambda_j by lambda_lr_rel).
 LAMBDA_LR_REL = "lambda_lr_rel"
