@@ -14,6 +14,13 @@ an episode, so "distinct strategies per population" can be counted without looki
     (staircases in between). The upper L takes 11 actions, the lower L 12 (one extra turn), so
     PPO has a slight, consistent preference; the others are as good up to a step or two.
 
+``minigrid-distshift`` (``minigrid``, ``MiniGrid-DistShift1-v0``)
+    A 9 x 7 room, start ``(1, 1)`` facing east, goal ``(7, 1)`` on the same row, with lava on rows 1-2
+    of columns 3-5 between them (stepping on lava ends the episode with reward 0). Every route goes
+    below the lava; the strategy is the row on which the episode crosses the middle column ``x = 4``
+    (``"row3"`` hugs the lava and is shortest, ``"row4"`` / ``"row5"`` take 2 / 4 more steps), the most
+    common row if it crosses several times.
+
 A policy's strategy is the most common strategy of its archive episodes that reached the goal
 ("none" if none did); a population's score is the number of distinct strategies among its policies.
 
@@ -95,6 +102,25 @@ def empty8_route(cells: np.ndarray) -> str:
     return DIAGONAL
 
 
+def make_minigrid_distshift(env_config: Optional[Mapping[str, Any]] = None) -> gym.Env:
+    import minigrid  # noqa: F401  (registers the MiniGrid ids)
+
+    return MiniGridPosition(gym.make("MiniGrid-DistShift1-v0"))
+
+
+#: DistShift1's middle lava column, where the crossing row is read.
+DISTSHIFT_MIDDLE_COLUMN = 4
+
+
+def distshift_row(cells: np.ndarray) -> str:
+    """The crossing row of one goal-reaching DistShift1 episode from its visited cells ``(n, 2)``."""
+    rows = cells[cells[:, 0] == DISTSHIFT_MIDDLE_COLUMN, 1]
+    if len(rows) == 0:
+        return NONE
+    values, counts = np.unique(rows, return_counts=True)
+    return f"row{int(values[np.argmax(counts)])}"
+
+
 class Task:
     """One benchmark task: env creator, base config, and the strategy of an archive episode."""
 
@@ -126,6 +152,12 @@ def _empty8_episode_strategy(episode) -> str:
     return empty8_route(cells_from_observations(np.stack(episode["observation"].to_numpy())))
 
 
+def _distshift_episode_strategy(episode) -> str:
+    if not bool(episode["terminated"].any()) or float(episode["episode_return"].iloc[0]) <= 0.0:
+        return NONE
+    return distshift_row(cells_from_observations(np.stack(episode["observation"].to_numpy()), width=9, height=7))
+
+
 #: PPO settings a user would pick for a small discrete task (not SIPO tuning): the same for every method.
 PPO_DEFAULTS = {
     "num_env_runners": 0,
@@ -146,6 +178,14 @@ TASKS = {
         make_minigrid_empty8,
         {**PPO_DEFAULTS, "diversity_features": [0, 1]},
         _empty8_episode_strategy,
+        steps_per_policy=60000,
+        num_policies=3,
+    ),
+    "minigrid-distshift": Task(
+        "minigrid-distshift",
+        make_minigrid_distshift,
+        {**PPO_DEFAULTS, "diversity_features": [0, 1]},
+        _distshift_episode_strategy,
         steps_per_policy=60000,
         num_policies=3,
     ),
