@@ -36,7 +36,9 @@ class GlobalStateInfo(BaseParallelWrapper):
     def __init__(self, env, key: str = GLOBAL_STATE_KEY):
         super().__init__(env)
         if not callable(getattr(env, "state", None)):
-            raise TypeError(f"GlobalStateInfo: {env!r} has no state() method; it needs a PettingZoo env with a global state.")
+            raise TypeError(
+                f"GlobalStateInfo: {env!r} has no state() method; it needs a PettingZoo env with a global state."
+            )
         self.key = key
 
     def _global_state(self) -> np.ndarray:
