@@ -35,16 +35,54 @@ from benchmarks.own_envs import (
 LAMBDA_LR_REL = "lambda_lr_rel"
 
 
+def summarize(out: Path) -> str:
+    """One markdown row per experiment and seed found under ``out`` (every seed, no selection)."""
+    from rllib_sipo.population.progress import markdown_table
+
+    rows = []
+    for path in sorted(out.glob("*/*/seed*/result.json")):
+        r = json.loads(path.read_text())
+        lambdas = [h["lambda_1"] or 0.0 for h in r["history"]]
+        first_active = next((i for i, v in enumerate(lambdas, 1) if v > 0), None)
+        rows.append(
+            [
+                r["name"],
+                r["seed"],
+                r["policy_1"],
+                r["policy_2"],
+                " ".join(f"{k}:{v}" for k, v in sorted(r["counts_2"].items())),
+                f"{r['delta']:.4g}",
+                f"{r['alpha']:.4g}",
+                f"{r['lambda_lr']:.3g}",
+                r["constraint"],
+                f"{max(lambdas):.3g}",
+                first_active or "-",
+                f"{r['history'][-1]['D_1']:.4g}",
+                f"{r['final_return']:.3f}",
+                f"{r['history'][-1]['length']:.1f}",
+            ]
+        )
+    headers = ["experiment", "seed", "policy 1", "policy 2", "policy 2 episodes", "delta", "alpha", "lambda_lr"]
+    headers += ["constraint", "max lambda_1", "first iter lambda_1 > 0", "last D_1", "last return", "last length"]
+    return markdown_table(headers, rows)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(TASKS), default="minigrid-empty8")
-    parser.add_argument("--baseline", type=Path, required=True, help="method dir of a repeated-PPO own_envs run")
+    parser.add_argument("--baseline", type=Path, help="method dir of a repeated-PPO own_envs run")
+    parser.add_argument("--summarize", action="store_true", help="print the table of every experiment under --out")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--out", type=Path, default=Path("runs/calib_research"))
     parser.add_argument("--name", default=None)
     args = parser.parse_args(argv)
+    if args.summarize:
+        print(summarize(args.out))
+        return
+    if args.baseline is None:
+        parser.error("--baseline is required (the repeated-PPO run whose archive_1 is policy 1)")
     overrides = parse_overrides(args.overrides)
 
     import ray
