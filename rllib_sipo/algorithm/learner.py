@@ -191,6 +191,7 @@ class SIPOTorchLearner(PPOTorchLearner):
     def apply_dual_update(self, diversities: Dict[str, List[float]]) -> Dict[str, List[float]]:
         """One dual ascent step per module from the aggregated ``D_j`` (Alg. 1 line 23)."""
         config = self.config
+        lr = config.lambda_lr / abs(config.delta) if config.lambda_lr_scale == "delta" else config.lambda_lr
         for module_id, values in diversities.items():
             module = self._sipo_modules()[module_id]
             module.set_lambdas(
@@ -198,7 +199,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                     module.lambdas.cpu().numpy(),
                     np.asarray(values),
                     delta=config.delta,
-                    lr=config.lambda_lr,
+                    lr=lr,
                     lambda_max=config.lambda_max,
                 )
             )

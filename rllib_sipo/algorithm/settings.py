@@ -18,6 +18,7 @@ __all__ = [
     "DIVERSITY_MEASURES",
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
+    "LAMBDA_LR_SCALES",
     "RBF_REWARD_FORMS",
     "SIPO_SETTING_NAMES",
     "SIPOSettings",
@@ -27,6 +28,7 @@ __all__ = [
 DIVERSITY_MEASURES = ("rbf", "wd")
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
+LAMBDA_LR_SCALES = ("absolute", "delta")
 
 
 @dataclass
@@ -44,6 +46,10 @@ class SIPOSettings:
     lambda_max: float = 1.0
     #: Dual ascent step eta_lambda (Table 12: 0.1; Table 10, navigation: 0.5).
     lambda_lr: float = 0.1
+    #: "absolute": the dual step is lambda_lr * (delta - D_j) (Eq. 6, Alg. 1 line 23); "delta": it is
+    #: lambda_lr * (delta - D_j) / |delta|, so a deficit of one delta moves lambda_j by lambda_lr
+    #: whatever the scale of D (needed when delta is chosen automatically).
+    lambda_lr_scale: str = "absolute"
     #: Initial multiplier (Alg. 1 line 6: 0; App. D.4 fix-L ablation: 0.2 with fixed_lambda=True).
     lambda_init: float = 0.0
     #: Keep the multipliers at lambda_init (the paper's fix-L ablation, Sec. 6.3).

@@ -37,6 +37,7 @@ from rllib_sipo.algorithm.settings import (
     DIVERSITY_MEASURES,
     FEATURE_NORMALIZATIONS,
     INTRINSIC_REWARD_AT,
+    LAMBDA_LR_SCALES,
     RBF_REWARD_FORMS,
     SIPO_SETTING_NAMES,
     WD_REWARD_FORMS,
@@ -191,6 +192,9 @@ class SIPOConfig(PPOConfig):
         choice("feature_normalization", FEATURE_NORMALIZATIONS)
         choice("intrinsic_reward_at", INTRINSIC_REWARD_AT)
         choice("diversity_aggregate", EPISODE_AGGREGATES)
+        choice("lambda_lr_scale", LAMBDA_LR_SCALES)
+        if self.lambda_lr_scale == "delta" and self.archives and self.delta == 0:
+            fail("delta", "lambda_lr_scale='delta' divides the dual step by |delta|", "use a non-zero delta")
         fraction = self.archive_start_fraction
         if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction < 1.0:
             fail("archive_start_fraction", "it must be a number in [0, 1)", "pass e.g. 0.05 (the authors' code) or 0")

@@ -1,6 +1,7 @@
 """``diversity_aggregate="mean"`` and ``archive_start_fraction`` in the learner pipeline.
 
-Seen failing: with the connector dividing by the chunk length alone (ignoring ``t_started``), the
+Seen failing: with the dual step ignoring lambda_lr_scale, the third test gets 0.7;
+with the connector dividing by the chunk length alone (ignoring ``t_started``), the
 continued-episode rows of the first test differ; with the start mask not applied in
 ``load_archive_states``, the second test keeps every row.
 """
@@ -54,3 +55,17 @@ def test_archive_start_fraction_drops_the_first_states_of_each_episode(two_archi
         cut = 0.2 * len(steps) / len(np.unique(table.column("episode_id").to_numpy()))
         np.testing.assert_array_equal(k, f[steps > cut])
         assert 0 < len(k) < len(f)
+
+
+def test_lambda_lr_scale_delta_divides_the_dual_step_by_delta(two_archives):
+    """lambda <- clip(lambda + lr * (delta - D) / |delta|): from 0.2 with lr 0.5, delta 4, D (3, 6) -> (0.325, 0)."""
+    algo = tiny_config(
+        delta=4.0, archives=two_archives, lambda_init=0.2, lambda_lr=0.5, lambda_lr_scale="delta"
+    ).build_algo()
+    try:
+        learner = algo.learner_group._learner
+        (module_id,) = learner.get_lambdas()
+        new = learner.apply_dual_update({module_id: [3.0, 6.0]})[module_id]
+        np.testing.assert_allclose(new, [0.2 + 0.5 * 1.0 / 4.0, 0.0], rtol=1e-6)
+    finally:
+        algo.stop()
