@@ -304,15 +304,23 @@ class SIPO(PPO):
         return float(self.metrics.peek((LEARNER_RESULTS, module_id, key), default=default))
 
     def measured_diversities(self, module_id: str) -> Dict[str, List[float]]:
-        """This iteration's ``D_j`` and mean intrinsic reward per archive, from the learners' sums."""
+        """This iteration's ``D_j`` and mean intrinsic reward per archive, from the learners' sums.
+
+        ``diversity_aggregate="sum"``: ``D_j`` is the mean intrinsic return of the batch's complete
+        episodes (NaN without one). ``"mean"``: the mean reward per scored state of the whole batch
+        (the authors' per-step quantity), measured even when no episode fits in one batch.
+        """
         num_episodes = self._peek_learner(module_id, C.NUM_COMPLETE_EPISODES)
         num_states = self._peek_learner(module_id, C.NUM_SCORED_STATES)
         diversities, rewards = [], []
         for j in range(1, self.config.num_archives + 1):
             total = self._peek_learner(module_id, C.per_archive_key(C.DIVERSITY_SUM, j))
-            diversities.append(total / num_episodes if num_episodes else math.nan)
             reward_sum = self._peek_learner(module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j))
             rewards.append(reward_sum / num_states if num_states else math.nan)
+            if self.config.diversity_aggregate == "mean":
+                diversities.append(rewards[-1])
+            else:
+                diversities.append(total / num_episodes if num_episodes else math.nan)
         return {"D": diversities, "r": rewards}
 
     def _sipo_dual_step(self) -> None:
