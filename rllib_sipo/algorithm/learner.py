@@ -84,7 +84,11 @@ class SIPOTorchLearner(PPOTorchLearner):
         pipeline.remove("GeneralAdvantageEstimation")
         pipeline.append(
             MultiHeadGAE(
-                gamma=config.gamma, lambda_=config.lambda_, alpha=config.alpha, value_norm_decay=config.value_norm_decay
+                gamma=config.gamma,
+                lambda_=config.lambda_,
+                # Without archives alpha weighs nothing (and may still be "auto": chosen after policy 1).
+                alpha=config.alpha if config.archives else 0.0,
+                value_norm_decay=config.value_norm_decay,
             )
         )
         if archive_states:

@@ -44,6 +44,8 @@ from rllib_sipo.algorithm.settings import (
     SIPOSettings,
 )
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
+from rllib_sipo.diversity.calibration import AUTO
+from rllib_sipo.diversity.diagnostics import delta_sign_error
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 
@@ -198,7 +200,22 @@ class SIPOConfig(PPOConfig):
         fraction = self.archive_start_fraction
         if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0.0 <= fraction < 1.0:
             fail("archive_start_fraction", "it must be a number in [0, 1)", "pass e.g. 0.05 (the authors' code) or 0")
-        positive("alpha", allow_zero=True)
+        auto = [name for name in ("delta", "alpha") if getattr(self, name) == AUTO]
+        if auto and self.archives:
+            self._value_error(
+                f"SIPOConfig: {auto[0]}='auto' is invalid with archives: the population driver replaces it after policy 1 "
+                f"(train_population / rllib-sipo train). Fix: run the population through the driver, or set {auto[0]} to the "
+                "value 'rllib-sipo calibrate RUN_DIR' suggests (rllib_sipo.population.calibration.auto_calibration)."
+            )
+        if self.alpha != AUTO:
+            positive("alpha", allow_zero=True)
+        sign_error = (
+            None
+            if AUTO in (self.delta, self.alpha)
+            else delta_sign_error(self.delta, self.diversity_measure, self.rbf_reward_form, self.alpha)
+        )
+        if sign_error and self.archives:
+            self._value_error(f"SIPOConfig: {sign_error}")
         positive("lambda_max", allow_zero=True)
         positive("lambda_lr", allow_zero=True)
         positive("lambda_init", allow_zero=True)

@@ -50,6 +50,8 @@ from rllib_sipo.diversity.wasserstein import (
     wasserstein_critic_loss,
 )
 
+#: The value of ``delta`` / ``alpha`` that asks the population driver to calibrate it after policy 1.
+AUTO = "auto"
 #: App. B.6: "c1 = 1.2 or 1.4 are universal proper solutions"; the middle of that range.
 DEFAULT_C1 = 1.3
 #: App. B.6: "we set c2 = 0.8 ~ 1.0"; the middle of that range.
@@ -318,9 +320,13 @@ def calibrate(
     task_returns: Optional[Sequence[float]] = None,
     lambda_max: Optional[float] = None,
     c2: float = DEFAULT_C2,
+    delta: Optional[float] = None,
 ) -> Calibration:
-    """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6)."""
-    delta = threshold_from_level(spread.mean, orientation, c1)
+    """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
+
+    A given ``delta`` (the user's own, with ``alpha="auto"`` only) is kept and used for ``alpha``.
+    """
+    delta = threshold_from_level(spread.mean, orientation, c1) if delta is None else float(delta)
     result = Calibration(
         delta=delta,
         level=spread.mean,

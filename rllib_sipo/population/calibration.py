@@ -13,6 +13,7 @@ per-episode aggregate (:mod:`rllib_sipo.diversity.episode_diversity`).
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -37,9 +38,15 @@ from rllib_sipo.diversity.episode_diversity import aggregate_episode, episode_st
 from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
 from rllib_sipo.diversity.rbf import rbf_intrinsic_reward, rbf_sigma2
 
-#: The value of ``delta`` / ``alpha`` that asks for calibration.
-AUTO = "auto"
 SAME, CLOSE, DIFFERENT = "same strategy", "close", "different"
+#: Manifest key of the chosen values (written once after policy 1, read on every resume).
+CALIBRATION = "calibration"
+CALIBRATION_AUTO = "auto"  # which settings were "auto"
+CALIBRATION_ARCHIVE = "archive"
+EVENT_CALIBRATED = "calibrated"
+#: Tune's per-trial result log, and the return it holds (RLlib's key).
+RESULT_FILE = "result.json"
+RETURN_GROUP, RETURN_NAME = "env_runners", "episode_return_mean"
 
 
 @dataclass
@@ -177,10 +184,14 @@ def auto_calibration(
     archive_path: str,
     *,
     policy_returns: Optional[Sequence[float]] = None,
+    delta: Optional[float] = None,
     c1: float = DEFAULT_C1,
     c2: float = DEFAULT_C2,
 ) -> Calibration:
-    """``delta`` from archive 1's self-spread and, given policy 1's per-iteration returns, ``alpha`` (App. B.6)."""
+    """``delta`` from archive 1's self-spread and, given policy 1's per-iteration returns, ``alpha`` (App. B.6).
+
+    ``delta``: keep this threshold (``alpha="auto"`` alone) instead of choosing one.
+    """
     settings = MeasureSettings.from_config(config)
     (episodes,) = load_archive_episodes([archive_path], settings)
     spread = self_spread(episodes, settings)
@@ -191,7 +202,26 @@ def auto_calibration(
         task_returns=policy_returns,
         lambda_max=config.lambda_max if policy_returns is not None else None,
         c2=c2,
+        delta=delta,
     )
+
+
+def trial_returns(trial_path: str) -> List[float]:
+    """Policy ``i``'s per-iteration ``env_runners/episode_return_mean`` from its Tune trial's ``result.json``."""
+    from rllib_sipo.archives import storage
+
+    path = storage.join(trial_path, RESULT_FILE)
+    if not storage.exists(path):
+        raise FileNotFoundError(
+            f"{path} is missing: alpha='auto' reads policy 1's training returns from it. Fix: keep the Tune trial "
+            "directory of policy 1, or set alpha by hand."
+        )
+    returns = []
+    for line in storage.read_text(path).splitlines():
+        if line.strip():
+            value = (json.loads(line).get(RETURN_GROUP) or {}).get(RETURN_NAME)
+            returns.append(float("nan") if value is None else float(value))
+    return returns
 
 
 def verdict(d: float, level: float, delta: float) -> str:

@@ -16,6 +16,10 @@ from typing import Any, Dict, List, Mapping
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.diversity.diagnostics import DEFAULT_INFEASIBLE_STEPS, ConstraintDiagnosis, diagnose_constraint
 
+#: Manifest record key of a policy's constraint states ({"1": "active", ...}) and its event name.
+CONSTRAINT_KEY = "constraint"
+EVENT_CONSTRAINT = "constraint"
+
 
 def _number(value: Any) -> float:
     try:

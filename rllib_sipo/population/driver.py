@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import os
 import re
 import time
@@ -39,8 +40,11 @@ import numpy as np
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.archives import storage
 from rllib_sipo.archives.storage import jsonable
+from rllib_sipo.diversity.calibration import AUTO
+from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress
+from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT, ConstraintTracker
 from rllib_sipo.population.experiment import (
     ExperimentSpecError,
     SIPOPopulationSettings,
@@ -56,6 +60,8 @@ ARCHIVE_DIR = "archives"
 SUMMARY_FILE = "summary.md"
 TRAINABLE = "SIPO"
 DEFAULT_BASE_SEED = 0
+#: The settings that accept "auto" (chosen after policy 1, paper App. B.6).
+AUTO_DELTA, AUTO_ALPHA = "delta", "alpha"
 
 
 class PopulationError(RuntimeError):
@@ -204,12 +210,62 @@ class _Population:
                 "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
                 "the diversity between two unconstrained policies (paper App. B.6)."
             )
+        #: The settings whose value is "auto": chosen once after policy 1 (rllib_sipo.population.calibration).
+        self.auto = [name for name in (AUTO_DELTA, AUTO_ALPHA) if self.base_config.get(name) == AUTO]
         self.run_dir = storage.normalize(storage_path)
         self.show_progress = show_progress
         self.tune_verbose = tune_verbose
         self.label = label
         self.callbacks = list(callbacks or [])
         self.manifest: Optional[M.Manifest] = None
+
+    def _base_for(self, index: int, manifest: Optional[M.Manifest] = None) -> Dict[str, Any]:
+        """The base config of iteration ``index``: "auto" values replaced by the calibration from policy 1."""
+        if index < 2 or not self.auto:
+            return self.base_config
+        manifest = manifest or self.manifest
+        calibration = manifest.data.get(CAL.CALIBRATION) if manifest is not None else None
+        if not calibration:
+            raise PopulationError(
+                f"iteration {index} needs the calibrated {self.auto} (chosen after policy 1), but the manifest has none."
+            )
+        return {**self.base_config, **{name: calibration[name] for name in self.auto}}
+
+    def _ensure_calibration(self) -> None:
+        """After policy 1: choose every "auto" setting once, record it in the manifest (fixed for resumes)."""
+        if not self.auto or self.settings.num_policies < 2 or self.manifest.data.get(CAL.CALIBRATION):
+            return
+        record = self.manifest.iteration(1)
+        archive = self._path(record[M.ARCHIVE_PATH])
+        probe = build_sipo_config(
+            {**self.base_config, AUTO_DELTA: 1.0, AUTO_ALPHA: 1.0, "seed": self.base_seed, "archives": [archive]}
+        )
+        returns = CAL.trial_returns(self._path(record[M.TRIAL_PATH])) if AUTO_ALPHA in self.auto else None
+        fixed_delta = None if AUTO_DELTA in self.auto else self.base_config[AUTO_DELTA]
+        calibration = CAL.auto_calibration(probe, archive, policy_returns=returns, delta=fixed_delta)
+        chosen = calibration.to_dict()
+        chosen.update({CAL.CALIBRATION_AUTO: list(self.auto), CAL.CALIBRATION_ARCHIVE: record[M.ARCHIVE_PATH]})
+        self.manifest.data[CAL.CALIBRATION] = jsonable(chosen)
+        text = f"{', '.join(self.auto)} auto: {calibration.describe()}. Rule: {calibration.rule}"
+        self.manifest.add_event(1, CAL.EVENT_CALIBRATED, text)
+        if self.show_progress:
+            print(f"{self.label}[calibration] {text}", flush=True)
+
+    def _diagnose(self, index: int, record: Dict[str, Any], wanted: Mapping[str, Any]) -> None:
+        """Classifies each constraint of policy ``index`` over its training results (manifest + events)."""
+        if index < 2 or not record.get(M.TRIAL_PATH):
+            return
+        path = storage.join(self._path(record[M.TRIAL_PATH]), CAL.RESULT_FILE)
+        if not storage.exists(path):
+            return
+        config = build_sipo_config({k: v for k, v in wanted.items() if k != "archives"})
+        tracker = ConstraintTracker(config.delta, config.lambda_max)
+        for line in storage.read_text(path).splitlines():
+            if line.strip():
+                tracker.add(json.loads(line))
+        record[CONSTRAINT_KEY] = tracker.states()
+        for diagnosis in tracker.diagnoses():
+            self.manifest.add_event(index, EVENT_CONSTRAINT, diagnosis.message)
 
     def _path(self, relative: Optional[str]) -> Optional[str]:
         """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
@@ -245,7 +301,15 @@ class _Population:
         problems = []
         for record in finished:
             index = record[M.ITERATION]
-            wanted = jsonable(iteration_config(self.base_config, "", index, self.base_seed))
+            try:
+                base = self._base_for(index, manifest)
+            except PopulationError:
+                problems.append(
+                    f"iteration {index} was trained with {self.auto} = "
+                    f"{[record.get(M.CONFIG, {}).get(name) for name in self.auto]}, not 'auto'"
+                )
+                continue
+            wanted = jsonable(iteration_config(base, "", index, self.base_seed))
             paths = config_differences(record.get(M.CONFIG), wanted)
             if paths:
                 problems.append(
@@ -310,8 +374,12 @@ class _Population:
                         f"(archive {self._path(record[M.ARCHIVE_PATH])})",
                         flush=True,
                     )
+                if index == 1:
+                    self._ensure_calibration()
                 continue
             self._run_iteration(index)
+            if index == 1:
+                self._ensure_calibration()
         summary = progress.population_table(self.manifest.data)
         self._write_summary()
         if self.show_progress:
@@ -326,8 +394,9 @@ class _Population:
     def _run_iteration(self, index: int) -> None:
         started = time.time()
         record = self.manifest.ensure_iteration(index)
-        wanted = iteration_config(self.base_config, self.run_dir, index, self.base_seed)
-        recorded = jsonable(iteration_config(self.base_config, "", index, self.base_seed))
+        base = self._base_for(index)
+        wanted = iteration_config(base, self.run_dir, index, self.base_seed)
+        recorded = jsonable(iteration_config(base, "", index, self.base_seed))
         config_changed = record.get(M.CONFIG) is not None and (
             record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
         )
@@ -358,6 +427,7 @@ class _Population:
                 and storage.exists(self._path(record[M.CHECKPOINT_PATH]))
             ):
                 self._train(index, record, wanted, config_changed)
+                self._diagnose(index, record, wanted)
             self._collect(index, record)
         finally:
             record[M.WALL_TIME_S] = float(record.get(M.WALL_TIME_S) or 0.0) + (time.time() - started)
@@ -407,7 +477,17 @@ class _Population:
         config.validate()
         callbacks = list(self.callbacks)
         if self.show_progress:
-            callbacks.insert(0, progress.PopulationProgress(index, self.settings.num_policies, self.stop, self.label))
+            callbacks.insert(
+                0,
+                progress.PopulationProgress(
+                    index,
+                    self.settings.num_policies,
+                    self.stop,
+                    self.label,
+                    delta=config.delta,
+                    lambda_max=config.lambda_max,
+                ),
+            )
         run_config = tune.RunConfig(
             name=f"iteration_{index}",
             storage_path=self.run_dir,

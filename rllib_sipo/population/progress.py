@@ -18,6 +18,8 @@ from ray.tune import Callback
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population.calibration import CALIBRATION, CALIBRATION_ARCHIVE, CALIBRATION_AUTO
+from rllib_sipo.population.constraints import CONSTRAINT_KEY, ConstraintTracker, constraint_summary
 
 RETURN_KEY = ("env_runners", "episode_return_mean")
 ENV_STEPS_KEY = "num_env_steps_sampled_lifetime"
@@ -89,12 +91,24 @@ def _archive_sort_key(key: str):
 class PopulationProgress(Callback):
     """Prints one line per Tune result of iteration ``i`` of ``M`` (pickled with the Tuner: plain data)."""
 
-    def __init__(self, iteration: int, num_policies: int, stop: Mapping[str, Any], label: str = ""):
+    def __init__(
+        self,
+        iteration: int,
+        num_policies: int,
+        stop: Mapping[str, Any],
+        label: str = "",
+        *,
+        delta: Optional[float] = None,
+        lambda_max: Optional[float] = None,
+    ):
         self.iteration = iteration
         self.num_policies = num_policies
         self.stop = dict(stop)
         self.label = label
         self._started: Optional[float] = None
+        #: Constraint diagnostics over the results seen (policies 2..M with a numeric delta).
+        numeric = isinstance(delta, (int, float)) and not isinstance(delta, bool) and lambda_max is not None
+        self.constraints = ConstraintTracker(delta, lambda_max) if numeric and iteration >= 2 else None
 
     def _print(self, text: str) -> None:
         print(text, file=sys.stdout, flush=True)
@@ -137,6 +151,11 @@ class PopulationProgress(Callback):
         lambdas, diversities = per_archive(flat, C.LAMBDA), per_archive(flat, C.DIVERSITY)
         if lambdas:
             parts.append(" ".join(f"lambda_{j} {fmt(v)} D_{j} {fmt(diversities.get(j))}" for j, v in lambdas.items()))
+        if self.constraints is not None:
+            self.constraints.add(result)
+            states = self.constraints.states()
+            if states:
+                parts.append(f"constraint {constraint_summary(states)}")
         elapsed = as_float(result.get("time_total_s"))
         if elapsed is not None:
             parts.append(f"{elapsed:.0f}s")
@@ -171,6 +190,7 @@ POPULATION_HEADERS = (
     "archive return",
     "lambda_j (j=1..)",
     "D_j (j=1..)",
+    "constraint",
     "final state",
     "archive",
 )
@@ -194,6 +214,7 @@ def population_rows(manifest: Mapping[str, Any], relative_to: Optional[str] = No
                 fmt(record.get(M.ARCHIVE_RETURN_MEAN)),
                 _joined(record.get(M.LAMBDA) or {}),
                 _joined(record.get(M.DIVERSITY) or {}),
+                constraint_summary(record.get(CONSTRAINT_KEY) or {}),
                 "(" + ", ".join(fmt(x, 2) for x in features) + ")" if features and len(features) <= 4 else "-",
                 archive,
             ]
@@ -209,9 +230,32 @@ def population_table(manifest: Mapping[str, Any]) -> str:
     )
     legend = (
         "return: training episode_return_mean at the end; archive return: mean over the archive's episodes; "
-        "lambda_j, D_j: final multiplier and diversity against archive j; final state: mean last-state features."
+        "lambda_j, D_j: final multiplier and diversity against archive j; constraint j: active (lambda_j moved), "
+        "vacuous (D_j above delta, lambda_j 0 all along: plain PPO), infeasible (lambda_j at lambda_max with "
+        "D_j < delta for many steps); final state: mean last-state features."
     )
-    return "\n".join([title, _render(POPULATION_HEADERS, population_rows(manifest, relative_to=run_dir)), legend])
+    lines = [title, _render(POPULATION_HEADERS, population_rows(manifest, relative_to=run_dir)), legend]
+    calibration = manifest.get(CALIBRATION)
+    if calibration:
+        lines.append(calibration_text(calibration))
+    return "\n".join(lines)
+
+
+def calibration_text(calibration: Mapping[str, Any]) -> str:
+    """The manifest's calibration (``delta`` / ``alpha`` "auto"): chosen values, inputs and rule, one line each."""
+    spread = calibration.get("spread") or {}
+    chosen = ", ".join(f"{name}={fmt(calibration.get(name), 4)}" for name in calibration.get(CALIBRATION_AUTO, []))
+    inputs = (
+        f"self-spread of {calibration.get(CALIBRATION_ARCHIVE)}: {spread.get('episodes')} episodes, "
+        f"{calibration.get('aggregate')} {str(calibration.get('measure', '')).upper()} D mean {fmt(spread.get('mean'), 4)} "
+        f"(std {fmt(spread.get('std'), 3)}), c1={calibration.get('c1')}"
+    )
+    if calibration.get("alpha") is not None:
+        inputs += (
+            f"; J_range={fmt(calibration.get('task_return'), 4)}, c2={calibration.get('c2')}, "
+            f"lambda_max={calibration.get('lambda_max')}"
+        )
+    return f"calibrated after policy 1: {chosen}\n  inputs: {inputs}\n  rule: {calibration.get('rule')}"
 
 
 def population_markdown(manifest: Mapping[str, Any]) -> str:

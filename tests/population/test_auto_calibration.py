@@ -1,0 +1,81 @@
+"""delta='auto' / alpha='auto' through the population driver: chosen once after policy 1, recorded,
+shown, fixed on resume; constraint diagnostics in the manifest and the summary table.
+
+Seen failing: with _base_for ignoring the calibration, policy 2's recorded delta is 'auto' and the
+config build fails; with the calibration recomputed on every call (no manifest check), the resume
+test sees a second 'calibrated' event.
+"""
+
+import json
+import os
+
+import pytest
+
+from rllib_sipo.diversity.diagnostics import CONSTRAINT_STATES
+from rllib_sipo.population import driver, progress
+from rllib_sipo.population import manifest as M
+from rllib_sipo.population.calibration import CALIBRATION, EVENT_CALIBRATED, auto_calibration, trial_returns
+from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT
+from rllib_sipo.population.experiment import build_sipo_config
+from tests.tiny import TINY
+
+STOP = {"num_env_steps_sampled_lifetime": 400}
+KWARGS = dict(archive_episodes=6, checkpoint_frequency=1, progress_output=False)
+
+
+def manifest_of(run_dir):
+    with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
+        return json.load(handle)
+
+
+@pytest.fixture(scope="module")
+def auto_run(ray_session, tmp_path_factory):
+    run_dir = str(tmp_path_factory.mktemp("auto") / "run")
+    config = dict(TINY, delta="auto", alpha="auto")
+    driver.train_population(config, 2, run_dir, STOP, **KWARGS)
+    return run_dir, config
+
+
+def test_chosen_once_after_policy_1_and_used_by_policy_2(auto_run):
+    run_dir, _ = auto_run
+    manifest = manifest_of(run_dir)
+    calibration = manifest[CALIBRATION]
+    first, second = manifest[M.ITERATIONS]
+    assert first[M.CONFIG]["delta"] == "auto"  # policy 1 trains without a constraint
+    assert second[M.CONFIG]["delta"] == calibration["delta"] < 0  # paper RBF form: D <= 0
+    assert second[M.CONFIG]["alpha"] == calibration["alpha"] > 0
+    # The recorded values are the rule applied to archive 1 and policy 1's returns, recomputed here.
+    archive = os.path.join(run_dir, first[M.ARCHIVE_PATH])
+    probe = build_sipo_config({**TINY, "delta": 1.0, "alpha": 1.0, "archives": [archive]})
+    again = auto_calibration(probe, archive, policy_returns=trial_returns(os.path.join(run_dir, first[M.TRIAL_PATH])))
+    assert again.delta == pytest.approx(calibration["delta"]) and again.alpha == pytest.approx(calibration["alpha"])
+    events = [e for e in first[M.EVENTS] if e[M.EVENT_NAME] == EVENT_CALIBRATED]
+    assert len(events) == 1 and "delta=" in events[0][M.EVENT_DETAIL] and "rule" in events[0][M.EVENT_DETAIL].lower()
+
+
+def test_constraint_diagnosis_in_manifest_events_and_summary(auto_run):
+    run_dir, _ = auto_run
+    manifest = manifest_of(run_dir)
+    second = manifest[M.ITERATIONS][1]
+    assert set(second[CONSTRAINT_KEY]) == {"1"} and second[CONSTRAINT_KEY]["1"] in CONSTRAINT_STATES
+    assert any(e[M.EVENT_NAME] == EVENT_CONSTRAINT and "constraint 1" in e[M.EVENT_DETAIL] for e in second[M.EVENTS])
+    table = progress.population_table(manifest)
+    assert "constraint" in table and second[CONSTRAINT_KEY]["1"] in table
+    assert "calibrated after policy 1: delta=" in table and "rule:" in table
+
+
+def test_resume_keeps_the_calibration(auto_run):
+    run_dir, config = auto_run
+    before = manifest_of(run_dir)[CALIBRATION]
+    driver.train_population(config, 2, run_dir, STOP, **KWARGS)
+    manifest = manifest_of(run_dir)
+    assert manifest[CALIBRATION] == before
+    first = manifest[M.ITERATIONS][0]
+    assert sum(e[M.EVENT_NAME] == EVENT_CALIBRATED for e in first[M.EVENTS]) == 1
+
+
+def test_auto_in_a_config_with_archives_is_refused(auto_run):
+    run_dir, _ = auto_run
+    archive = os.path.join(run_dir, "archives", "archive_1.parquet")
+    with pytest.raises(ValueError, match="delta='auto' is invalid with archives: the population driver"):
+        build_sipo_config({**TINY, "delta": "auto", "archives": [archive]}).validate()
