@@ -89,9 +89,10 @@ def main(argv=None):
 
     import rllib_sipo  # noqa: F401
     from rllib_sipo.algorithm.collect import collect_archive
+    from rllib_sipo.diversity.calibration import AUTO
     from rllib_sipo.diversity.diagnostics import diagnose_constraint
     from rllib_sipo.population import manifest as M
-    from rllib_sipo.population.calibration import AUTO, auto_calibration
+    from rllib_sipo.population.calibration import auto_calibration
     from rllib_sipo.population.experiment import build_sipo_config
 
     ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
