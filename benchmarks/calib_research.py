@@ -99,8 +99,7 @@ def main(argv=None):
     register_tasks()
     task = TASKS[args.task]
     base_dir = args.baseline / f"seed{args.seed}"
-    manifest = json.loads((base_dir / M.MANIFEST_FILE).read_text())
-    record = manifest[M.ITERATIONS][0]
+    record = M.Manifest.load(str(base_dir)).policy(1)
     archive_1 = str(base_dir / record[M.ARCHIVE_PATH])
     history_1 = trial_history(str(base_dir / record[M.TRIAL_PATH]))
 

@@ -260,7 +260,7 @@ def run_population(
         progress_output=False,
     )
     strategies, histories = [], []
-    for record in result.manifest[M.ITERATIONS]:
+    for record in result.manifest[M.POLICIES]:
         counts = policy_strategies(task, os.path.join(str(run_dir), record[M.ARCHIVE_PATH]))
         strategies.append(policy_strategy(counts))
         trial = os.path.join(str(run_dir), record[M.TRIAL_PATH]) if record.get(M.TRIAL_PATH) else ""

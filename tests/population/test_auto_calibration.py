@@ -40,7 +40,7 @@ def test_chosen_once_after_policy_1_and_used_by_policy_2(auto_run):
     run_dir, _ = auto_run
     manifest = manifest_of(run_dir)
     calibration = manifest[CALIBRATION]
-    first, second = manifest[M.ITERATIONS]
+    first, second = manifest[M.POLICIES]
     assert first[M.CONFIG]["delta"] == "auto"  # policy 1 trains without a constraint
     assert second[M.CONFIG]["delta"] == calibration["delta"] < 0  # paper RBF form: D <= 0
     assert second[M.CONFIG]["alpha"] == calibration["alpha"] > 0
@@ -56,7 +56,7 @@ def test_chosen_once_after_policy_1_and_used_by_policy_2(auto_run):
 def test_constraint_diagnosis_in_manifest_events_and_summary(auto_run):
     run_dir, _ = auto_run
     manifest = manifest_of(run_dir)
-    second = manifest[M.ITERATIONS][1]
+    second = manifest[M.POLICIES][1]
     assert set(second[CONSTRAINT_KEY]) == {"1"} and second[CONSTRAINT_KEY]["1"] in CONSTRAINT_STATES
     assert any(e[M.EVENT_NAME] == EVENT_CONSTRAINT and "constraint 1" in e[M.EVENT_DETAIL] for e in second[M.EVENTS])
     table = progress.population_table(manifest)
@@ -70,7 +70,7 @@ def test_resume_keeps_the_calibration(auto_run):
     driver.train_population(config, 2, run_dir, STOP, **KWARGS)
     manifest = manifest_of(run_dir)
     assert manifest[CALIBRATION] == before
-    first = manifest[M.ITERATIONS][0]
+    first = manifest[M.POLICIES][0]
     assert sum(e[M.EVENT_NAME] == EVENT_CALIBRATED for e in first[M.EVENTS]) == 1
 
 
