@@ -191,7 +191,20 @@ TASKS = {
     ),
 }
 
-METHODS = {"rbf": {"diversity_measure": "rbf"}, "wd": {"diversity_measure": "wd"}, "ppo": {"alpha": 0.0}}
+#: What a user sets for an env nobody tuned (README "Your own environment"): delta and alpha chosen
+#: after policy 1, a length-independent D_j, a dual step on the scale of delta. Everything else default.
+AUTO_SETTINGS = {
+    "delta": "auto",
+    "alpha": "auto",
+    "diversity_aggregate": "mean",
+    "lambda_lr_scale": "delta",
+    "lambda_lr": 0.5,
+}
+METHODS = {
+    "rbf": {"diversity_measure": "rbf", **AUTO_SETTINGS},
+    "wd": {"diversity_measure": "wd", **AUTO_SETTINGS},
+    "ppo": {"alpha": 0.0},
+}
 
 
 def policy_strategies(task: Task, archive_path: str) -> Counter:
@@ -241,10 +254,12 @@ def run_population(
     task: Task, method: str, seed: int, steps: int, out: Path, overrides: Dict[str, Any], num_policies: int
 ) -> Dict:
     from rllib_sipo.population import manifest as M
+    from rllib_sipo.population.calibration import CALIBRATION
+    from rllib_sipo.population.constraints import CONSTRAINT_KEY, constraint_summary
     from rllib_sipo.population.driver import train_population
 
     config = copy.deepcopy(task.config)
-    config.update({"env": task.env_name, "seed": 1000 * seed, "delta": 0.0})
+    config.update({"env": task.env_name, "seed": 1000 * seed, "delta": 0.0})  # delta: unused with alpha = 0
     config.update(METHODS[method])
     config.update(overrides)
     tag = "-".join(f"{k}={v}" for k, v in sorted(overrides.items())) or "default"
@@ -266,6 +281,8 @@ def run_population(
         trial = os.path.join(str(run_dir), record[M.TRIAL_PATH]) if record.get(M.TRIAL_PATH) else ""
         histories.append({"counts": dict(counts), "history": trial_history(trial)})
     distinct = len({s for s in strategies if s != NONE})
+    calibration = result.manifest.get(CALIBRATION) or {}
+    constraints = [constraint_summary(r.get(CONSTRAINT_KEY) or {}) for r in result.manifest[M.POLICIES][1:]]
     row = {
         "task": task.name,
         "method": method,
@@ -273,6 +290,9 @@ def run_population(
         "seed": seed,
         "distinct": distinct,
         "policy_strategies": " ".join(strategies),
+        "delta": calibration.get("delta", config.get("delta")),
+        "alpha": calibration.get("alpha", config.get("alpha")),
+        "constraints": " / ".join(constraints) or "-",
         "wall_s": round(time.time() - start, 1),
     }
     (run_dir / "own_envs_row.json").write_text(json.dumps({**row, "policies": histories}, indent=1, default=str))
@@ -312,9 +332,37 @@ def main(argv=None):
             row = run_population(task, method, seed, steps, args.out, overrides, args.policies or task.num_policies)
             rows.append(row)
             print(json.dumps(row), flush=True)
-    for method in args.methods:
-        scores = [r["distinct"] for r in rows if r["method"] == method]
-        print(f"{task.name} {method}: distinct {np.mean(scores):.2f} ({np.std(scores):.2f}) per seed {scores}")
+    text = summary_table(rows)
+    (args.out / task.name).mkdir(parents=True, exist_ok=True)
+    (args.out / task.name / f"own_envs_{'_'.join(args.methods)}.md").write_text(text + "\n")
+    print(text)
+
+
+def summary_table(rows: List[Dict]) -> str:
+    """Per method: distinct strategies per population, mean (std) over seeds, every seed listed; then every row."""
+    from rllib_sipo.population.progress import markdown_table
+
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    lines = []
+    for method in methods:
+        mine = [r for r in rows if r["method"] == method]
+        scores = [r["distinct"] for r in mine]
+        lines.append(
+            [
+                mine[0]["task"],
+                method,
+                mine[0]["settings"],
+                len(mine),
+                f"{np.mean(scores):.2f} ({np.std(scores):.2f})",
+                " ".join(map(str, scores)),
+            ]
+        )
+    table = markdown_table(["task", "method", "overrides", "seeds", "distinct strategies", "per seed"], lines)
+    columns = ["seed", "method", "policy_strategies", "delta", "alpha", "constraints", "wall_s"]
+    per_seed = markdown_table(
+        columns, [[r[c] if not isinstance(r[c], float) else f"{r[c]:.4g}" for c in columns] for r in rows]
+    )
+    return f"{table}\n\n{per_seed}"
 
 
 if __name__ == "__main__":
