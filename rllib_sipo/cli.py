@@ -293,6 +293,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     summary.add_argument("run_dir", metavar="RUN_DIR", help="a run directory printed by `rllib-sipo train`")
 
+    calibrate = commands.add_parser(
+        "calibrate",
+        help="the diversity D between all archives of a run directory, each archive's self-spread, suggested "
+        "delta/alpha and a verdict per pair",
+        description="Measure, with the population's own measure, reward form, features and normalization, the D of "
+        "every archive's episodes against every other archive, each archive's self-spread (its episodes against "
+        "the rest of it: 'the same strategy again'), the delta and alpha that delta: auto / alpha: auto would choose "
+        "(paper App. B.6), and a plain-language verdict per pair. Works on finished and partial populations; "
+        "trains nothing.",
+    )
+    calibrate.add_argument("run_dir", metavar="RUN_DIR", help="a population run directory")
+    calibrate.add_argument("--c1", type=float, default=None, help="threshold margin over the self-spread (default 1.3)")
+
     evaluate = commands.add_parser(
         "evaluate",
         help="roll out every policy of a population run and write RUN_DIR/report/ (markdown, JSON, plots)",
@@ -415,6 +428,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         if args.command == "evaluate":
             return evaluate_command(args)
+        if args.command == "calibrate":
+            from rllib_sipo.diversity.calibration import DEFAULT_C1
+            from rllib_sipo.population.calibration import run_directory_report
+
+            try:
+                print(run_directory_report(args.run_dir, c1=DEFAULT_C1 if args.c1 is None else args.c1))
+            except (FileNotFoundError, ValueError) as error:
+                print(f"rllib-sipo: error: {error}", file=sys.stderr)
+                return EXIT_BAD_INPUT
+            return EXIT_OK
         if args.command == "summary":
             from rllib_sipo.population.status import population_status
 

@@ -79,3 +79,18 @@ def test_auto_in_a_config_with_archives_is_refused(auto_run):
     archive = os.path.join(run_dir, "archives", "archive_1.parquet")
     with pytest.raises(ValueError, match="delta='auto' is invalid with archives: the population driver"):
         build_sipo_config({**TINY, "delta": "auto", "archives": [archive]}).validate()
+
+
+def test_calibrate_command_prints_matrix_spreads_suggestion_and_verdicts(auto_run, capsys, tmp_path):
+    from rllib_sipo.cli import main
+
+    run_dir, _ = auto_run
+    assert main(["calibrate", run_dir]) == 0
+    out = capsys.readouterr().out
+    calibration = manifest_of(run_dir)[CALIBRATION]
+    assert "| archive 1 | - |" in out and "| archive 2 |" in out  # the 2 x 2 D matrix
+    assert "self-spread" in out and "policy 2 vs archive 1:" in out and "policy 1 vs archive 2:" in out
+    assert f"suggested: delta={progress.fmt(calibration['delta'], 4)} (archive 1)" in out
+    assert f"alpha={progress.fmt(calibration['alpha'], 4)}" in out
+    assert main(["calibrate", str(tmp_path / "nothing")]) == 2
+    assert "has no population.json" in capsys.readouterr().err
