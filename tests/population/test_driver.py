@@ -17,6 +17,7 @@ from ray import tune
 from rllib_sipo.archives.format import read_archive, read_archive_metadata, write_archive
 from rllib_sipo.population import driver, progress, status, sweep
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population.constraints import CONSTRAINT_KEY
 from rllib_sipo.population.experiment import ExperimentSpecError
 from tests.population.test_manifest import format_1
 from tests.tiny import TINY
@@ -366,7 +367,14 @@ def test_population_table_has_one_row_per_policy():
                 M.FINAL_STATE_FEATURES_MEAN: [0.25, -0.5],
                 M.ARCHIVE_PATH: "archives/archive_1.parquet",
             },
-            {M.POLICY: 2, M.STATUS: "running", M.SEED: 1, M.LAMBDA: {"1": 0.2}, M.DIVERSITY: {"1": -0.05}},
+            {
+                M.POLICY: 2,
+                M.STATUS: "running",
+                M.SEED: 1,
+                M.LAMBDA: {"1": 0.2},
+                M.DIVERSITY: {"1": -0.05},
+                CONSTRAINT_KEY: {"1": "active"},
+            },
         ],
     }
     lines = progress.population_table(copy.deepcopy(manifest)).splitlines()
@@ -382,11 +390,12 @@ def test_population_table_has_one_row_per_policy():
         "0.9",
         "-",
         "-",
+        "-",  # constraint: policy 1 has none
         "(0.25,",
         "-0.5)",
         "archives/archive_1.parquet",
     ]
-    assert row_2[:2] == ["2", "running"] and "0.2" in row_2 and "-0.05" in row_2
+    assert row_2[:2] == ["2", "running"] and "0.2" in row_2 and "-0.05" in row_2 and "active" in row_2
 
 
 def test_population_with_remote_env_runners(ray_session, tmp_path):
