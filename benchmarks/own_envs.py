@@ -259,7 +259,7 @@ def run_population(
     from rllib_sipo.population.driver import train_population
 
     config = copy.deepcopy(task.config)
-    config.update({"env": task.env_name, "seed": 1000 * seed, "delta": 0.0})  # delta: unused with alpha = 0
+    config.update({"env": task.env_name, "seed": 1000 * seed, "delta": 1.0})  # delta: unused with alpha = 0
     config.update(METHODS[method])
     config.update(overrides)
     tag = "-".join(f"{k}={v}" for k, v in sorted(overrides.items())) or "default"
