@@ -151,10 +151,15 @@ def rbf_leave_one_out(
     return SelfSpread(values, aggregate, "rbf")
 
 
-def train_critic(current: torch.Tensor, reference: torch.Tensor, *, steps, lr, clip, hidden, batch_size, generator):
+def train_critic(
+    current: torch.Tensor, reference: torch.Tensor, *, steps, lr, clip, hidden, batch_size, generator, seed: int = 0
+):
     """A :class:`WassersteinCritic` trained as SIPO trains its critics (Alg. 1 lines 25-26): RMSprop on
-    ``mean f(current) - mean f(reference)`` over ``steps`` random minibatches, weights clipped after each."""
-    critic = WassersteinCritic(current.shape[1], hidden).double()
+    ``mean f(current) - mean f(reference)`` over ``steps`` random minibatches, weights clipped after each.
+    Initialized from ``seed`` without touching torch's global random state."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        critic = WassersteinCritic(current.shape[1], hidden).double()
     clip_critic_weights_(critic, clip)
     optimizer = torch.optim.RMSprop(critic.parameters(), lr=lr)
     for _ in range(steps):

@@ -172,6 +172,7 @@ def cross_diversity(
             hidden=tuple(settings.wd_critic_hidden),
             batch_size=256,
             generator=generator,
+            seed=settings.seed,
         )
         with torch.no_grad():
             ref_mean = float(critic(ref).mean())

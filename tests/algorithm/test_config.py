@@ -135,16 +135,23 @@ EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
 PAPER = {"rbf_reward_form": "paper"}
 VALUES = {
     "diversity_measure": st.sampled_from(["rbf", "wd"]).map(lambda v: ({"diversity_measure": v}, {})),
-    "delta": st.one_of(st.none(), EDGE, st.floats(allow_nan=False, allow_infinity=False)).map(
+    "delta": st.one_of(st.none(), EDGE, st.floats(allow_nan=False, allow_infinity=False), st.just("auto")).map(
         lambda v: ({"delta": v}, {"diversity_measure": "wd"})
     ),
-    "alpha": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12)).map(lambda v: ({"alpha": v}, {})),
+    "alpha": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12), st.just("auto")).map(
+        lambda v: ({"alpha": v}, {})
+    ),
     "lambda_max": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(lambda v: ({"lambda_max": v}, {})),
     "lambda_lr": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(lambda v: ({"lambda_lr": v}, {})),
     "lambda_init": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12)).map(
         lambda v: ({"lambda_init": v}, {"lambda_max": 1e12})
     ),
     "fixed_lambda": st.booleans().map(lambda v: ({"fixed_lambda": v}, {})),
+    "lambda_lr_scale": st.sampled_from(["absolute", "delta"]).map(lambda v: ({"lambda_lr_scale": v}, {})),
+    "diversity_aggregate": st.sampled_from(["sum", "mean"]).map(lambda v: ({"diversity_aggregate": v}, {})),
+    "archive_start_fraction": st.one_of(st.just(0), st.just(0.0), st.floats(0, 0.999999)).map(
+        lambda v: ({"archive_start_fraction": v}, {})
+    ),
     "lambda_warmup_iters": st.integers(0, 2**40).map(lambda v: ({"lambda_warmup_iters": v}, {})),
     "rbf_sigma2": st.one_of(st.none(), st.floats(1e-12, 1e12)).map(lambda v: ({"rbf_sigma2": v}, {})),
     "rbf_gamma": st.floats(1e-12, 1e12).map(lambda v: ({"rbf_gamma": v}, {})),

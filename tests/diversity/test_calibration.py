@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from rllib_sipo.diversity.calibration import (
     ORIENTATION_NEGATIVE,
@@ -20,6 +21,7 @@ from rllib_sipo.diversity.calibration import (
     rbf_leave_one_out,
     task_return_range,
     threshold_from_level,
+    train_critic,
     wd_split_half,
 )
 
@@ -89,11 +91,22 @@ def test_wd_split_half_is_zero_on_identical_episodes_and_positive_on_two_cluster
     same = [np.array([[0.1, 0.2], [0.3, -0.4]])] * 6
     flat = wd_split_half(same, form="paper", aggregate="mean", steps=50)
     np.testing.assert_allclose(flat.values, 0.0, atol=1e-12)
+    # Episodes of one cluster: a small level; a critic trained the same way between that cluster and a
+    # distinct one finds a gap far above it.
     rng = np.random.default_rng(1)
-    mixed = [rng.normal(0.0 if i % 2 else 3.0, 0.1, size=(8, 2)) for i in range(8)]
-    spread = wd_split_half(mixed, form="paper", aggregate="mean", steps=300, lr=1e-3, seed=3)
+    cluster = [rng.normal(0.0, 0.05, size=(8, 2)) for _ in range(8)]
+    spread = wd_split_half(cluster, form="paper", aggregate="mean", steps=300, lr=1e-3, seed=3)
     assert np.isfinite(spread.values).all()
-    assert spread.mean > 1e-6
+    again = wd_split_half(cluster, form="paper", aggregate="mean", steps=300, lr=1e-3, seed=3)
+    np.testing.assert_array_equal(spread.values, again.values)  # seeded: the same numbers every time
+    other = torch.from_numpy(rng.normal(1.0, 0.05, size=(64, 2)))
+    critic = train_critic(
+        other, torch.from_numpy(np.concatenate(cluster)), steps=300, lr=1e-3, clip=0.01, hidden=(64, 64),
+        batch_size=64, generator=torch.Generator().manual_seed(0), seed=0,
+    )  # fmt: skip
+    with torch.no_grad():
+        gap = float(critic(other).mean() - critic(torch.from_numpy(np.concatenate(cluster))).mean())
+    assert gap > 20 * abs(spread.mean)
     # TD form: each episode's D telescopes to f(last) - f(first): one value per half's critic.
     td = wd_split_half(same, form="td", aggregate="sum", steps=20)
     assert len(np.unique(np.round(td.values, 12))) <= 2
