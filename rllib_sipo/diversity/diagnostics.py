@@ -12,15 +12,16 @@ A constraint ``D_j >= delta`` (Eq. 2) can fail silently in two opposite ways:
   budget (or ``alpha * lambda_max`` too small against the task reward).
 * **active** otherwise: the multiplier moved and the constraint shaped the policy.
 
-:func:`check_delta_sign` catches the case no training can fix: a ``delta`` whose sign the reward form
-can never reach, or always reaches. Pure Python/numpy, no Ray.
+A ``delta`` whose sign the reward form can never reach (paper RBF form: ``D_j <= 0``) or always
+reaches (log form: ``D_j >= 0``) is refused before training by the settings' ``delta`` rule
+(:mod:`rllib_sipo.algorithm.settings`), the one place that check lives. Pure Python/numpy, no Ray.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -113,30 +114,3 @@ def diagnose_constraint(
         f"{div[-1]:.4g} ({met})."
     )
     return ConstraintDiagnosis(state=ACTIVE, message=message, **common)
-
-
-def delta_sign_error(
-    delta: float, diversity_measure: str, rbf_reward_form: str = "log", alpha: float = 1.0
-) -> Optional[str]:
-    """A message if ``delta``'s sign makes the constraint impossible or empty for this reward form, else None.
-
-    The paper's RBF form (Eq. 7) has ``r_int in [-1/H, 0]``, so ``D_j <= 0``: ``delta >= 0`` can never
-    be met (0 only by states infinitely far from the archive). The log-form RBF novelty and the WD
-    critic gap have ``D_j >= 0`` (log form: ``>= -log(1 + eps)`` per step), so ``delta <= 0`` is met by
-    any policy: vacuous. With ``alpha = 0`` (repeated PPO) the constraint has no effect and is not checked.
-    """
-    if alpha == 0 or delta is None or isinstance(delta, str):
-        return None
-    if diversity_measure == "rbf" and rbf_reward_form == "paper" and delta >= 0:
-        return (
-            f"delta={delta!r} can never be met: the paper RBF form (Eq. 7) has r_int <= 0, so D_j <= 0. "
-            "Fix: use a negative delta (e.g. -0.3: mean kernel similarity below 0.3), delta='auto', "
-            "or rbf_reward_form='log' with a positive delta."
-        )
-    if (diversity_measure == "wd" or rbf_reward_form == "log") and delta <= 0:
-        form = "the WD critic gap (Eq. 8)" if diversity_measure == "wd" else "the log-form RBF novelty"
-        return (
-            f"delta={delta!r} is vacuous: {form} has D_j >= 0, so every policy meets D_j >= {delta!r} and SIPO is "
-            "plain PPO. Fix: use a positive delta, or delta='auto'."
-        )
-    return None

@@ -2,7 +2,7 @@
 
 Seen failing: with the infeasible rule counting steps at lambda_max regardless of D_j < delta, the
 "met at the bound" case is called infeasible; with the vacuous rule ignoring lambda, the active case
-with a late dip is called vacuous; with the paper-form sign check using `> 0`, delta = 0 passes.
+with a late dip is called vacuous.
 """
 
 import math
@@ -14,7 +14,6 @@ from rllib_sipo.diversity.diagnostics import (
     INFEASIBLE,
     UNMEASURED,
     VACUOUS,
-    delta_sign_error,
     diagnose_constraint,
 )
 
@@ -52,14 +51,3 @@ def test_nan_steps_are_skipped_and_no_data_is_unmeasured():
     assert d.state == UNMEASURED and "no dual step" in d.message
     d = diagnose_constraint([0.0, 0.0, 0.0], [math.nan, 5.0, 6.0], delta=1.0, lambda_max=1.0)
     assert d.state == VACUOUS and d.steps == 2
-
-
-def test_sign_check():
-    assert "can never be met" in delta_sign_error(0.5, "rbf", "paper")
-    assert "can never be met" in delta_sign_error(0.0, "rbf", "paper")
-    assert delta_sign_error(-0.3, "rbf", "paper") is None
-    assert "vacuous" in delta_sign_error(-1.0, "rbf", "log")
-    assert "vacuous" in delta_sign_error(0.0, "wd")
-    assert delta_sign_error(1.5, "rbf", "log") is None and delta_sign_error(0.01, "wd") is None
-    assert delta_sign_error(-1.0, "rbf", "log", alpha=0.0) is None  # repeated PPO: the constraint has no effect
-    assert delta_sign_error("auto", "rbf", "paper") is None
