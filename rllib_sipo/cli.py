@@ -39,8 +39,9 @@ examples:
   rllib-sipo train file tuned_examples/navigation_sweep.yaml        # grid_search in config: a sweep
   rllib-sipo train --env Navigation2D --num-policies 2 \\
       --stop '{"num_env_steps_sampled_lifetime": 4000}' \\
-      --config '{"env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
+      --config '{"num_env_runners": 0, "env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
 
+num_env_runners 0 samples in the trainer process: PPO's default of 2 remote env runners needs 3 CPUs.
 The run directory is <storage-path>/<experiment name>. Rerunning the same command on it resumes:
 finished policies are skipped (never retrained or overwritten), an interrupted one continues
 from its latest checkpoint. See <run dir>/population.json for what happened.
@@ -405,7 +406,12 @@ def _train(args) -> int:
     try:
         _init_ray(args)
         with StopSignals():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
-            return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
+            try:
+                return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
+            finally:
+                import ray
+
+                ray.shutdown()  # here, where a signal is still reported as one, not at interpreter exit
     finally:
         lock.release()
 
@@ -439,11 +445,21 @@ def _tensorboard_hint(run_dir: str) -> str:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Entry point of the ``rllib-sipo`` console script; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Entry point of the ``rllib-sipo`` console script; returns the exit code.
+
+    SIGINT and SIGTERM are the driver's from the first line on (:mod:`rllib_sipo.population.signals`):
+    whenever one comes, even while modules load or Ray starts or stops, the command prints the same
+    "rerun to resume" line and returns 130 / 143.
+    """
     with StopSignals():
-        return _main(args)
+        try:
+            return _main(build_parser().parse_args(argv))
+        except DriverStopped as stop:
+            print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
+            return stop.exit_code
+        except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
+            print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
+            return EXIT_INTERRUPTED
 
 
 def _main(args) -> int:
@@ -475,18 +491,12 @@ def _main(args) -> int:
     except RunDirectoryInUse as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_RUN_DIR_IN_USE
-    except DriverStopped as stop:
-        print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
-        return stop.exit_code
     except PopulationInterrupted as error:
         print(f"rllib-sipo: interrupted: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except PopulationError as error:
         print(f"rllib-sipo: training failed: {error}", file=sys.stderr)
         return EXIT_TRAINING_FAILED
-    except KeyboardInterrupt:  # a Ctrl-C the driver's handlers did not see (e.g. while Ray starts)
-        print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
-        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":
