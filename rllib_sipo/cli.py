@@ -471,7 +471,7 @@ def _main(args) -> int:
             return evaluate_command(args)
         if args.command == "calibrate":
             from rllib_sipo.diversity.calibration import DEFAULT_C1
-            from rllib_sipo.population.calibration import run_directory_report
+            from rllib_sipo.population.calibration_report import run_directory_report
 
             try:
                 print(run_directory_report(args.run_dir, c1=DEFAULT_C1 if args.c1 is None else args.c1))

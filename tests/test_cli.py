@@ -21,6 +21,7 @@ from rllib_sipo import cli
 from rllib_sipo.archives.format import read_archive, read_archive_metadata
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population.constraints import EVENT_CONSTRAINT
 from tests.tiny import TINY_CONFIG
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -121,7 +122,7 @@ def test_help_of_every_subcommand_explains_every_option():
     for name, sub in [*subcommands.items(), ("train file", train_file)]:
         text = sub.format_help()
         options = [a for a in sub._actions if a.option_strings and a.dest != "help"]
-        if name != "summary":
+        if name not in ("summary", "calibrate"):
             assert len(options) >= 10, name
         for action in options:
             assert action.help and len(action.help) > 20, f"{name} {action.option_strings} has no explanation"
@@ -247,9 +248,11 @@ def test_cli_trains_two_policy_population(tmp_path):
         metadata = read_archive_metadata(archive)
         assert metadata.checksum == record[M.ARCHIVE_CHECKSUM] and metadata.policy_index == index
         assert metadata.num_episodes == 5 and metadata.seed == index - 1
+        # From policy 2 on, one constraint diagnosis per archive follows training (population.constraints).
         assert [e[M.EVENT_NAME] for e in record[M.EVENTS]] == [
             M.EVENT_STARTED,
             M.EVENT_TRAINED,
+            *[EVENT_CONSTRAINT] * (index - 1),
             M.EVENT_ARCHIVE_COLLECTED,
             M.EVENT_FINISHED,
         ]

@@ -5,6 +5,10 @@ The bottom layer of the package (``diversity <- archives <- algorithm <- populat
 - :mod:`~rllib_sipo.diversity.rbf`: the RBF-kernel intrinsic reward (Eq. 7), both forms.
 - :mod:`~rllib_sipo.diversity.wasserstein`: the Wasserstein critics and their reward (Eq. 8), both forms.
 - :mod:`~rllib_sipo.diversity.lagrange`: the clipped dual ascent step on the multipliers (Eq. 6).
+- :mod:`~rllib_sipo.diversity.episode_diversity`: an episode's ``D`` from its rewards (sum or mean) and
+  the start-of-episode archive mask.
+- :mod:`~rllib_sipo.diversity.calibration`: ``delta="auto"`` / ``alpha="auto"`` (App. B.6) from an
+  archive's self-spread; :mod:`~rllib_sipo.diversity.diagnostics`: active / vacuous / infeasible.
 - :mod:`~rllib_sipo.diversity.features`: which part of a state is compared (feature specs, stacking,
   min-max normalization).
 

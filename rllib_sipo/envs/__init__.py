@@ -9,6 +9,9 @@ registry) as soon as Ray Tune is loaded (:mod:`rllib_sipo.registration`).
 | `Football` (PettingZoo `ParallelEnv` over gfootball, extra `football`) | - | `"Football"` | Sec. 5.3, App. C.2 |
 | gymnasium's `Humanoid-v5` / `-v4` (`humanoid.make_humanoid`, extra `mujoco`) | - | `"SIPOHumanoid"` | Sec. 6, App. C.2 |
 
+:class:`rllib_sipo.envs.global_state.GlobalStateInfo` wraps any PettingZoo ``ParallelEnv`` so every
+agent's info holds ``"global_state"`` (``env.state()``), for ``diversity_features="info:global_state"``.
+
 The RLlib names take the env config dict as keyword arguments, e.g.
 ``config.environment("Navigation2D", env_config={"num_landmarks": 5})``.
 """

@@ -6,4 +6,7 @@
 - :mod:`~rllib_sipo.population.manifest`: the run directory's ``population.json``.
 - :mod:`~rllib_sipo.population.progress`: progress lines and summary tables.
 - :mod:`~rllib_sipo.population.status`: ``rllib-sipo summary``.
+- :mod:`~rllib_sipo.population.calibration`: ``delta``/``alpha`` "auto" and the D matrix between archives;
+  :mod:`~rllib_sipo.population.calibration_report`: ``rllib-sipo calibrate``.
+- :mod:`~rllib_sipo.population.constraints`: active / vacuous / infeasible diagnostics from Tune results.
 """

@@ -7,8 +7,9 @@ in the archive), min-max normalization with bounds from the archives, ``rbf_sigm
 per-episode aggregate (:mod:`rllib_sipo.diversity.episode_diversity`).
 
 * :func:`auto_calibration`: after policy 1, the ``delta`` (and ``alpha``) the rest of the population uses.
-* :func:`diversity_report`: for ``rllib-sipo calibrate RUN_DIR``: the ``D`` matrix between archives,
-  each archive's self-spread and threshold, and a verdict per pair.
+* :func:`diversity_report`: the ``D`` matrix between archives, each archive's self-spread and
+  threshold, and a verdict per pair (rendered by :mod:`rllib_sipo.population.calibration_report`
+  for ``rllib-sipo calibrate RUN_DIR``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from rllib_sipo.diversity.calibration import (
     DEFAULT_C1,
     DEFAULT_C2,
     DEFAULT_WD_CRITIC_STEPS,
-    RULE_TEXT,
     Calibration,
     SelfSpread,
     calibrate,
@@ -266,71 +266,3 @@ def diversity_report(config, archive_paths: Sequence[str], *, c1: float = DEFAUL
         "matrix": matrix.tolist(),
         "verdicts": verdicts,
     }
-
-
-def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DEFAULT_C2) -> str:
-    """``rllib-sipo calibrate RUN_DIR``: the D matrix, self-spreads, suggested delta/alpha and a verdict per pair.
-
-    Works on any finished or partial population: every policy whose archive exists is included. The
-    measure, reward form, features, normalization and aggregate are the population's own (its
-    manifest's config); ``delta`` / ``alpha`` of that config are not used.
-    """
-    from rllib_sipo.archives import storage
-    from rllib_sipo.population import manifest as M
-    from rllib_sipo.population.experiment import build_sipo_config
-    from rllib_sipo.population.progress import fmt, markdown_table
-
-    manifest = M.Manifest.load(run_dir)
-    if manifest is None:
-        raise FileNotFoundError(
-            f"{run_dir} has no {M.MANIFEST_FILE}; pass a run directory printed by `rllib-sipo train`."
-        )
-    records = [r for r in manifest.data.get(M.POLICIES, []) if r.get(M.ARCHIVE_PATH)]
-    paths = [storage.join(run_dir, r[M.ARCHIVE_PATH]) for r in records]
-    paths = [p for p in paths if storage.exists(p)]
-    if not paths:
-        raise FileNotFoundError(f"{run_dir} holds no archive yet; calibration needs at least policy 1's archive.")
-    base = dict(manifest.data.get(M.CONFIG) or {})
-    config = build_sipo_config({**base, "delta": 1.0, "alpha": 1.0, "archives": []})
-    report = diversity_report(config, paths, c1=c1)
-    names = [f"archive {r[M.POLICY]}" for r in records[: len(paths)]]
-    lines = [
-        f"SIPO calibration: {run_dir}  ({len(paths)} archive(s); measure {report['measure']} form {report['form']}, "
-        f"{report['aggregate']} D per episode, c1={c1})",
-        "",
-        "D of row i's episodes against archive j (what policy i's training would measure as D_j):",
-        markdown_table(["", *names], [[names[i], *[fmt(v, 4) for v in row]] for i, row in enumerate(report["matrix"])]),
-        "",
-        "self-spread (each episode against the rest of its own archive) and the threshold it suggests:",
-        markdown_table(
-            ["archive", "episodes", "mean", "std", "min", "max", "delta"],
-            [
-                [names[i], s["episodes"], fmt(s["mean"], 4), fmt(s["std"], 3), fmt(s["min"], 4), fmt(s["max"], 4)]
-                + [fmt(report["delta"][i], 4)]
-                for i, s in enumerate(report["self_spread"])
-            ],
-        ),
-        "",
-        f"verdicts (D >= delta_j: {DIFFERENT}; D <= self-spread mean of j: {SAME}; between: {CLOSE}):",
-    ]
-    for pair, verdict_text in report["verdicts"].items():
-        i, j = (int(x) for x in pair.split("-"))
-        lines.append(f"  policy {i} vs archive {j}: {verdict_text} (D={fmt(report['matrix'][i - 1][j - 1], 4)})")
-    suggestion = f"suggested: delta={fmt(report['delta'][0], 4)} (archive 1)"
-    first = records[0]
-    if first.get(M.TRIAL_PATH):
-        try:
-            returns = trial_returns(storage.join(run_dir, first[M.TRIAL_PATH]))
-            from rllib_sipo.diversity.calibration import alpha_from_balance, task_return_range
-
-            alpha = alpha_from_balance(task_return_range(returns), report["delta"][0], config.lambda_max, c2=c2)
-            suggestion += f", alpha={fmt(alpha, 4)} (policy 1's return range, c2={c2}, lambda_max={config.lambda_max})"
-        except (FileNotFoundError, ValueError) as error:
-            suggestion += f"; alpha: not suggested ({error})"
-    lines += ["", suggestion, f"rule: {RULE_TEXT}"]
-    recorded = manifest.data.get(CALIBRATION)
-    if recorded:
-        lines.append(
-            f"this population was calibrated with: delta={fmt(recorded.get('delta'), 4)}, alpha={fmt(recorded.get('alpha'), 4)}"
-        )
-    return "\n".join(lines)

@@ -14,7 +14,7 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.learner import load_archive_states
 from rllib_sipo.archives.format import read_archive
-from tests.algorithm.helpers import tiny_config
+from tests.tiny import tiny_config
 
 
 def _pipeline(algo, episodes):

@@ -77,7 +77,7 @@ def test_resume_keeps_the_calibration(auto_run):
 def test_auto_in_a_config_with_archives_is_refused(auto_run):
     run_dir, _ = auto_run
     archive = os.path.join(run_dir, "archives", "archive_1.parquet")
-    with pytest.raises(ValueError, match="delta='auto' is invalid with archives: the population driver"):
+    with pytest.raises(ValueError, match="delta='auto' is invalid: 'auto' is chosen by the population driver"):
         build_sipo_config({**TINY, "delta": "auto", "archives": [archive]}).validate()
 
 
