@@ -12,7 +12,7 @@ import numpy as np
 from ray.rllib.core import DEFAULT_MODULE_ID
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.learner import load_archive_states
+from rllib_sipo.algorithm.archive_states import load_archive_states
 from rllib_sipo.archives.format import read_archive
 from tests.tiny import tiny_config
 
