@@ -95,7 +95,9 @@ def main(argv=None):
     from rllib_sipo.population.calibration import auto_calibration
     from rllib_sipo.population.experiment import build_sipo_config
 
-    ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
+    ray.init(
+        address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
+    )
     register_tasks()
     task = TASKS[args.task]
     base_dir = args.baseline / f"seed{args.seed}"

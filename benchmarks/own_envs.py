@@ -322,7 +322,9 @@ def main(argv=None):
 
     import rllib_sipo  # noqa: F401
 
-    ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
+    ray.init(
+        address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
+    )
     register_tasks()
     task = TASKS[args.task]
     rows = []
