@@ -13,11 +13,15 @@ from tests.tiny import tiny_config
 # one far below satisfies it.
 UNREACHABLE = 1e6
 TRIVIAL = -1e6
+#: The log-form RBF refuses delta <= 0 (always met, the settings' sign rule); its novelty of
+#: stacked states off the archive is far above this.
+TRIVIAL_LOG_RBF = 1e-6
 
 
 @pytest.mark.parametrize("measure", ["rbf", "wd"])
 def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two_archives, measure):
-    for delta, direction in ((UNREACHABLE, +1), (TRIVIAL, -1)):
+    trivial = TRIVIAL_LOG_RBF if measure == "rbf" else TRIVIAL
+    for delta, direction in ((UNREACHABLE, +1), (trivial, -1)):
         config = tiny_config(
             diversity_measure=measure,
             delta=delta,
