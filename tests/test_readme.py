@@ -131,6 +131,18 @@ EXCUSED = {
         "rewrites the committed notebooks at their learning budget (minutes); tests/test_notebooks.py checks "
         "those outputs and executes both notebooks again at a tiny budget"
     ),
+    "python benchmarks/own_envs.py --task minigrid-empty8 --methods ppo rbf --seeds 0 1 2 3": (
+        "trains 8 populations (about 80 minutes on 2 cores); tests/population/test_auto_calibration.py runs the "
+        "same delta: auto / alpha: auto path through the driver on a tiny population"
+    ),
+    (
+        "python benchmarks/own_envs.py --task minigrid-distshift --methods ppo rbf --seeds 0 1 2 3 --policies 2 "
+        "--steps 40000"
+    ): "trains 8 populations (about 40 minutes on 2 cores); the same code path as the minigrid-empty8 line",
+    "rllib-sipo calibrate RUN_DIR": (
+        "needs a trained population; tests/population/test_auto_calibration.py runs it on one and checks the "
+        "matrix, self-spreads, suggestion and verdicts it prints"
+    ),
 }
 """Documented commands not run here, each with the reason."""
 
