@@ -12,7 +12,8 @@ What it holds:
 
 * the archives' states, one raw ``(N_j, D)`` float32 tensor per archive j on the learner's device:
   subsampled uniformly to ``archive_max_states`` with the config's seed, and only the episodes'
-  final states with ``intrinsic_reward_at="episode_end"``;
+  final states with ``intrinsic_reward_at="episode_end"`` (otherwise without the states of the first
+  ``archive_start_fraction`` of an average episode);
 * the min-max feature bounds ``(low, high)``: ``feature_bounds`` if given, else over *all* states of
   all archives (before subsampling; the authors' code normalizes to [-1, 1]). :meth:`install`
   writes them into each SIPO module's buffers, where they are checkpointed and restored with the
@@ -30,6 +31,7 @@ import numpy as np
 import torch
 
 from rllib_sipo.archives.format import read_archive
+from rllib_sipo.diversity.episode_diversity import episode_start_mask
 from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
 
 
@@ -47,6 +49,11 @@ def load_archive_states(config) -> Tuple[List[np.ndarray], np.ndarray, np.ndarra
         full.append(features)
         if config.intrinsic_reward_at == "episode_end":
             features = features[archive.final_state_mask()]
+        elif config.archive_start_fraction:
+            # Every policy starts in the same states: drop them (the authors' warmup_fraction).
+            table = archive.table
+            ids, steps = (table.column(name).to_numpy() for name in ("episode_id", "timestep"))
+            features = features[episode_start_mask(ids, steps, config.archive_start_fraction)]
         cap = config.archive_max_states
         if cap is not None and len(features) > cap:
             features = features[np.sort(rng.choice(len(features), size=cap, replace=False))]

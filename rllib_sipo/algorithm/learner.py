@@ -53,7 +53,11 @@ class SIPOTorchLearner(PPOTorchLearner):
         pipeline.remove("GeneralAdvantageEstimation")
         pipeline.append(
             MultiHeadGAE(
-                gamma=config.gamma, lambda_=config.lambda_, alpha=config.alpha, value_norm_decay=config.value_norm_decay
+                gamma=config.gamma,
+                lambda_=config.lambda_,
+                # Without archives alpha weighs nothing (and may still be "auto": chosen after policy 1).
+                alpha=config.alpha if config.archives else 0.0,
+                value_norm_decay=config.value_norm_decay,
             )
         )
         if self._sipo_archives is not None:
@@ -71,6 +75,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 wd_reward_form=config.wd_reward_form,
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
+                aggregate=config.diversity_aggregate,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))
@@ -159,6 +164,7 @@ class SIPOTorchLearner(PPOTorchLearner):
     def apply_dual_update(self, diversities: Dict[str, List[float]]) -> Dict[str, List[float]]:
         """One dual ascent step per module from the aggregated ``D_j`` (Alg. 1 line 23)."""
         config = self.config
+        lr = config.lambda_lr / abs(config.delta) if config.lambda_lr_scale == "delta" else config.lambda_lr
         for module_id, values in diversities.items():
             module = self._sipo_modules()[module_id]
             module.set_lambdas(
@@ -166,7 +172,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                     module.lambdas.cpu().numpy(),
                     np.asarray(values),
                     delta=config.delta,
-                    lr=config.lambda_lr,
+                    lr=lr,
                     lambda_max=config.lambda_max,
                 )
             )

@@ -17,6 +17,8 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from rllib_sipo.diversity.calibration import AUTO
+from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
@@ -25,6 +27,7 @@ __all__ = [
     "DIVERSITY_MEASURES",
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
+    "LAMBDA_LR_SCALES",
     "RBF_REWARD_FORMS",
     "SIPO_SETTING_NAMES",
     "SETTING_RULES",
@@ -37,6 +40,7 @@ __all__ = [
 DIVERSITY_MEASURES = ("rbf", "wd")
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
+LAMBDA_LR_SCALES = ("absolute", "delta")
 
 
 @dataclass
@@ -54,6 +58,7 @@ class SIPOSettings:
     alpha: float = 1.0
     lambda_max: float = 1.0
     lambda_lr: float = 0.1
+    lambda_lr_scale: str = "absolute"
     lambda_init: float = 0.0
     fixed_lambda: bool = False
     lambda_warmup_iters: int = 0
@@ -67,6 +72,8 @@ class SIPOSettings:
     wd_reward_form: str = "paper"
     intrinsic_reward_horizon: float = 1.0
     value_norm_decay: float = 0.99
+    diversity_aggregate: str = "sum"
+    archive_start_fraction: float = 0.0
     intrinsic_reward_at: str = "every_step"
     diversity_features: Any = None
     feature_normalization: str = "minmax"
@@ -194,6 +201,34 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
         )
 
 
+def _auto_or(rule: Callable) -> Callable:
+    """A rule that also accepts ``"auto"`` (chosen by the population driver after policy 1, App. B.6),
+    but only without archives: with archives the value must be the driver's number."""
+
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        if isinstance(value, str) and value == AUTO:
+            if values.get("archives"):
+                raise _error(
+                    name,
+                    value,
+                    "'auto' is chosen by the population driver after policy 1 and cannot be used with archives",
+                    "run the population through train_population / rllib-sipo train, or set the value that "
+                    "'rllib-sipo calibrate RUN_DIR' suggests",
+                )
+            return
+        rule(name, value, values)
+
+    return check
+
+
+def _check_lambda_lr_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    _choice(LAMBDA_LR_SCALES)(name, value, values)
+    if value == "delta" and values.get("archives") and values.get("delta") == 0:
+        raise _error(
+            name, value, "it divides the dual step by |delta|, and delta is 0", "use a non-zero delta or 'absolute'"
+        )
+
+
 def _check_lambda_init(name: str, value: Any, values: Mapping[str, Any]) -> None:
     lambda_max = values.get("lambda_max")
     if not _is_number(value) or value < 0 or (_is_number(lambda_max) and value > lambda_max):
@@ -257,8 +292,15 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
 #: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
 SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "diversity_measure": _choice(DIVERSITY_MEASURES),
-    "delta": _check_delta,
-    "alpha": _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO)"),
+    "delta": _auto_or(_check_delta),
+    "alpha": _auto_or(
+        _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")
+    ),
+    "lambda_lr_scale": _check_lambda_lr_scale,
+    "diversity_aggregate": _choice(EPISODE_AGGREGATES),
+    "archive_start_fraction": _number(
+        0, strict=False, maximum=1, fix="pass e.g. 0.05 (the authors' code) or 0 (keep every archive state)"
+    ),
     "lambda_max": _number(
         0,
         strict=True,

@@ -147,6 +147,7 @@ class SIPOConfig(PPOConfig):
         alpha: float = NotProvided,
         lambda_max: float = NotProvided,
         lambda_lr: float = NotProvided,
+        lambda_lr_scale: str = NotProvided,
         lambda_init: float = NotProvided,
         fixed_lambda: bool = NotProvided,
         lambda_warmup_iters: int = NotProvided,
@@ -160,6 +161,8 @@ class SIPOConfig(PPOConfig):
         wd_reward_form: str = NotProvided,
         intrinsic_reward_horizon: float = NotProvided,
         value_norm_decay: float = NotProvided,
+        diversity_aggregate: str = NotProvided,
+        archive_start_fraction: float = NotProvided,
         intrinsic_reward_at: str = NotProvided,
         diversity_features: Any = NotProvided,
         feature_normalization: str = NotProvided,
@@ -179,11 +182,16 @@ class SIPOConfig(PPOConfig):
             diversity_measure: "rbf" (SIPO-RBF, Eq. 7) or "wd" (SIPO-WD, Eq. 8).
             delta: Diversity threshold delta of the constraint D_j >= delta (Eq. 2). Required once
                 archives are given: it depends on the env and reward form; App. B.6 sets
-                delta = 1.2-1.4 x D(pi_0, pi_1).
+                delta = 1.2-1.4 x D(pi_0, pi_1). "auto" (population driver only): chosen after
+                policy 1 from archive 1's self-spread (rllib_sipo.population.calibration).
             alpha: Intrinsic reward scale alpha (Alg. 1 line 21). Table 9: 1.0 for SIPO-WD in 3v1
-                and corner.
+                and corner. "auto" (population driver only): App. B.6's balance
+                max J = alpha * c2 * lambda_max * delta, from policy 1's returns.
             lambda_max: Upper clip of every multiplier (Table 12: 1; Table 10, navigation: 10).
             lambda_lr: Dual ascent step eta_lambda (Table 12: 0.1; Table 10, navigation: 0.5).
+            lambda_lr_scale: "absolute": the dual step is lambda_lr * (delta - D_j) (Eq. 6, Alg. 1
+                line 23); "delta": lambda_lr * (delta - D_j) / |delta|, so a deficit of one delta
+                moves lambda_j by lambda_lr whatever the scale of D (for delta="auto").
             lambda_init: Initial multiplier (Alg. 1 line 6: 0; App. D.4 fix-L ablation: 0.2 with
                 fixed_lambda=True).
             fixed_lambda: Keep the multipliers at lambda_init (the paper's fix-L ablation, Sec. 6.3).
@@ -211,6 +219,13 @@ class SIPOConfig(PPOConfig):
             value_norm_decay: EMA decay of the archive heads' value normalization (MAPPO's
                 ValueNorm, App. D.2 "all practical tricks of Yu et al. 2021"); per training
                 iteration.
+            diversity_aggregate: How an episode's intrinsic rewards make its D_j: "sum" (Eq. 7/8
+                summed over the actual length) or "mean" (each reward divided by its episode's length:
+                Eq. 7/8 with H = the episode's own length; D_j = the batch's mean reward per scored
+                state, the authors' per-step quantity; length-independent).
+            archive_start_fraction: Drop archive states with timestep <= this fraction of the mean
+                archive episode length (every policy starts there; the authors' code: 0.05).
+                0 keeps every state.
             intrinsic_reward_at: "every_step" (Alg. 1) or "episode_end": only the final state is
                 scored (App. D.1, navigation).
             diversity_features: Where the diversity features come from (see
@@ -417,15 +432,23 @@ class SIPO(PPO):
         return float(self.metrics.peek((LEARNER_RESULTS, module_id, key), default=default))
 
     def measured_diversities(self, module_id: str) -> Dict[str, List[float]]:
-        """This iteration's ``D_j`` and mean intrinsic reward per archive, from the learners' sums."""
+        """This iteration's ``D_j`` and mean intrinsic reward per archive, from the learners' sums.
+
+        ``diversity_aggregate="sum"``: ``D_j`` is the mean intrinsic return of the batch's complete
+        episodes (NaN without one). ``"mean"``: the mean reward per scored state of the whole batch
+        (the authors' per-step quantity), measured even when no episode fits in one batch.
+        """
         num_episodes = self._peek_learner(module_id, C.NUM_COMPLETE_EPISODES)
         num_states = self._peek_learner(module_id, C.NUM_SCORED_STATES)
         diversities, rewards = [], []
         for j in range(1, self.config.num_archives + 1):
             total = self._peek_learner(module_id, C.per_archive_key(C.DIVERSITY_SUM, j))
-            diversities.append(total / num_episodes if num_episodes else math.nan)
             reward_sum = self._peek_learner(module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j))
             rewards.append(reward_sum / num_states if num_states else math.nan)
+            if self.config.diversity_aggregate == "mean":
+                diversities.append(rewards[-1])
+            else:
+                diversities.append(total / num_episodes if num_episodes else math.nan)
         return {"D": diversities, "r": rewards}
 
     def _sipo_dual_step(self) -> None:

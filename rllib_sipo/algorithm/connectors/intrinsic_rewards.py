@@ -26,6 +26,7 @@ batch of states against every archive come from one method, :meth:`IntrinsicRewa
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
@@ -39,6 +40,7 @@ from ray.rllib.utils.annotations import override
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.diversity import rbf_intrinsic_reward, wd_intrinsic_reward
+from rllib_sipo.diversity.episode_diversity import check_aggregate
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,20 @@ def diversity_sums(rewards: np.ndarray, rows: ScoredRows, is_complete: Sequence[
     )
 
 
+def episode_divisors(lengths: Sequence[int], t_started: Sequence[int], *, episode_end_only: bool) -> np.ndarray:
+    """Per step, the number of scored states of its episode: the ``"mean"`` aggregate divides each reward
+    by it (Eq. 7/8 with ``H`` = the episode's own length; :mod:`rllib_sipo.diversity.episode_diversity`).
+
+    Every-step rewards: ``t_started + T_i`` (the episode's length, exact for a chunk that ends its
+    episode, the length so far for a running one). Episode-end rewards: 1 (one scored state).
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    if episode_end_only:
+        return np.ones(int(lengths.sum()))
+    totals = np.maximum(1, np.asarray(t_started, dtype=np.int64) + lengths)
+    return np.repeat(totals, lengths).astype(np.float64)
+
+
 def log_diversity_sums(metrics, module_id, sums: DiversitySums) -> None:
     """Logs the sums with ``reduce="sum"``, so they add up over minibatches and learners."""
     metrics.log_value((module_id, C.NUM_COMPLETE_EPISODES), sums.num_complete_episodes, reduce="sum")
@@ -139,10 +155,13 @@ class IntrinsicRewards(ConnectorV2):
         wd_reward_form: str,
         horizon: float,
         episode_end_only: bool,
+        aggregate: str = "sum",
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
-        ``episode_end_only``); the other arguments are the SIPO settings of the same names."""
+        ``episode_end_only``); ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by
+        its episode's length, :func:`episode_divisors`); the other arguments are the SIPO settings of
+        the same names."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -152,6 +171,8 @@ class IntrinsicRewards(ConnectorV2):
         self.wd_reward_form = wd_reward_form
         self.horizon = horizon
         self.episode_end_only = episode_end_only
+        check_aggregate(aggregate)
+        self.aggregate = aggregate
 
     def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
         """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD)."""
@@ -226,14 +247,24 @@ class IntrinsicRewards(ConnectorV2):
                 rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
                     states[chosen], states[chosen - 1], module_id, module
                 )
-            rewards_np = rewards.cpu().numpy().astype(np.float32)
+            per_step = rewards.cpu().numpy().astype(np.float32)
+            rewards_np = per_step
+            if self.aggregate == "mean":
+                divisors = episode_divisors(
+                    rows.lengths, [e.t_started for e in chunks], episode_end_only=self.episode_end_only
+                )
+                rewards_np = (per_step / divisors[:, None]).astype(np.float32)
             self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
             if self.diversity_measure == "wd":  # only SIPO-WD trains on the scored states
                 reached = states[torch.from_numpy(rows.reached).to(device)].cpu().numpy().astype(np.float32)
                 self._add(batch, C.FEATURES, reached, rows, chunks)
                 self._add(batch, C.SCORED_MASK, rows.scored, rows, chunks)
             if metrics is not None:
-                sums = diversity_sums(rewards_np, rows, [is_complete[i] for i in indices])
+                complete = [is_complete[i] for i in indices]
+                sums = diversity_sums(rewards_np, rows, complete)
+                if rewards_np is not per_step:  # intrinsic_reward_mean_j stays the mean reward before division
+                    raw = diversity_sums(per_step, rows, complete)
+                    sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
                 log_diversity_sums(metrics, module_id, sums)
         return batch
 
