@@ -99,6 +99,14 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
         help="Tune's num_samples for sweeps: repeats of the search space (default: the file's, else 1).",
     )
     parser.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=s,
+        metavar="K",
+        help="sweeps: train up to K populations (samples) at once, each in its own Ray task; the cluster "
+        "must hold K trials at once (checked before training). Default: sipo.max_concurrent, else 1.",
+    )
+    parser.add_argument(
         "--ray-address",
         default=s,
         metavar="ADDRESS",
@@ -276,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train the experiment of a YAML file: a top-level experiment name with run: SIPO, env, stop, "
         "config (any SIPOConfig key; grid_search values make a sweep, one population per sample), "
         "optional num_samples and checkpoint_config, and a sipo: block (num_policies, archive_episodes, "
-        "archive_explore, archive_keep_observations). Options override the file.",
+        "archive_explore, archive_keep_observations, max_concurrent). Options override the file.",
         epilog=_TRAIN_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -329,6 +337,7 @@ def _spec_from_args(args):
         num_samples=_option(args, "num_samples"),
         storage_path=_option(args, "storage_path"),
         name=_option(args, "name"),
+        max_concurrent=_option(args, "max_concurrent"),
     )
     if spec.stop is None:
         raise X.ExperimentSpecError(
@@ -381,7 +390,13 @@ def _train(args) -> int:
     _init_ray(args)
     if sweep:
         result = sweep_module.train_sweep(
-            spec.config, settings.num_policies, run_dir, spec.stop, num_samples=spec.num_samples, **kwargs
+            spec.config,
+            settings.num_policies,
+            run_dir,
+            spec.stop,
+            num_samples=spec.num_samples,
+            max_concurrent=settings.max_concurrent,
+            **kwargs,
         )
         if verbose < 1:
             print(result.table())

@@ -2,6 +2,8 @@
 
 - :mod:`~rllib_sipo.population.driver`: ``train_population``, one Tune trial per policy.
 - :mod:`~rllib_sipo.population.sweep`: ``train_sweep``, one population per search-space sample.
+- :mod:`~rllib_sipo.population.parallel`: a sweep's populations at once, one Ray task each.
+- :mod:`~rllib_sipo.population.resources`: can the cluster place a trial? Checked before any starts.
 - :mod:`~rllib_sipo.population.experiment`: the YAML experiment spec (``rllib train file`` format).
 - :mod:`~rllib_sipo.population.manifest`: the run directory's ``population.json``.
 - :mod:`~rllib_sipo.population.progress`: progress lines and summary tables.

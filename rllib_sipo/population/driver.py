@@ -49,7 +49,7 @@ from rllib_sipo.archives import storage
 from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
-from rllib_sipo.population import progress
+from rllib_sipo.population import progress, resources
 from rllib_sipo.population.experiment import (
     ExperimentSpecError,
     SIPOPopulationSettings,
@@ -608,6 +608,7 @@ def train_population(
         config, num_policies, storage_path, stop, settings, progress_output, tune_verbose, label, callbacks
     )
     ensure_ray()
+    resources.check_placement([population.base_config], what=f"{label}a trial of this population")
     return population.run()
 
 

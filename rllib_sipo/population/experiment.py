@@ -16,6 +16,7 @@ Ray 2.61 removed the ``rllib`` command; ``rllib-sipo train file X.yaml`` reads t
         num_policies: 3
         archive_episodes: 20
         archive_explore: true
+        max_concurrent: 2           # sweeps: populations trained at once (default 1)
 
 Config dicts are applied with ``SIPOConfig().update_from_dict(...)`` (RLlib's classic path), except
 the SIPO settings, which go through ``SIPOConfig.training(...)`` so derived settings (the episode
@@ -64,13 +65,15 @@ NUM_POLICIES = "num_policies"
 ARCHIVE_EPISODES = "archive_episodes"
 ARCHIVE_EXPLORE = "archive_explore"
 ARCHIVE_KEEP_OBSERVATIONS = "archive_keep_observations"
-SIPO_BLOCK_KEYS = (NUM_POLICIES, ARCHIVE_EPISODES, ARCHIVE_EXPLORE, ARCHIVE_KEEP_OBSERVATIONS)
+MAX_CONCURRENT = "max_concurrent"
+SIPO_BLOCK_KEYS = (NUM_POLICIES, ARCHIVE_EPISODES, ARCHIVE_EXPLORE, ARCHIVE_KEEP_OBSERVATIONS, MAX_CONCURRENT)
 DEFAULT_ARCHIVE_EPISODES = 20
 DEFAULT_ARCHIVE_EXPLORE = True
 DEFAULT_ARCHIVE_KEEP_OBSERVATIONS = True
 DEFAULT_CHECKPOINT_FREQUENCY = 5
 DEFAULT_CHECKPOINT_NUM_TO_KEEP = 2
 DEFAULT_NUM_SAMPLES = 1
+DEFAULT_MAX_CONCURRENT = 1
 
 
 class ExperimentSpecError(ValueError):
@@ -93,6 +96,8 @@ class SIPOPopulationSettings:
     checkpoint_frequency: int = DEFAULT_CHECKPOINT_FREQUENCY
     #: Checkpoints kept per policy (the final one is always kept: it is the last written).
     checkpoint_num_to_keep: Optional[int] = DEFAULT_CHECKPOINT_NUM_TO_KEEP
+    #: Sweeps: how many populations (samples) train at once, each in its own Ray task (1: one after another).
+    max_concurrent: int = DEFAULT_MAX_CONCURRENT
 
     def validate(self) -> None:
         if self.num_policies is None:
@@ -109,6 +114,7 @@ class SIPOPopulationSettings:
         )
         if self.checkpoint_num_to_keep is not None:
             _require_int(NUM_TO_KEEP, self.checkpoint_num_to_keep, 1, "e.g. checkpoint_config: {num_to_keep: 2}")
+        _require_int(MAX_CONCURRENT, self.max_concurrent, 1, f"--max-concurrent 4 or sipo.{MAX_CONCURRENT}: 4")
 
     def archive_settings(self) -> Dict[str, Any]:
         """The settings that change what an archive holds (compared on resume)."""
@@ -303,6 +309,7 @@ def apply_overrides(
     num_samples: Optional[int] = None,
     storage_path: Optional[str] = None,
     name: Optional[str] = None,
+    max_concurrent: Optional[int] = None,
 ) -> ExperimentSpec:
     """CLI options on top of a spec: ``config`` deep-merges, every other option replaces."""
     spec = dataclasses.replace(spec, config=copy.deepcopy(spec.config), settings=dataclasses.replace(spec.settings))
@@ -324,6 +331,8 @@ def apply_overrides(
         spec.storage_path = storage_path
     if name is not None:
         spec.name = name
+    if max_concurrent is not None:
+        spec.settings.max_concurrent = max_concurrent
     return spec
 
 

@@ -5,7 +5,8 @@ A config holding Tune search spaces is resolved into samples (Tune's variant gen
 population (:func:`rllib_sipo.population.driver.train_population`) in
 ``<sweep_dir>/sample_<k>_<desc>/``, one after another. ``sweep.json`` records the samples, so a
 rerun resolves the same ones and resumes their populations; ``sweep.csv`` and ``sweep.md`` hold the
-results table.
+results table. With ``max_concurrent > 1`` the populations train at the same time, each in its own
+Ray task (:mod:`rllib_sipo.population.parallel`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import functools
 import io
 import re
 import sys
@@ -26,7 +28,7 @@ from rllib_sipo.algorithm.settings import SIPOSettings
 from rllib_sipo.archives import storage
 from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.population import manifest as M
-from rllib_sipo.population import progress
+from rllib_sipo.population import parallel, progress, resources
 from rllib_sipo.population.driver import (
     PopulationConfigMismatch,
     PopulationError,
@@ -39,6 +41,7 @@ from rllib_sipo.population.driver import (
 from rllib_sipo.population.experiment import (
     CONFIG_ALPHA,
     CONFIG_DELTA,
+    DEFAULT_MAX_CONCURRENT,
     DEFAULT_NUM_SAMPLES,
     NUM_SAMPLES,
     ExperimentSpecError,
@@ -214,6 +217,47 @@ def _open_sweep_manifest(
     storage.write_text_atomic(path, json.dumps(wanted, indent=2) + "\n")
 
 
+def _load_population(sweep_dir: str, sample: SweepSample) -> Optional[PopulationResult]:
+    """What a sample's run directory holds so far (None before its manifest was written)."""
+    run_dir = storage.join(sweep_dir, sample.name)
+    manifest = M.Manifest.load(run_dir)
+    return PopulationResult(run_dir, manifest.data) if manifest else None
+
+
+def _train_sample(
+    sample: SweepSample, sweep_dir: str, num_policies: int, stop, progress_output: bool, population_kwargs
+) -> Tuple[Optional[PopulationResult], Optional[str]]:
+    """One sample's population: ``(result, None)``, or ``(what it holds, error)`` when it failed.
+
+    An interruption propagates: it stops the whole sweep. Runs in the caller's process
+    (``max_concurrent=1``) or in a Ray task of :mod:`rllib_sipo.population.parallel`.
+    """
+    try:
+        result = train_population(
+            sample.config,
+            num_policies,
+            storage.join(sweep_dir, sample.name),
+            stop,
+            progress_output=progress_output,
+            label=f"[{sample.name}] ",
+            **population_kwargs,
+        )
+        return result, None
+    except PopulationInterrupted:
+        raise
+    except (PopulationError, ExperimentSpecError) as error:
+        return _load_population(sweep_dir, sample), str(error)
+
+
+def _require_max_concurrent(max_concurrent: Any) -> None:
+    if isinstance(max_concurrent, bool) or not isinstance(max_concurrent, int) or max_concurrent < 1:
+        raise ExperimentSpecError(
+            f"max_concurrent={max_concurrent!r} is invalid: it must be an integer >= 1 (how many of the sweep's "
+            "populations train at once). Fix: e.g. max_concurrent=4 (CLI: --max-concurrent 4; YAML: "
+            "sipo: {max_concurrent: 4})."
+        )
+
+
 def train_sweep(
     config,
     num_policies: int,
@@ -222,53 +266,64 @@ def train_sweep(
     *,
     num_samples: int = DEFAULT_NUM_SAMPLES,
     sample_seed: int = 0,
+    max_concurrent: int = DEFAULT_MAX_CONCURRENT,
     progress_output: bool = True,
     **population_kwargs,
 ) -> SweepResult:
-    """Trains one population per sample of the config's Tune search spaces, one after another.
+    """Trains one population per sample of the config's Tune search spaces, ``max_concurrent`` at a time.
 
     ``config`` is a SIPOConfig or dict whose values may be ``tune.grid_search([...])`` (in YAML:
     ``{grid_search: [...]}``), ``tune.choice([...])`` and the other Tune domains, e.g.
     ``{"delta": tune.grid_search([0.5, 1.0]), "alpha": tune.grid_search([0.5, 1.0])}``. Sample ``k``
     trains in ``<storage_path>/sample_<k>_<desc>/`` with :func:`train_population` (so each sample
-    resumes on its own). A failed sample is reported in the table and the sweep goes on; an
-    interruption stops the sweep. The table (one row per sample: delta, alpha, swept keys, per
+    resumes on its own). ``max_concurrent=1`` trains the samples one after another in this process;
+    ``k > 1`` trains up to ``k`` populations at once, each in its own Ray task
+    (:mod:`rllib_sipo.population.parallel`; ``callbacks`` must then be picklable), after checking that
+    the cluster holds ``k`` trials at once. A failed sample is reported in the table and the sweep goes
+    on; an interruption stops the sweep (every running population saves its state; rerun to resume). The table (one row per sample: delta, alpha, swept keys, per
     policy ``i`` its archive return ``archive_return_i`` and its final training return
     ``train_return_i``, D_j summary) is printed and written to ``sweep.csv`` and ``sweep.md``.
     """
     search_space = config_to_dict(config)
     check_config_keys(search_space)
+    _require_max_concurrent(max_concurrent)
     samples = resolve_samples(search_space, num_samples=num_samples, seed=sample_seed)
     sweep_dir = storage.normalize(storage_path)
-    _open_sweep_manifest(sweep_dir, search_space, samples, num_samples)
     ensure_ray()
-    populations: List[Optional[PopulationResult]] = []
-    errors: List[Optional[str]] = []
-    for sample in samples:
+    # Before sweep.json records the search space: a config that cannot be placed is fixed and rerun.
+    resources.check_placement(
+        [s.config for s in samples],
+        concurrent=max_concurrent,
+        what=f"{min(max_concurrent, len(samples))} trial(s) of this sweep at once (max_concurrent={max_concurrent})",
+    )
+    _open_sweep_manifest(sweep_dir, search_space, samples, num_samples)
+    jobs = [
+        functools.partial(_train_sample, sample, sweep_dir, num_policies, stop, progress_output, population_kwargs)
+        for sample in samples
+    ]
+    outcomes: List[Tuple[Optional[PopulationResult], Optional[str]]] = [(None, None)] * len(samples)
+
+    def start(index: int) -> None:
         if progress_output:
+            sample = samples[index]
             print(f"=== {sample.name} ({sample.index}/{len(samples)}): {sample.resolved}", flush=True)
-        try:
-            populations.append(
-                train_population(
-                    sample.config,
-                    num_policies,
-                    storage.join(sweep_dir, sample.name),
-                    stop,
-                    progress_output=progress_output,
-                    label=f"[{sample.name}] ",
-                    **population_kwargs,
-                )
-            )
-            errors.append(None)
-        except PopulationInterrupted:
-            raise
-        except (PopulationError, ExperimentSpecError) as error:
-            print(f"{sample.name} failed: {error}", file=sys.stderr, flush=True)
-            manifest = M.Manifest.load(storage.join(sweep_dir, sample.name))
-            populations.append(
-                PopulationResult(storage.join(sweep_dir, sample.name), manifest.data) if manifest else None
-            )
-            errors.append(str(error).splitlines()[0])
+
+    def finish(index: int, outcome) -> None:
+        sample = samples[index]
+        if isinstance(outcome, parallel.JobLost):
+            outcome = (_load_population(sweep_dir, sample), f"its population's driver task died: {outcome.message}")
+        if outcome[1]:
+            print(f"{sample.name} failed: {outcome[1]}", file=sys.stderr, flush=True)
+        outcomes[index] = outcome
+
+    if max_concurrent == 1:
+        for index, job in enumerate(jobs):
+            start(index)
+            finish(index, job())
+    else:
+        parallel.run_concurrently(jobs, max_concurrent, on_start=start, on_result=finish)
+    populations = [population for population, _ in outcomes]
+    errors = [str(error).splitlines()[0] if error else None for _, error in outcomes]
     headers, rows = _sweep_rows(samples, populations, errors, num_policies)
     _write_sweep_tables(sweep_dir, headers, rows)
     result = SweepResult(sweep_dir, samples, populations, errors, headers, rows)
