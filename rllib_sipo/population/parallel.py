@@ -24,8 +24,9 @@ differ, and both matter on interrupt. ``ray.cancel`` cancels a task's children t
 ``recursive=False``: the trial actors' calls would be cancelled, so the trial would end as *errored*.
 And a cancelled task gets a ``KeyboardInterrupt`` raised straight into it, which aborts Tune without
 saving its state. So on Ctrl-C (or any exception in the caller's wait loop), the caller sends SIGINT
-to each running task's process, which is what Ctrl-C does to a sequential run: Tune's handler stops
-the trial, saves the experiment and the population records the interruption. The caller waits up to
+to each running task's process (Ray workers block SIGINT; the task unblocks it while its job runs),
+which is what Ctrl-C does to a sequential run: Tune's handler stops the trial, saves the experiment
+and the population records the interruption. The caller waits up to
 :data:`INTERRUPT_GRACE_S` (printing their output), then force-kills what is left; a second Ctrl-C kills
 at once. Rerunning the sweep resumes every population on its own.
 """
@@ -82,13 +83,19 @@ class _LineForwarder(io.TextIOBase):
 
 
 def _run_job(job: Callable[[], Any], queue, index: int) -> Any:
-    """The body of each task: report this process's id, run the job with its stdout forwarded."""
+    """The body of each task: report this process's id, run the job with its stdout forwarded.
+
+    Ray workers block SIGINT; the job unblocks it (in this, the main thread, where Python runs signal
+    handlers), so the caller's SIGINT reaches Tune's handler as Ctrl-C reaches a sequential run's.
+    """
     queue.put((index, _PID, os.getpid()))
     forwarder = _LineForwarder(queue, index)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
     try:
         with contextlib.redirect_stdout(forwarder):
             return job()
     finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         forwarder.flush()
 
 
@@ -165,7 +172,7 @@ class _Runner:
             if kind == _PID:
                 self.pids[index] = payload
             else:
-                print(payload, file=self.out, flush=True)
+                print(payload, file=self.out or sys.stdout, flush=True)
 
     def _stop_running(self) -> None:
         """SIGINT to each running job's process (a graceful Tune stop), then wait; kill on timeout or a 2nd Ctrl-C."""
@@ -199,12 +206,13 @@ def run_concurrently(
     *,
     on_start: Optional[Callable[[int], None]] = None,
     on_result: Optional[Callable[[int, Any], None]] = None,
-    out: TextIO = sys.stdout,
+    out: Optional[TextIO] = None,
 ) -> List[Any]:
     """Runs each job in its own Ray task, at most ``max_concurrent`` at once, in order of submission.
 
     Returns each job's return value (or a :class:`JobLost` where its task died). ``on_start(i)`` is
-    called when job ``i`` is submitted, ``on_result(i, value)`` when it returns. An exception raised
+    called when job ``i`` is submitted, ``on_result(i, value)`` when it returns; the jobs' printed lines
+    go to ``out`` (default: ``sys.stdout`` at the time of printing). An exception raised
     by a job (e.g. ``PopulationInterrupted``) or in the caller (Ctrl-C) stops the running jobs
     gracefully (see the module docstring) and is re-raised.
     """

@@ -321,7 +321,14 @@ def train_sweep(
             start(index)
             finish(index, job())
     else:
-        parallel.run_concurrently(jobs, max_concurrent, on_start=start, on_result=finish)
+        try:
+            parallel.run_concurrently(jobs, max_concurrent, on_start=start, on_result=finish)
+        except KeyboardInterrupt:
+            # What a sequential sweep raises when Tune stops on Ctrl-C (the populations recorded it).
+            raise PopulationInterrupted(
+                f"The sweep {sweep_dir} was interrupted; every running population stopped its Tune run and saved "
+                "its state. Rerun the same call to resume them; finished populations are kept."
+            ) from None
     populations = [population for population, _ in outcomes]
     errors = [str(error).splitlines()[0] if error else None for _, error in outcomes]
     headers, rows = _sweep_rows(samples, populations, errors, num_policies)
