@@ -7,12 +7,16 @@ import pytest
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 
+#: The local Ray of the test session (tests that start their own cluster restore it with these).
+LOCAL_RAY = dict(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+
+
 @pytest.fixture(scope="session")
 def ray_session():
     import ray
 
     if not ray.is_initialized():
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        ray.init(**LOCAL_RAY)
     yield
     ray.shutdown()
 
