@@ -23,7 +23,8 @@ Tune nested in a task works as at top level (the trial actors are the task's chi
 differ, and both matter on interrupt. ``ray.cancel`` cancels a task's children too unless
 ``recursive=False``: the trial actors' calls would be cancelled, so the trial would end as *errored*.
 And a cancelled task gets a ``KeyboardInterrupt`` raised straight into it, which aborts Tune without
-saving its state. So on Ctrl-C (or any exception in the caller's wait loop), the caller sends SIGINT
+saving its state. So on Ctrl-C or SIGTERM (the caller's :class:`~rllib_sipo.population.signals.StopSignals`
+raise ``DriverStopped`` in its wait loop), or any other exception there, the caller sends SIGINT
 to each running task's process (Ray workers block SIGINT; the task unblocks it while its job runs),
 which is what Ctrl-C does to a sequential run: Tune's handler stops the trial, saves the experiment
 and the population records the interruption. The caller waits up to

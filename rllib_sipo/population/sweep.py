@@ -34,8 +34,10 @@ from rllib_sipo.population.driver import (
     PopulationError,
     PopulationInterrupted,
     PopulationResult,
+    check_population,
     config_differences,
     ensure_ray,
+    hold_run_directory,
     train_population,
 )
 from rllib_sipo.population.experiment import (
@@ -48,6 +50,7 @@ from rllib_sipo.population.experiment import (
     check_config_keys,
     config_to_dict,
 )
+from rllib_sipo.population.signals import StopSignals
 
 SWEEP_MANIFEST_FILE = "sweep.json"
 SWEEP_TABLE_CSV = "sweep.csv"
@@ -217,6 +220,26 @@ def _open_sweep_manifest(
     storage.write_text_atomic(path, json.dumps(wanted, indent=2) + "\n")
 
 
+def check_sweep(
+    search_space: Mapping[str, Any],
+    num_policies: int,
+    stop: Mapping[str, Any],
+    num_samples: int = 1,
+    sample_seed: int = 0,
+    **population_kwargs,
+) -> List[SweepSample]:
+    """The sweep's samples, each checked as :func:`~rllib_sipo.population.driver.check_population` does
+    (before Ray starts, writing nothing); raises ``ExperimentSpecError`` naming the sample."""
+    check_config_keys(search_space)
+    samples = resolve_samples(search_space, num_samples=num_samples, seed=sample_seed)
+    for sample in samples:
+        try:
+            check_population(sample.config, num_policies, stop, **population_kwargs)
+        except ExperimentSpecError as error:
+            raise ExperimentSpecError(f"sweep sample {sample.name} ({sample.resolved}): {error}") from None
+    return samples
+
+
 def _load_population(sweep_dir: str, sample: SweepSample) -> Optional[PopulationResult]:
     """What a sample's run directory holds so far (None before its manifest was written)."""
     run_dir = storage.join(sweep_dir, sample.name)
@@ -229,7 +252,7 @@ def _train_sample(
 ) -> Tuple[Optional[PopulationResult], Optional[str]]:
     """One sample's population: ``(result, None)``, or ``(what it holds, error)`` when it failed.
 
-    An interruption propagates: it stops the whole sweep. Runs in the caller's process
+    Interruptions propagate: they stop the whole sweep. Runs in the caller's process
     (``max_concurrent=1``) or in a Ray task of :mod:`rllib_sipo.population.parallel`.
     """
     try:
@@ -287,8 +310,37 @@ def train_sweep(
     search_space = config_to_dict(config)
     check_config_keys(search_space)
     _require_max_concurrent(max_concurrent)
-    samples = resolve_samples(search_space, num_samples=num_samples, seed=sample_seed)
+    samples = check_sweep(search_space, num_policies, stop, num_samples, sample_seed, **population_kwargs)
     sweep_dir = storage.normalize(storage_path)
+    lock = hold_run_directory(sweep_dir, "a sweep driver")
+    try:
+        with StopSignals():
+            return _train_samples(
+                search_space,
+                samples,
+                num_samples,
+                sweep_dir,
+                num_policies,
+                stop,
+                progress_output,
+                max_concurrent,
+                population_kwargs,
+            )
+    finally:
+        lock.release()
+
+
+def _train_samples(
+    search_space,
+    samples,
+    num_samples,
+    sweep_dir,
+    num_policies,
+    stop,
+    progress_output,
+    max_concurrent,
+    population_kwargs,
+) -> SweepResult:
     ensure_ray()
     # Before sweep.json records the search space: a config that cannot be placed is fixed and rerun.
     resources.check_placement(
@@ -321,14 +373,7 @@ def train_sweep(
             start(index)
             finish(index, job())
     else:
-        try:
-            parallel.run_concurrently(jobs, max_concurrent, on_start=start, on_result=finish)
-        except KeyboardInterrupt:
-            # What a sequential sweep raises when Tune stops on Ctrl-C (the populations recorded it).
-            raise PopulationInterrupted(
-                f"The sweep {sweep_dir} was interrupted; every running population stopped its Tune run and saved "
-                "its state. Rerun the same call to resume them; finished populations are kept."
-            ) from None
+        parallel.run_concurrently(jobs, max_concurrent, on_start=start, on_result=finish)
     populations = [population for population, _ in outcomes]
     errors = [str(error).splitlines()[0] if error else None for _, error in outcomes]
     headers, rows = _sweep_rows(samples, populations, errors, num_policies)

@@ -122,4 +122,4 @@ def test_cli_on_the_cluster_refuses_a_trial_no_node_can_hold(cluster, tmp_path):
     assert result.returncode == 2, result.stderr[-3000:]
     assert f"one trial needs 2 {RUNNER_NODE}, the cluster has 1" in result.stderr
     assert "The cluster has 3 node(s) with 3 CPU" in result.stderr
-    assert not (tmp_path / "sipo-Navigation2D").exists()
+    assert not (tmp_path / "sipo-Navigation2D" / M.MANIFEST_FILE).exists()

@@ -21,8 +21,9 @@ from datetime import datetime
 import pytest
 from ray import tune
 
-from rllib_sipo.population import driver, parallel, sweep
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population import parallel, sweep
+from rllib_sipo.population.signals import DriverStopped
 from tests.tiny import TINY
 
 STOP = {"num_env_steps_sampled_lifetime": 200}
@@ -104,7 +105,7 @@ def test_concurrent_sweep_trains_populations_at_once_then_resumes_them(ray_sessi
 
 
 def _interrupt_when_checkpointed(sweep_dir, names, timeout_s=400):
-    """Ctrl-C (SIGINT's KeyboardInterrupt in the main thread) once every population has a checkpoint."""
+    """Ctrl-C (the SIGINT handler, called in the main thread) once every population has a checkpoint."""
 
     def watch():
         deadline = time.monotonic() + timeout_s
@@ -125,7 +126,7 @@ def test_interrupted_concurrent_sweep_saves_every_population_and_resumes(ray_ses
     sweep_dir = str(tmp_path / "sweep")
     stop = {"num_env_steps_sampled_lifetime": 4000}  # 20 iterations: still training when interrupted
     _interrupt_when_checkpointed(sweep_dir, SAMPLES)
-    with pytest.raises(driver.PopulationInterrupted):
+    with pytest.raises(DriverStopped):  # what a sequential sweep raises on Ctrl-C
         sweep.train_sweep(config, 1, sweep_dir, stop, max_concurrent=2, **KWARGS)
     for name in SAMPLES:
         record = records(sweep_dir, name)[M.POLICIES][0]

@@ -18,6 +18,7 @@ import pytest
 from ray import tune
 
 from rllib_sipo.population import driver, resources, sweep
+from rllib_sipo.population import manifest as M
 from rllib_sipo.population.resources import (
     ROLE_ENV_RUNNER,
     ROLE_EVAL_RUNNER,
@@ -141,13 +142,14 @@ def test_population_that_cannot_be_placed_fails_before_anything_runs(ray_session
     assert "3 CPU: main process {CPU: 1} + 2 env runners x {CPU: 1}" in message
     assert "one trial needs 3 CPU, the cluster has 2" in message
     assert "num_env_runners=1 fits" in message and "--num-cpus 3" in message and "--ray-address" in message
-    assert not run_dir.exists() and time.monotonic() - started < CHECK_S
+    # Nothing recorded (only the run-directory lock's files are there), so a fixed rerun starts cleanly.
+    assert not (run_dir / M.MANIFEST_FILE).exists() and time.monotonic() - started < CHECK_S
     with (
         fails_after(CHECK_S),
         pytest.raises(InsufficientResources, match=r"no node has that much \(the most any node has: 0 GPU\)"),
     ):
         driver.train_population(dict(TINY, num_learners=1, num_gpus_per_learner=1), 1, str(run_dir), STOP)
-    assert not run_dir.exists()
+    assert not (run_dir / M.MANIFEST_FILE).exists()
 
 
 def test_sweep_whose_max_concurrent_trials_do_not_fit_fails_before_recording_the_search_space(ray_session, tmp_path):
@@ -158,7 +160,8 @@ def test_sweep_whose_max_concurrent_trials_do_not_fit_fails_before_recording_the
     message = str(raised.value)
     assert "3 trials at once (max_concurrent) need 3 CPU, the cluster has 2" in message
     assert "lower max_concurrent to 2" in message
-    assert not sweep_dir.exists()  # a rerun with max_concurrent=2 is not refused as "another search space"
+    # sweep.json is not written, so a rerun with max_concurrent=2 is not refused as "another search space".
+    assert not (sweep_dir / sweep.SWEEP_MANIFEST_FILE).exists()
 
 
 @pytest.mark.parametrize("value", [0, -1, 1.5, True, "2"])
@@ -182,4 +185,4 @@ def test_cli_no_file_command_with_ppo_defaults_fails_at_once_on_two_cpus(tmp_pat
     assert result.returncode == 2, result.stderr[-3000:]
     assert "one trial needs 3 CPU, the cluster has 2" in result.stderr
     assert "--config '{\"num_env_runners\": 1}'" in result.stderr
-    assert not (tmp_path / "sipo-CartPole-v1").exists()
+    assert not (tmp_path / "sipo-CartPole-v1" / M.MANIFEST_FILE).exists()
