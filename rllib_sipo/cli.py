@@ -37,6 +37,8 @@ examples:
   rllib-sipo train file tuned_examples/navigation_quick.yaml
   rllib-sipo train file tuned_examples/navigation_quick.yaml --num-policies 5 --storage-path /tmp/sipo
   rllib-sipo train file tuned_examples/navigation_sweep.yaml        # grid_search in config: a sweep
+  rllib-sipo train file tuned_examples/navigation_sweep.yaml --max-concurrent 4   # its 4 samples at once
+  rllib-sipo train file tuned_examples/navigation_quick.yaml --ray-address 10.0.0.1:6379 --storage-path s3://b/runs
   rllib-sipo train --env Navigation2D --num-policies 2 \\
       --stop '{"num_env_steps_sampled_lifetime": 4000}' \\
       --config '{"num_env_runners": 0, "env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'

@@ -56,6 +56,7 @@ BENCHMARK_SMOKE_ARGS = {
     ],
     "benchmarks/throughput.py": ["--rounds", "1"],
     "benchmarks/intrinsic_reward.py": ["--device", "cpu", "--rounds", "1"],
+    "benchmarks/scaling.py": ["--rounds", "1", "--batch", "400", "--epochs", "1", "--steps", "200"],
 }
 """Size options appended to a documented benchmark command (the same script, a tiny budget)."""
 
@@ -80,6 +81,7 @@ RUN_HERE = [
     "python benchmarks/landmarks.py --out runs/landmarks",
     "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
+    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
     "python benchmarks/intrinsic_reward.py --quick",
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
@@ -127,6 +129,33 @@ EXCUSED = {
         "a server that runs until stopped; tests/population/test_driver.py reads the run directory's event "
         "files with TensorBoard's own loader and checks one run per policy"
     ),
+    **{
+        command: (
+            "docs/cluster.md: starts, uses and stops a Ray cluster (`ray stop` stops every Ray process of the "
+            "machine); tests/test_cluster_docs.py runs the page's commands in order inside a private PID namespace"
+        )
+        for command in (
+            "ray get-auth-token --generate > /dev/null",
+            "ray start --head --port 6379 --num-cpus 2 --include-dashboard false --disable-usage-stats",
+            (
+                "ray start --address 127.0.0.1:6379 --num-cpus 2 --resources '{\"env_runner_node\": 2}' "
+                "--disable-usage-stats"
+            ),
+            "ray status --address 127.0.0.1:6379",
+            (
+                "rllib-sipo train file tuned_examples/navigation_quick.yaml --ray-address 127.0.0.1:6379 "
+                '--storage-path /tmp/sipo-cluster --config \'{"num_env_runners": 2, '
+                '"custom_resources_per_env_runner": {"env_runner_node": 1}}\''
+            ),
+            "rllib-sipo summary /tmp/sipo-cluster/navigation-quick",
+            (
+                "rllib-sipo train file tuned_examples/navigation_sweep.yaml --ray-address 127.0.0.1:6379 "
+                "--storage-path /tmp/sipo-cluster --max-concurrent 4"
+            ),
+            "rllib-sipo summary /tmp/sipo-cluster/navigation-sweep",
+            "ray stop",
+        )
+    },
     ("OMP_NUM_THREADS=1 jupyter execute --inplace notebooks/quickstart.ipynb notebooks/diversity_measures.ipynb"): (
         "rewrites the committed notebooks at their learning budget (minutes); tests/test_notebooks.py checks "
         "those outputs and executes both notebooks again at a tiny budget"
@@ -318,6 +347,7 @@ EXPECTED_OUTPUT = {
     "benchmarks/overhead.py": "SIPO-RBF K=1",
     "benchmarks/throughput.py": "env_steps_per_s",
     "benchmarks/intrinsic_reward.py": "states/s",
+    "benchmarks/scaling.py": "max_concurrent",
 }
 
 

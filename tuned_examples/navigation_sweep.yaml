@@ -1,6 +1,7 @@
 # A tiny Ray Tune sweep over delta and alpha: 2 x 2 = 4 samples, each a whole 2-policy population.
 #   rllib-sipo train file tuned_examples/navigation_sweep.yaml
-# Samples train one after another in <storage_path>/navigation-sweep/sample_<k>_<delta,alpha>/ and
+# Samples train one after another (--max-concurrent 4, or sipo: {max_concurrent: 4}: all four at once,
+# each in its own Ray task, on a Ray with 4 CPUs) in <storage_path>/navigation-sweep/sample_<k>_<delta,alpha>/ and
 # the sweep ends with a table (sweep.csv / sweep.md): delta, alpha, the return of every policy and
 # the final D_j against every earlier archive. Rerunning the command resumes unfinished samples.
 # The budgets are for a demonstration (a few minutes on 2 CPU cores), not for results; the settings

@@ -134,7 +134,8 @@ class _Runner:
             raise
         finally:
             self._forward()
-            ray.kill(self.queue.actor)
+            with contextlib.suppress(Exception):  # Ray may be gone (a dead node): keep the original error
+                ray.kill(self.queue.actor)
         return self.results
 
     def _poll(self) -> None:
