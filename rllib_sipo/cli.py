@@ -37,6 +37,8 @@ examples:
   rllib-sipo train file tuned_examples/navigation_quick.yaml
   rllib-sipo train file tuned_examples/navigation_quick.yaml --num-policies 5 --storage-path /tmp/sipo
   rllib-sipo train file tuned_examples/navigation_sweep.yaml        # grid_search in config: a sweep
+  rllib-sipo train file tuned_examples/navigation_sweep.yaml --max-concurrent 4   # its 4 samples at once
+  rllib-sipo train file tuned_examples/navigation_quick.yaml --ray-address 10.0.0.1:6379 --storage-path s3://b/runs
   rllib-sipo train --env Navigation2D --num-policies 2 \\
       --stop '{"num_env_steps_sampled_lifetime": 4000}' \\
       --config '{"num_env_runners": 0, "env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
@@ -102,6 +104,14 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
         default=s,
         metavar="N",
         help="Tune's num_samples for sweeps: repeats of the search space (default: the file's, else 1).",
+    )
+    parser.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=s,
+        metavar="K",
+        help="sweeps: train up to K populations (samples) at once, each in its own Ray task; the cluster "
+        "must hold K trials at once (checked before training). Default: sipo.max_concurrent, else 1.",
     )
     parser.add_argument(
         "--ray-address",
@@ -281,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train the experiment of a YAML file: a top-level experiment name with run: SIPO, env, stop, "
         "config (any SIPOConfig key; grid_search values make a sweep, one population per sample), "
         "optional num_samples and checkpoint_config, and a sipo: block (num_policies, archive_episodes, "
-        "archive_explore, archive_keep_observations). Options override the file.",
+        "archive_explore, archive_keep_observations, max_concurrent). Options override the file.",
         epilog=_TRAIN_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -347,6 +357,7 @@ def _spec_from_args(args):
         num_samples=_option(args, "num_samples"),
         storage_path=_option(args, "storage_path"),
         name=_option(args, "name"),
+        max_concurrent=_option(args, "max_concurrent"),
     )
     if spec.stop is None:
         raise X.ExperimentSpecError(
@@ -424,7 +435,13 @@ def _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver) -> in
     settings = spec.settings
     if sweep:
         result = sweep_module.train_sweep(
-            spec.config, settings.num_policies, run_dir, spec.stop, num_samples=spec.num_samples, **kwargs
+            spec.config,
+            settings.num_policies,
+            run_dir,
+            spec.stop,
+            num_samples=spec.num_samples,
+            max_concurrent=settings.max_concurrent,
+            **kwargs,
         )
         if verbose < 1:
             print(result.table())

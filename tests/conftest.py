@@ -7,13 +7,17 @@ import pytest
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 
+#: The local Ray of the test session (tests that start their own cluster restore it with these).
+#: address="local": a Ray of our own, even where `ray start` left a cluster on the machine.
+LOCAL_RAY = dict(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+
+
 @pytest.fixture(scope="session")
 def ray_session():
     import ray
 
     if not ray.is_initialized():
-        # address="local": a Ray of our own, even where `ray start` left a cluster on the machine.
-        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        ray.init(**LOCAL_RAY)
     yield
     ray.shutdown()
 

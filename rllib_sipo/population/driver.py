@@ -59,7 +59,7 @@ from rllib_sipo.diversity.calibration import AUTO
 from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
-from rllib_sipo.population import progress
+from rllib_sipo.population import progress, resources
 from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT, ConstraintTracker
 from rllib_sipo.population.experiment import (
     ExperimentSpecError,
@@ -760,6 +760,7 @@ def train_population(
     lock = hold_run_directory(population.run_dir, "a population driver")  # a second driver: refused at once
     try:
         ensure_ray()
+        resources.check_placement([population.base_config], what=f"{label}a trial of this population")
         return population.run()
     finally:
         lock.release()
