@@ -3,6 +3,8 @@
 The bottom layer of the package (``diversity <- archives <- algorithm <- population <- evaluation <- cli``):
 
 - :mod:`~rllib_sipo.diversity.rbf`: the RBF-kernel intrinsic reward (Eq. 7), both forms.
+- :mod:`~rllib_sipo.diversity.coreset`: the same reward from a weighted Gaussian coreset of the archive,
+  whose cost per state does not grow with the archive (issue 14).
 - :mod:`~rllib_sipo.diversity.wasserstein`: the Wasserstein critics and their reward (Eq. 8), both forms.
 - :mod:`~rllib_sipo.diversity.lagrange`: the clipped dual ascent step on the multipliers (Eq. 6).
 - :mod:`~rllib_sipo.diversity.features`: which part of a state is compared (feature specs, stacking,
@@ -12,6 +14,14 @@ The public functions are re-exported here, so ``from rllib_sipo.diversity import
 works as it did when this was one module.
 """
 
+from rllib_sipo.diversity.coreset import (
+    RBF_CORESET_SIZE,
+    RBF_ESTIMATORS,
+    RBFCoreset,
+    build_rbf_coreset,
+    rbf_coreset_intrinsic_reward,
+    rbf_coreset_log_mean_kernel,
+)
 from rllib_sipo.diversity.lagrange import dual_ascent_step
 from rllib_sipo.diversity.rbf import (
     RBF_LOG_EPS,
@@ -33,16 +43,22 @@ from rllib_sipo.diversity.wasserstein import (
 )
 
 __all__ = [
+    "RBF_CORESET_SIZE",
+    "RBF_ESTIMATORS",
     "RBF_LOG_EPS",
     "RBF_REWARD_FORMS",
     "RBF_SIGMA2_PER_DIM",
+    "RBFCoreset",
     "WD_CRITIC_HIDDEN",
     "WD_REWARD_FORMS",
     "WD_WEIGHT_CLIP",
     "WassersteinCritic",
     "WassersteinCritics",
+    "build_rbf_coreset",
     "clip_critic_weights_",
     "dual_ascent_step",
+    "rbf_coreset_intrinsic_reward",
+    "rbf_coreset_log_mean_kernel",
     "rbf_intrinsic_reward",
     "rbf_log_mean_kernel",
     "rbf_sigma2",

@@ -90,7 +90,8 @@ def _kernel_logit_factors(states: Tensor, archive: Tensor, sigma2: float) -> tup
     so one matrix product yields the scaled logits with no elementwise pass over the ``N x M`` block.
     Both sides are first centred on the archive mean: distances do not change, but the norms shrink,
     which reduces the cancellation error of the expanded form. Column ``d`` of ``a`` (the ``-|s|^2``
-    term) is where callers fold a per-row shift in for free.
+    term, paired with a column of ones in ``b``) is where :func:`log_sum_exp_of_factors` folds a per-row
+    shift in for free.
     """
     center = archive.mean(dim=0)
     s = states - center
@@ -101,10 +102,11 @@ def _kernel_logit_factors(states: Tensor, archive: Tensor, sigma2: float) -> tup
     return a, b
 
 
-def _log_sum_kernel_exact(a: Tensor, b: Tensor, chunk_size: int) -> Tensor:
-    """``logsumexp_x`` of the clamped logits with a running (per-row max) logsumexp over archive chunks.
+def _log_sum_exp_running_max(a: Tensor, b: Tensor, chunk_size: int) -> Tensor:
+    """``logsumexp`` over the rows of ``b`` of the clamped logits ``a @ b.T``, with a running (per-row max)
+    logsumexp over chunks of ``b``.
 
-    Two passes more per chunk than the fast path of :func:`rbf_log_mean_kernel` (row max, shift), but no
+    Two passes more per chunk than the fast path of :func:`log_sum_exp_of_factors` (row max, shift), but no
     assumption at all about the range of the logits: used for the rows the fast path flags.
     """
     n = a.shape[0]
@@ -117,6 +119,62 @@ def _log_sum_kernel_exact(a: Tensor, b: Tensor, chunk_size: int) -> Tensor:
         run_sum = run_sum * torch.exp(run_max - new_max) + logits.sub_(new_max[:, None]).exp_().sum(1)
         run_max = new_max
     return run_sum.log() + run_max
+
+
+def log_sum_exp_of_factors(a: Tensor, b: Tensor, *, shift_column: int, row_block: int, col_block: int) -> Tensor:
+    """``log sum_c exp(min(a_s . b_c, 0))`` for every row ``s`` of ``a`` (shape ``(N,)``), blocked.
+
+    The engine of every RBF kernel mean here: the exact one (:func:`rbf_log_mean_kernel`) and the
+    coreset one (:mod:`rllib_sipo.diversity.coreset`). Callers pass augmented factors whose product is
+    a logit that is ``<= 0`` in exact arithmetic (a log kernel plus a log weight), so the clamp at 0 only
+    removes rounding; column ``shift_column`` of ``a`` must pair with a column of ones in ``b``, so that
+    adding ``-shift`` to it shifts every logit of that row by ``-shift``. ``a`` is modified in place there
+    (and restored for the rows that need the slow path).
+
+    The loop runs over ``col_block`` rows of ``b`` (outer) and ``row_block`` rows of ``a`` (inner); peak
+    extra memory is one ``row_block x col_block`` block. Chunks are combined by a logsumexp whose per-row
+    shift is the exact row maximum over the first chunk of ``b``: every row's sum then holds a term equal
+    to 1, so it cannot underflow, and the shift is folded into the matrix product, so later chunks need only
+    clamp, exp and a row sum. A row whose later chunk is so much larger that the sum overflows (more than
+    ``log(finfo.max)`` above the first chunk's best, about 88 nats in float32) is recomputed with a fully
+    running-max logsumexp. Both paths are exact up to rounding; the result does not depend on the block
+    sizes beyond rounding.
+    """
+    n, m = a.shape[0], b.shape[0]
+    buffer = a.new_empty(row_block * col_block)
+    shift = a.new_empty(n)
+    total = a.new_empty(n)
+    unshifted = a[:, shift_column].clone()
+    for col in range(0, m, col_block):
+        b_chunk = b[col : col + col_block]
+        for row in range(0, n, row_block):
+            rows = slice(row, row + row_block)
+            a_rows = a[rows]
+            block = buffer[: a_rows.shape[0] * b_chunk.shape[0]].view(a_rows.shape[0], b_chunk.shape[0])
+            logits = torch.mm(a_rows, b_chunk.T, out=block)
+            if col == 0:
+                shift[rows] = logits.clamp_(max=0.0).amax(dim=1)
+                total[rows] = logits.sub_(shift[rows, None]).exp_().sum(1)
+            else:
+                # The shifted logit's upper bound 0 is -shift after the shift: clamping there is the clamp at 0.
+                logits.clamp_(max=-shift[rows, None])
+                total[rows] += logits.exp_().sum(1)
+        if col == 0:
+            a[:, shift_column] -= shift
+    log_sum = total.log() + shift
+
+    overflowed = ~torch.isfinite(log_sum)
+    if bool(overflowed.any()):
+        a_rows = a[overflowed]
+        a_rows[:, shift_column] = unshifted[overflowed]
+        log_sum[overflowed] = _log_sum_exp_running_max(a_rows, b, col_block)
+    return log_sum
+
+
+def check_chunks(chunk_size: int, state_chunk_size: int | None) -> None:
+    """Validate the block sizes of :func:`rbf_log_mean_kernel` and its coreset counterpart."""
+    _check_chunk(chunk_size, "chunk_size")
+    _check_chunk(state_chunk_size, "state_chunk_size", allow_none=True)
 
 
 def rbf_log_mean_kernel(
@@ -135,19 +193,17 @@ def rbf_log_mean_kernel(
 
     Vectorized: the logits ``-||s - x||^2 / (2 sigma2)`` of a ``state_chunk_size x chunk_size`` block come
     from one matrix product of augmented matrices (``|s|^2 + |x|^2 - 2 s.x`` folded into it) and are
-    clamped at 0 (squared distances clamped at 0 against rounding). The loop runs over archive chunks
-    (outer) and state chunks (inner); peak extra memory is one block, ``state_chunk_size x chunk_size``
-    elements (``N x chunk_size`` when ``state_chunk_size`` is None), never ``N x archive size``.
+    clamped at 0 (squared distances clamped at 0 against rounding), then combined by the blocked
+    logsumexp of :func:`log_sum_exp_of_factors`. The loop runs over archive chunks (outer) and state
+    chunks (inner); peak extra memory is one block, ``state_chunk_size x chunk_size`` elements
+    (``N x chunk_size`` when ``state_chunk_size`` is None), never ``N x archive size``. The result for each
+    row does not depend on the chunk sizes beyond rounding. The rounding of the expanded squared distance
+    is about ``finfo.eps * |s - mean(X)|^2 / (2 sigma2)`` nats per logit (features are centred on the
+    archive mean first); e.g. at most ~1e-5 in float32 for 72 features in ``[-1, 1]`` with
+    ``sigma2 = rbf_sigma2(72)``. Use float64 inputs where that matters.
 
-    Chunks are combined by a logsumexp whose per-row shift is the exact row maximum over the first archive
-    chunk: every row's sum then holds a term equal to 1, so it cannot underflow, and the shift is folded
-    into the matrix product, so later chunks need only clamp, exp and a row sum. A row whose later chunk
-    is so much closer that the sum overflows (more than ``log(finfo.max)`` above the first chunk's best,
-    about 88 nats in float32) is recomputed with a fully running-max logsumexp. Both paths are exact up to
-    rounding; the result for each row does not depend on the chunk sizes beyond rounding. The rounding of
-    the expanded squared distance is about ``finfo.eps * |s - mean(X)|^2 / (2 sigma2)`` nats per logit
-    (features are centred on the archive mean first); e.g. at most ~1e-5 in float32 for 72 features in
-    ``[-1, 1]`` with ``sigma2 = rbf_sigma2(72)``. Use float64 inputs where that matters.
+    The cost is ``O(N M d)`` for an archive of ``M`` states; :mod:`rllib_sipo.diversity.coreset` gives a
+    summary of the archive whose cost does not grow with ``M``.
 
     Args:
         states: ``(N, d)`` floating point tensor; its device and dtype are used throughout.
@@ -162,43 +218,35 @@ def rbf_log_mean_kernel(
     """
     states, archive = _check_states_and_archive(states, archive_states)
     check_positive(sigma2, "sigma2", "pass a positive kernel variance, e.g. sigma2=rbf_sigma2(feature_dim).")
-    _check_chunk(chunk_size, "chunk_size")
-    _check_chunk(state_chunk_size, "state_chunk_size", allow_none=True)
+    check_chunks(chunk_size, state_chunk_size)
     n, m = states.shape[0], archive.shape[0]
     if n == 0:
         return states.new_empty(0)
     row_block = n if state_chunk_size is None else min(state_chunk_size, n)
-    col_block = min(chunk_size, m)
-
     a, b = _kernel_logit_factors(states, archive, sigma2)
-    buffer = a.new_empty(row_block * col_block)
-    shift = a.new_empty(n)
-    total = a.new_empty(n)
-    unshifted = a[:, -2].clone()
-    for col in range(0, m, col_block):
-        b_chunk = b[col : col + col_block]
-        for row in range(0, n, row_block):
-            rows = slice(row, row + row_block)
-            a_rows = a[rows]
-            block = buffer[: a_rows.shape[0] * b_chunk.shape[0]].view(a_rows.shape[0], b_chunk.shape[0])
-            logits = torch.mm(a_rows, b_chunk.T, out=block)
-            if col == 0:
-                shift[rows] = logits.clamp_(max=0.0).amax(dim=1)
-                total[rows] = logits.sub_(shift[rows, None]).exp_().sum(1)
-            else:
-                # The shifted logit of d^2 = 0 is -shift: clamping there is the d^2 >= 0 clamp.
-                logits.clamp_(max=-shift[rows, None])
-                total[rows] += logits.exp_().sum(1)
-        if col == 0:
-            a[:, -2] -= shift
-    log_mean = total.log() + shift - math.log(m)
+    log_sum = log_sum_exp_of_factors(a, b, shift_column=-2, row_block=row_block, col_block=min(chunk_size, m))
+    return log_sum - math.log(m)
 
-    overflowed = ~torch.isfinite(log_mean)
-    if bool(overflowed.any()):
-        a_rows = a[overflowed]
-        a_rows[:, -2] = unshifted[overflowed]
-        log_mean[overflowed] = _log_sum_kernel_exact(a_rows, b, col_block) - math.log(m)
-    return log_mean
+
+def check_reward_form(form: str, horizon: float, eps: float) -> None:
+    """Validate the arguments shared by every RBF reward (exact or coreset) before anything is computed."""
+    if form not in RBF_REWARD_FORMS:
+        raise ValueError(
+            f"form={form!r} is not an RBF reward form; choose one of {RBF_REWARD_FORMS} "
+            "('paper': Eq. 7, negative reward, negative delta; 'log': authors' code, positive novelty, positive delta)."
+        )
+    check_positive(horizon, "horizon", "pass the episode horizon H of Eq. 7 (or 1.0 for no scaling).")
+    check_positive(eps, "eps", "pass a small positive constant, e.g. eps=1e-8.")
+
+
+def rbf_reward_from_log_kernel(
+    log_kernel: Tensor, *, form: str, horizon: float = 1.0, eps: float = RBF_LOG_EPS
+) -> Tensor:
+    """The RBF reward of either form (Eq. 7 or the authors' log form) from ``log K(s)``; see :func:`rbf_intrinsic_reward`."""
+    check_reward_form(form, horizon, eps)
+    if form == "paper":
+        return log_kernel.exp().neg_().div_(horizon)
+    return torch.logaddexp(log_kernel, log_kernel.new_tensor(math.log(eps))).neg_()
 
 
 def rbf_intrinsic_reward(
@@ -223,19 +271,11 @@ def rbf_intrinsic_reward(
 
     ``chunk_size`` and ``state_chunk_size`` bound memory; see :func:`rbf_log_mean_kernel`.
     """
-    if form not in RBF_REWARD_FORMS:
-        raise ValueError(
-            f"form={form!r} is not an RBF reward form; choose one of {RBF_REWARD_FORMS} "
-            "('paper': Eq. 7, negative reward, negative delta; 'log': authors' code, positive novelty, positive delta)."
-        )
-    check_positive(horizon, "horizon", "pass the episode horizon H of Eq. 7 (or 1.0 for no scaling).")
-    check_positive(eps, "eps", "pass a small positive constant, e.g. eps=1e-8.")
+    check_reward_form(form, horizon, eps)
     log_kernel = rbf_log_mean_kernel(
         states, archive_states, sigma2=sigma2, chunk_size=chunk_size, state_chunk_size=state_chunk_size
     )
-    if form == "paper":
-        return log_kernel.exp().neg_().div_(horizon)
-    return torch.logaddexp(log_kernel, log_kernel.new_tensor(math.log(eps))).neg_()
+    return rbf_reward_from_log_kernel(log_kernel, form=form, horizon=horizon, eps=eps)
 
 
 def rbf_sigma2(feature_dim: int, *, gamma: float = RBF_SIGMA2_PER_DIM) -> float:
