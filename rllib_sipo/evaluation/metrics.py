@@ -20,11 +20,10 @@ raises ``ValueError`` with the value, the rule and the fix.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Sequence
 
 import numpy as np
-import scipy.sparse
-from scipy.optimize import linear_sum_assignment, linprog
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 from scipy.special import digamma, gammaln, logsumexp, rel_entr
@@ -45,6 +44,10 @@ __all__ = [
 DEFAULT_KNN_K = 3
 """Neighbour order of :func:`knn_state_entropy` (Kraskov et al. 2004 use k = 3; larger k lowers the
 variance and raises the bias)."""
+
+EMD_MAX_ITERATIONS = 10**9
+"""Pivot limit of the network simplex in :func:`state_emd`, far above POT's default of 1e5 so that large sets
+are never cut short; were it reached, :func:`state_emd` raises instead of returning a non-optimal value."""
 
 PROBABILITY_ATOL = 1e-6
 """Tolerance on ``sum_a p(a|s) = 1`` for action-distribution inputs."""
@@ -155,38 +158,38 @@ def state_emd(states_a, states_b) -> float:
     column sums. That is the App. B.5.3 linear program (there written on the stacked ``14 x 14`` cost
     matrix with marginals ``a = [1_7; 0_7]``, ``b = [0_7; 1_7]``, which reduces to this ``7 x 7``
     problem). Its polytope is the Birkhoff polytope, whose vertices are permutations, so the optimum is
-    an assignment and :func:`scipy.optimize.linear_sum_assignment` solves it exactly.
+    an assignment.
 
     Unequal sizes: unit masses cannot balance, so each side carries total mass ``min(n, m)``, spread
-    uniformly (``min(n, m)/n`` per state of ``states_a``, ``min(n, m)/m`` per state of ``states_b``), and
-    the exact LP is solved with HiGHS (:func:`scipy.optimize.linprog`, ``n*m`` variables). This keeps the
-    paper's unit-mass reading wherever it can: no state carries more than one unit, every state of the
-    smaller set carries exactly one, and the result equals the unit-mass value when ``n = m``. In
+    uniformly (``min(n, m)/n`` per state of ``states_a``, ``min(n, m)/m`` per state of ``states_b``). This
+    keeps the paper's unit-mass reading wherever it can: no state carries more than one unit, every state
+    of the smaller set carries exactly one, and the result equals the unit-mass value when ``n = m``. In
     terms of the 1-Wasserstein distance between the two empirical distributions,
     ``state_emd = min(n, m) * W1``; divide by ``min(n, m)`` for a per-state (mean) cost.
+
+    Both cases are one exact transport problem, solved by POT's network simplex (:func:`ot.emd2`,
+    Bonneel et al. 2011) on the ``n x m`` cost matrix: ``800 x 850`` states in about 0.5 s where the
+    general LP solver used before took 70 s, and faster than the Hungarian assignment at ``n = m``
+    (``benchmarks/state_emd.py``). ``RuntimeError`` if the solver stops before optimality.
     """
     fn = "state_emd"
     a = _states(fn, "states_a", states_a)
     b = _states(fn, "states_b", states_b)
     _same_dim(fn, a, b, ("states_a", "states_b"))
+    import ot  # POT loads its torch backend: only here, so the other measures stay light to import
+
     cost = cdist(a, b, metric="euclidean")
     n, m = cost.shape
-    if n == m:
-        rows, cols = linear_sum_assignment(cost)
-        return float(cost[rows, cols].sum())
-    mass = float(min(n, m))
-    row_sums = scipy.sparse.kron(scipy.sparse.eye(n), np.ones((1, m)))
-    col_sums = scipy.sparse.kron(np.ones((1, n)), scipy.sparse.eye(m))
-    result = linprog(
-        cost.ravel(),
-        A_eq=scipy.sparse.vstack([row_sums, col_sums]).tocsr(),
-        b_eq=np.concatenate([np.full(n, mass / n), np.full(m, mass / m)]),
-        bounds=(0.0, None),
-        method="highs",
-    )
-    if result.status != 0:
-        raise RuntimeError(f"{fn}: HiGHS did not solve the transport LP ({n} x {m}): {result.message}")
-    return float(result.fun)
+    with warnings.catch_warnings():  # POT warns when it stops early; the error below says more
+        warnings.simplefilter("ignore", UserWarning)
+        w1, log = ot.emd2(np.full(n, 1.0 / n), np.full(m, 1.0 / m), cost, numItermax=EMD_MAX_ITERATIONS, log=True)
+    if log["warning"] is not None:
+        raise RuntimeError(
+            f"{fn}: the network simplex did not reach the optimal transport of {n} x {m} states "
+            f"({log['warning']}); rule: the value is exact or not returned; fix: subsample the states "
+            f"(e.g. rllib-sipo evaluate --max-states) or raise rllib_sipo.evaluation.metrics.EMD_MAX_ITERATIONS."
+        )
+    return float(w1) * min(n, m)
 
 
 def rbf_mmd(states_a, states_b, *, sigma2: float, unbiased: bool = False) -> float:

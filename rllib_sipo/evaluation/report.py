@@ -115,7 +115,7 @@ D = "D"
 
 ALL_STATES_DESCRIPTION = (
     "mean transport distance (state_emd / n) between the policies' reached states, each pooled over the "
-    "evaluation episodes and uniformly subsampled to n = min(n_i, n_j, max_states) states: the 1-Wasserstein "
+    "evaluation episodes (uniformly subsampled to max_states states where larger), n = min(n_i, n_j): the 1-Wasserstein "
     "distance of the two state distributions, in feature units"
 )
 FINAL_STATES_DESCRIPTION = "the same on the episodes' final states only (one per episode): where the policies end up"

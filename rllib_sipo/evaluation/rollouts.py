@@ -21,8 +21,8 @@ What ``rllib-sipo evaluate RUN_DIR`` measures (issue 4; paper Sec. 4.2, App. B.2
    mover's distance (:func:`rllib_sipo.evaluation.metrics.state_emd`, exact optimal transport, Euclidean cost)
    between two policies' visited states, divided by the number of states matched, i.e. the mean
    distance a visited state must move, the 1-Wasserstein distance of the two state distributions.
-   Computed twice: on all reached states (each policy's pooled states, uniformly subsampled to
-   ``max_states`` so the exact assignment stays cheap) and on the episodes' final states only (what
+   Computed twice: on all reached states (each policy's pooled states, uniformly subsampled to at most
+   ``max_states`` so the exact transport stays affordable) and on the episodes' final states only (what
    ``intrinsic_reward_at="episode_end"`` constrains, and where a navigation strategy shows).
 5. **Population diversity** ``det(K)`` (App. B.2, Eq. 9): ``K_ij`` is the RBF similarity of policies
    ``i`` and ``j`` at the same timestep, averaged over time
@@ -42,7 +42,6 @@ report directory).
 from __future__ import annotations
 
 import json
-import math
 import os
 import pickle
 import posixpath
@@ -55,9 +54,11 @@ from rllib_sipo.archives import storage
 from rllib_sipo.population import manifest as M
 
 DEFAULT_EPISODES = 10
-DEFAULT_MAX_STATES = 200
-"""Visited states per policy kept (uniform subsample) for the all-states EMD: exact assignment on
-``200 x 200`` costs milliseconds, and 200 states cover a navigation trajectory set densely."""
+DEFAULT_MAX_STATES = 2000
+"""Visited states per policy kept (uniform subsample) for the all-states EMD. Every reached state of the
+default 10 evaluation episodes of the navigation and multi-agent envs (up to 200 steps each) fits under it;
+an exact transport between two 2000-state sets takes about a second with POT's network simplex (issue 14,
+``benchmarks/state_emd.py``). ``None`` keeps every state (the transport's cost grows ~quadratically)."""
 DEFAULT_SIGMA_HAT = 0.4
 """``sigma_hat`` of Eq. 9. The paper uses 1 (SMAC, Table 3), 0.4 (GRF, Table 6) and 0.15 (GRF 3v1 with
 M = 10, Table 7). 0.4 is the GRF value, whose pitch coordinates live in ``[-1, 1]`` like the
@@ -173,13 +174,13 @@ def _subsample(states: np.ndarray, count: int, rng: np.random.Generator) -> np.n
 def mean_emd_matrix(
     state_sets: Sequence[np.ndarray], *, max_states: Optional[int] = DEFAULT_MAX_STATES, seed: int = DEFAULT_SEED
 ) -> np.ndarray:
-    """``D_ij = state_emd(A_i, A_j) / n_ij``: the mean transport distance between two state sets.
+    """``D_ij = state_emd(A_i, A_j) / min(|A_i|, |A_j|)``: the mean transport distance between two state sets.
 
-    Both sets are subsampled uniformly (without replacement, generator ``seed``) to the same size
-    ``n_ij = min(|A_i|, |A_j|, max_states)``, so :func:`rllib_sipo.evaluation.metrics.state_emd` solves an exact
-    unit-mass assignment and the division gives the 1-Wasserstein distance of the two empirical
-    distributions. The matrix is symmetric by construction (each pair is computed once) with an
-    exactly zero diagonal.
+    Each set larger than ``max_states`` is first subsampled uniformly to ``max_states`` states (without
+    replacement, generator ``seed``); sets of different sizes are compared as they are:
+    :func:`rllib_sipo.evaluation.metrics.state_emd` solves the exact transport with uniform masses, and the
+    division gives the 1-Wasserstein distance of the two empirical distributions. The matrix is
+    symmetric by construction (each pair is computed once) with an exactly zero diagonal.
     """
     from rllib_sipo.evaluation.metrics import state_emd
 
@@ -193,10 +194,9 @@ def mean_emd_matrix(
     for i in range(count):
         for j in range(i + 1, count):
             rng = np.random.default_rng([seed, i, j])
-            n = min(len(state_sets[i]), len(state_sets[j]), max_states or math.inf)
-            a = _subsample(state_sets[i], int(n), rng)
-            b = _subsample(state_sets[j], int(n), rng)
-            matrix[i, j] = matrix[j, i] = state_emd(a, b) / len(a)
+            a = _subsample(state_sets[i], max_states or len(state_sets[i]), rng)
+            b = _subsample(state_sets[j], max_states or len(state_sets[j]), rng)
+            matrix[i, j] = matrix[j, i] = state_emd(a, b) / min(len(a), len(b))
     return matrix
 
 

@@ -5,7 +5,11 @@ import math
 
 import numpy as np
 import pytest
+import scipy.sparse
+from scipy.optimize import linear_sum_assignment, linprog
+from scipy.spatial.distance import cdist
 
+from rllib_sipo.evaluation import metrics
 from rllib_sipo.evaluation.metrics import (
     action_emd,
     action_jsd,
@@ -84,6 +88,50 @@ def test_state_emd_lp_path_matches_assignment_path(seed):
     a, c = rng.uniform(size=(4, 2)), rng.uniform(size=(4, 2))
     assert state_emd(np.concatenate([a, a]), c) == pytest.approx(state_emd(a, c), rel=1e-7)
     assert state_emd(c, np.concatenate([a, a, a])) == pytest.approx(state_emd(a, c), rel=1e-7)
+
+
+def transport_lp(a, b):
+    """The exact transport LP with mass min(n, m) per side, solved by HiGHS: state_emd before POT (issue 14)."""
+    cost = cdist(a, b)
+    n, m = cost.shape
+    if n == m:
+        rows, cols = linear_sum_assignment(cost)
+        return float(cost[rows, cols].sum())
+    mass = float(min(n, m))
+    row_sums = scipy.sparse.kron(scipy.sparse.eye(n), np.ones((1, m)))
+    col_sums = scipy.sparse.kron(np.ones((1, n)), scipy.sparse.eye(m))
+    result = linprog(
+        cost.ravel(),
+        A_eq=scipy.sparse.vstack([row_sums, col_sums]).tocsr(),
+        b_eq=np.concatenate([np.full(n, mass / n), np.full(m, mass / m)]),
+        bounds=(0.0, None),
+        method="highs",
+    )
+    assert result.status == 0, result.message
+    return float(result.fun)
+
+
+@pytest.mark.parametrize("n, m", [(7, 11), (20, 13), (30, 45), (60, 60), (1, 9), (40, 39)])
+def test_state_emd_matches_the_transport_lp(n, m):
+    """POT's network simplex against the former implementation (HiGHS LP / Hungarian assignment).
+
+    Seen to fail with the mass scaled by max(n, m) instead of min(n, m), and with uniform weights 1 / min(n, m).
+    """
+    rng = np.random.default_rng(n * 1000 + m)
+    a, b = rng.normal(size=(n, 3)), rng.normal(size=(m, 3)) + 0.5
+    assert state_emd(a, b) == pytest.approx(transport_lp(a, b), rel=1e-9)
+    assert state_emd(b, a) == pytest.approx(transport_lp(a, b), rel=1e-9)
+
+
+def test_state_emd_raises_when_the_solver_stops_early(monkeypatch):
+    """A pivot limit too small for the problem: the value is not returned (seen to fail without the check)."""
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(40, 2)), rng.normal(size=(50, 2))
+    monkeypatch.setattr(metrics, "EMD_MAX_ITERATIONS", 3)
+    with pytest.raises(
+        RuntimeError, match=r"state_emd: the network simplex did not reach the optimal transport of 40 x 50"
+    ):
+        state_emd(a, b)
 
 
 def test_state_emd_is_zero_for_identical_sets_in_any_order():

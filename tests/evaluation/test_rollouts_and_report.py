@@ -239,10 +239,16 @@ def test_mean_emd_matrix_by_hand():
     # the overlap (2, 0) and moving (0, 0), (1, 0) to (3, 0), (4, 0) also costs 3 + 3): 6 / 3 = 2.
     # b -> c: the sorted matching, 3 x sqrt(2^2 + 1) (any crossing costs more, e.g. 1 + sqrt(5) + sqrt(17)).
     np.testing.assert_allclose(matrix, [[0, 1, 2], [1, 0, math.sqrt(5)], [2, math.sqrt(5), 0]], rtol=1e-12)
-    # Unequal sizes are subsampled to the smaller one (and to max_states): 50 copies of one point
+    # Unequal sizes are compared whole (and each subsampled to max_states): 50 copies of one point
     # against 7 copies of a point 3 away cost 3 per matched state.
-    matrix = E.mean_emd_matrix([np.zeros((50, 2)), np.full((7, 2), [3.0, 0.0])], max_states=5)
-    np.testing.assert_allclose(matrix, [[0, 3], [3, 0]], rtol=1e-12)
+    for max_states in (None, 5, 20):
+        matrix = E.mean_emd_matrix([np.zeros((50, 2)), np.full((7, 2), [3.0, 0.0])], max_states=max_states)
+        np.testing.assert_allclose(matrix, [[0, 3], [3, 0]], rtol=1e-12)
+    # Whole sets of unequal sizes: W1 between {0, 1} (1/2 each) and {0, 0.5, 1} (1/3 each) is 1/6
+    # (move 1/6 from each end to the middle, 1/2 away), i.e. state_emd = min(2, 3) / 6.
+    line = np.array([[0.0], [1.0]])
+    matrix = E.mean_emd_matrix([line, np.array([[0.0], [0.5], [1.0]])], max_states=None)
+    np.testing.assert_allclose(matrix, [[0, 1 / 6], [1 / 6, 0]], rtol=1e-9)
     with pytest.raises(E.EvaluationError, match="max_states=0"):
         E.mean_emd_matrix([a, a], max_states=0)
 
