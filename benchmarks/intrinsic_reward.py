@@ -432,6 +432,7 @@ def error_row(estimator: str, size, exact: dict, approx: dict, episode_index: to
         d_error = (d_approx - d_exact).abs()
         row.update(
             {
+                f"{form}_D_rel_max": float((d_error / d_exact.abs()).max()),
                 f"{form}_max": float(error.max()),
                 f"{form}_mean": float(error.mean()),
                 f"{form}_D_max": float(d_error.max()),
@@ -488,6 +489,15 @@ def accuracy(
                         for form in FORMS
                     }
                     rows.append(error_row("coreset", f"C={len(coreset)}", exact, approx, episode_index, extra))
+                for size in coreset_sizes:
+                    if size < len(archive):  # the default before the coreset: a uniform subsample (archive_max_states)
+                        generator = torch.Generator().manual_seed(0)
+                        subsample = archive[torch.randperm(len(archive), generator=generator)[:size].to(device)]
+                        approx = {
+                            form: D.rbf_intrinsic_reward(states32, subsample, sigma2=sigma2, form=form).cpu()
+                            for form in FORMS
+                        }
+                        rows.append(error_row("uniform subsample", f"n={size}", exact, approx, episode_index, extra))
                 for frequencies, rff in rffs.items():
                     estimate = rff.kernel(states)
                     approx = {form: rff_reward(estimate, form) for form in FORMS}
@@ -521,7 +531,8 @@ def accuracy_tables(rows: list[dict]) -> str:
             )
     header = (
         "| env | estimator | size | paper: max err | paper: mean err | paper D_j: max err | paper D_j: mean err (mean abs D_j) "
-        "| log: max err | log: mean err | log D_j: max err | log D_j: mean err (mean abs D_j) |"
+        "| paper D_j: max rel err | log: max err | log: mean err | log D_j: max err | log D_j: mean err (mean abs D_j) "
+        "| log D_j: max rel err |"
     )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     groups: dict = {}
@@ -534,9 +545,9 @@ def accuracy_tables(rows: list[dict]) -> str:
         lines.append(
             f"| {env} | {estimator} | {'/'.join(sizes)} "
             f"| {worst('paper_max'):.1e} | {mean('paper_mean'):.1e} | {worst('paper_D_max'):.2e} "
-            f"| {mean('paper_D_mean'):.2e} ({mean('paper_D_abs_mean'):.2f}) "
+            f"| {mean('paper_D_mean'):.2e} ({mean('paper_D_abs_mean'):.2f}) | {worst('paper_D_rel_max'):.1e} "
             f"| {worst('log_max'):.3f} | {mean('log_mean'):.4f} | {worst('log_D_max'):.2f} "
-            f"| {mean('log_D_mean'):.3f} ({mean('log_D_abs_mean'):.1f}) |"
+            f"| {mean('log_D_mean'):.3f} ({mean('log_D_abs_mean'):.1f}) | {worst('log_D_rel_max'):.1e} |"
         )
     return "\n".join(pairs) + "\n\n" + "\n".join(lines)
 

@@ -92,6 +92,8 @@ class SIPOTorchLearner(PPOTorchLearner):
                 rbf_sigma2=sigma2,
                 rbf_reward_form=config.rbf_reward_form,
                 rbf_chunk_size=config.rbf_chunk_size,
+                rbf_estimator=config.rbf_estimator,
+                rbf_coreset_size=config.rbf_coreset_size,
                 wd_reward_form=config.wd_reward_form,
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",

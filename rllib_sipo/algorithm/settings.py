@@ -11,6 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, List, Optional, Sequence, Tuple
 
+from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
 
@@ -18,6 +19,7 @@ __all__ = [
     "DIVERSITY_MEASURES",
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
+    "RBF_ESTIMATORS",
     "RBF_REWARD_FORMS",
     "SIPO_SETTING_NAMES",
     "SIPOSettings",
@@ -59,6 +61,11 @@ class SIPOSettings:
     rbf_reward_form: str = "log"
     #: Archive chunk size of the vectorized RBF computation (bounds memory to chunk x batch).
     rbf_chunk_size: int = 1024
+    #: "exact": the RBF kernel mean over every archived state, O(archive size) per state; "coreset": over a
+    #: weighted Gaussian coreset of rbf_coreset_size cells per archive, O(cells) per state (issue 14).
+    rbf_estimator: str = RBF_ESTIMATOR_EXACT
+    #: Cells per archive of rbf_estimator="coreset" (more: closer to exact and slower; README "Performance").
+    rbf_coreset_size: int = RBF_CORESET_SIZE
     #: Wasserstein critic learning rate (Table 12: discriminator lr 1e-4); RMSprop as in WGAN.
     wd_critic_lr: float = 1e-4
     #: Weight clip of the WD critics (Sec. 5.2: [-0.01, 0.01], following Arjovsky et al. 2017).

@@ -37,6 +37,7 @@ from rllib_sipo.algorithm.settings import (
     DIVERSITY_MEASURES,
     FEATURE_NORMALIZATIONS,
     INTRINSIC_REWARD_AT,
+    RBF_ESTIMATORS,
     RBF_REWARD_FORMS,
     SIPO_SETTING_NAMES,
     WD_REWARD_FORMS,
@@ -186,6 +187,7 @@ class SIPOConfig(PPOConfig):
             )
         choice("diversity_measure", DIVERSITY_MEASURES)
         choice("rbf_reward_form", RBF_REWARD_FORMS)
+        choice("rbf_estimator", RBF_ESTIMATORS)
         choice("wd_reward_form", WD_REWARD_FORMS)
         choice("feature_normalization", FEATURE_NORMALIZATIONS)
         choice("intrinsic_reward_at", INTRINSIC_REWARD_AT)
@@ -210,6 +212,12 @@ class SIPOConfig(PPOConfig):
             positive("rbf_sigma2")
         if not isinstance(self.rbf_chunk_size, int) or self.rbf_chunk_size < 1:
             fail("rbf_chunk_size", "it must be an int >= 1", "pass e.g. 1024")
+        if (
+            isinstance(self.rbf_coreset_size, bool)
+            or not isinstance(self.rbf_coreset_size, int)
+            or self.rbf_coreset_size < 1
+        ):
+            fail("rbf_coreset_size", "it must be an int >= 1", f"pass e.g. {SIPOSettings.rbf_coreset_size}")
         if not isinstance(self.state_stack, int) or self.state_stack < 1:
             fail("state_stack", "it must be an int >= 1 (1 = no stacking)", "pass e.g. 4 (paper Sec. 5.2)")
         if self.episode_lookback_horizon < self.state_stack - 1:

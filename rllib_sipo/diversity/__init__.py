@@ -16,6 +16,8 @@ works as it did when this was one module.
 
 from rllib_sipo.diversity.coreset import (
     RBF_CORESET_SIZE,
+    RBF_ESTIMATOR_CORESET,
+    RBF_ESTIMATOR_EXACT,
     RBF_ESTIMATORS,
     RBFCoreset,
     build_rbf_coreset,
@@ -45,6 +47,8 @@ from rllib_sipo.diversity.wasserstein import (
 __all__ = [
     "RBF_CORESET_SIZE",
     "RBF_ESTIMATORS",
+    "RBF_ESTIMATOR_CORESET",
+    "RBF_ESTIMATOR_EXACT",
     "RBF_LOG_EPS",
     "RBF_REWARD_FORMS",
     "RBF_SIGMA2_PER_DIM",

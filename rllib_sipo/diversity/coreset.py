@@ -59,15 +59,20 @@ __all__ = [
     "RBF_CORESET_PLAN_STATES",
     "RBF_CORESET_SIZE",
     "RBF_ESTIMATORS",
+    "RBF_ESTIMATOR_CORESET",
+    "RBF_ESTIMATOR_EXACT",
     "RBFCoreset",
     "build_rbf_coreset",
     "rbf_coreset_intrinsic_reward",
     "rbf_coreset_log_mean_kernel",
 ]
 
-#: How the RBF reward's kernel mean over an archive is computed: "exact" (every archived state,
-#: :func:`~rllib_sipo.diversity.rbf.rbf_intrinsic_reward`) or "coreset" (this module).
-RBF_ESTIMATORS = ("exact", "coreset")
+#: The RBF reward's kernel mean over every archived state (:func:`~rllib_sipo.diversity.rbf.rbf_intrinsic_reward`).
+RBF_ESTIMATOR_EXACT = "exact"
+#: The RBF reward's kernel mean over the archive's coreset (this module).
+RBF_ESTIMATOR_CORESET = "coreset"
+#: The names ``SIPOConfig.training(rbf_estimator=...)`` accepts.
+RBF_ESTIMATORS = (RBF_ESTIMATOR_EXACT, RBF_ESTIMATOR_CORESET)
 #: Default number of cells ``C``: measured on this package's navigation and multi-agent archives
 #: (README "Performance"), the reward's error at 4096 cells is ~1e-3 (paper form) and a few 0.01 nats (log form).
 RBF_CORESET_SIZE = 4096

@@ -10,6 +10,8 @@ from tests.algorithm.helpers import tiny_config
     [
         ({"diversity_measure": "kl"}, r"diversity_measure='kl' is invalid: it must be one of \['rbf', 'wd'\]"),
         ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp' is invalid"),
+        ({"rbf_estimator": "rff"}, r"rbf_estimator='rff' is invalid: it must be one of \['exact', 'coreset'\]"),
+        ({"rbf_coreset_size": 0}, r"rbf_coreset_size=0 is invalid: it must be an int >= 1"),
         ({"lambda_max": -1.0}, "lambda_max=-1.0 is invalid: it must be a number >= 0"),
         ({"lambda_init": 2.0, "lambda_max": 1.0}, r"lambda_init=2.0 is invalid: it must lie in \[0, lambda_max=1.0\]"),
         ({"wd_clip": 0.0}, "wd_clip=0.0 is invalid: it must be a number > 0"),

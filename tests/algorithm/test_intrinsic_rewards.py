@@ -73,6 +73,38 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
         algo.stop()
 
 
+def test_coreset_estimator_through_the_pipeline(two_archives):
+    """``rbf_estimator="coreset"`` (issue 14): with a cell per distinct archived state it reproduces the exact
+    rewards; a 4-cell coreset gives other rewards, close to the exact ones. Seen to fail with the connector
+    ignoring ``rbf_estimator`` (the 4-cell rewards then equal the exact ones)."""
+    common = {"diversity_measure": "rbf", "delta": 1.0, "archives": two_archives, "archive_max_states": None}
+    variants = {
+        "exact": {},
+        "one cell per state": {"rbf_estimator": "coreset", "rbf_coreset_size": 4096},
+        "4 cells": {"rbf_estimator": "coreset", "rbf_coreset_size": 4},
+    }
+    algos = {name: tiny_config(**common, **extra).build_algo() for name, extra in variants.items()}
+    try:
+        episodes = algos["exact"].env_runner.sample(num_timesteps=120, explore=True)
+        rewards = {}
+        for name, algo in algos.items():
+            learner = algo.learner_group._learner
+            batch = learner._learner_connector(
+                rl_module=learner.module,
+                batch={},
+                episodes=copy.deepcopy(episodes),
+                shared_data={},
+                metrics=learner.metrics,
+            )[DEFAULT_MODULE_ID]
+            rewards[name] = batch[C.INTRINSIC_REWARDS].cpu().numpy()
+        np.testing.assert_allclose(rewards["one cell per state"], rewards["exact"], rtol=1e-5, atol=1e-5)
+        difference = np.abs(rewards["4 cells"] - rewards["exact"])
+        assert 1e-3 < difference.max() < 0.5 * np.abs(rewards["exact"]).max()
+    finally:
+        for algo in algos.values():
+            algo.stop()
+
+
 @pytest.mark.parametrize("form", ["paper", "td"])
 def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form):
     """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j (Eq. 8) or s_t (TD form)."""

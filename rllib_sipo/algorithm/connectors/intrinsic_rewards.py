@@ -30,7 +30,15 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.diversity import rbf_intrinsic_reward, wd_intrinsic_reward
+from rllib_sipo.diversity import (
+    RBF_CORESET_SIZE,
+    RBF_ESTIMATOR_CORESET,
+    RBF_ESTIMATOR_EXACT,
+    build_rbf_coreset,
+    rbf_coreset_intrinsic_reward,
+    rbf_intrinsic_reward,
+    wd_intrinsic_reward,
+)
 from rllib_sipo.diversity.features import minmax_normalize
 
 
@@ -49,10 +57,14 @@ class IntrinsicRewards(ConnectorV2):
         wd_reward_form: str,
         horizon: float,
         episode_end_only: bool,
+        rbf_estimator: str = RBF_ESTIMATOR_EXACT,
+        rbf_coreset_size: int = RBF_CORESET_SIZE,
         **kwargs,
     ):
         """``archive_states``: one raw (unnormalized) ``(N_j, D)`` tensor per archive, on the
-        learner's device, already restricted to final states when ``episode_end_only``."""
+        learner's device, already restricted to final states when ``episode_end_only``.
+        ``rbf_estimator="coreset"``: SIPO-RBF scores states against a ``rbf_coreset_size``-cell coreset of each
+        normalized archive (:mod:`rllib_sipo.diversity.coreset`), built once per normalization."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archive_states = list(archive_states)
         self.diversity_measure = diversity_measure
@@ -63,6 +75,9 @@ class IntrinsicRewards(ConnectorV2):
         self.wd_reward_form = wd_reward_form
         self.horizon = horizon
         self.episode_end_only = episode_end_only
+        self.rbf_estimator = rbf_estimator
+        self.rbf_coreset_size = rbf_coreset_size
+        self._coresets: Dict[Any, tuple] = {}
         # Normalized archives per module, recomputed only when that module's bounds change
         # (e.g. after a checkpoint restore), never per training step.
         self._normalized_cache: Dict[Any, tuple] = {}
@@ -78,6 +93,15 @@ class IntrinsicRewards(ConnectorV2):
             cached = (low.clone(), high.clone(), archives)
             self._normalized_cache[module_id] = cached
         return cached[2]
+
+    def rbf_coresets(self, module_id, module) -> list:
+        """One coreset per normalized archive, rebuilt only when the normalized archives change."""
+        archives = self.normalized_archives(module_id, module)
+        cached = self._coresets.get(module_id)
+        if cached is None or cached[0] is not archives:
+            cached = (archives, [build_rbf_coreset(a, size=self.rbf_coreset_size) for a in archives])
+            self._coresets[module_id] = cached
+        return cached[1]
 
     def _normalize(self, states: torch.Tensor, module) -> torch.Tensor:
         return minmax_normalize(states, *module.feature_bounds) if self.normalize else states
@@ -98,6 +122,19 @@ class IntrinsicRewards(ConnectorV2):
                     form=self.wd_reward_form,
                     horizon=self.horizon,
                 )
+            if self.rbf_estimator == RBF_ESTIMATOR_CORESET:
+                columns = [
+                    rbf_coreset_intrinsic_reward(
+                        states,
+                        coreset,
+                        sigma2=self.rbf_sigma2,
+                        form=self.rbf_reward_form,
+                        horizon=self.horizon,
+                        chunk_size=self.rbf_chunk_size,
+                    )
+                    for coreset in self.rbf_coresets(module_id, module)
+                ]
+                return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
             columns = [
                 rbf_intrinsic_reward(
                     states,
