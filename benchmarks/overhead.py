@@ -11,6 +11,13 @@ pays for the full archive size (``archive_max_states`` is lifted).
     python benchmarks/overhead.py --quick              # K in {0, 3}, 3 rounds
     python benchmarks/overhead.py --markdown out.md --csv out.csv
     python benchmarks/overhead.py --hidden 64 64 --num-envs 32   # the tuned navigation examples' model
+    python benchmarks/overhead.py --hidden 64 64 --num-envs 32 --ks 0 3 --measures rbf \
+        --rbf-estimators exact coreset --normalize-actions true false   # issue 14's target, item 4
+
+``--rbf-estimators coreset`` adds SIPO-RBF variants whose reward uses a ``rbf_coreset_size``-cell coreset of
+each archive (``rbf_estimator="coreset"``, :mod:`rllib_sipo.diversity.coreset`); ``--normalize-actions
+false`` runs every variant with RLlib's ``normalize_actions=False`` (the env clips its actions itself, so
+the env sees the same velocities, up to the rounding of RLlib's unsquash).
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from rllib_sipo.population.progress import markdown_table
 
 FEATURES = [0, 1]  # the agent's position
 STATE_STACK = 4  # paper Sec. 5.2
+NO_NORMALIZE_SUFFIX = ", normalize_actions=False"
 
 
 def write_uniform_archive(path: str, num_states: int, seed: int) -> str:
@@ -66,9 +74,9 @@ def write_uniform_archive(path: str, num_states: int, seed: int) -> str:
     return path
 
 
-def common(config, args):
+def common(config, args, normalize_actions: bool = True):
     return (
-        config.environment("Navigation2D", env_config={"num_landmarks": 4})
+        config.environment("Navigation2D", env_config={"num_landmarks": 4}, normalize_actions=normalize_actions)
         .env_runners(num_env_runners=0, num_envs_per_env_runner=args.num_envs)
         .training(
             train_batch_size_per_learner=args.batch,
@@ -84,20 +92,35 @@ def common(config, args):
 
 
 def variants(args, archive_paths):
-    yield "PPO", common(PPOConfig(), args)
-    for measure in args.measures:
-        for k in args.ks:
-            if k == 0 and measure != args.measures[0]:
-                continue  # K = 0 is the same run for every measure
-            config = common(SIPOConfig(), args).training(
-                diversity_measure=measure,
-                diversity_features=FEATURES,
-                state_stack=STATE_STACK,
-                archives=archive_paths[:k],
-                delta=1.0,
-                archive_max_states=None,
-            )
-            yield ("SIPO K=0" if k == 0 else f"SIPO-{measure.upper()} K={k}"), config
+    """(name, config) of every variant: PPO, then SIPO per measure, K and RBF estimator, for each
+    ``normalize_actions`` value (suffix ``, normalize_actions=False``)."""
+    for normalize in args.normalize_actions:
+        suffix = "" if normalize else NO_NORMALIZE_SUFFIX
+        yield "PPO" + suffix, common(PPOConfig(), args, normalize)
+        for measure in args.measures:
+            estimators = [
+                (est, size)
+                for est in args.rbf_estimators
+                for size in (args.coreset_sizes if est == "coreset" else [None])
+            ]
+            for k in args.ks:
+                for estimator, size in estimators if measure == "rbf" else [("exact", None)]:
+                    if k == 0 and (measure != args.measures[0] or (estimator, size) != estimators[0]):
+                        continue  # K = 0 is the same run for every measure and estimator
+                    config = common(SIPOConfig(), args, normalize).training(
+                        diversity_measure=measure,
+                        diversity_features=FEATURES,
+                        state_stack=STATE_STACK,
+                        archives=archive_paths[:k],
+                        delta=1.0,
+                        archive_max_states=None,
+                        rbf_estimator=estimator,
+                        **({"rbf_coreset_size": size} if size else {}),
+                    )
+                    name = "SIPO K=0" if k == 0 else f"SIPO-{measure.upper()} K={k}"
+                    if k and size:
+                        name += f" coreset C={size}"
+                    yield name + suffix, config
 
 
 def main(argv=None) -> pd.DataFrame:
@@ -116,6 +139,21 @@ def main(argv=None) -> pd.DataFrame:
         nargs="+",
         default=[256, 256],
         help="policy/value layers (RLlib's default [256, 256]; the tuned navigation examples use 64 64)",
+    )
+    parser.add_argument(
+        "--rbf-estimators",
+        nargs="+",
+        default=["exact"],
+        choices=["exact", "coreset"],
+        help="SIPO-RBF estimators (rbf_estimator); coreset runs once per --coreset-sizes",
+    )
+    parser.add_argument("--coreset-sizes", type=int, nargs="+", default=[1024, 4096], help="rbf_coreset_size values")
+    parser.add_argument(
+        "--normalize-actions",
+        nargs="+",
+        default=[True],
+        type=lambda text: {"true": True, "false": False}[text.lower()],
+        help="RLlib's normalize_actions for every variant: true (RLlib's default), false, or both: true false",
     )
     parser.add_argument("--quick", action="store_true", help="K in {0, 3}, RBF only, 3 rounds")
     parser.add_argument("--markdown", type=Path)
@@ -141,14 +179,18 @@ def main(argv=None) -> pd.DataFrame:
                 times[name].append(time.perf_counter() - start)
         for algo in algos.values():
             algo.stop()
-    ppo = statistics.median(times["PPO"])
+
+    def ppo_of(name: str) -> float:
+        """The median of the PPO run with the same normalize_actions setting."""
+        return statistics.median(times["PPO" + (NO_NORMALIZE_SUFFIX if name.endswith(NO_NORMALIZE_SUFFIX) else "")])
+
     rows = [
         {
             "variant": name,
             "median_s_per_iter": round(statistics.median(t), 3),
             "min_s": round(min(t), 3),
             "max_s": round(max(t), 3),
-            "ratio_to_PPO": round(statistics.median(t) / ppo, 3),
+            "ratio_to_PPO": round(statistics.median(t) / ppo_of(name), 3),
             "env_steps_per_s": round(args.batch / statistics.median(t)),
         }
         for name, t in times.items()

@@ -15,6 +15,7 @@ Two measurements, both on Navigation2D with 4 landmarks and PPO's 4000-step batc
     OMP_NUM_THREADS=1 python benchmarks/throughput.py                 # both parts
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings --rounds 5
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part population --steps 320000
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5   # short episodes (issue 14)
 
 ``OMP_NUM_THREADS=1`` pins torch to one thread per process: for these tiny networks, threads only add
 synchronization, and the authors' figure is for one core too.
@@ -30,6 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 from ray.rllib.algorithms.ppo import PPOConfig
 
@@ -91,6 +93,63 @@ def measure_settings(rounds: int) -> pd.DataFrame:
     )
 
 
+EPISODE_LENGTHS = (6, 12, 25, 50, 100)
+
+
+def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
+    """Sampling time of one 4000-step batch (env runner only, no learning) as episodes get short.
+
+    An untrained [64, 64] policy with 32 envs; ``max_episode_steps = L`` ends (almost) every episode by
+    truncation after ``L`` steps, so a batch holds ~4000 / L episodes: the trained navigation policies
+    reach a landmark in ~6 steps. Both values of RLlib's ``normalize_actions``; a least-squares line
+    ``t = a + b * episodes`` over the lengths splits the time into per-step and per-episode work.
+    """
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+
+    runners = {}
+    for normalize in (True, False):
+        for length in lengths:
+            config = (
+                settings_config(32, [64, 64])
+                .environment(env_config={"num_landmarks": 4, "max_episode_steps": length}, normalize_actions=normalize)
+                .env_runners(num_env_runners=0)
+            )
+            runners[normalize, length] = SingleAgentEnvRunner(config=config, worker_index=0, num_workers=0)
+    times = {key: [] for key in runners}
+    episodes = {key: [] for key in runners}
+    try:
+        for runner in runners.values():
+            runner.sample(num_timesteps=BATCH)  # warm-up
+        for _ in range(rounds):
+            for key, runner in runners.items():
+                start = time.perf_counter()
+                sampled = runner.sample(num_timesteps=BATCH)
+                times[key].append(time.perf_counter() - start)
+                episodes[key].append(sum(e.is_done for e in sampled))
+    finally:
+        for runner in runners.values():
+            runner.stop()
+    rows = []
+    for normalize in (True, False):
+        keys = [(normalize, length) for length in lengths]
+        medians = [statistics.median(times[k]) for k in keys]
+        done = [statistics.median(episodes[k]) for k in keys]
+        slope, intercept = np.polyfit(done, medians, 1)
+        for key, median, count in zip(keys, medians, done):
+            rows.append(
+                {
+                    "normalize_actions": normalize,
+                    "max_episode_steps": key[1],
+                    "episodes_per_batch": int(count),
+                    "sample_s_per_4000_steps": round(median, 3),
+                    "env_steps_per_s": round(BATCH / median),
+                    "fit_ms_per_episode": round(1e3 * slope, 3),
+                    "fit_s_per_batch_without_episodes": round(intercept, 3),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
 def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
     from benchmarks.landmarks import run_population
@@ -117,7 +176,12 @@ def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--part", choices=["settings", "population", "both"], default="both")
+    parser.add_argument(
+        "--part",
+        choices=["settings", "population", "episodes", "both"],
+        default="both",
+        help="both = settings and population; episodes = sampling time as episodes get short (issue 14)",
+    )
     parser.add_argument("--rounds", type=int, default=5, help="timed iterations per settings variant")
     parser.add_argument("--steps", type=int, default=320_000, help="env steps per policy for --part population")
     parser.add_argument("--seed", type=int, default=0)
@@ -136,6 +200,14 @@ def main(argv=None):
             f"PPO iteration on Navigation2D (4 landmarks), batch {BATCH}, minibatch 500, 10 epochs, "
             f"{args.rounds} alternating rounds (medians), OMP_NUM_THREADS={threads}\n\n"
             + markdown_table(list(table.columns), table.astype(str).values.tolist())
+        )
+        print(sections[-1], flush=True)
+    if args.part == "episodes":
+        table = measure_episodes(args.rounds)
+        sections.append(
+            f"Env-runner sampling of {BATCH} steps (no learning), Navigation2D (4 landmarks), 32 envs, [64, 64], "
+            f"untrained policy, episodes truncated at max_episode_steps, {args.rounds} alternating rounds (medians), "
+            f"OMP_NUM_THREADS={threads}\n\n" + markdown_table(list(table.columns), table.astype(str).values.tolist())
         )
         print(sections[-1], flush=True)
     if args.part in ("population", "both"):
