@@ -102,9 +102,15 @@ def _kernel_logit_factors(states: Tensor, archive: Tensor, sigma2: float) -> tup
     return a, b
 
 
-def _log_sum_exp_running_max(a: Tensor, b: Tensor, chunk_size: int) -> Tensor:
-    """``logsumexp`` over the rows of ``b`` of the clamped logits ``a @ b.T``, with a running (per-row max)
-    logsumexp over chunks of ``b``.
+def _add_squared_form(logits: Tensor, p_rows: Tensor, q_chunk: Tensor, buffer: Tensor) -> None:
+    """``logits += (p_rows @ q_chunk.T) ** 2`` in place, with ``buffer`` as scratch (one extra product, one pass)."""
+    projection = torch.mm(p_rows, q_chunk.T, out=buffer[: logits.numel()].view_as(logits))
+    logits.addcmul_(projection, projection)
+
+
+def _log_sum_exp_running_max(a: Tensor, b: Tensor, chunk_size: int, squared: tuple[Tensor, Tensor] | None) -> Tensor:
+    """``logsumexp`` over the rows of ``b`` of the clamped logits ``a @ b.T (+ squared form)``, with a running
+    (per-row max) logsumexp over chunks of ``b``.
 
     Two passes more per chunk than the fast path of :func:`log_sum_exp_of_factors` (row max, shift), but no
     assumption at all about the range of the logits: used for the rows the fast path flags.
@@ -113,7 +119,10 @@ def _log_sum_exp_running_max(a: Tensor, b: Tensor, chunk_size: int) -> Tensor:
     run_max = a.new_full((n,), -math.inf)
     run_sum = a.new_zeros(n)
     for start in range(0, b.shape[0], chunk_size):
-        logits = (a @ b[start : start + chunk_size].T).clamp_(max=0.0)
+        logits = a @ b[start : start + chunk_size].T
+        if squared is not None:
+            _add_squared_form(logits, squared[0], squared[1][start : start + chunk_size], torch.empty_like(logits))
+        logits.clamp_(max=0.0)
         chunk_max = logits.amax(dim=1)
         new_max = torch.maximum(run_max, chunk_max)
         run_sum = run_sum * torch.exp(run_max - new_max) + logits.sub_(new_max[:, None]).exp_().sum(1)
@@ -121,27 +130,36 @@ def _log_sum_exp_running_max(a: Tensor, b: Tensor, chunk_size: int) -> Tensor:
     return run_sum.log() + run_max
 
 
-def log_sum_exp_of_factors(a: Tensor, b: Tensor, *, shift_column: int, row_block: int, col_block: int) -> Tensor:
-    """``log sum_c exp(min(a_s . b_c, 0))`` for every row ``s`` of ``a`` (shape ``(N,)``), blocked.
+def log_sum_exp_of_factors(
+    a: Tensor,
+    b: Tensor,
+    *,
+    shift_column: int,
+    row_block: int,
+    col_block: int,
+    squared: tuple[Tensor, Tensor] | None = None,
+) -> Tensor:
+    """``log sum_c exp(min(a_s . b_c [+ (p_s . q_c)^2], 0))`` for every row ``s`` of ``a`` (shape ``(N,)``), blocked.
 
     The engine of every RBF kernel mean here: the exact one (:func:`rbf_log_mean_kernel`) and the
-    coreset one (:mod:`rllib_sipo.diversity.coreset`). Callers pass augmented factors whose product is
-    a logit that is ``<= 0`` in exact arithmetic (a log kernel plus a log weight), so the clamp at 0 only
-    removes rounding; column ``shift_column`` of ``a`` must pair with a column of ones in ``b``, so that
-    adding ``-shift`` to it shifts every logit of that row by ``-shift``. ``a`` is modified in place there
-    (and restored for the rows that need the slow path).
+    coreset one (:mod:`rllib_sipo.diversity.coreset`, which adds the squared form ``squared = (p, q)``).
+    Callers pass augmented factors whose logit is ``<= 0`` in exact arithmetic (a log kernel plus a log
+    weight), so the clamp at 0 only removes rounding; column ``shift_column`` of ``a`` must pair with a
+    column of ones in ``b``, so that adding ``-shift`` to it shifts every logit of that row by ``-shift``.
+    ``a`` is modified in place there (and restored for the rows that need the slow path).
 
     The loop runs over ``col_block`` rows of ``b`` (outer) and ``row_block`` rows of ``a`` (inner); peak
-    extra memory is one ``row_block x col_block`` block. Chunks are combined by a logsumexp whose per-row
-    shift is the exact row maximum over the first chunk of ``b``: every row's sum then holds a term equal
-    to 1, so it cannot underflow, and the shift is folded into the matrix product, so later chunks need only
-    clamp, exp and a row sum. A row whose later chunk is so much larger that the sum overflows (more than
-    ``log(finfo.max)`` above the first chunk's best, about 88 nats in float32) is recomputed with a fully
-    running-max logsumexp. Both paths are exact up to rounding; the result does not depend on the block
-    sizes beyond rounding.
+    extra memory is one ``row_block x col_block`` block (two with ``squared``). Chunks are combined by a
+    logsumexp whose per-row shift is the exact row maximum over the first chunk of ``b``: every row's sum
+    then holds a term equal to 1, so it cannot underflow, and the shift is folded into the matrix product,
+    so later chunks need only clamp, exp and a row sum. A row whose later chunk is so much larger that the
+    sum overflows (more than ``log(finfo.max)`` above the first chunk's best, about 88 nats in float32) is
+    recomputed with a fully running-max logsumexp. Both paths are exact up to rounding; the result does not
+    depend on the block sizes beyond rounding.
     """
     n, m = a.shape[0], b.shape[0]
     buffer = a.new_empty(row_block * col_block)
+    scratch = a.new_empty(row_block * col_block) if squared is not None else None
     shift = a.new_empty(n)
     total = a.new_empty(n)
     unshifted = a[:, shift_column].clone()
@@ -152,6 +170,8 @@ def log_sum_exp_of_factors(a: Tensor, b: Tensor, *, shift_column: int, row_block
             a_rows = a[rows]
             block = buffer[: a_rows.shape[0] * b_chunk.shape[0]].view(a_rows.shape[0], b_chunk.shape[0])
             logits = torch.mm(a_rows, b_chunk.T, out=block)
+            if squared is not None:
+                _add_squared_form(logits, squared[0][rows], squared[1][col : col + col_block], scratch)
             if col == 0:
                 shift[rows] = logits.clamp_(max=0.0).amax(dim=1)
                 total[rows] = logits.sub_(shift[rows, None]).exp_().sum(1)
@@ -167,7 +187,8 @@ def log_sum_exp_of_factors(a: Tensor, b: Tensor, *, shift_column: int, row_block
     if bool(overflowed.any()):
         a_rows = a[overflowed]
         a_rows[:, shift_column] = unshifted[overflowed]
-        log_sum[overflowed] = _log_sum_exp_running_max(a_rows, b, col_block)
+        rows_squared = None if squared is None else (squared[0][overflowed], squared[1])
+        log_sum[overflowed] = _log_sum_exp_running_max(a_rows, b, col_block, rows_squared)
     return log_sum
 
 

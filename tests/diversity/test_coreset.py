@@ -1,8 +1,8 @@
 """The coreset RBF reward (rllib_sipo.diversity.coreset) against the exact kernel and brute-force values.
 
-How each test was seen to fail (issue 14), one change to coreset.py at a time: dropping the variance
-term (``t = sigma2``) or the normalizer ``(d/2) log(sigma2 / t)`` fails the formula test, the error bound
-and the variance test; removing the adjacent-floats guard of the midpoint fails the adjacent-floats test
+How each test was seen to fail (issue 14), one change to coreset.py at a time: dropping the cells'
+spread (``t_perp = t_axis = sigma2``), the axis term (``squared = None``) or the normalizer fails the
+formula test, the error bound and the spread test; removing the adjacent-floats guard of the midpoint fails the adjacent-floats test
 (and five more, through empty cells); not assigning the states to the tree's cells (labels stay 0) fails
 the exactness, summary, error-bound and subsample tests.
 """
@@ -23,6 +23,7 @@ from rllib_sipo.diversity import (
     rbf_log_mean_kernel,
     rbf_sigma2,
 )
+from rllib_sipo.diversity.coreset import _plan_splits
 
 STACK, POSITION_DIM = 4, 2
 
@@ -72,6 +73,7 @@ def test_exact_when_every_distinct_state_has_its_own_cell():
     coreset = build_rbf_coreset(archive, size=64)
     assert len(coreset) == 30 and coreset.num_states == 43
     assert torch.allclose(coreset.variances, torch.zeros(30, dtype=torch.float64), atol=1e-15)
+    assert torch.allclose(coreset.axis_variances, torch.zeros(30, dtype=torch.float64), atol=1e-15)
     assert sorted(torch.round(coreset.log_weights.exp() * 43).tolist()) == [1.0] * 20 + [2.0] * 7 + [3.0] * 3
     for form in ("paper", "log"):
         exact = rbf_intrinsic_reward(states, archive, sigma2=0.3, form=form)
@@ -80,25 +82,41 @@ def test_exact_when_every_distinct_state_has_its_own_cell():
 
 
 def test_kernel_matches_the_gaussian_mixture_formula():
-    """The evaluation itself, cell by cell: sum_c w_c (s2 / t_c)^(d/2) exp(-|s - mu_c|^2 / 2 t_c)."""
+    """The evaluation itself, cell by cell, with the covariance written out and solved (no expansion):
+    ``sum_c w_c sigma^d det(T_c)^(-1/2) exp(-(s - mu_c)^T T_c^(-1) (s - mu_c) / 2)``,
+    ``T_c = sigma^2 I + v_c (I - e_c e_c^T) + l_c e_c e_c^T``."""
     archive = trajectory_archive(20, 10, seed=3)
     coreset = build_rbf_coreset(archive, size=16)
+    assert float(coreset.axis_variances.max()) > 10 * float(coreset.variances.max()) > 0  # curve pieces
     generator = torch.Generator().manual_seed(4)
     states = torch.rand(7, archive.shape[1], generator=generator, dtype=torch.float64) * 2 - 1
     sigma2, d = 0.2, archive.shape[1]
-    expected = []
-    for s in states.tolist():
-        total = 0.0
-        for mu, v, log_w in zip(coreset.centers.tolist(), coreset.variances.tolist(), coreset.log_weights.tolist()):
-            t = sigma2 + v
-            total += (
-                math.exp(log_w)
-                * (sigma2 / t) ** (d / 2)
-                * math.exp(-sum((a - b) ** 2 for a, b in zip(s, mu)) / (2 * t))
-            )
-        expected.append(math.log(total))
+    eye = torch.eye(d, dtype=torch.float64)
+    expected = torch.zeros(len(states), dtype=torch.float64)
+    for c in range(len(coreset)):
+        e = coreset.axes[c]
+        assert float(e.norm()) == pytest.approx(1.0, abs=1e-12)
+        outer = torch.outer(e, e)
+        t = sigma2 * eye + coreset.variances[c] * (eye - outer) + coreset.axis_variances[c] * outer
+        diff = states - coreset.centers[c]
+        quad = (diff * torch.linalg.solve(t, diff.T).T).sum(1)
+        expected += coreset.log_weights[c].exp() * sigma2 ** (d / 2) / torch.linalg.det(t).sqrt() * torch.exp(-quad / 2)
     out = rbf_coreset_log_mean_kernel(states, coreset, sigma2=sigma2, chunk_size=5, state_chunk_size=3)
-    assert torch.allclose(out, torch.tensor(expected, dtype=torch.float64), rtol=0, atol=1e-12)
+    assert torch.allclose(out, expected.log(), rtol=0, atol=1e-12)
+
+
+def test_axes_are_the_cells_principal_directions():
+    """Each axis is the top eigenvector of its cell's covariance, with the variances along and across it."""
+    archive = trajectory_archive(20, 10, seed=3)
+    coreset = build_rbf_coreset(archive, size=8)
+    _, labels = _plan_splits(archive, 8)  # the cells of the tree the coreset was built on
+    for c in range(8):
+        residual = archive[labels == c] - coreset.centers[c]
+        covariance = residual.T @ residual / len(residual)
+        values, vectors = torch.linalg.eigh(covariance)
+        assert abs(float(vectors[:, -1] @ coreset.axes[c])) == pytest.approx(1.0, abs=1e-6)
+        assert float(coreset.axis_variances[c]) == pytest.approx(float(values[-1]), rel=1e-6)
+        assert float(coreset.variances[c]) == pytest.approx(float(values[:-1].mean()), rel=1e-6)
 
 
 def test_cells_summarize_the_archive(walks):
@@ -108,9 +126,9 @@ def test_cells_summarize_the_archive(walks):
     weights = coreset.log_weights.exp()
     assert float(weights.sum()) == pytest.approx(1.0, abs=1e-12)
     assert torch.allclose((weights[:, None] * coreset.centers).sum(0), archive.mean(0), atol=1e-12)
-    # Total second moment = between-cell part + within-cell part (the variances).
+    # Total second moment = between-cell part + within-cell part (along the axis + across it).
     between = (weights[:, None] * (coreset.centers - archive.mean(0)).square()).sum()
-    within = (weights * coreset.variances).sum() * archive.shape[1]
+    within = (weights * (coreset.axis_variances + (archive.shape[1] - 1) * coreset.variances)).sum()
     assert float(between + within) == pytest.approx(
         float((archive - archive.mean(0)).square().sum(1).mean()), rel=1e-10
     )
@@ -119,13 +137,13 @@ def test_cells_summarize_the_archive(walks):
 def test_error_bound_at_fixed_size(walks):
     """Against the exact kernel on a 16k-state archive, 2,500 states, C = 1024 (deterministic: no seed).
 
-    Measured here: paper max 1.4e-3, mean 5.5e-4; log max 0.088 nats, mean 0.019 (C = 256: 6e-3 and 0.22).
+    Measured here: paper max 8.0e-4, mean 2.4e-4; log max 0.042 nats, mean 0.0077 (C = 256: 4.8e-3 and 0.12).
     """
     errors = reward_errors(walks, build_rbf_coreset(walks[0], size=1024))
-    assert float(errors["paper"].max()) < 2e-3
-    assert float(errors["paper"].mean()) < 8e-4
-    assert float(errors["log"].max()) < 0.12
-    assert float(errors["log"].mean()) < 0.025
+    assert float(errors["paper"].max()) < 1.1e-3
+    assert float(errors["paper"].mean()) < 3.5e-4
+    assert float(errors["log"].max()) < 0.06
+    assert float(errors["log"].mean()) < 0.011
 
 
 def test_error_shrinks_with_the_size(walks):
@@ -136,19 +154,29 @@ def test_error_shrinks_with_the_size(walks):
     for small, large in ((256, 1024), (1024, 4096)):
         assert maxima[large][0] < maxima[small][0] and maxima[large][1] < maxima[small][1]
     assert (
-        maxima[256][0] > 2e-3 and maxima[256][1] > 0.12
+        maxima[256][0] > 1.1e-3 and maxima[256][1] > 0.06
     )  # the bounds of test_error_bound_at_fixed_size would catch a too-small coreset
 
 
-def test_variance_term_cuts_the_error(walks):
+def test_cell_spread_cuts_the_error(walks):
+    """The cells' Gaussians against plain weighted centroids and against isotropic cells (no axis)."""
     coreset = build_rbf_coreset(walks[0], size=1024)
-    centroids_only = RBFCoreset(
-        coreset.centers, torch.zeros_like(coreset.variances), coreset.log_weights, coreset.num_states
+    zeros = torch.zeros_like(coreset.variances)
+    centroids = RBFCoreset(coreset.centers, coreset.axes, zeros, zeros, coreset.log_weights, coreset.num_states)
+    d = coreset.feature_dim
+    mean_variance = (coreset.axis_variances + (d - 1) * coreset.variances) / d
+    isotropic = RBFCoreset(
+        coreset.centers, coreset.axes, mean_variance, mean_variance, coreset.log_weights, coreset.num_states
     )
-    with_variance = reward_errors(walks, coreset)
-    without = reward_errors(walks, centroids_only)
-    # Measured: max error of the paper form 1.4e-3 with the variance term, 2.5e-3 without.
-    assert float(with_variance["paper"].max()) < 0.7 * float(without["paper"].max())
+    errors = {
+        name: reward_errors(walks, c)
+        for name, c in (("axis", coreset), ("centroids", centroids), ("isotropic", isotropic))
+    }
+    # Measured: log-form mean error 0.0077 (axis), 0.016 (centroids), 0.019 (isotropic); paper max 8.0e-4,
+    # 2.5e-3, 1.4e-3.
+    for other in ("centroids", "isotropic"):
+        assert float(errors["axis"]["log"].mean()) < 0.6 * float(errors[other]["log"].mean())
+        assert float(errors["axis"]["paper"].max()) < 0.7 * float(errors[other]["paper"].max())
 
 
 def test_log_form_far_from_the_archive(walks):
