@@ -80,7 +80,7 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
         "--stop",
         default=s,
         metavar="JSON",
-        help="stop criterion of every iteration as a JSON object, replacing the file's stop, e.g. "
+        help="stop criterion of each policy's training as a JSON object, replacing the file's stop, e.g. "
         "'{\"num_env_steps_sampled_lifetime\": 20000}' (stops when any key reaches its value).",
     )
     parser.add_argument(
@@ -332,7 +332,7 @@ def _spec_from_args(args):
     )
     if spec.stop is None:
         raise X.ExperimentSpecError(
-            "No stop criterion: every iteration needs one. Fix: set stop: in the file or pass "
+            "No stop criterion: each policy's training needs one. Fix: set stop: in the file or pass "
             "--stop '{\"num_env_steps_sampled_lifetime\": 20000}'."
         )
     X.validate_spec(spec)
@@ -385,6 +385,7 @@ def _train(args) -> int:
         )
         if verbose < 1:
             print(result.table())
+        print(_tensorboard_hint(run_dir), flush=True)
         failed = [e for e in result.errors if e]
         if failed:
             print(
@@ -395,7 +396,13 @@ def _train(args) -> int:
     result = driver.train_population(spec.config, settings.num_policies, run_dir, spec.stop, **kwargs)
     if verbose < 1:
         print(result.summary())
+    print(_tensorboard_hint(run_dir), flush=True)
     return EXIT_OK
+
+
+def _tensorboard_hint(run_dir: str) -> str:
+    """Where the population's TensorBoard view is (Tune's own hint names its driver artifacts instead)."""
+    return f"rllib-sipo: TensorBoard of the whole population, one run per policy: tensorboard --logdir {run_dir}"
 
 
 def main(argv: Optional[List[str]] = None) -> int:
