@@ -71,6 +71,7 @@ def main(argv=None) -> None:
     )
     print("|---|---|---|---|---|")
     rng = np.random.default_rng(0)
+    state_emd(rng.normal(size=(2, args.dim)), rng.normal(size=(3, args.dim)))  # warm-up: POT's import and first call
     for size in args.sizes:
         n, m = (int(part) for part in size.split("x"))
         a = rng.normal(size=(n, args.dim))
