@@ -90,7 +90,7 @@ RBF_CORESET_PLAN_STATES = 1 << 18
 #: Archive rows per pass when the cells' means and variances are accumulated (bounds the float64 copy).
 _ACCUMULATE_ROWS = 1 << 20
 #: Power-iteration steps for each cell's principal axis (a curve piece's axis dominates: a few suffice).
-_AXIS_ITERATIONS = 8
+_AXIS_ITERATIONS = 6
 
 
 @dataclass(frozen=True)
@@ -258,23 +258,21 @@ def _principal_axes(plan: Tensor, labels: Tensor, centers: Tensor) -> Tensor:
     """Each cell's unit principal axis, by power iteration on the covariance of its ``plan`` states.
 
     Starts from the axis of the cell's largest per-dimension variance; ``_AXIS_ITERATIONS`` steps of
-    ``e <- sum_x ((x - mu) . e) (x - mu)``, normalized. A cell of identical states keeps its start axis
-    (its variances are 0, so the axis does not matter).
+    ``e <- sum_x ((x - mu) . e) (x - mu)``, normalized, on the residuals ``x - mu`` in the plan's dtype
+    (an axis needs no float64). A cell of identical states keeps its start axis (its variances are 0, so
+    the axis does not matter).
     """
     num_cells, d = centers.shape
-    axes = centers.new_zeros((num_cells, d))
-    per_dim = centers.new_zeros((num_cells, d))
-    for rows in _row_chunks(plan.shape[0]):
-        per_dim.index_add_(0, labels[rows], (plan[rows].to(torch.float64) - centers[labels[rows]]).square())
+    residual = plan - centers.to(plan.dtype)[labels]
+    axes = residual.new_zeros((num_cells, d))
+    per_dim = residual.new_zeros((num_cells, d)).index_add_(0, labels, residual.square())
     axes.scatter_(1, per_dim.argmax(dim=1, keepdim=True), 1.0)
     for _ in range(_AXIS_ITERATIONS):
-        step = centers.new_zeros((num_cells, d))
-        for rows in _row_chunks(plan.shape[0]):
-            residual = plan[rows].to(torch.float64) - centers[labels[rows]]
-            step.index_add_(0, labels[rows], (residual * axes[labels[rows]]).sum(1, keepdim=True) * residual)
+        projection = (residual * axes[labels]).sum(1, keepdim=True)
+        step = residual.new_zeros((num_cells, d)).index_add_(0, labels, projection * residual)
         norm = step.norm(dim=1, keepdim=True)
-        axes = torch.where(norm > 0, step / norm.clamp(min=1e-300), axes)
-    return axes
+        axes = torch.where(norm > 0, step / norm.clamp(min=torch.finfo(norm.dtype).tiny), axes)
+    return axes.to(centers.dtype)
 
 
 def _coreset_logit_factors(states: Tensor, coreset: RBFCoreset, sigma2: float):

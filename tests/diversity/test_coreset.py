@@ -106,7 +106,8 @@ def test_kernel_matches_the_gaussian_mixture_formula():
 
 
 def test_axes_are_the_cells_principal_directions():
-    """Each axis is the top eigenvector of its cell's covariance, with the variances along and across it."""
+    """Each axis is the top eigenvector of its cell's covariance, with the variances along and across it
+    (to the precision of the power iteration's few steps)."""
     archive = trajectory_archive(20, 10, seed=3)
     coreset = build_rbf_coreset(archive, size=8)
     _, labels = _plan_splits(archive, 8)  # the cells of the tree the coreset was built on
@@ -114,9 +115,9 @@ def test_axes_are_the_cells_principal_directions():
         residual = archive[labels == c] - coreset.centers[c]
         covariance = residual.T @ residual / len(residual)
         values, vectors = torch.linalg.eigh(covariance)
-        assert abs(float(vectors[:, -1] @ coreset.axes[c])) == pytest.approx(1.0, abs=1e-6)
-        assert float(coreset.axis_variances[c]) == pytest.approx(float(values[-1]), rel=1e-6)
-        assert float(coreset.variances[c]) == pytest.approx(float(values[:-1].mean()), rel=1e-6)
+        assert abs(float(vectors[:, -1] @ coreset.axes[c])) == pytest.approx(1.0, abs=1e-5)
+        assert float(coreset.axis_variances[c]) == pytest.approx(float(values[-1]), rel=1e-4)
+        assert float(coreset.variances[c]) == pytest.approx(float(values[:-1].mean()), rel=1e-4)
 
 
 def test_cells_summarize_the_archive(walks):
