@@ -10,7 +10,9 @@ Ray 2.61 ships no ``rllib`` command; ``rllib-sipo train file X.yaml`` takes the 
 * ``rllib-sipo evaluate RUN_DIR [--episodes N]``: roll out every policy, write ``RUN_DIR/report/``
   (see :mod:`rllib_sipo.evaluation.report`).
 
-Exit codes: 0 done, 1 training failed (rerun resumes), 2 bad input, 130 interrupted (rerun resumes).
+Exit codes: 0 done, 1 training failed (rerun resumes), 2 bad input (found before Ray starts; nothing
+written), 3 the run directory is in use by another driver (nothing changed), 130 stopped by SIGINT
+(Ctrl-C) and 143 by SIGTERM, at any moment (rerun resumes).
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ import sys
 from typing import List, Optional
 
 from rllib_sipo.evaluation import report, rollouts
+from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
 EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
+EXIT_RUN_DIR_IN_USE = 3
+EXIT_INTERRUPTED = 130  # = signals.EXIT_CODES[SIGINT]; SIGTERM gives 143
 DEFAULT_STORAGE_PATH = "~/ray_results"
 
 _TRAIN_EPILOG = """\
@@ -35,8 +39,9 @@ examples:
   rllib-sipo train file tuned_examples/navigation_sweep.yaml        # grid_search in config: a sweep
   rllib-sipo train --env Navigation2D --num-policies 2 \\
       --stop '{"num_env_steps_sampled_lifetime": 4000}' \\
-      --config '{"env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
+      --config '{"num_env_runners": 0, "env_config": {"num_landmarks": 3}, "diversity_features": [0, 1], "delta": 1.0}'
 
+num_env_runners 0 samples in the trainer process: PPO's default of 2 remote env runners needs 3 CPUs.
 The run directory is <storage-path>/<experiment name>. Rerunning the same command on it resumes:
 finished policies are skipped (never retrained or overwritten), an interrupted one continues
 from its latest checkpoint. See <run dir>/population.json for what happened.
@@ -378,7 +383,28 @@ def _train(args) -> int:
         f"{settings.num_policies} polic{'y' if settings.num_policies == 1 else 'ies'}, stop {spec.stop}, run dir {run_dir}",
         flush=True,
     )
-    _init_ray(args)
+    # Everything that can be refused is refused before Ray starts (exit 2), and a second driver on the
+    # same directory at once (exit 3); the driver takes the same lock again (it is reentrant).
+    if sweep:
+        sweep_module.check_sweep(spec.config, settings.num_policies, spec.stop, spec.num_samples, **kwargs)
+    else:
+        driver.check_population(spec.config, settings.num_policies, spec.stop, **kwargs)
+    lock = driver.hold_run_directory(run_dir, f"`rllib-sipo train` ({'sweep' if sweep else 'population'})")
+    try:
+        _init_ray(args)
+        with StopSignals():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
+            try:
+                return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
+            finally:
+                import ray
+
+                ray.shutdown()  # here, where a signal is still reported as one, not at interpreter exit
+    finally:
+        lock.release()
+
+
+def _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver) -> int:
+    settings = spec.settings
     if sweep:
         result = sweep_module.train_sweep(
             spec.config, settings.num_policies, run_dir, spec.stop, num_samples=spec.num_samples, **kwargs
@@ -406,12 +432,27 @@ def _tensorboard_hint(run_dir: str) -> str:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Entry point of the ``rllib-sipo`` console script; returns the exit code."""
-    from rllib_sipo.population.driver import PopulationError, PopulationInterrupted
+    """Entry point of the ``rllib-sipo`` console script; returns the exit code.
+
+    SIGINT and SIGTERM are the driver's from the first line on (:mod:`rllib_sipo.population.signals`):
+    whenever one comes, even while modules load or Ray starts or stops, the command prints the same
+    "rerun to resume" line and returns 130 / 143.
+    """
+    with StopSignals():
+        try:
+            return _main(build_parser().parse_args(argv))
+        except DriverStopped as stop:
+            print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
+            return stop.exit_code
+        except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
+            print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _main(args) -> int:
+    from rllib_sipo.population.driver import PopulationError, PopulationInterrupted, RunDirectoryInUse
     from rllib_sipo.population.experiment import ExperimentSpecError
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
         if args.command == "evaluate":
             return evaluate_command(args)
@@ -424,15 +465,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ExperimentSpecError as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RunDirectoryInUse as error:
+        print(f"rllib-sipo: error: {error}", file=sys.stderr)
+        return EXIT_RUN_DIR_IN_USE
     except PopulationInterrupted as error:
         print(f"rllib-sipo: interrupted: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except PopulationError as error:
         print(f"rllib-sipo: training failed: {error}", file=sys.stderr)
         return EXIT_TRAINING_FAILED
-    except KeyboardInterrupt:
-        print("rllib-sipo: interrupted; rerun the same command to resume.", file=sys.stderr)
-        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":
