@@ -19,6 +19,9 @@
 #   num_envs_per_env_runner 32: speed only (benchmarks/overhead.py --population).
 #   fcnet_hiddens [64, 64]: App. D.2 (hidden size 64); 2.7x faster updates than RLlib's [256, 256].
 #   stop 160000 env steps per policy: half the authors' 320k budget.
+#   normalize_actions false: speed only (issue 14): the env clips its velocities to [-1, 1] itself, as
+#     RLlib's unsquash + clip did (the same actions up to float32 rounding, 6e-8); sampling ~30% faster
+#     (benchmarks/throughput.py --part episodes). The README's landmark table predates it.
 navigation-4-rbf:
   run: SIPO
   env: Navigation2D
@@ -30,6 +33,7 @@ navigation-4-rbf:
     seed: 0
     num_env_runners: 0
     num_envs_per_env_runner: 32
+    normalize_actions: false
     model_config:
       fcnet_hiddens: [64, 64]
     train_batch_size_per_learner: 4000

@@ -11,6 +11,9 @@
 #   wd_critic_lr 1e-3: ours (Table 12 uses 1e-4 with far longer runs).
 #   delta 0.5, alpha 1.0, lambda_lr 2.0: ours, for D_j ~ 1 (App. B.6: alpha * lambda_max * delta of the
 #     order of the env return).
+#   normalize_actions false: speed only (issue 14): the env clips its velocities to [-1, 1] itself, as
+#     RLlib's unsquash + clip did (the same actions up to float32 rounding, 6e-8); sampling ~30% faster
+#     (benchmarks/throughput.py --part episodes). The README's landmark table predates it.
 navigation-5-wd:
   run: SIPO
   env: Navigation2D
@@ -22,6 +25,7 @@ navigation-5-wd:
     seed: 0
     num_env_runners: 0
     num_envs_per_env_runner: 32
+    normalize_actions: false
     model_config:
       fcnet_hiddens: [64, 64]
     train_batch_size_per_learner: 4000
