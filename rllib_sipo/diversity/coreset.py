@@ -33,8 +33,8 @@ as the archive has distinct states reproduces the exact kernel. Why the axis: an
 trajectories, so a cell is mostly a short piece of a curve, and the states scored against it often lie
 along that curve; an isotropic Gaussian with the same mean squared spread underestimates the kernel
 there, a systematic error that adds up over an episode's ``D_j``. Measured on the navigation archives at
-``C = 512`` (``benchmarks/intrinsic_reward.py --part accuracy``): mean log-form error 0.033 nats with
-the isotropic cell, 0.008 with the axis, 0.045 with plain weighted centroids at ``C = 1024``. Each
+``C = 1024`` (the archives of ``benchmarks/intrinsic_reward.py --part accuracy``): mean log-form error
+0.0068 nats with the axis, 0.024 with isotropic cells, 0.034 with plain weighted centroids. Each
 logit stays ``<= 0`` (a log kernel plus a log weight), so the blocked, underflow-safe logsumexp of the
 exact kernel (:func:`~rllib_sipo.diversity.rbf.log_sum_exp_of_factors`) does the work: one matrix product
 for the isotropic part and one for the axis term per block, about twice the exact kernel's cost per
@@ -81,8 +81,9 @@ RBF_ESTIMATOR_EXACT = "exact"
 RBF_ESTIMATOR_CORESET = "coreset"
 #: The names ``SIPOConfig.training(rbf_estimator=...)`` accepts.
 RBF_ESTIMATORS = (RBF_ESTIMATOR_EXACT, RBF_ESTIMATOR_CORESET)
-#: Default number of cells ``C``: measured on this package's navigation and multi-agent archives
-#: (README "Performance"), the reward's error at 4096 cells is ~1e-3 (paper form) and a few 0.01 nats (log form).
+#: Default number of cells ``C``: on this package's navigation archives (README, "Intrinsic rewards whose cost
+#: does not grow with the archive") the reward's error at 4096 cells is at most 3.6e-4 (paper form) and 0.029
+#: nats (log form, mean 0.002), and every episode's D_j is within 0.3%.
 RBF_CORESET_SIZE = 4096
 #: Archives larger than this choose their split planes on a uniform subsample of this many states (then
 #: every state is assigned to its cell and counted): the tree costs O(plan d) per round, not O(M d).
