@@ -18,6 +18,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from rllib_sipo.diversity.calibration import AUTO
+from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
@@ -28,6 +29,7 @@ __all__ = [
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
     "LAMBDA_LR_SCALES",
+    "RBF_ESTIMATORS",
     "RBF_REWARD_FORMS",
     "SIPO_SETTING_NAMES",
     "SETTING_RULES",
@@ -66,6 +68,8 @@ class SIPOSettings:
     rbf_gamma: float = RBF_SIGMA2_PER_DIM
     rbf_reward_form: str = "log"
     rbf_chunk_size: int = 1024
+    rbf_estimator: str = RBF_ESTIMATOR_EXACT
+    rbf_coreset_size: int = RBF_CORESET_SIZE
     wd_critic_lr: float = 1e-4
     wd_clip: float = WD_WEIGHT_CLIP
     wd_critic_hidden: Tuple[int, ...] = WD_CRITIC_HIDDEN
@@ -318,6 +322,8 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "rbf_gamma": _number(0, strict=True, fix=f"pass a number > 0 (Table 9: {RBF_SIGMA2_PER_DIM})"),
     "rbf_reward_form": _choice(RBF_REWARD_FORMS),
     "rbf_chunk_size": _integer(1, "pass an int such as 1024"),
+    "rbf_estimator": _choice(RBF_ESTIMATORS),
+    "rbf_coreset_size": _integer(1, f"pass an int such as {RBF_CORESET_SIZE}"),
     "wd_critic_lr": _number(0, strict=True, fix="pass a number > 0 (Table 12: 1e-4)"),
     "wd_clip": _number(0, strict=True, fix=f"pass a number > 0 (Sec. 5.2: {WD_WEIGHT_CLIP})"),
     "wd_critic_hidden": _check_wd_critic_hidden,

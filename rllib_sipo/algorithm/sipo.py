@@ -155,6 +155,8 @@ class SIPOConfig(PPOConfig):
         rbf_gamma: float = NotProvided,
         rbf_reward_form: str = NotProvided,
         rbf_chunk_size: int = NotProvided,
+        rbf_estimator: str = NotProvided,
+        rbf_coreset_size: int = NotProvided,
         wd_critic_lr: float = NotProvided,
         wd_clip: float = NotProvided,
         wd_critic_hidden: Tuple[int, ...] = NotProvided,
@@ -206,6 +208,11 @@ class SIPOConfig(PPOConfig):
                 novelty, delta > 0).
             rbf_chunk_size: Archive chunk size of the vectorized RBF computation (bounds memory to
                 chunk x batch).
+            rbf_estimator: "exact": the RBF kernel mean over every archived state, O(archive size)
+                per state; "coreset": over a weighted Gaussian coreset of each archive, O(cells) per
+                state whatever the archive size (issue 14, rllib_sipo.diversity.coreset).
+            rbf_coreset_size: Cells per archive of rbf_estimator="coreset" (more: closer to exact and
+                slower; README "Intrinsic rewards whose cost does not grow with the archive").
             wd_critic_lr: Wasserstein critic learning rate (Table 12: discriminator lr 1e-4);
                 RMSprop as in WGAN.
             wd_clip: Weight clip of the WD critics (Sec. 5.2: [-0.01, 0.01], following Arjovsky

@@ -39,7 +39,15 @@ from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
-from rllib_sipo.diversity import rbf_intrinsic_reward, wd_intrinsic_reward
+from rllib_sipo.diversity import (
+    RBF_CORESET_SIZE,
+    RBF_ESTIMATOR_CORESET,
+    RBF_ESTIMATOR_EXACT,
+    build_rbf_coreset,
+    rbf_coreset_intrinsic_reward,
+    rbf_intrinsic_reward,
+    wd_intrinsic_reward,
+)
 from rllib_sipo.diversity.episode_diversity import check_aggregate
 
 
@@ -156,12 +164,16 @@ class IntrinsicRewards(ConnectorV2):
         horizon: float,
         episode_end_only: bool,
         aggregate: str = "sum",
+        rbf_estimator: str = RBF_ESTIMATOR_EXACT,
+        rbf_coreset_size: int = RBF_CORESET_SIZE,
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
         ``episode_end_only``); ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by
         its episode's length, :func:`episode_divisors`); the other arguments are the SIPO settings of
-        the same names."""
+        the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
+        ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
+        built when the normalized archives are."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -173,6 +185,18 @@ class IntrinsicRewards(ConnectorV2):
         self.episode_end_only = episode_end_only
         check_aggregate(aggregate)
         self.aggregate = aggregate
+        self.rbf_estimator = rbf_estimator
+        self.rbf_coreset_size = rbf_coreset_size
+        self._coresets: Dict[Any, tuple] = {}
+
+    def rbf_coresets(self, module_id, module) -> list:
+        """One coreset per normalized archive, rebuilt only when the normalized archives change."""
+        archives = self.archives.normalized(module_id, module)
+        cached = self._coresets.get(module_id)
+        if cached is None or cached[0] is not archives:
+            cached = (archives, [build_rbf_coreset(a, size=self.rbf_coreset_size) for a in archives])
+            self._coresets[module_id] = cached
+        return cached[1]
 
     def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
         """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD)."""
@@ -190,6 +214,19 @@ class IntrinsicRewards(ConnectorV2):
                     form=self.wd_reward_form,
                     horizon=self.horizon,
                 )
+            if self.rbf_estimator == RBF_ESTIMATOR_CORESET:
+                columns = [
+                    rbf_coreset_intrinsic_reward(
+                        states,
+                        coreset,
+                        sigma2=self.rbf_sigma2,
+                        form=self.rbf_reward_form,
+                        horizon=self.horizon,
+                        chunk_size=self.rbf_chunk_size,
+                    )
+                    for coreset in self.rbf_coresets(module_id, module)
+                ]
+                return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
             columns = [
                 rbf_intrinsic_reward(
                     states,
