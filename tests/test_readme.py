@@ -56,10 +56,15 @@ BENCHMARK_SMOKE_ARGS = {
     ],
     "benchmarks/throughput.py": ["--rounds", "1"],
     "benchmarks/intrinsic_reward.py": ["--device", "cpu", "--rounds", "1"],
+    "benchmarks/intrinsic_reward.py --part scaling": [
+        *("--device", "cpu", "--rounds", "1", "--archive-sizes", "1000", "--dims", "8", "--coreset-sizes", "64")
+    ],
+    "benchmarks/state_emd.py": ["--sizes", "40x50", "--before-max", "50"],
     "benchmarks/chaos.py": ["--trials", "1"],
     "benchmarks/scaling.py": ["--rounds", "1", "--batch", "400", "--epochs", "1", "--steps", "200"],
 }
-"""Size options appended to a documented benchmark command (the same script, a tiny budget)."""
+"""Size options appended to a documented benchmark command (the same script, a tiny budget); a key
+``"<script> --part <part>"`` is used for that part of a script before the script's own key."""
 
 RUN_HERE = [
     "rllib-sipo train file tuned_examples/navigation_quick.yaml",
@@ -82,9 +87,12 @@ RUN_HERE = [
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
     "python benchmarks/landmarks.py --out runs/landmarks",
     "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
-    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
     "python benchmarks/intrinsic_reward.py --quick",
+    "python benchmarks/intrinsic_reward.py --part scaling",
+    "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
+    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
@@ -170,6 +178,14 @@ EXCUSED = {
         "python benchmarks/own_envs.py --task minigrid-distshift --methods ppo rbf --seeds 0 1 2 3 --policies 2 "
         "--steps 40000"
     ): "trains 8 populations (about 40 minutes on 2 cores); the same code path as the minigrid-empty8 line",
+    "rllib-sipo train file benchmarks/archives_navigation.yaml --storage-path /tmp/sipo-bench": (
+        "trains 3 policies and collects 2000 archive episodes of each (the real archives of the accuracy "
+        "table); tests/diversity/test_coreset.py checks the coreset against the exact kernel on trajectories"
+    ),
+    (
+        "python benchmarks/intrinsic_reward.py --part accuracy "
+        "--archives '/tmp/sipo-bench/archives-navigation/archives/*.parquet'"
+    ): "reads the archives of the line above; tests/diversity/test_coreset.py covers the estimator's error",
     "rllib-sipo calibrate RUN_DIR": (
         "needs a trained population; tests/population/test_auto_calibration.py runs it on one and checks the "
         "matrix, self-spreads, suggestion and verdicts it prints"
@@ -296,8 +312,9 @@ def smoke_version(command: str) -> list[str]:
     elif words[:2] == ["rllib-sipo", "evaluate"]:
         words = _replace_option(words, "--episodes", SMOKE_EPISODES)
     script = next((w for w in words if w.startswith("benchmarks/")), None)
-    if script in BENCHMARK_SMOKE_ARGS:
-        words = [*words, *BENCHMARK_SMOKE_ARGS[script]]
+    part = f"{script} --part {_option(words, '--part')}"
+    if part in BENCHMARK_SMOKE_ARGS or script in BENCHMARK_SMOKE_ARGS:
+        words = [*words, *BENCHMARK_SMOKE_ARGS.get(part, BENCHMARK_SMOKE_ARGS.get(script))]
     return words
 
 
@@ -360,9 +377,11 @@ EXPECTED_OUTPUT = {
     "benchmarks/landmarks.py": "distinct",
     "benchmarks/overhead.py": "SIPO-RBF K=1",
     "benchmarks/throughput.py": "env_steps_per_s",
-    "benchmarks/intrinsic_reward.py": "states/s",
+    "benchmarks/intrinsic_reward.py --quick": "states/s",
+    "benchmarks/intrinsic_reward.py --part scaling": "archive states M",
     "benchmarks/chaos.py": "trials recovered completely",
     "benchmarks/scaling.py": "max_concurrent",
+    "benchmarks/state_emd.py": "POT network simplex",
 }
 
 
