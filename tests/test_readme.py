@@ -81,6 +81,7 @@ RUN_HERE = [
     "rllib-sipo summary runs/navigation-4-rbf",
     "rllib-sipo evaluate runs/sipo-Navigation2D --episodes 20",
     "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
+    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
     "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
     "rllib-sipo evaluate ~/ray_results/navigation-quick",
     "python benchmarks/gridworld_measures.py",
@@ -92,7 +93,6 @@ RUN_HERE = [
     "python benchmarks/intrinsic_reward.py --quick",
     "python benchmarks/intrinsic_reward.py --part scaling",
     "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
-    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
