@@ -10,6 +10,7 @@ number of distinct landmarks over its population. Every seed is reported, not a 
     python benchmarks/landmarks.py                               # full: N_L 4 and 5, 6 seeds, 3 methods
     python benchmarks/landmarks.py --landmarks 4 --seeds 0 1 2 --methods rbf ppo
     python benchmarks/landmarks.py --steps 80000 --out runs/landmarks   # smaller budget per policy
+    python benchmarks/landmarks.py --methods rbf wd --auto              # also delta/alpha "auto" rows
 
 Runs are resumable (the driver's manifest): rerunning the same command skips finished populations.
 Writes ``landmarks.csv`` and ``landmarks.md`` into ``--out``. Reference: the paper's iterative
@@ -32,22 +33,29 @@ import rllib_sipo  # noqa: F401
 from rllib_sipo.envs import Navigation2D
 from rllib_sipo.evaluation.archive_landmarks import archive_main_landmark
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population.calibration import CALIBRATION
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
 from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
-METHODS = {"rbf": ("SIPO-RBF", "rbf"), "wd": ("SIPO-WD", "wd"), "ppo": ("PPO (alpha=0)", "rbf")}
+#: method -> (table label, tuned example's measure, settings replacing the example's).
+METHODS = {
+    "rbf": ("SIPO-RBF", "rbf", {}),
+    "wd": ("SIPO-WD", "wd", {}),
+    "ppo": ("PPO (alpha=0)", "rbf", {"alpha": 0.0}),
+    # delta and alpha chosen by the driver after policy 1 (App. B.6 automated, issue 15); the rest as tuned.
+    "rbf-auto": ("SIPO-RBF auto", "rbf", {"delta": "auto", "alpha": "auto"}),
+    "wd-auto": ("SIPO-WD auto", "wd", {"delta": "auto", "alpha": "auto"}),
+}
 
 
 def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: Path) -> Dict:
-    label, measure = METHODS[method]
+    label, measure, overrides = METHODS[method]
     spec = load_experiment_file(str(EXAMPLES / f"navigation_{num_landmarks}_{measure}.yaml"))
-    config = copy.deepcopy(spec.config)
+    config = {**copy.deepcopy(spec.config), **overrides}
     config["env_config"] = {**config.get("env_config", {}), "layout_seed": seed}
     config["seed"] = 1000 * seed
-    if method == "ppo":
-        config["alpha"] = 0.0
     run_dir = out / f"nl{num_landmarks}" / method / f"seed{seed}"
     start = time.time()
     result = train_population(
@@ -60,6 +68,7 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
         progress_output=False,
     )
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
+    calibration = result.manifest.get(CALIBRATION) or {}
     policies, env_steps, train_time = [], [], 0.0
     for record in result.manifest[M.POLICIES]:
         policies.append(archive_main_landmark(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env))
@@ -73,6 +82,8 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
         "distinct_landmarks": distinct,
         "policy_landmarks": " ".join(str(p) for p in policies),
         "env_steps_per_policy": int(np.mean(env_steps)),
+        "delta": float(f"{calibration.get('delta', config['delta']):.4g}"),
+        "alpha": float(f"{calibration.get('alpha', config['alpha']):.4g}"),
         "population_wall_s": round(train_time, 1),
         "this_call_s": round(time.time() - start, 1),
     }
@@ -105,13 +116,25 @@ def main(argv=None):
     parser.add_argument("--landmarks", type=int, nargs="+", default=[4, 5], choices=[4, 5])
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(6)), help="seeds (Table 1: 6)")
     parser.add_argument("--methods", nargs="+", default=["rbf", "wd", "ppo"], choices=sorted(METHODS))
+    parser.add_argument(
+        "--auto",
+        action="store_true",
+        help="also run each chosen SIPO method with delta and alpha on auto (rbf -> rbf-auto, wd -> wd-auto)",
+    )
     parser.add_argument("--steps", type=int, default=None, help="env steps per policy (default: the YAML's stop)")
     parser.add_argument("--out", type=Path, default=Path("runs/landmarks"))
     args = parser.parse_args(argv)
+    if args.auto:
+        args.methods += [
+            f"{m}-auto" for m in args.methods if f"{m}-auto" in METHODS and f"{m}-auto" not in args.methods
+        ]
 
     import ray
 
-    ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
+    # address="local": a Ray of our own, also where `ray start` left a cluster on the machine.
+    ray.init(
+        address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
+    )
     rows = []
     for num_landmarks in args.landmarks:
         for method in args.methods:

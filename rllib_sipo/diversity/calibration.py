@@ -65,7 +65,7 @@ ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
 RULE_TEXT = (
     "delta = c1 x (mean self-spread) for D >= 0, (mean self-spread) / c1 for D <= 0 (App. B.6 with the "
     "same-strategy level measured from the archive's own episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
-    "J_range = policy 1's best mean return minus its first (App. B.6 balance)"
+    "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
 )
 
 
@@ -256,18 +256,23 @@ def task_return_range(returns: Sequence[float]) -> float:
 
     App. B.6 balances ``max J``; measured from the first (random) policy's return instead of from 0,
     so a constant added to every reward (e.g. a negative per-step cost) does not change ``alpha``.
+    Where the first iteration already earns the best return (a success reward that random exploration
+    collects in every finished episode, as on ``Navigation2D``), there is no rise to measure and the
+    paper's literal ``max J`` is used; a return that never rose and is never positive is an error.
     """
     values = np.asarray([r for r in returns if r is not None], dtype=np.float64)
     values = values[np.isfinite(values)]
     if len(values) == 0:
         raise ValueError("policy 1 has no finite episode return; alpha='auto' needs its training returns.")
     span = float(values.max() - values[0])
-    if span <= 0:
-        raise ValueError(
-            f"policy 1's return never rose above its first value ({values[0]:.4g}); it learned nothing to balance "
-            "against. Train it longer or set alpha by hand."
-        )
-    return span
+    if span > 0:
+        return span
+    if values.max() > 0:
+        return float(values.max())
+    raise ValueError(
+        f"policy 1's return never rose above its first value ({values[0]:.4g}) and never was positive; it learned "
+        "nothing to balance against. Train it longer or set alpha by hand."
+    )
 
 
 def alpha_from_balance(task_return: float, delta: float, lambda_max: float, *, c2: float = DEFAULT_C2) -> float:

@@ -115,6 +115,8 @@ def test_wd_split_half_is_zero_on_identical_episodes_and_positive_on_two_cluster
 def test_alpha_from_balance():
     assert task_return_range([0.1, 0.5, 0.9, 0.7]) == pytest.approx(0.8)
     assert task_return_range([-500.0, -200.0, -90.0]) == pytest.approx(410.0)
+    # Solved from the first iteration (Navigation2D's success reward): no rise, the paper's literal max J.
+    assert task_return_range([1.0, 1.0, 0.98]) == pytest.approx(1.0)
     assert alpha_from_balance(0.8, 2.0, 1.0, c2=0.9) == pytest.approx(0.8 / 1.8)
     assert alpha_from_balance(0.8, -0.5, 10.0, c2=0.8) == pytest.approx(0.2)
     spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
@@ -131,7 +133,7 @@ def test_alpha_from_balance():
         (lambda: threshold_from_level(0.0, ORIENTATION_POSITIVE), "<= 0"),
         (lambda: threshold_from_level(0.2, ORIENTATION_NEGATIVE), ">= 0"),
         (lambda: threshold_from_level(1.0, ORIENTATION_POSITIVE, c1=0.9), "c1=0.9"),
-        (lambda: task_return_range([1.0, 0.5]), "never rose"),
+        (lambda: task_return_range([0.0, -0.5]), "never rose"),
         (lambda: alpha_from_balance(1.0, 0.0, 1.0), "delta"),
     ],
 )
