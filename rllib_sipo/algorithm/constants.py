@@ -13,6 +13,8 @@ MULTI_HEAD_VALUE_TARGETS = "sipo_value_targets"
 FEATURES = "sipo_features"
 #: (B,) bool (SIPO-WD only): rows whose state is scored by the intrinsic reward.
 SCORED_MASK = "sipo_scored_mask"
+#: (B,) float32 (constraint_mode="filter" only): 1 keeps the row's task reward, 0 removes it (reward switching).
+TASK_REWARD_MASK = "sipo_task_reward_mask"
 
 # --- Keys of the connector pipeline's `shared_data` dict. --------------------------------------------
 #: list of per-episode stacked feature arrays, in `single_agent_episode_iterator` order.
@@ -29,6 +31,10 @@ INTRINSIC_REWARD_SUM = "sipo_intrinsic_reward_sum"  # sum of r_int_j over scored
 NUM_SCORED_STATES = "sipo_num_scored_states"
 WD_CRITIC_LOSS = "sipo_wd_critic_loss"  # per archive
 VALUE_LOSS_PER_HEAD = "sipo_vf_loss_head"  # per head: head 0 = env, head j = archive j
+# constraint_mode="filter" only (reward switching), reduce="sum":
+NUM_JUDGED_TRAJECTORIES = "sipo_num_judged_trajectories"  # episode chunks with a scored step
+NUM_ACCEPTED_TRAJECTORIES = "sipo_num_accepted_trajectories"  # judged chunks novel against every archive
+NUM_NOVEL_TRAJECTORIES = "sipo_num_novel_trajectories"  # per archive: judged chunks with D_j(tau) >= delta
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
@@ -39,6 +45,8 @@ CONSTRAINT_SATISFIED = "constraint_satisfied"  # 1.0 if D_j >= delta else 0.0
 INTRINSIC_REWARD = "intrinsic_reward_mean"  # mean r_int_j per timestep this iteration
 NUM_ARCHIVES = "num_archives"
 DUAL_UPDATE_SKIPPED = "dual_update_skipped"  # 1.0 when the batch had no complete episode
+ACCEPTED_FRACTION = "accepted_fraction"  # constraint_mode="filter": judged trajectories keeping the task reward
+NOVEL_FRACTION = "novel_fraction"  # constraint_mode="filter", per archive: judged trajectories novel against j
 
 # --- Module buffers / attribute names (checkpointed with the RLModule state). -----------------------
 MODULE_LAMBDAS = "sipo_lambdas"

@@ -2,7 +2,9 @@
 
 * ``build`` loads the archives once into one :class:`~rllib_sipo.algorithm.archive_states.ArchiveStates`
   (subsampled to ``archive_max_states``, on the learner's device), which both the
-  ``IntrinsicRewards`` connector piece and the WD critic loss use; sets the normalization bounds
+  ``IntrinsicRewards`` connector piece and the WD critic loss use (and, for ``diversity_measure="ce"``,
+  the archived policies: :class:`~rllib_sipo.algorithm.archive_policies.ArchivePolicies`, loaded
+  lazily from ``archive_policy_checkpoints``); sets the normalization bounds
   and ``lambda_init`` in the module, and puts SIPO's connector pieces into the learner pipeline
   (see :mod:`rllib_sipo.algorithm.connectors`).
 * The loss is RLlib's PPO loss (whose value term covers the env head) plus the value loss of every
@@ -25,6 +27,7 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.archive_policies import ArchivePolicies
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
 from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
@@ -78,6 +81,14 @@ class SIPOTorchLearner(PPOTorchLearner):
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
                 aggregate=config.diversity_aggregate,
+                archive_policies=(
+                    ArchivePolicies(config.archive_policy_checkpoints, self._device, form=config.action_novelty_form)
+                    if config.diversity_measure == "ce"
+                    else None
+                ),
+                constraint_mode=config.constraint_mode,
+                delta=config.delta,
+                filter_intrinsic=config.filter_intrinsic,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))

@@ -17,15 +17,21 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from rllib_sipo.diversity.action_novelty import ACTION_NOVELTY_FORMS
 from rllib_sipo.diversity.calibration import AUTO
 from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
+from rllib_sipo.diversity.reward_switching import CONSTRAINT_MODES, FILTER_INTRINSIC
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
 
 __all__ = [
+    "ACTION_NOVELTY_FORMS",
+    "ACTION_MEASURES",
+    "CONSTRAINT_MODES",
     "DIVERSITY_MEASURES",
+    "FILTER_INTRINSIC",
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
     "LAMBDA_LR_SCALES",
@@ -39,7 +45,9 @@ __all__ = [
     "check_settings",
 ]
 
-DIVERSITY_MEASURES = ("rbf", "wd")
+DIVERSITY_MEASURES = ("rbf", "wd", "ce")
+#: The measures that score actions with the archived policies (they need archive_policy_checkpoints).
+ACTION_MEASURES = ("ce",)
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
 LAMBDA_LR_SCALES = ("absolute", "delta")
@@ -56,6 +64,9 @@ class SIPOSettings:
     """
 
     diversity_measure: str = "rbf"
+    constraint_mode: str = "lagrangian"
+    filter_intrinsic: str = "rejected"
+    action_novelty_form: str = "nll"
     delta: Optional[float] = None
     alpha: float = 1.0
     lambda_max: float = 1.0
@@ -84,6 +95,7 @@ class SIPOSettings:
     feature_bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None
     state_stack: int = 4
     archives: List[str] = field(default_factory=list)
+    archive_policy_checkpoints: List[str] = field(default_factory=list)
     archive_max_states: Optional[int] = 20000
     shared_policy: Optional[str] = None
 
@@ -281,6 +293,51 @@ def _check_archives(name: str, value: Any, values: Mapping[str, Any]) -> None:
         )
 
 
+def _check_diversity_measure(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    _choice(DIVERSITY_MEASURES)(name, value, values)
+    if value in ACTION_MEASURES:
+        for auto_name in ("delta", "alpha"):
+            if isinstance(values.get(auto_name), str) and values.get(auto_name) == AUTO:
+                raise _error(
+                    name,
+                    value,
+                    f"{auto_name}='auto' is calibrated from an archive's state spread, which an action-based "
+                    "measure does not use",
+                    f"pass a number for {auto_name} (App. D.4, CE: delta 3.8, alpha 1/1000 of the WD setting's)",
+                )
+
+
+def _check_archive_policy_checkpoints(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(p, str) and p for p in value):
+        raise _error(
+            name,
+            value,
+            "it must be a list of Algorithm checkpoint paths (non-empty str), one per archive",
+            "pass e.g. ['run/policy_1/SIPO_.../checkpoint_000009'], or [] (the population driver fills it)",
+        )
+    measure = values.get("diversity_measure")
+    archives = values.get("archives") or []
+    if measure not in ACTION_MEASURES:
+        if value:
+            raise _error(
+                name,
+                value,
+                f"only the action-based measures {list(ACTION_MEASURES)} read the archived policies, and "
+                f"diversity_measure={measure!r}",
+                "drop archive_policy_checkpoints, or set diversity_measure='ce'",
+            )
+        return
+    if len(value) != len(archives):
+        raise _error(
+            name,
+            value,
+            f"diversity_measure={measure!r} scores actions with the policy of every archive, so it needs one "
+            f"checkpoint per archive ({len(archives)} archive(s), {len(value)} checkpoint(s))",
+            "list the final checkpoint of each archive's policy in the order of archives (population.json's "
+            "checkpoint_path; train_population and rllib-sipo train fill it)",
+        )
+
+
 def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if value is not None and (not isinstance(value, str) or not value):
         raise _error(
@@ -295,7 +352,10 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
 #: Zeros: alpha = 0 is the repeated-PPO baseline (kept); lambda_max = 0 would clip every multiplier
 #: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
 SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
-    "diversity_measure": _choice(DIVERSITY_MEASURES),
+    "diversity_measure": _check_diversity_measure,
+    "constraint_mode": _choice(CONSTRAINT_MODES),
+    "filter_intrinsic": _choice(FILTER_INTRINSIC),
+    "action_novelty_form": _choice(ACTION_NOVELTY_FORMS),
     "delta": _auto_or(_check_delta),
     "alpha": _auto_or(
         _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")
@@ -336,6 +396,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "feature_bounds": _check_feature_bounds,
     "state_stack": _integer(1, "pass an int such as 4 (paper Sec. 5.2; 1 = no stacking)"),
     "archives": _check_archives,
+    "archive_policy_checkpoints": _check_archive_policy_checkpoints,
     "archive_max_states": _integer(1, "pass an int such as 20000", none_means="every state"),
     "shared_policy": _check_shared_policy,
 }

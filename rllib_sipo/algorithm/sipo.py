@@ -13,7 +13,8 @@ Computing ``D_j`` once from aggregated sums keeps it identical with ``num_learne
 Results carry, under ``result["sipo"]`` (one scalar per archive j; see docs/metrics.md):
 ``lambda_j``, ``lambda_spread_j`` (max - min of lambda_j over the learners, 0 when healthy),
 ``D_j``, ``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives`` and
-``dual_update_skipped``. With several SIPO modules (multi-agent, not shared) the keys are
+``dual_update_skipped``; with ``constraint_mode="filter"`` (reward switching, no dual step) also
+``accepted_fraction`` and ``novel_fraction_j``. With several SIPO modules (multi-agent, not shared) the keys are
 nested one level deeper by module id.
 
 Config and algorithm share this module, as RLlib's ``ppo.py`` does: each refers to the other.
@@ -143,6 +144,9 @@ class SIPOConfig(PPOConfig):
         self,
         *,
         diversity_measure: str = NotProvided,
+        constraint_mode: str = NotProvided,
+        filter_intrinsic: str = NotProvided,
+        action_novelty_form: str = NotProvided,
         delta: Optional[float] = NotProvided,
         alpha: float = NotProvided,
         lambda_max: float = NotProvided,
@@ -171,6 +175,7 @@ class SIPOConfig(PPOConfig):
         feature_bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = NotProvided,
         state_stack: int = NotProvided,
         archives: List[str] = NotProvided,
+        archive_policy_checkpoints: List[str] = NotProvided,
         archive_max_states: Optional[int] = NotProvided,
         shared_policy: Optional[str] = NotProvided,
         **kwargs,
@@ -181,7 +186,23 @@ class SIPOConfig(PPOConfig):
         (its type and default); what it means is written here, once.
 
         Args:
-            diversity_measure: "rbf" (SIPO-RBF, Eq. 7) or "wd" (SIPO-WD, Eq. 8).
+            diversity_measure: "rbf" (SIPO-RBF, Eq. 7), "wd" (SIPO-WD, Eq. 8) or "ce": the CE
+                ablation's action-based measure (Sec. 6.3, App. D.4: delta 3.8, alpha 1/1000 of the WD
+                setting's), r_int_j = -log pi_j(a_t | s_t) of the new policy's action under archived
+                policy j (rllib_sipo.diversity.action_novelty); needs archive_policy_checkpoints.
+            constraint_mode: "lagrangian": the constraint D_j >= delta by gradient descent-ascent on
+                the multipliers (Eq. 6, Alg. 1); "filter": reward switching instead, no dual step
+                (RSPO, Zhou et al. 2022, and the paper's filter ablation, Sec. 6.3): a trajectory whose
+                own D_j is below delta for some archive gets no task reward, the multipliers stay at
+                lambda_init (rllib_sipo.diversity.reward_switching). RSPO = diversity_measure "ce" +
+                constraint_mode "filter".
+            filter_intrinsic: constraint_mode "filter" only: which trajectories get the intrinsic
+                reward against archive j: "rejected" (those not novel against j: RSPO's switch) or
+                "rejection_rate" (all, scaled by the batch's fraction not novel against j: the
+                authors' RSPO code by default).
+            action_novelty_form: diversity_measure "ce" only: "nll": -log pi_j(a|s) (the paper's CE);
+                "rspo": the authors' RSPO code, the same for discrete actions and ||a - mu_j(s)||^2 / 2
+                for Gaussian ones (the log-density scaled by sigma^2, without constants).
             delta: Diversity threshold delta of the constraint D_j >= delta (Eq. 2). Required once
                 archives are given: it depends on the env and reward form; App. B.6 sets
                 delta = 1.2-1.4 x D(pi_0, pi_1). "auto" (population driver only): chosen after
@@ -247,6 +268,10 @@ class SIPOConfig(PPOConfig):
                 (the states stacked before a chunk's first one), whatever it is set to.
             archives: Archive paths (or pyarrow URIs) of the earlier policies 1..i-1; empty =
                 plain PPO (iteration 1).
+            archive_policy_checkpoints: diversity_measure "ce" only: the final Algorithm checkpoint of
+                each archive's policy, in the order of archives (the population driver fills it from
+                population.json's checkpoint_path records); the learner reads each archived RLModule
+                from it (rllib_sipo.algorithm.archive_policies).
             archive_max_states: Uniform subsample cap on the states used from each archive
                 (bounds the reward's cost).
             shared_policy: Multi-agent envs: the module id of ONE policy shared by every agent
@@ -264,7 +289,8 @@ class SIPOConfig(PPOConfig):
         }
         super().training(**kwargs)
         for name, value in settings.items():
-            setattr(self, name, list(value) if name == "archives" and isinstance(value, tuple) else value)
+            listed = name in ("archives", "archive_policy_checkpoints") and isinstance(value, tuple)
+            setattr(self, name, list(value) if listed else value)
         return self
 
     @override(PPOConfig)
@@ -458,6 +484,17 @@ class SIPO(PPO):
                 diversities.append(total / num_episodes if num_episodes else math.nan)
         return {"D": diversities, "r": rewards}
 
+    def switching_fractions(self, module_id: str) -> Dict[str, float]:
+        """``constraint_mode="filter"``: this iteration's fraction of judged trajectories that kept their
+        task reward (``accepted_fraction``) and that were novel against archive j (``novel_fraction_j``),
+        from the learners' summed counts (NaN when none was judged)."""
+        judged = self._peek_learner(module_id, C.NUM_JUDGED_TRAJECTORIES)
+        counts = {C.ACCEPTED_FRACTION: self._peek_learner(module_id, C.NUM_ACCEPTED_TRAJECTORIES)}
+        for j in range(1, self.config.num_archives + 1):
+            key = C.per_archive_key(C.NOVEL_FRACTION, j)
+            counts[key] = self._peek_learner(module_id, C.per_archive_key(C.NUM_NOVEL_TRAJECTORIES, j))
+        return {key: count / judged if judged else math.nan for key, count in counts.items()}
+
     def _sipo_dual_step(self) -> None:
         config: SIPOConfig = self.config
         self.metrics.log_value((C.RESULTS_KEY, C.NUM_ARCHIVES), config.num_archives, window=1)
@@ -466,7 +503,12 @@ class SIPO(PPO):
         current = _every_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
         module_ids = sorted(current[0])
         measured = {mid: self.measured_diversities(mid) for mid in module_ids}
-        step_now = not config.fixed_lambda and self.training_iteration >= config.lambda_warmup_iters
+        # Reward switching (constraint_mode="filter", RSPO) replaces the dual step: the multipliers stay.
+        step_now = (
+            config.constraint_mode == "lagrangian"
+            and not config.fixed_lambda
+            and self.training_iteration >= config.lambda_warmup_iters
+        )
         diversities = {mid: measured[mid]["D"] for mid in module_ids}
         # Every learner takes the same step from the same aggregated D_j; their answers give the
         # reported multipliers (the first learner's) and how far the learners disagree (0 if healthy).
@@ -480,6 +522,9 @@ class SIPO(PPO):
             prefix = (C.RESULTS_KEY,) if len(module_ids) == 1 else (C.RESULTS_KEY, mid)
             skipped = (not step_now) or all(np.isnan(measured[mid]["D"]))
             self.metrics.log_value(prefix + (C.DUAL_UPDATE_SKIPPED,), float(skipped), window=1)
+            if config.constraint_mode == "filter":
+                for key, value in self.switching_fractions(mid).items():
+                    self.metrics.log_value(prefix + (key,), value, window=1)
             for j in range(config.num_archives):
                 d = measured[mid]["D"][j]
                 values = {

@@ -51,6 +51,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.settings import ACTION_MEASURES
 from rllib_sipo.archives import storage
 from rllib_sipo.archives.format import ArchiveError
 from rllib_sipo.archives.lock import RunDirectoryLock, RunDirectoryLocked
@@ -141,13 +142,33 @@ def archive_path(run_dir: str, index: int) -> str:
     )
 
 
-def policy_config(base: Mapping[str, Any], run_dir: str, index: int, base_seed: int) -> Dict[str, Any]:
+def policy_config(
+    base: Mapping[str, Any], run_dir: str, index: int, base_seed: int, checkpoints: Sequence[str] = ()
+) -> Dict[str, Any]:
     """The config dict of policy ``index``: the base config, seed ``base_seed + index - 1``,
-    archives ``1..index-1`` (under ``run_dir``; ``""`` gives the relative paths the manifest records)."""
+    archives ``1..index-1`` (under ``run_dir``; ``""`` gives the relative paths the manifest records).
+
+    With an action-based measure (``diversity_measure="ce"``: the CE ablation, RSPO) the learner also
+    needs the archived policies: ``checkpoints`` are the run-directory-relative final checkpoints of
+    policies ``1..index-1`` (the manifest's ``checkpoint_path``), set as ``archive_policy_checkpoints``.
+    """
     config = copy.deepcopy(dict(base))
     config[X.CONFIG_SEED] = base_seed + index - 1
     config[X.CONFIG_ARCHIVES] = [archive_path(run_dir, j) for j in range(1, index)]
+    if config.get(X.CONFIG_DIVERSITY_MEASURE) in ACTION_MEASURES:
+        if len(checkpoints) != index - 1:
+            raise PopulationError(
+                f"policy {index} scores actions with the policies before it, but {len(checkpoints)} of their "
+                f"{index - 1} final checkpoints are known."
+            )
+        config[X.CONFIG_ARCHIVE_POLICY_CHECKPOINTS] = [storage.join(run_dir, c) if run_dir else c for c in checkpoints]
     return config
+
+
+def earlier_checkpoints(manifest: "M.Manifest", index: int) -> List[str]:
+    """The recorded final checkpoints (run-directory relative) of the finished policies before ``index``."""
+    records = [manifest.policy(j) for j in range(1, index)]
+    return [r[M.CHECKPOINT_PATH] for r in records if r is not None and r.get(M.CHECKPOINT_PATH)]
 
 
 def config_differences(recorded: Any, wanted: Any, prefix: str = "") -> List[str]:
@@ -292,7 +313,7 @@ class _Population:
         path = storage.join(self._path(record[M.TRIAL_PATH]), CAL.RESULT_FILE)
         if not storage.exists(path):
             return
-        config = build_sipo_config({k: v for k, v in wanted.items() if k != "archives"})
+        config = build_sipo_config({k: v for k, v in wanted.items() if k not in X.DRIVER_OWNED_KEYS})
         tracker = ConstraintTracker(config.delta, config.lambda_max)
         for line in storage.read_text(path).splitlines():
             if line.strip():
@@ -343,7 +364,7 @@ class _Population:
                     f"{[record.get(M.CONFIG, {}).get(name) for name in self.auto]}, not 'auto'"
                 )
                 continue
-            wanted = jsonable(policy_config(base, "", index, self.base_seed))
+            wanted = jsonable(policy_config(base, "", index, self.base_seed, earlier_checkpoints(manifest, index)))
             paths = config_differences(record.get(M.CONFIG), wanted)
             if paths:
                 problems.append(
@@ -456,8 +477,9 @@ class _Population:
         started = time.time()
         record = self.manifest.ensure_policy(index)
         base = self._base_for(index)
-        wanted = policy_config(base, self.run_dir, index, self.base_seed)
-        recorded = jsonable(policy_config(base, "", index, self.base_seed))
+        checkpoints = earlier_checkpoints(self.manifest, index)
+        wanted = policy_config(base, self.run_dir, index, self.base_seed, checkpoints)
+        recorded = jsonable(policy_config(base, "", index, self.base_seed, checkpoints))
         config_changed = record.get(M.CONFIG) is not None and (
             record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
         )

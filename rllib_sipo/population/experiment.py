@@ -53,11 +53,14 @@ CHECKPOINT_KEYS = (CHECKPOINT_FREQUENCY, NUM_TO_KEEP, CHECKPOINT_AT_END)
 # --- SIPOConfig keys the population layer reads or sets. ------------------------------------------
 CONFIG_SEED = "seed"  # the base seed: policy i trains with seed + i - 1
 CONFIG_ARCHIVES = "archives"  # set by the driver: policy i uses archives 1..i-1
+#: set by the driver for the action-based measures (diversity_measure="ce"): the checkpoints of policies 1..i-1
+CONFIG_ARCHIVE_POLICY_CHECKPOINTS = "archive_policy_checkpoints"
+CONFIG_DIVERSITY_MEASURE = "diversity_measure"
 CONFIG_DELTA = "delta"
 CONFIG_ALPHA = "alpha"
 CONFIG_MODEL = "model_config"
 #: Config keys the driver sets per policy; a user value would be silently replaced, so it is an error.
-DRIVER_OWNED_KEYS = (CONFIG_ARCHIVES,)
+DRIVER_OWNED_KEYS = (CONFIG_ARCHIVES, CONFIG_ARCHIVE_POLICY_CHECKPOINTS)
 GRID_SEARCH = "grid_search"
 
 # --- Keys of the ``sipo:`` block (SIPOPopulationSettings fields) and their defaults. -----------------

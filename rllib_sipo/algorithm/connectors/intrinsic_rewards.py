@@ -10,13 +10,19 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 * ``INTRINSIC_REWARDS`` ``(T + 1, K)``: ``r_int_j`` of step t scores the reached state ``s_{t+1}``
   against archive j (RBF Eq. 7 or WD Eq. 8, see :mod:`rllib_sipo.diversity`); 0 on the artificial
   row. With ``intrinsic_reward_at="episode_end"`` only the final state of an ended episode is
-  scored (App. D.1, navigation).
+  scored (App. D.1, navigation). With ``diversity_measure="ce"`` (the CE ablation, RSPO) step t scores
+  its action instead: ``-log pi_j(a_t | s_t)`` under archived policy j.
+* ``TASK_REWARD_MASK`` ``(T + 1,)`` (``constraint_mode="filter"`` only): 1 if the chunk keeps its task
+  reward, else 0; ``INTRINSIC_REWARDS`` are then the switched ones
+  (:mod:`rllib_sipo.diversity.reward_switching`).
 * ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (SIPO-WD only): the normalized
   scored states, so the learner trains each critic on exactly the states it rewards.
 
 Metrics (per module, ``reduce="sum"``, so they add up over learners): ``sipo_episode_diversity_sum_j``
 (sum over complete episodes of their intrinsic return against archive j),
-``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j``.
+``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j`` (all
+before any switching); with ``constraint_mode="filter"`` also ``sipo_num_judged_trajectories``,
+``sipo_num_accepted_trajectories`` and ``sipo_num_novel_trajectories_j``.
 
 The row bookkeeping is plain numpy, unit-tested on hand-built inputs: :func:`scored_rows` (which
 feature row each step reaches, which steps are scored), :func:`pad_chunks` (one zero row per chunk
@@ -38,6 +44,7 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.archive_policies import ArchivePolicies, episode_observations_and_actions
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.diversity import (
     RBF_CORESET_SIZE,
@@ -49,6 +56,7 @@ from rllib_sipo.diversity import (
     wd_intrinsic_reward,
 )
 from rllib_sipo.diversity.episode_diversity import check_aggregate
+from rllib_sipo.diversity.reward_switching import reward_switch, trajectory_novelty
 
 
 @dataclass(frozen=True)
@@ -166,6 +174,10 @@ class IntrinsicRewards(ConnectorV2):
         aggregate: str = "sum",
         rbf_estimator: str = RBF_ESTIMATOR_EXACT,
         rbf_coreset_size: int = RBF_CORESET_SIZE,
+        archive_policies: Optional[ArchivePolicies] = None,
+        constraint_mode: str = "lagrangian",
+        delta: Optional[float] = None,
+        filter_intrinsic: str = "rejected",
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
@@ -173,7 +185,10 @@ class IntrinsicRewards(ConnectorV2):
         its episode's length, :func:`episode_divisors`); the other arguments are the SIPO settings of
         the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
         ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
-        built when the normalized archives are."""
+        built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
+        archived policies' novelty of the taken actions (``archive_policies``, see
+        :mod:`rllib_sipo.algorithm.archive_policies`); with ``constraint_mode="filter"`` each chunk's
+        rewards are switched against ``delta`` (:func:`switch_rewards`)."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -188,6 +203,14 @@ class IntrinsicRewards(ConnectorV2):
         self.rbf_estimator = rbf_estimator
         self.rbf_coreset_size = rbf_coreset_size
         self._coresets: Dict[Any, tuple] = {}
+        if diversity_measure == "ce" and archive_policies is None:
+            raise ValueError("IntrinsicRewards: diversity_measure='ce' needs the archived policies (archive_policies).")
+        if constraint_mode == "filter" and delta is None:
+            raise ValueError("IntrinsicRewards: constraint_mode='filter' needs delta.")
+        self.archive_policies = archive_policies
+        self.constraint_mode = constraint_mode
+        self.delta = delta
+        self.filter_intrinsic = filter_intrinsic
 
     def rbf_coresets(self, module_id, module) -> list:
         """One coreset per normalized archive, rebuilt only when the normalized archives change."""
@@ -275,15 +298,23 @@ class IntrinsicRewards(ConnectorV2):
                 "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
             )
             device = module.lambdas.device
-            states = self.archives.normalize(
-                torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
-            )
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
-            chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
-            if len(chosen):
-                rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
-                    states[chosen], states[chosen - 1], module_id, module
+            if self.diversity_measure == "ce":
+                # Step t of a chunk scores its action a_t in s_t under every archived policy.
+                observations, actions = episode_observations_and_actions(chunks)
+                if rows.scored.any():
+                    rewards[torch.from_numpy(rows.scored).to(device)] = self.archive_policies.novelty(
+                        module_id, observations[rows.scored], actions[rows.scored]
+                    ).to(rewards.dtype)
+            else:
+                states = self.archives.normalize(
+                    torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
                 )
+                chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
+                if len(chosen):
+                    rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
+                        states[chosen], states[chosen - 1], module_id, module
+                    )
             per_step = rewards.cpu().numpy().astype(np.float32)
             rewards_np = per_step
             if self.aggregate == "mean":
@@ -291,7 +322,12 @@ class IntrinsicRewards(ConnectorV2):
                     rows.lengths, [e.t_started for e in chunks], episode_end_only=self.episode_end_only
                 )
                 rewards_np = (per_step / divisors[:, None]).astype(np.float32)
-            self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
+            if self.constraint_mode == "filter":
+                switched, task_mask = self.switch_rewards(per_step, rewards_np, rows, module_id, metrics)
+                self._add(batch, C.INTRINSIC_REWARDS, switched, rows, chunks)
+                self._add(batch, C.TASK_REWARD_MASK, task_mask, rows, chunks)
+            else:
+                self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
             if self.diversity_measure == "wd":  # only SIPO-WD trains on the scored states
                 reached = states[torch.from_numpy(rows.reached).to(device)].cpu().numpy().astype(np.float32)
                 self._add(batch, C.FEATURES, reached, rows, chunks)
@@ -304,6 +340,25 @@ class IntrinsicRewards(ConnectorV2):
                     sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
                 log_diversity_sums(metrics, module_id, sums)
         return batch
+
+    def switch_rewards(self, per_step: np.ndarray, rewards: np.ndarray, rows: ScoredRows, module_id, metrics):
+        """Reward switching of one module's chunks (``constraint_mode="filter"``, RSPO):
+        :func:`~rllib_sipo.diversity.reward_switching.reward_switch` on each chunk's own ``D_j(tau)``
+        (from the unscaled ``per_step`` rewards, aggregated like ``D_j``). Returns the switched
+        intrinsic rewards ``(sum T_i, K)`` and the per-step task-reward mask ``(sum T_i,)`` that
+        :class:`~rllib_sipo.algorithm.connectors.MultiHeadGAE` applies to the env reward."""
+        novelty = trajectory_novelty(per_step, rows.lengths, rows.scored, self.aggregate)
+        masks = reward_switch(novelty, self.delta, intrinsic=self.filter_intrinsic)
+        step_chunk = np.repeat(np.arange(len(rows.lengths)), rows.lengths)
+        if metrics is not None:
+            metrics.log_value((module_id, C.NUM_JUDGED_TRAJECTORIES), int(masks.judged.sum()), reduce="sum")
+            accepted = int((masks.judged & (masks.task > 0)).sum())
+            metrics.log_value((module_id, C.NUM_ACCEPTED_TRAJECTORIES), accepted, reduce="sum")
+            for j in range(masks.novel.shape[1]):
+                key = C.per_archive_key(C.NUM_NOVEL_TRAJECTORIES, j + 1)
+                metrics.log_value((module_id, key), int(masks.novel[:, j].sum()), reduce="sum")
+        switched = (rewards * masks.intrinsic[step_chunk]).astype(np.float32)
+        return switched, masks.task[step_chunk]
 
     def _add(self, batch, column: str, values: np.ndarray, rows: ScoredRows, chunks) -> None:
         for chunk, episode in zip(pad_chunks(values, rows.lengths), chunks):
