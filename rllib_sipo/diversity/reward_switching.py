@@ -52,9 +52,7 @@ class SwitchMasks:
     intrinsic: np.ndarray  # (n, K) float32: factor of r_int_j
 
 
-def trajectory_novelty(
-    per_step: np.ndarray, lengths: Sequence[int], scored: np.ndarray, aggregate: str
-) -> np.ndarray:
+def trajectory_novelty(per_step: np.ndarray, lengths: Sequence[int], scored: np.ndarray, aggregate: str) -> np.ndarray:
     """``(n, K)``: each trajectory's ``D_j(tau)`` from its per-step rewards ``(sum T_i, K)``.
 
     Only scored steps count; a trajectory without one gets NaN.

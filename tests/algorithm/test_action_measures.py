@@ -89,12 +89,16 @@ def _expected_rows(episodes, modules, form="nll"):
 
 
 @pytest.mark.parametrize(
-    "env_name, form", [("navigation", "nll"), ("navigation", "rspo"), ("grid", "nll")], ids=["box", "box-rspo", "discrete"]
+    "env_name, form",
+    [("navigation", "nll"), ("navigation", "rspo"), ("grid", "nll")],
+    ids=["box", "box-rspo", "discrete"],
 )
 def test_ce_reward_is_the_archived_policies_nll_of_the_taken_action(request, env_name, form):
     """r_int_j of step t = -log pi_j(a_t | s_t) under archived policy j (Box and Discrete actions), computed
     here by hand from copies of the archived modules taken before their checkpoints were written."""
-    checkpoints, archives, modules = request.getfixturevalue(f"{'nav' if env_name == 'navigation' else 'grid'}_policies")
+    checkpoints, archives, modules = request.getfixturevalue(
+        f"{'nav' if env_name == 'navigation' else 'grid'}_policies"
+    )
     env = GRID if env_name == "grid" else {}
     algo = tiny_config(
         **env,
@@ -156,7 +160,9 @@ def test_rspo_switch_zeros_the_task_reward_of_exactly_the_non_novel_trajectories
         episode.set_rewards(new_data=np.ones(len(episode), dtype=np.float32), at_indices=slice(0, len(episode)))
     per_step_rows = _expected_rows(episodes, modules)
     novelty = np.stack([rows.mean(axis=0) for rows in per_step_rows])  # diversity_aggregate="mean"
-    delta = float(np.median(novelty.min(axis=1)))
+    ordered = np.sort(novelty.min(axis=1))
+    half = len(ordered) // 2
+    delta = float(ordered[half - 1] + ordered[half]) / 2  # between two trajectories: no float32 tie
     novel = novelty >= delta
     accepted = novel.all(axis=1)
     assert 0 < accepted.sum() < len(episodes), "the constructed case needs both kinds of trajectories"
@@ -213,7 +219,7 @@ def test_rspo_trains_without_dual_steps_and_reports_the_acceptance(nav_policies)
             assert judged > 0
             assert sipo["accepted_fraction"] == pytest.approx(learner["sipo_num_accepted_trajectories"] / judged)
             for j in (1, 2):
-                assert sipo[f"accepted_fraction"] <= sipo[f"novel_fraction_{j}"] <= 1.0
+                assert sipo["accepted_fraction"] <= sipo[f"novel_fraction_{j}"] <= 1.0
                 assert math.isfinite(sipo[f"D_{j}"])
     finally:
         algo.stop()
@@ -231,7 +237,10 @@ def test_rspo_trains_without_dual_steps_and_reports_the_acceptance(nav_policies)
             "only the action-based measures ['ce'] read the archived policies",
         ),
         ({"diversity_measure": "ce", "delta": "auto"}, "delta='auto' is calibrated from an archive's state spread"),
-        ({"constraint_mode": "switch"}, "constraint_mode='switch' is invalid: it must be one of ['lagrangian', 'filter']"),
+        (
+            {"constraint_mode": "switch"},
+            "constraint_mode='switch' is invalid: it must be one of ['lagrangian', 'filter']",
+        ),
         ({"filter_intrinsic": "all"}, "it must be one of ['rejected', 'rejection_rate']"),
         ({"action_novelty_form": "kl"}, "it must be one of ['nll', 'rspo']"),
         ({"archive_policy_checkpoints": [""]}, "one per archive"),

@@ -150,7 +150,9 @@ class MultiHeadGAE(ConnectorV2):
         values = unpad(episode_lens, convert_to_numpy(values), stateful)
         env_rewards = flat[Columns.REWARDS]
         if C.TASK_REWARD_MASK in module_batch:  # reward switching (constraint_mode="filter", RSPO)
-            env_rewards = env_rewards * unpad(episode_lens, convert_to_numpy(module_batch[C.TASK_REWARD_MASK]), stateful)
+            env_rewards = env_rewards * unpad(
+                episode_lens, convert_to_numpy(module_batch[C.TASK_REWARD_MASK]), stateful
+            )
         rewards = np.concatenate([env_rewards[:, None], intrinsic], axis=1)
         assert rewards.shape == values.shape, (
             f"Module {module_id!r} has {values.shape[1]} value heads but the batch has "
