@@ -29,7 +29,7 @@ from tests.tiny import tiny_config
 
 BAD_SETTINGS = [
     # (settings, the value as the message shows it, the rule, the fix)
-    ({"diversity_measure": "kl"}, "diversity_measure='kl'", r"one of \['rbf', 'wd'\]", "set diversity_measure"),
+    ({"diversity_measure": "kl"}, "diversity_measure='kl'", r"one of \['rbf', 'wd', 'ce'\]", "set diversity_measure"),
     ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp'", "one of", "set rbf_reward_form"),
     ({"alpha": -0.5}, "alpha=-0.5", "finite number >= 0", "alpha=0 trains unconstrained"),
     ({"alpha": True}, "alpha=True", "finite number >= 0", "pass a number"),
@@ -262,7 +262,16 @@ def test_validate_reads_each_archive_footer_once(two_archives, monkeypatch):
 EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
 PAPER = {"rbf_reward_form": "paper"}
 VALUES = {
-    "diversity_measure": st.sampled_from(["rbf", "wd"]).map(lambda v: ({"diversity_measure": v}, {})),
+    "diversity_measure": st.sampled_from(["rbf", "wd", "ce"]).map(lambda v: ({"diversity_measure": v}, {})),
+    "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
+    "filter_intrinsic": st.sampled_from(["rejected", "rejection_rate"]).map(lambda v: ({"filter_intrinsic": v}, {})),
+    "action_novelty_form": st.sampled_from(["nll", "rspo"]).map(lambda v: ({"action_novelty_form": v}, {})),
+    "archive_policy_checkpoints": st.lists(st.text(min_size=1, max_size=20), min_size=1, max_size=3).map(
+        lambda v: (
+            {"archive_policy_checkpoints": v},
+            {"diversity_measure": "ce", "delta": 3.8, "archives": [f"a{i}.parquet" for i in range(len(v))]},
+        )
+    ),
     "delta": st.one_of(st.none(), EDGE, st.floats(allow_nan=False, allow_infinity=False), st.just("auto")).map(
         lambda v: ({"delta": v}, {"diversity_measure": "wd"})
     ),
