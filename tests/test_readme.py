@@ -83,6 +83,8 @@ RUN_HERE = [
     "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
     "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
     "rllib-sipo evaluate ~/ray_results/navigation-quick",
+    "rllib-sipo train file tuned_examples/navigation_4_ce.yaml",
+    "rllib-sipo train file tuned_examples/navigation_4_rspo.yaml",
     "python benchmarks/gridworld_measures.py",
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
     "python benchmarks/landmarks.py --out runs/landmarks",
