@@ -11,8 +11,10 @@
 #     archive j on every trajectory by 1 - the batch's acceptance rate against j (rspo/multi_agent/agent.py).
 #   alpha 0.01: their novelty reward is 0.01 x the novelty (normalized_t_dis = t_dis * 0.01), exploration
 #     weight 1.0 (exploration_reward_alpha); lambda_init 1 makes the weight alpha x 1 x the rate.
-# Ours: delta 0.5 (their thresholds are per task and not in the repository; measured here: see the README),
-#   against the per-step mean novelty (diversity_aggregate mean; the authors' code uses a discounted sum,
+# Ours: delta 1.2 (their thresholds are per task and not in the repository): App. B.6's 1.2-1.4 x D, with
+#   D_1 = 0.91 measured for policy 2's first iteration against policy 1 in an 8000-step run of this file
+#   (Gaussian exploration noise alone gives ~sigma^2 per dimension); a rough value, not tuned. It is
+#   compared with the per-step mean novelty (diversity_aggregate mean; the authors' code uses a discounted sum,
 #   gamma 0.995, of the same per-step novelty). Everything else: as in navigation_4_wd.yaml.
 navigation-4-rspo:
   run: SIPO
@@ -45,7 +47,7 @@ navigation-4-rspo:
     diversity_features: [0, 1]
     state_stack: 1
     feature_normalization: none
-    delta: 0.5
+    delta: 1.2
     alpha: 0.01
     lambda_init: 1.0
     lambda_max: 1.0
