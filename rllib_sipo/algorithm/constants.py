@@ -13,6 +13,9 @@ MULTI_HEAD_VALUE_TARGETS = "sipo_value_targets"
 FEATURES = "sipo_features"
 #: (B,) bool (SIPO-WD only): rows whose state is scored by the intrinsic reward.
 SCORED_MASK = "sipo_scored_mask"
+#: (B,) float32 (constraint_mode="filter" only): 1.0 on the steps of novel episodes, 0.0 on filtered ones;
+#: the env reward is multiplied by it before GAE (rllib_sipo.diversity.filtering).
+TASK_REWARD_MASK = "sipo_task_reward_mask"
 
 # --- Keys of the connector pipeline's `shared_data` dict. --------------------------------------------
 #: list of per-episode stacked feature arrays, in `single_agent_episode_iterator` order.
@@ -29,6 +32,15 @@ INTRINSIC_REWARD_SUM = "sipo_intrinsic_reward_sum"  # sum of r_int_j over scored
 NUM_SCORED_STATES = "sipo_num_scored_states"
 WD_CRITIC_LOSS = "sipo_wd_critic_loss"  # per archive
 VALUE_LOSS_PER_HEAD = "sipo_vf_loss_head"  # per head: head 0 = env, head j = archive j
+# constraint_mode="filter": episode chunks judged (with a scored state), those below delta per archive,
+# and those filtered (below delta for some archive: no task reward).
+NUM_JUDGED_EPISODES = "sipo_num_judged_episodes"
+NUM_BELOW_THRESHOLD = "sipo_num_below_threshold"  # per archive
+NUM_FILTERED_EPISODES = "sipo_num_filtered_episodes"
+# diversity_measure="mmd" (DIPG): MMD^2 of the batch's scored states against archive j (mean over
+# learner batches), and how many batches chose archive j as the closest one.
+MMD2_BATCH = "sipo_mmd2"  # per archive
+CLOSEST_ARCHIVE_COUNT = "sipo_closest_archive_count"  # per archive
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
@@ -39,6 +51,9 @@ CONSTRAINT_SATISFIED = "constraint_satisfied"  # 1.0 if D_j >= delta else 0.0
 INTRINSIC_REWARD = "intrinsic_reward_mean"  # mean r_int_j per timestep this iteration
 NUM_ARCHIVES = "num_archives"
 DUAL_UPDATE_SKIPPED = "dual_update_skipped"  # 1.0 when the batch had no complete episode
+FILTERED_FRACTION = "filtered_fraction"  # filter: fraction of judged episodes with no task reward (and per archive)
+MMD2 = "mmd2"  # mmd (DIPG): MMD^2 against archive j this iteration
+CLOSEST_FRACTION = "closest_fraction"  # mmd (DIPG): fraction of learner batches that chose archive j
 
 # --- Module buffers / attribute names (checkpointed with the RLModule state). -----------------------
 MODULE_LAMBDAS = "sipo_lambdas"

@@ -10,7 +10,9 @@
   have their own RMSprop optimizer; their weights are clipped to ``[-wd_clip, wd_clip]`` after
   every step (Sec. 5.2).
 * :meth:`apply_dual_update` is called by the algorithm with the *aggregated* ``D_j`` (the same on
-  every learner), so all learners take the same dual step.
+  every learner), so all learners take the same dual step (not with ``constraint_mode="filter"``,
+  ``fixed_lambda`` or DIPG's ``diversity_measure="mmd"``, whose multipliers are the closest-archive
+  choice the ``IntrinsicRewards`` piece makes per batch).
 """
 
 from __future__ import annotations
@@ -78,6 +80,8 @@ class SIPOTorchLearner(PPOTorchLearner):
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
                 aggregate=config.diversity_aggregate,
+                constraint_mode=config.constraint_mode,
+                delta=config.delta,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))

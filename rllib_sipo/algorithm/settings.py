@@ -21,10 +21,12 @@ from rllib_sipo.diversity.calibration import AUTO
 from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
+from rllib_sipo.diversity.filtering import CONSTRAINT_MODES
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
 
 __all__ = [
+    "CONSTRAINT_MODES",
     "DIVERSITY_MEASURES",
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
@@ -39,7 +41,9 @@ __all__ = [
     "check_settings",
 ]
 
-DIVERSITY_MEASURES = ("rbf", "wd")
+DIVERSITY_MEASURES = ("rbf", "wd", "mmd")
+#: The measures whose per-episode D_j is compared with delta (SIPO's constraint); "mmd" (DIPG) has none.
+CONSTRAINED_MEASURES = ("rbf", "wd")
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
 LAMBDA_LR_SCALES = ("absolute", "delta")
@@ -56,6 +60,7 @@ class SIPOSettings:
     """
 
     diversity_measure: str = "rbf"
+    constraint_mode: str = "lagrangian"
     delta: Optional[float] = None
     alpha: float = 1.0
     lambda_max: float = 1.0
@@ -171,6 +176,8 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
     The Wasserstein forms take either sign.
     """
     archives = values.get("archives") or []
+    if value is None and values.get("diversity_measure") == "mmd":
+        return  # DIPG has no threshold: it maximizes the MMD to the closest archive (App. D.3)
     if value is None:
         if archives:
             raise _error(
@@ -202,6 +209,45 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
             "so D_j >= delta is never met and every multiplier sits at lambda_max",
             "pass delta < 0 (e.g. 1.2-1.4 x D(pi_0, pi_1), paper App. B.6), or rbf_reward_form='log' for "
             "a positive threshold",
+        )
+
+
+def _check_diversity_measure(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """One of :data:`DIVERSITY_MEASURES`; "mmd" (DIPG, App. D.3) uses the exact kernel and no threshold."""
+    _choice(DIVERSITY_MEASURES)(name, value, values)
+    if value == "mmd" and values.get("rbf_estimator") != RBF_ESTIMATOR_EXACT:
+        raise _error(
+            name,
+            value,
+            f"DIPG's MMD needs the kernel means of the batch's own states and of the archive's, which only "
+            f"rbf_estimator={RBF_ESTIMATOR_EXACT!r} computes (got rbf_estimator={values.get('rbf_estimator')!r})",
+            f"set rbf_estimator={RBF_ESTIMATOR_EXACT!r} (and archive_max_states to bound the cost)",
+        )
+
+
+def _check_constraint_mode(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """ "lagrangian" (GDA, Eq. 6) or "filter" (Sec. 6.3 ablation, rllib_sipo.diversity.filtering)."""
+    _choice(CONSTRAINT_MODES)(name, value, values)
+    if value != "filter":
+        return
+    measure = values.get("diversity_measure")
+    if measure not in CONSTRAINED_MEASURES:
+        raise _error(
+            name,
+            value,
+            f"the filter compares each episode's D_j with delta, and diversity_measure={measure!r} has no "
+            "threshold (DIPG maximizes the MMD to the closest archive)",
+            f"use constraint_mode='lagrangian' with {measure!r}, or diversity_measure in {list(CONSTRAINED_MEASURES)}",
+        )
+    lambda_init = values.get("lambda_init")
+    if values.get("archives") and _is_number(lambda_init) and lambda_init == 0:
+        raise _error(
+            name,
+            value,
+            "the filter takes no dual step, so the multipliers stay at lambda_init=0 and the filtered "
+            "episodes' intrinsic objective weighs nothing",
+            "set lambda_init > 0, e.g. the WD setting's lambda_max (App. D.4: the filter keeps the WD setting's "
+            "hyperparameters)",
         )
 
 
@@ -295,7 +341,8 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
 #: Zeros: alpha = 0 is the repeated-PPO baseline (kept); lambda_max = 0 would clip every multiplier
 #: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
 SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
-    "diversity_measure": _choice(DIVERSITY_MEASURES),
+    "diversity_measure": _check_diversity_measure,
+    "constraint_mode": _check_constraint_mode,
     "delta": _auto_or(_check_delta),
     "alpha": _auto_or(
         _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")
@@ -358,6 +405,6 @@ def check_settings(values: Mapping[str, Any]) -> None:
     defaults = SIPOSettings()
     merged = {name: values.get(name, getattr(defaults, name)) for name in SIPO_SETTING_NAMES}
     # Settings that others' rules read (the archives, for delta; the reward form) go first.
-    first = ("archives", "diversity_measure", "rbf_reward_form", "lambda_max")
+    first = ("archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "lambda_max")
     for name in (*first, *(n for n in SIPO_SETTING_NAMES if n not in first)):
         SETTING_RULES[name](name, merged[name], merged)

@@ -13,7 +13,8 @@ Computing ``D_j`` once from aggregated sums keeps it identical with ``num_learne
 Results carry, under ``result["sipo"]`` (one scalar per archive j; see docs/metrics.md):
 ``lambda_j``, ``lambda_spread_j`` (max - min of lambda_j over the learners, 0 when healthy),
 ``D_j``, ``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives`` and
-``dual_update_skipped``. With several SIPO modules (multi-agent, not shared) the keys are
+``dual_update_skipped``; with ``constraint_mode="filter"`` also ``filtered_fraction`` and
+``filtered_fraction_j``, with ``diversity_measure="mmd"`` (DIPG) ``mmd2_j`` and ``closest_fraction_j``. With several SIPO modules (multi-agent, not shared) the keys are
 nested one level deeper by module id.
 
 Config and algorithm share this module, as RLlib's ``ppo.py`` does: each refers to the other.
@@ -143,6 +144,7 @@ class SIPOConfig(PPOConfig):
         self,
         *,
         diversity_measure: str = NotProvided,
+        constraint_mode: str = NotProvided,
         delta: Optional[float] = NotProvided,
         alpha: float = NotProvided,
         lambda_max: float = NotProvided,
@@ -181,7 +183,17 @@ class SIPOConfig(PPOConfig):
         (its type and default); what it means is written here, once.
 
         Args:
-            diversity_measure: "rbf" (SIPO-RBF, Eq. 7) or "wd" (SIPO-WD, Eq. 8).
+            diversity_measure: "rbf" (SIPO-RBF, Eq. 7), "wd" (SIPO-WD, Eq. 8), or "mmd": the DIPG
+                baseline (App. D.3; rllib_sipo.diversity.mmd), the MMD with SIPO-RBF's kernel
+                (rbf_sigma2 / rbf_gamma) and features against the closest archive (smallest MMD,
+                chosen per batch), maximized by policy gradient with the per-state witness reward
+                2 (mu_P(s) - mu_Q(s)) weighted by alpha (the paper: 0.1); no threshold (delta may be
+                None), no dual step (lambda_j reports the choice: 1 for the closest archive, else 0).
+            constraint_mode: How D_j >= delta is enforced: "lagrangian" (SIPO's GDA, Eq. 6) or
+                "filter" (the Sec. 6.3 / Table 5 ablation, rllib_sipo.diversity.filtering): no dual
+                step, the multipliers stay at lambda_init, and an episode whose own D_j is below
+                delta for some archive j gets no task reward (it trains on the intrinsic objective
+                only); novel episodes keep it.
             delta: Diversity threshold delta of the constraint D_j >= delta (Eq. 2). Required once
                 archives are given: it depends on the env and reward form; App. B.6 sets
                 delta = 1.2-1.4 x D(pi_0, pi_1). "auto" (population driver only): chosen after
@@ -466,7 +478,13 @@ class SIPO(PPO):
         current = _every_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
         module_ids = sorted(current[0])
         measured = {mid: self.measured_diversities(mid) for mid in module_ids}
-        step_now = not config.fixed_lambda and self.training_iteration >= config.lambda_warmup_iters
+        # GDA only: the filter ablation and DIPG ("mmd") take no dual step (Sec. 6.3, App. D.3).
+        step_now = (
+            not config.fixed_lambda
+            and config.constraint_mode == "lagrangian"
+            and config.diversity_measure != "mmd"
+            and self.training_iteration >= config.lambda_warmup_iters
+        )
         diversities = {mid: measured[mid]["D"] for mid in module_ids}
         # Every learner takes the same step from the same aggregated D_j; their answers give the
         # reported multipliers (the first learner's) and how far the learners disagree (0 if healthy).
@@ -486,8 +504,36 @@ class SIPO(PPO):
                     C.LAMBDA: lambdas[mid][j],
                     C.LAMBDA_SPREAD: spread[mid][j],
                     C.DIVERSITY: d,
-                    C.CONSTRAINT_SATISFIED: math.nan if math.isnan(d) else float(d >= config.delta),
+                    C.CONSTRAINT_SATISFIED: (
+                        math.nan if math.isnan(d) or config.delta is None else float(d >= config.delta)
+                    ),
                     C.INTRINSIC_REWARD: measured[mid]["r"][j],
+                    **self._option_metrics(mid, j + 1),
                 }
                 for name, value in values.items():
                     self.metrics.log_value(prefix + (C.per_archive_key(name, j + 1),), value, window=1)
+            if config.constraint_mode == "filter":
+                judged = self._peek_learner(mid, C.NUM_JUDGED_EPISODES)
+                filtered = self._peek_learner(mid, C.NUM_FILTERED_EPISODES)
+                fraction = filtered / judged if judged else math.nan
+                self.metrics.log_value(prefix + (C.FILTERED_FRACTION,), fraction, window=1)
+
+    def _option_metrics(self, module_id: str, j: int) -> Dict[str, float]:
+        """Per-archive metrics of the filter ablation and of DIPG, from the learners' summed counts."""
+        config: SIPOConfig = self.config
+        if config.constraint_mode == "filter":
+            judged = self._peek_learner(module_id, C.NUM_JUDGED_EPISODES)
+            below = self._peek_learner(module_id, C.per_archive_key(C.NUM_BELOW_THRESHOLD, j))
+            return {C.FILTERED_FRACTION: below / judged if judged else math.nan}
+        if config.diversity_measure == "mmd":
+            batches = sum(
+                self._peek_learner(module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, k))
+                for k in range(1, config.num_archives + 1)
+            )
+            mmd2 = self._peek_learner(module_id, C.per_archive_key(C.MMD2_BATCH, j))
+            closest = self._peek_learner(module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j))
+            return {
+                C.MMD2: mmd2 / batches if batches else math.nan,
+                C.CLOSEST_FRACTION: closest / batches if batches else math.nan,
+            }
+        return {}

@@ -235,7 +235,9 @@ class _Population:
         settings.validate()
         self.settings = settings
         self.stop = validate_stop(stop)
-        if num_policies >= 2 and self.base_config.get(X.CONFIG_DELTA) is None:
+        # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive: it has no threshold.
+        thresholded = self.base_config.get("diversity_measure") != "mmd"
+        if num_policies >= 2 and thresholded and self.base_config.get(X.CONFIG_DELTA) is None:
             raise ExperimentSpecError(
                 f"delta is not set, but num_policies={num_policies} means policies 2..{num_policies} train under "
                 "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
@@ -293,6 +295,8 @@ class _Population:
         if not storage.exists(path):
             return
         config = build_sipo_config({k: v for k, v in wanted.items() if k != "archives"})
+        if config.delta is None:  # DIPG ("mmd"): no threshold, nothing to diagnose
+            return
         tracker = ConstraintTracker(config.delta, config.lambda_max)
         for line in storage.read_text(path).splitlines():
             if line.strip():

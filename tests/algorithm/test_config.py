@@ -29,7 +29,26 @@ from tests.tiny import tiny_config
 
 BAD_SETTINGS = [
     # (settings, the value as the message shows it, the rule, the fix)
-    ({"diversity_measure": "kl"}, "diversity_measure='kl'", r"one of \['rbf', 'wd'\]", "set diversity_measure"),
+    ({"diversity_measure": "kl"}, "diversity_measure='kl'", r"one of \['rbf', 'wd', 'mmd'", "set diversity_measure"),
+    (
+        {"diversity_measure": "mmd", "rbf_estimator": "coreset"},
+        "diversity_measure='mmd'",
+        "only rbf_estimator='exact' computes",
+        "set rbf_estimator='exact'",
+    ),
+    ({"constraint_mode": "gda"}, "constraint_mode='gda'", r"one of \['lagrangian', 'filter'\]", "set constraint_mode"),
+    (
+        {"constraint_mode": "filter", "diversity_measure": "mmd"},
+        "constraint_mode='filter'",
+        "has no threshold",
+        "use constraint_mode='lagrangian'",
+    ),
+    (
+        {"constraint_mode": "filter", "archives": ["a.parquet"], "delta": 1.0, "lambda_init": 0.0},
+        "constraint_mode='filter'",
+        "intrinsic objective weighs nothing",
+        "set lambda_init > 0",
+    ),
     ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp'", "one of", "set rbf_reward_form"),
     ({"alpha": -0.5}, "alpha=-0.5", "finite number >= 0", "alpha=0 trains unconstrained"),
     ({"alpha": True}, "alpha=True", "finite number >= 0", "pass a number"),
@@ -262,7 +281,8 @@ def test_validate_reads_each_archive_footer_once(two_archives, monkeypatch):
 EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
 PAPER = {"rbf_reward_form": "paper"}
 VALUES = {
-    "diversity_measure": st.sampled_from(["rbf", "wd"]).map(lambda v: ({"diversity_measure": v}, {})),
+    "diversity_measure": st.sampled_from(["rbf", "wd", "mmd"]).map(lambda v: ({"diversity_measure": v}, {})),
+    "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
     "delta": st.one_of(st.none(), EDGE, st.floats(allow_nan=False, allow_infinity=False), st.just("auto")).map(
         lambda v: ({"delta": v}, {"diversity_measure": "wd"})
     ),

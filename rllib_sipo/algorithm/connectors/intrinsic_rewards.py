@@ -13,10 +13,21 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
   scored (App. D.1, navigation).
 * ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (SIPO-WD only): the normalized
   scored states, so the learner trains each critic on exactly the states it rewards.
+* ``TASK_REWARD_MASK`` ``(T + 1,)`` (``constraint_mode="filter"`` only): 0.0 on every step of a chunk
+  whose own ``D_j`` is below ``delta`` for some archive j, else 1.0; ``MultiHeadGAE`` multiplies the
+  env reward by it (:mod:`rllib_sipo.diversity.filtering`).
+
+With ``diversity_measure="mmd"`` (DIPG, :mod:`rllib_sipo.diversity.mmd`) column j is the MMD witness
+reward ``2 (mu_P(s) - mu_Qj(s))`` with ``mu_P`` over this module's scored states of the batch, and the
+module's multipliers are set to the one-hot choice of the closest archive (smallest ``MMD^2``), which
+``MultiHeadGAE`` then reads as the weights: DIPG's loss acts against that archive only.
 
 Metrics (per module, ``reduce="sum"``, so they add up over learners): ``sipo_episode_diversity_sum_j``
 (sum over complete episodes of their intrinsic return against archive j),
-``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j``.
+``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j``; with the
+filter the counts behind ``filtered_fraction`` (``sipo_num_judged_episodes``,
+``sipo_num_below_threshold_j``, ``sipo_num_filtered_episodes``); with "mmd" ``sipo_mmd2_j`` and
+``sipo_closest_archive_count_j``.
 
 The row bookkeeping is plain numpy, unit-tested on hand-built inputs: :func:`scored_rows` (which
 feature row each step reaches, which steps are scored), :func:`pad_chunks` (one zero row per chunk
@@ -49,6 +60,8 @@ from rllib_sipo.diversity import (
     wd_intrinsic_reward,
 )
 from rllib_sipo.diversity.episode_diversity import check_aggregate
+from rllib_sipo.diversity.filtering import below_threshold, chunk_diversities, task_reward_mask
+from rllib_sipo.diversity.mmd import closest_archive_weights, mmd_witness_rewards, self_similarity
 
 
 @dataclass(frozen=True)
@@ -166,6 +179,8 @@ class IntrinsicRewards(ConnectorV2):
         aggregate: str = "sum",
         rbf_estimator: str = RBF_ESTIMATOR_EXACT,
         rbf_coreset_size: int = RBF_CORESET_SIZE,
+        constraint_mode: str = "lagrangian",
+        delta: Optional[float] = None,
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
@@ -173,7 +188,8 @@ class IntrinsicRewards(ConnectorV2):
         its episode's length, :func:`episode_divisors`); the other arguments are the SIPO settings of
         the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
         ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
-        built when the normalized archives are."""
+        built when the normalized archives are. ``constraint_mode="filter"`` writes ``TASK_REWARD_MASK``
+        from each chunk's ``D_j`` against ``delta``."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -187,7 +203,37 @@ class IntrinsicRewards(ConnectorV2):
         self.aggregate = aggregate
         self.rbf_estimator = rbf_estimator
         self.rbf_coreset_size = rbf_coreset_size
+        if constraint_mode == "filter" and delta is None:
+            raise ValueError(
+                "IntrinsicRewards: constraint_mode='filter' needs delta (the threshold episodes must reach)."
+            )
+        self.constraint_mode = constraint_mode
+        self.delta = delta
         self._coresets: Dict[Any, tuple] = {}
+        self._self_similarities: Dict[Any, tuple] = {}
+
+    def archive_self_similarities(self, module_id, module) -> list:
+        """``mean k(y, y')`` over each normalized archive (the archive-only term of ``MMD^2``), computed once
+        per module and normalized archives (``O(M^2)`` per archive, at the first batch)."""
+        archives = self.archives.normalized(module_id, module)
+        cached = self._self_similarities.get(module_id)
+        if cached is None or cached[0] is not archives:
+            values = [self_similarity(a, sigma2=self.rbf_sigma2, chunk_size=self.rbf_chunk_size) for a in archives]
+            cached = (archives, values)
+            self._self_similarities[module_id] = cached
+        return cached[1]
+
+    def mmd_rewards(self, states: torch.Tensor, module_id, module):
+        """DIPG: ``(N, K)`` witness rewards of the module's scored ``states`` and ``(K,)`` ``MMD^2`` per archive."""
+        with torch.no_grad():
+            return mmd_witness_rewards(
+                states,
+                self.archives.normalized(module_id, module),
+                sigma2=self.rbf_sigma2,
+                archive_self_similarities=self.archive_self_similarities(module_id, module),
+                horizon=self.horizon,
+                chunk_size=self.rbf_chunk_size,
+            )
 
     def rbf_coresets(self, module_id, module) -> list:
         """One coreset per normalized archive, rebuilt only when the normalized archives change."""
@@ -280,11 +326,18 @@ class IntrinsicRewards(ConnectorV2):
             )
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
             chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
-            if len(chosen):
+            if self.diversity_measure == "mmd":
+                scored_rewards, mmd2 = self.mmd_rewards(states[chosen], module_id, module)
+                rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
+                self._choose_closest(module_id, module, mmd2, metrics)
+            elif len(chosen):
                 rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
                     states[chosen], states[chosen - 1], module_id, module
                 )
             per_step = rewards.cpu().numpy().astype(np.float32)
+            if self.constraint_mode == "filter":
+                mask = self._filter(per_step, rows, module_id, metrics)
+                self._add(batch, C.TASK_REWARD_MASK, mask, rows, chunks)
             rewards_np = per_step
             if self.aggregate == "mean":
                 divisors = episode_divisors(
@@ -304,6 +357,31 @@ class IntrinsicRewards(ConnectorV2):
                     sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
                 log_diversity_sums(metrics, module_id, sums)
         return batch
+
+    def _choose_closest(self, module_id, module, mmd2: torch.Tensor, metrics) -> None:
+        """DIPG acts against the closest archive: the multipliers become the one-hot choice (smallest MMD^2)."""
+        weights = closest_archive_weights(mmd2)
+        if not bool(weights.any()):
+            return  # no scored state: keep the previous choice
+        module.set_lambdas(weights)
+        if metrics is not None:
+            for j, (value, weight) in enumerate(zip(mmd2.tolist(), weights.tolist()), start=1):
+                metrics.log_value((module_id, C.per_archive_key(C.MMD2_BATCH, j)), float(value), reduce="sum")
+                metrics.log_value((module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j)), weight, reduce="sum")
+
+    def _filter(self, per_step: np.ndarray, rows: ScoredRows, module_id, metrics) -> np.ndarray:
+        """The filter ablation: per step, 1.0 for chunks novel against every archive, 0.0 otherwise."""
+        diversities = chunk_diversities(per_step, rows.lengths, rows.scored, self.aggregate)
+        below = below_threshold(diversities, self.delta)
+        filtered = below.any(axis=1)
+        if metrics is not None:
+            judged = ~np.isnan(diversities).all(axis=1)
+            metrics.log_value((module_id, C.NUM_JUDGED_EPISODES), int(judged.sum()), reduce="sum")
+            metrics.log_value((module_id, C.NUM_FILTERED_EPISODES), int(filtered.sum()), reduce="sum")
+            for j in range(below.shape[1]):
+                key = C.per_archive_key(C.NUM_BELOW_THRESHOLD, j + 1)
+                metrics.log_value((module_id, key), int(below[:, j].sum()), reduce="sum")
+        return task_reward_mask(~filtered, rows.lengths)
 
     def _add(self, batch, column: str, values: np.ndarray, rows: ScoredRows, chunks) -> None:
         for chunk, episode in zip(pad_chunks(values, rows.lengths), chunks):

@@ -3,7 +3,9 @@
 Position: last in the learner pipeline, in place of RLlib's ``GeneralAdvantageEstimation`` (which
 knows one value head and standardizes per module before any combination would be possible).
 Reads: tensors ``REWARDS``, ``TERMINATEDS``, ``TRUNCATEDS``, ``INTRINSIC_REWARDS`` (absent = no
-archives), the module's ``1 + K`` value heads and its multipliers ``lambda_j``.
+archives), ``TASK_REWARD_MASK`` (present with ``constraint_mode="filter"``: the env reward is multiplied
+by it, so filtered episodes get no task reward), the module's ``1 + K`` value heads and its multipliers
+``lambda_j``.
 Writes: ``MULTI_HEAD_VALUE_TARGETS`` ``(B, 1 + K)`` (GAE targets of every head: env reward for head
 0, ``r_int_j`` for head j; their statistics update the archive heads' value normalization), ``VALUE_TARGETS`` (head 0, for RLlib's own metrics), and
 ``ADVANTAGES`` = standardize(``A_env + alpha * sum_j lambda_j A_j``): the Lagrangian of Eq. 6 with
@@ -147,7 +149,12 @@ class MultiHeadGAE(ConnectorV2):
             else np.zeros((num_rows, 0), np.float32)
         )
         values = unpad(episode_lens, convert_to_numpy(values), stateful)
-        rewards = np.concatenate([flat[Columns.REWARDS][:, None], intrinsic], axis=1)
+        task_rewards = flat[Columns.REWARDS]
+        if C.TASK_REWARD_MASK in module_batch:  # the filter ablation: no task reward for filtered episodes
+            task_rewards = task_rewards * unpad(
+                episode_lens, convert_to_numpy(module_batch[C.TASK_REWARD_MASK]), stateful
+            )
+        rewards = np.concatenate([task_rewards[:, None], intrinsic], axis=1)
         assert rewards.shape == values.shape, (
             f"Module {module_id!r} has {values.shape[1]} value heads but the batch has "
             f"{rewards.shape[1]} reward streams (1 env + {intrinsic.shape[1]} archives)."
