@@ -22,6 +22,9 @@ def test_there_are_examples_for_every_env():
         "cooperative_landmarks_wd.yaml",
         "navigation_quick.yaml",
         "navigation_sweep.yaml",
+        "navigation_4_fixl.yaml",
+        "navigation_4_filter.yaml",
+        "navigation_4_dipg.yaml",
     ):
         assert expected in names
 
@@ -36,4 +39,4 @@ def test_example_builds_a_valid_config(path):
         return  # a sweep: its samples are validated by the sweep tests
     config = build_sipo_config(spec.config)
     config.validate()
-    assert config.delta is not None
+    assert config.delta is not None or config.diversity_measure == "mmd"  # DIPG has no threshold

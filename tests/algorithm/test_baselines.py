@@ -10,7 +10,7 @@
 How these tests were seen to fail: with MultiHeadGAE ignoring ``TASK_REWARD_MASK`` the filtered
 episodes' env-head targets equal the unmasked ones; with the dual step still taken under the filter
 ``lambda_1`` moves off ``lambda_init``; with ``argmax`` instead of ``argmin`` of the MMD the far
-archive is chosen; with the MMD's sign flipped in the reward the "closest" weight goes to the far one.
+archive is chosen; with the witness reward's sign flipped the reward against the far archive is no longer the larger.
 """
 
 from __future__ import annotations
