@@ -62,6 +62,10 @@ BENCHMARK_SMOKE_ARGS = {
     "benchmarks/state_emd.py": ["--sizes", "40x50", "--before-max", "50"],
     "benchmarks/chaos.py": ["--trials", "1"],
     "benchmarks/scaling.py": ["--rounds", "1", "--batch", "400", "--epochs", "1", "--steps", "200"],
+    "benchmarks/compare.py": [
+        *("--tasks", "navigation", "cooperative", "--methods", "filter", "dipg", "ce"),
+        *("--seeds", "0", "--policies", "2", "--steps", "200", "--batch", "200", "--out", "runs/compare-smoke"),
+    ],
 }
 """Size options appended to a documented benchmark command (the same script, a tiny budget); a key
 ``"<script> --part <part>"`` is used for that part of a script before the script's own key."""
@@ -93,6 +97,7 @@ RUN_HERE = [
     "python benchmarks/intrinsic_reward.py --part scaling",
     "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
     "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
+    "OMP_NUM_THREADS=1 python benchmarks/compare.py --out runs/compare",
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
@@ -382,6 +387,7 @@ EXPECTED_OUTPUT = {
     "benchmarks/chaos.py": "trials recovered completely",
     "benchmarks/scaling.py": "max_concurrent",
     "benchmarks/state_emd.py": "POT network simplex",
+    "benchmarks/compare.py": "distinct strategies",
 }
 
 

@@ -1,0 +1,362 @@
+"""SIPO against its baselines and ablations under one driver and one budget (paper Tables 1 and 5, issue 13).
+
+Every method trains its population through the same :func:`rllib_sipo.population.driver.train_population`
+(iterative learning: M policies one after another, each constrained by the archives of the earlier
+ones), with the same env-step budget per policy on a task, the same seeds and the same scoring, so the
+rows of the table differ only by the method. Methods come from :data:`METHODS`: each names, per task, a
+tuned example and an overlay of config values on it. A method whose tuned example or config values do
+not exist yet on this checkout (e.g. CE and RSPO, built on another branch) is listed as pending and
+skipped; it runs as soon as its YAML and settings exist.
+
+Tasks (:data:`TASKS`):
+
+- ``navigation``: Navigation2D with N_L = 4 landmarks (Sec. 4.1, Table 1), M = 4 policies. Each seed
+  has its own landmark layout (``env_config.layout_seed = seed``) and base seed ``1000 * seed``, as in
+  ``benchmarks/landmarks.py``. A policy's strategy is the landmark its archive episodes
+  (``archive_episodes`` stochastic rollouts of the final policy) end on most often
+  (:mod:`rllib_sipo.evaluation.archive_landmarks`); success rate = the fraction of those episodes that
+  end on a landmark.
+- ``cooperative``: CooperativeLandmarks (2 agents, 3 landmarks; 6 optimal assignments), M = 3 policies,
+  from ``tuned_examples/cooperative_landmarks_wd.yaml`` (untuned: Table 9/12 values, see the file), with
+  ``layout_seed = seed``. A policy's strategy is the landmark assignment its greedy evaluation episodes
+  (:func:`rllib_sipo.evaluation.rollouts.evaluate_population`, 10 per policy) end in most often (none
+  if in that outcome some agent covers no landmark);
+  success rate = the fraction of those episodes in which every agent covers a landmark.
+
+Reported per task and method: distinct strategies over the population, mean (std over seeds, ddof 0)
+and every seed's value with its policies' strategies; success rate (mean over the population's
+policies and the seeds); env steps per policy; wall time per population (the manifest's per-policy
+wall times summed: training plus archive collection). Every seed is reported, not a selection.
+
+    python benchmarks/compare.py                                  # everything: 2 tasks, 6 seeds
+    python benchmarks/compare.py --tasks navigation --methods sipo-wd fix-l filter --seeds 0 1 2
+    python benchmarks/compare.py --steps 80000 --out runs/compare     # a smaller budget per policy
+    python benchmarks/compare.py --seeds 0 --policies 2 --steps 400 --batch 200   # a smoke run (seconds per population)
+
+Resumable: the driver's manifest skips finished populations (rerun the same command); changing
+``--steps`` for a finished run directory is refused by the driver. Writes ``compare.md``,
+``compare.csv`` and ``compare_per_seed.csv`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+import pandas as pd
+
+import rllib_sipo  # noqa: F401
+from rllib_sipo.algorithm.settings import SIPOSettingsError, check_settings
+from rllib_sipo.envs import Navigation2D
+from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts
+from rllib_sipo.population import manifest as M
+from rllib_sipo.population.driver import train_population
+from rllib_sipo.population.experiment import deep_merge, load_experiment_file
+from rllib_sipo.population.progress import markdown_table
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
+EVALUATION_EPISODES = 10
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where a method's config comes from on one task: a tuned example plus config values over it."""
+
+    example: str
+    overlay: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Method:
+    label: str
+    reference: str
+    sources: Dict[str, Source]  # per task; a task without a source is pending for this method
+    pending_reason: str = ""  # set: not runnable through this driver yet, whatever exists
+
+
+@dataclass(frozen=True)
+class Task:
+    label: str
+    scorer: str  # "archive_landmarks" or "evaluation"
+
+
+TASKS = {
+    "navigation": Task("Navigation2D, N_L = 4", "archive_landmarks"),
+    "cooperative": Task("CooperativeLandmarks, 2 agents, 3 landmarks", "evaluation"),
+}
+
+NAV_RBF, NAV_WD, COOP_WD = "navigation_4_rbf.yaml", "navigation_4_wd.yaml", "cooperative_landmarks_wd.yaml"
+
+#: The methods, by command-line name. Overlays on the cooperative task are untuned starting points
+#: (the cooperative WD example's own values are Table 9/12's, see its header).
+METHODS: Dict[str, Method] = {
+    "sipo-rbf": Method(
+        "SIPO-RBF",
+        "Sec. 5.2, Eq. 7",
+        {
+            "navigation": Source(NAV_RBF),
+            # The log-form RBF novelty on the same features; delta chosen by the driver after policy 1
+            # (App. B.6 calibration, rllib_sipo.population.calibration) rather than guessed.
+            "cooperative": Source(COOP_WD, {"diversity_measure": "rbf", "rbf_reward_form": "log", "delta": "auto"}),
+        },
+    ),
+    "sipo-wd": Method("SIPO-WD", "Sec. 5.2, Eq. 8", {"navigation": Source(NAV_WD), "cooperative": Source(COOP_WD)}),
+    "fix-l": Method(
+        "fix-L",
+        "Sec. 6.3, Table 5; App. D.4 (lambda = 0.2)",
+        {
+            "navigation": Source("navigation_4_fixl.yaml"),
+            "cooperative": Source(COOP_WD, {"fixed_lambda": True, "lambda_init": 0.2}),
+        },
+    ),
+    "filter": Method(
+        "filter",
+        "Sec. 6.3, Table 5; App. D.4 (WD setting)",
+        {
+            "navigation": Source("navigation_4_filter.yaml"),
+            # The WD setting's multiplier bound (lambda_max 1) as the held weight, as on navigation.
+            "cooperative": Source(COOP_WD, {"constraint_mode": "filter", "lambda_init": 1.0}),
+        },
+    ),
+    "dipg": Method(
+        "DIPG",
+        "Masood & Doshi-Velez 2019; App. D.3 (MMD coefficient 0.1)",
+        {
+            "navigation": Source("navigation_4_dipg.yaml"),
+            # SIPO-RBF's kernel (rbf_gamma x feature dim on min-max features) on the same global state.
+            "cooperative": Source(COOP_WD, {"diversity_measure": "mmd", "alpha": 0.1, "delta": None}),
+        },
+    ),
+    "ppo": Method(
+        "repeated PPO (alpha = 0)",
+        "no diversity: the same driver and settings",
+        {"navigation": Source(NAV_RBF, {"alpha": 0.0}), "cooperative": Source(COOP_WD, {"alpha": 0.0})},
+    ),
+    "ce": Method(
+        "CE",
+        "Sec. 6.3, Table 5; App. D.4 (threshold 3.8, intrinsic scale 1/1000 of WD's)",
+        {
+            "navigation": Source("navigation_4_ce.yaml"),
+            "cooperative": Source(COOP_WD, {"diversity_measure": "ce"}),
+        },
+    ),
+    "rspo": Method(
+        "RSPO",
+        "Zhou et al. 2022; App. D.3",
+        {"navigation": Source("navigation_4_rspo.yaml"), "cooperative": Source("cooperative_landmarks_rspo.yaml")},
+    ),
+    "pbt": Method(
+        "PBT",
+        "Eq. 1, Tables 1 and 5",
+        {},
+        pending_reason="PBT trains M policies jointly in one run, not through the iterative driver",
+    ),
+}
+DEFAULT_METHODS = list(METHODS)
+
+
+def pending_reason(method: str, task: str) -> Optional[str]:
+    """Why ``method`` cannot run on ``task`` on this checkout (None: it can)."""
+    entry = METHODS[method]
+    if entry.pending_reason:
+        return entry.pending_reason
+    source = entry.sources.get(task)
+    if source is None:
+        return f"no source for task {task!r}"
+    if not (EXAMPLES / source.example).is_file():
+        return f"tuned_examples/{source.example} does not exist yet"
+    sipo_values = {k: v for k, v in source.overlay.items() if k != "delta"}
+    try:
+        check_settings(sipo_values)
+    except SIPOSettingsError as error:
+        return f"its settings are not available here ({error})"
+    return None
+
+
+def method_spec(method: str, task: str) -> Tuple[Dict[str, Any], int, Dict[str, Any]]:
+    """The method's config on ``task`` (example + overlay), its number of policies and its archive settings."""
+    source = METHODS[method].sources[task]
+    spec = load_experiment_file(str(EXAMPLES / source.example))
+    config = deep_merge(copy.deepcopy(spec.config), source.overlay)
+    return config, spec.settings.num_policies, spec.settings
+
+
+def score_navigation(run_dir: str, records: List[Dict[str, Any]], layout_seed: int) -> Tuple[List[str], List[float]]:
+    """Each policy's main landmark and success rate, from its archive episodes."""
+    env = Navigation2D(num_landmarks=4, layout_seed=layout_seed)
+    strategies, success = [], []
+    for record in records:
+        counts = archive_landmark_counts(os.path.join(run_dir, record[M.ARCHIVE_PATH]), env)
+        reached = counts[:-1]
+        strategies.append(str(int(np.argmax(reached))) if reached.sum() else "-")
+        success.append(float(reached.sum() / max(1, counts.sum())))
+    return strategies, success
+
+
+def score_by_evaluation(run_dir: str) -> Tuple[List[str], List[float]]:
+    """Each policy's most frequent outcome (landmark assignment) and success rate, from greedy episodes."""
+    from rllib_sipo.evaluation.rollouts import evaluate_population, main_landmark
+
+    evaluation = evaluate_population(run_dir, episodes=EVALUATION_EPISODES)
+    # A strategy is a whole assignment: a main outcome in which some agent covers no landmark counts as none.
+    strategies = [main_landmark(r) or "-" for r in evaluation.rollouts]
+    strategies = ["-" if label.endswith("=-") or "=-," in label else label for label in strategies]
+    success = [float(np.mean(r.terminated)) for r in evaluation.rollouts]
+    return strategies, success
+
+
+def run_population(
+    method: str,
+    task: str,
+    seed: int,
+    steps: int,
+    out: Path,
+    num_policies: Optional[int] = None,
+    batch: Optional[int] = None,
+) -> Dict[str, Any]:
+    config, default_policies, settings = method_spec(method, task)
+    config["env_config"] = {**config.get("env_config", {}), "layout_seed": seed}
+    config["seed"] = 1000 * seed
+    if batch:  # smoke runs only: the comparison itself uses the YAMLs' batches
+        config.update(train_batch_size_per_learner=batch, minibatch_size=max(1, batch // 2), num_epochs=1)
+    policies = num_policies or default_policies
+    run_dir = out / task / method / f"seed{seed}"
+    start = time.time()
+    result = train_population(
+        config,
+        policies,
+        str(run_dir),
+        {"num_env_steps_sampled_lifetime": steps},
+        archive_episodes=settings.archive_episodes,
+        archive_explore=settings.archive_explore,
+        progress_output=False,
+    )
+    records = result.manifest[M.POLICIES]
+    if TASKS[task].scorer == "archive_landmarks":
+        strategies, success = score_navigation(str(run_dir), records, seed)
+    else:
+        strategies, success = score_by_evaluation(str(run_dir))
+    return {
+        "task": task,
+        "method": METHODS[method].label,
+        "seed": seed,
+        "policies": policies,
+        "distinct": len({s for s in strategies if s != "-"}),
+        "strategies": " ".join(s.replace(" ", "") for s in strategies),
+        "success_rate": float(np.mean(success)),
+        "env_steps_per_policy": int(np.mean([r.get(M.ENV_STEPS) or 0 for r in records])),
+        "population_wall_s": round(sum(r.get(M.WALL_TIME_S) or 0.0 for r in records), 1),
+        "this_call_s": round(time.time() - start, 1),
+    }
+
+
+def summarize(rows: List[Dict[str, Any]]) -> pd.DataFrame:
+    frame = pd.DataFrame(rows)
+    summary = (
+        frame.groupby(["task", "method"], sort=False)
+        .agg(
+            seeds=("seed", "count"),
+            policies=("policies", "first"),
+            mean=("distinct", "mean"),
+            std=("distinct", lambda s: s.std(ddof=0)),
+            per_seed=("distinct", lambda s: " ".join(map(str, s))),
+            success=("success_rate", "mean"),
+            env_steps_per_policy=("env_steps_per_policy", "mean"),
+            wall_s_per_population=("population_wall_s", "mean"),
+        )
+        .reset_index()
+    )
+    summary["distinct strategies"] = [
+        f"{m:.2f} ({s:.2f}) of {p}" for m, s, p in zip(summary["mean"], summary["std"], summary["policies"])
+    ]
+    summary["success rate"] = summary["success"].map(lambda v: f"{v:.2f}")
+    summary["env_steps_per_policy"] = summary["env_steps_per_policy"].round().astype(int)
+    summary["wall_s_per_population"] = summary["wall_s_per_population"].round(1)
+    return summary
+
+
+COLUMNS = [
+    "task",
+    "method",
+    "seeds",
+    "distinct strategies",
+    "per_seed",
+    "success rate",
+    "env_steps_per_policy",
+    "wall_s_per_population",
+]
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--methods", nargs="+", default=DEFAULT_METHODS, choices=sorted(METHODS))
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=sorted(TASKS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(6)), help="seeds (Table 1: 6)")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="env steps per policy, for every method (default: the task's SIPO-WD YAML)",
+    )
+    parser.add_argument("--policies", type=int, default=None, help="policies per population (default: the YAML's)")
+    parser.add_argument(
+        "--batch", type=int, default=None, help="smoke runs: train batch per iteration, one epoch (default: the YAML's)"
+    )
+    parser.add_argument("--out", type=Path, default=Path("runs/compare"))
+    args = parser.parse_args(argv)
+
+    import ray
+
+    ray.init(
+        address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
+    )
+    rows, pending = [], []
+    for task in args.tasks:
+        # One budget per policy for every method on a task: the SIPO-WD example's unless --steps says otherwise.
+        steps = (
+            args.steps
+            or load_experiment_file(str(EXAMPLES / METHODS["sipo-wd"].sources[task].example)).stop[
+                "num_env_steps_sampled_lifetime"
+            ]
+        )
+        for method in args.methods:
+            reason = pending_reason(method, task)
+            if reason:
+                pending.append((task, METHODS[method].label, reason))
+                print(f"{task} {METHODS[method].label}: pending ({reason})", flush=True)
+                continue
+            for seed in args.seeds:
+                row = run_population(method, task, seed, steps, args.out, args.policies, args.batch)
+                rows.append(row)
+                print(
+                    f"{task} {row['method']:<24} seed {seed}: {row['distinct']} distinct ({row['strategies']}), "
+                    f"success {row['success_rate']:.2f}, {row['population_wall_s']} s",
+                    flush=True,
+                )
+    args.out.mkdir(parents=True, exist_ok=True)
+    parts = []
+    if rows:
+        per_seed = pd.DataFrame(rows)
+        per_seed.to_csv(args.out / "compare_per_seed.csv", index=False)
+        summary = summarize(rows)
+        summary.to_csv(args.out / "compare.csv", index=False)
+        parts += [
+            markdown_table(COLUMNS, summary[COLUMNS].astype(str).values.tolist()),
+            "Per seed:",
+            markdown_table(list(per_seed.columns), per_seed.astype(str).values.tolist()),
+        ]
+    if pending:
+        parts += ["Pending (not run):", markdown_table(["task", "method", "why"], [list(p) for p in pending])]
+    text = "\n\n".join(parts) + "\n"
+    (args.out / "compare.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
