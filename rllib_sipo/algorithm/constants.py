@@ -35,6 +35,10 @@ VALUE_LOSS_PER_HEAD = "sipo_vf_loss_head"  # per head: head 0 = env, head j = ar
 NUM_JUDGED_TRAJECTORIES = "sipo_num_judged_trajectories"  # episode chunks with a scored step
 NUM_ACCEPTED_TRAJECTORIES = "sipo_num_accepted_trajectories"  # judged chunks novel against every archive
 NUM_NOVEL_TRAJECTORIES = "sipo_num_novel_trajectories"  # per archive: judged chunks with D_j(tau) >= delta
+# diversity_measure="mmd" (DIPG): MMD^2 of the batch's scored states against archive j (mean over
+# learner batches), and how many batches chose archive j as the closest one.
+MMD2_BATCH = "sipo_mmd2"  # per archive
+CLOSEST_ARCHIVE_COUNT = "sipo_closest_archive_count"  # per archive
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
@@ -47,6 +51,8 @@ NUM_ARCHIVES = "num_archives"
 DUAL_UPDATE_SKIPPED = "dual_update_skipped"  # 1.0 when the batch had no complete episode
 ACCEPTED_FRACTION = "accepted_fraction"  # constraint_mode="filter": judged trajectories keeping the task reward
 NOVEL_FRACTION = "novel_fraction"  # constraint_mode="filter", per archive: judged trajectories novel against j
+MMD2 = "mmd2"  # mmd (DIPG): MMD^2 against archive j this iteration
+CLOSEST_FRACTION = "closest_fraction"  # mmd (DIPG): fraction of learner batches that chose archive j
 
 # --- Module buffers / attribute names (checkpointed with the RLModule state). -----------------------
 MODULE_LAMBDAS = "sipo_lambdas"

@@ -12,7 +12,9 @@
   have their own RMSprop optimizer; their weights are clipped to ``[-wd_clip, wd_clip]`` after
   every step (Sec. 5.2).
 * :meth:`apply_dual_update` is called by the algorithm with the *aggregated* ``D_j`` (the same on
-  every learner), so all learners take the same dual step.
+  every learner), so all learners take the same dual step (not with ``constraint_mode="filter"``,
+  ``fixed_lambda`` or DIPG's ``diversity_measure="mmd"``, whose multipliers are the closest-archive
+  choice the ``IntrinsicRewards`` piece makes per batch).
 """
 
 from __future__ import annotations

@@ -45,9 +45,11 @@ __all__ = [
     "check_settings",
 ]
 
-DIVERSITY_MEASURES = ("rbf", "wd", "ce")
+DIVERSITY_MEASURES = ("rbf", "wd", "ce", "mmd")
 #: The measures that score actions with the archived policies (they need archive_policy_checkpoints).
 ACTION_MEASURES = ("ce",)
+#: The measures whose per-episode D_j is compared with delta (SIPO's constraint); "mmd" (DIPG) has none.
+CONSTRAINED_MEASURES = ("rbf", "wd", "ce")
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
 LAMBDA_LR_SCALES = ("absolute", "delta")
@@ -183,6 +185,8 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
     The Wasserstein forms take either sign.
     """
     archives = values.get("archives") or []
+    if value is None and values.get("diversity_measure") == "mmd":
+        return  # DIPG has no threshold: it maximizes the MMD to the closest archive (App. D.3)
     if value is None:
         if archives:
             raise _error(
@@ -214,6 +218,57 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
             "so D_j >= delta is never met and every multiplier sits at lambda_max",
             "pass delta < 0 (e.g. 1.2-1.4 x D(pi_0, pi_1), paper App. B.6), or rbf_reward_form='log' for "
             "a positive threshold",
+        )
+
+
+def _check_diversity_measure(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """One of :data:`DIVERSITY_MEASURES`; "mmd" (DIPG, App. D.3) uses the exact kernel and no threshold;
+    "auto" delta/alpha are calibrated from an archive's state spread, so only the state measures take them."""
+    _choice(DIVERSITY_MEASURES)(name, value, values)
+    if value in (*ACTION_MEASURES, "mmd"):
+        for auto_name in ("delta", "alpha"):
+            if isinstance(values.get(auto_name), str) and values.get(auto_name) == AUTO:
+                raise _error(
+                    name,
+                    value,
+                    f"{auto_name}='auto' is calibrated from an archive's state spread under a thresholded "
+                    f"state measure (rbf, wd), which diversity_measure={value!r} is not",
+                    f"pass a number for {auto_name} (App. D.4, CE: delta 3.8, alpha 1/1000 of the WD setting's; "
+                    "App. D.3, DIPG: alpha 0.1 and no delta)",
+                )
+    if value == "mmd" and values.get("rbf_estimator") != RBF_ESTIMATOR_EXACT:
+        raise _error(
+            name,
+            value,
+            f"DIPG's MMD needs the kernel means of the batch's own states and of the archive's, which only "
+            f"rbf_estimator={RBF_ESTIMATOR_EXACT!r} computes (got rbf_estimator={values.get('rbf_estimator')!r})",
+            f"set rbf_estimator={RBF_ESTIMATOR_EXACT!r} (and archive_max_states to bound the cost)",
+        )
+
+
+def _check_constraint_mode(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """ "lagrangian" (GDA, Eq. 6) or "filter" (Sec. 6.3 ablation and RSPO, rllib_sipo.diversity.reward_switching)."""
+    _choice(CONSTRAINT_MODES)(name, value, values)
+    if value != "filter":
+        return
+    measure = values.get("diversity_measure")
+    if measure not in CONSTRAINED_MEASURES:
+        raise _error(
+            name,
+            value,
+            f"the filter compares each episode's D_j with delta, and diversity_measure={measure!r} has no "
+            "threshold (DIPG maximizes the MMD to the closest archive)",
+            f"use constraint_mode='lagrangian' with {measure!r}, or diversity_measure in {list(CONSTRAINED_MEASURES)}",
+        )
+    lambda_init = values.get("lambda_init")
+    if values.get("archives") and _is_number(lambda_init) and lambda_init == 0:
+        raise _error(
+            name,
+            value,
+            "the filter takes no dual step, so the multipliers stay at lambda_init=0 and the filtered "
+            "episodes' intrinsic objective weighs nothing",
+            "set lambda_init > 0, e.g. the WD setting's lambda_max (App. D.4: the filter keeps the WD setting's "
+            "hyperparameters)",
         )
 
 
@@ -293,20 +348,6 @@ def _check_archives(name: str, value: Any, values: Mapping[str, Any]) -> None:
         )
 
 
-def _check_diversity_measure(name: str, value: Any, values: Mapping[str, Any]) -> None:
-    _choice(DIVERSITY_MEASURES)(name, value, values)
-    if value in ACTION_MEASURES:
-        for auto_name in ("delta", "alpha"):
-            if isinstance(values.get(auto_name), str) and values.get(auto_name) == AUTO:
-                raise _error(
-                    name,
-                    value,
-                    f"{auto_name}='auto' is calibrated from an archive's state spread, which an action-based "
-                    "measure does not use",
-                    f"pass a number for {auto_name} (App. D.4, CE: delta 3.8, alpha 1/1000 of the WD setting's)",
-                )
-
-
 def _check_archive_policy_checkpoints(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if not isinstance(value, (list, tuple)) or not all(isinstance(p, str) and p for p in value):
         raise _error(
@@ -353,7 +394,7 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
 #: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
 SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "diversity_measure": _check_diversity_measure,
-    "constraint_mode": _choice(CONSTRAINT_MODES),
+    "constraint_mode": _check_constraint_mode,
     "filter_intrinsic": _choice(FILTER_INTRINSIC),
     "action_novelty_form": _choice(ACTION_NOVELTY_FORMS),
     "delta": _auto_or(_check_delta),
@@ -419,6 +460,6 @@ def check_settings(values: Mapping[str, Any]) -> None:
     defaults = SIPOSettings()
     merged = {name: values.get(name, getattr(defaults, name)) for name in SIPO_SETTING_NAMES}
     # Settings that others' rules read (the archives, for delta; the reward form) go first.
-    first = ("archives", "diversity_measure", "rbf_reward_form", "lambda_max")
+    first = ("archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "lambda_max")
     for name in (*first, *(n for n in SIPO_SETTING_NAMES if n not in first)):
         SETTING_RULES[name](name, merged[name], merged)

@@ -14,7 +14,8 @@ Results carry, under ``result["sipo"]`` (one scalar per archive j; see docs/metr
 ``lambda_j``, ``lambda_spread_j`` (max - min of lambda_j over the learners, 0 when healthy),
 ``D_j``, ``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives`` and
 ``dual_update_skipped``; with ``constraint_mode="filter"`` (reward switching, no dual step) also
-``accepted_fraction`` and ``novel_fraction_j``. With several SIPO modules (multi-agent, not shared) the keys are
+``accepted_fraction`` and ``novel_fraction_j``, with ``diversity_measure="mmd"`` (DIPG) ``mmd2_j`` and
+``closest_fraction_j``. With several SIPO modules (multi-agent, not shared) the keys are
 nested one level deeper by module id.
 
 Config and algorithm share this module, as RLlib's ``ppo.py`` does: each refers to the other.
@@ -186,20 +187,27 @@ class SIPOConfig(PPOConfig):
         (its type and default); what it means is written here, once.
 
         Args:
-            diversity_measure: "rbf" (SIPO-RBF, Eq. 7), "wd" (SIPO-WD, Eq. 8) or "ce": the CE
-                ablation's action-based measure (Sec. 6.3, App. D.4: delta 3.8, alpha 1/1000 of the WD
-                setting's), r_int_j = -log pi_j(a_t | s_t) of the new policy's action under archived
+            diversity_measure: "rbf" (SIPO-RBF, Eq. 7), "wd" (SIPO-WD, Eq. 8), "ce" or "mmd". "ce": the
+                CE ablation's action-based measure (Sec. 6.3, App. D.4: delta 3.8, alpha 1/1000 of the
+                WD setting's), r_int_j = -log pi_j(a_t | s_t) of the new policy's action under archived
                 policy j (rllib_sipo.diversity.action_novelty); needs archive_policy_checkpoints.
+                "mmd": the DIPG baseline (App. D.3; rllib_sipo.diversity.mmd), the MMD with SIPO-RBF's
+                kernel (rbf_sigma2 / rbf_gamma) and features against the closest archive (smallest MMD,
+                chosen per batch), maximized by policy gradient with the per-state witness reward
+                2 (mu_P(s) - mu_Q(s)) weighted by alpha (the paper: 0.1); no threshold (delta may be
+                None), no dual step (lambda_j reports the choice: 1 for the closest archive, else 0).
             constraint_mode: "lagrangian": the constraint D_j >= delta by gradient descent-ascent on
                 the multipliers (Eq. 6, Alg. 1); "filter": reward switching instead, no dual step
                 (RSPO, Zhou et al. 2022, and the paper's filter ablation, Sec. 6.3): a trajectory whose
                 own D_j is below delta for some archive gets no task reward, the multipliers stay at
                 lambda_init (rllib_sipo.diversity.reward_switching). RSPO = diversity_measure "ce" +
-                constraint_mode "filter".
+                constraint_mode "filter"; the filter ablation = a state measure + "filter".
             filter_intrinsic: constraint_mode "filter" only: which trajectories get the intrinsic
-                reward against archive j: "rejected" (those not novel against j: RSPO's switch) or
+                reward against archive j: "rejected" (those not novel against j: RSPO's switch),
                 "rejection_rate" (all, scaled by the batch's fraction not novel against j: the
-                authors' RSPO code by default).
+                authors' RSPO code by default) or "every" (all, unscaled: the filter ablation's
+                example, so that ending novel but off a goal never earns less than staying near an
+                archive).
             action_novelty_form: diversity_measure "ce" only: "nll": -log pi_j(a|s) (the paper's CE);
                 "rspo": the authors' RSPO code, the same for discrete actions and ||a - mu_j(s)||^2 / 2
                 for Gaussian ones (the log-density scaled by sigma^2, without constants).
@@ -503,9 +511,11 @@ class SIPO(PPO):
         current = _every_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
         module_ids = sorted(current[0])
         measured = {mid: self.measured_diversities(mid) for mid in module_ids}
-        # Reward switching (constraint_mode="filter", RSPO) replaces the dual step: the multipliers stay.
+        # GDA only: reward switching (constraint_mode="filter": RSPO and the filter ablation) and DIPG
+        # ("mmd") take no dual step (Sec. 6.3, App. D.3); the multipliers stay.
         step_now = (
             config.constraint_mode == "lagrangian"
+            and config.diversity_measure != "mmd"
             and not config.fixed_lambda
             and self.training_iteration >= config.lambda_warmup_iters
         )
@@ -531,8 +541,27 @@ class SIPO(PPO):
                     C.LAMBDA: lambdas[mid][j],
                     C.LAMBDA_SPREAD: spread[mid][j],
                     C.DIVERSITY: d,
-                    C.CONSTRAINT_SATISFIED: math.nan if math.isnan(d) else float(d >= config.delta),
+                    C.CONSTRAINT_SATISFIED: (
+                        math.nan if math.isnan(d) or config.delta is None else float(d >= config.delta)
+                    ),
                     C.INTRINSIC_REWARD: measured[mid]["r"][j],
+                    **self._option_metrics(mid, j + 1),
                 }
                 for name, value in values.items():
                     self.metrics.log_value(prefix + (C.per_archive_key(name, j + 1),), value, window=1)
+
+    def _option_metrics(self, module_id: str, j: int) -> Dict[str, float]:
+        """Per-archive metrics of DIPG, from the learners' summed counts."""
+        config: SIPOConfig = self.config
+        if config.diversity_measure == "mmd":
+            batches = sum(
+                self._peek_learner(module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, k))
+                for k in range(1, config.num_archives + 1)
+            )
+            mmd2 = self._peek_learner(module_id, C.per_archive_key(C.MMD2_BATCH, j))
+            closest = self._peek_learner(module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j))
+            return {
+                C.MMD2: mmd2 / batches if batches else math.nan,
+                C.CLOSEST_FRACTION: closest / batches if batches else math.nan,
+            }
+        return {}

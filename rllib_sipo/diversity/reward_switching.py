@@ -15,7 +15,12 @@ archive j, aggregated by ``diversity_aggregate`` as for the batch's ``D_j``):
   - ``"rejection_rate"``: kept on every trajectory, scaled by the batch's fraction of trajectories that
     are not novel against archive j: the authors' RSPO code by default (``rspo/multi_agent/agent.py``,
     ``use_dynamic_prediction_alpha``: ``alphas[2] = 1 - efficiency_ref``, no exploration filter), which
-    also gives novel trajectories an exploration term while the archive still rejects many.
+    also gives novel trajectories an exploration term while the archive still rejects many;
+  - ``"every"``: kept on every trajectory, unscaled: the filter ablation's example
+    (``tuned_examples/navigation_4_filter.yaml``). With a positive novelty (log-form RBF, WD) the strict
+    switch pays a rejected trajectory an intrinsic reward that a novel one does not get, so an episode
+    that ends novel but off a goal earns less than one that stays near an archive: the switch would
+    reward failing the filter. Keeping the intrinsic reward everywhere removes that incentive.
 
 A trajectory with no scored step (e.g. an unfinished chunk with ``intrinsic_reward_at="episode_end"``)
 is not judged: it keeps its task reward and gets no intrinsic weight change.
@@ -39,7 +44,7 @@ from rllib_sipo.diversity.episode_diversity import aggregate_episodes
 #: Accepted ``constraint_mode`` values: "lagrangian" (SIPO's GDA, Eq. 6) or "filter" (reward switching).
 CONSTRAINT_MODES = ("lagrangian", "filter")
 #: Accepted ``filter_intrinsic`` values (see the module docstring).
-FILTER_INTRINSIC = ("rejected", "rejection_rate")
+FILTER_INTRINSIC = ("rejected", "rejection_rate", "every")
 
 
 @dataclass(frozen=True)
@@ -77,6 +82,8 @@ def reward_switch(novelty: np.ndarray, delta: float, *, intrinsic: str = "reject
     task = np.where(judged, novel.all(axis=1), True).astype(np.float32)
     if intrinsic == "rejected":
         factor = np.where(judged[:, None], ~novel, 1.0)
+    elif intrinsic == "every":
+        factor = np.ones(novelty.shape)
     else:
         rate = 1.0 - novel[judged].mean(axis=0) if judged.any() else np.ones(novelty.shape[1])
         factor = np.broadcast_to(rate, novelty.shape)

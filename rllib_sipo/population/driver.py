@@ -256,7 +256,9 @@ class _Population:
         settings.validate()
         self.settings = settings
         self.stop = validate_stop(stop)
-        if num_policies >= 2 and self.base_config.get(X.CONFIG_DELTA) is None:
+        # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive: it has no threshold.
+        thresholded = self.base_config.get("diversity_measure") != "mmd"
+        if num_policies >= 2 and thresholded and self.base_config.get(X.CONFIG_DELTA) is None:
             raise ExperimentSpecError(
                 f"delta is not set, but num_policies={num_policies} means policies 2..{num_policies} train under "
                 "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
@@ -314,6 +316,9 @@ class _Population:
         if not storage.exists(path):
             return
         config = build_sipo_config({k: v for k, v in wanted.items() if k not in X.DRIVER_OWNED_KEYS})
+        if config.delta is None or config.constraint_mode == "filter":
+            # DIPG ("mmd") has no threshold; the filter takes no dual step: no multiplier to read a state from.
+            return
         tracker = ConstraintTracker(config.delta, config.lambda_max)
         for line in storage.read_text(path).splitlines():
             if line.strip():

@@ -18,11 +18,17 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 * ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (SIPO-WD only): the normalized
   scored states, so the learner trains each critic on exactly the states it rewards.
 
+With ``diversity_measure="mmd"`` (DIPG, :mod:`rllib_sipo.diversity.mmd`) column j is the MMD witness
+reward ``2 (mu_P(s) - mu_Qj(s))`` with ``mu_P`` over this module's scored states of the batch, and the
+module's multipliers are set to the one-hot choice of the closest archive (smallest ``MMD^2``), which
+``MultiHeadGAE`` then reads as the weights: DIPG's loss acts against that archive only.
+
 Metrics (per module, ``reduce="sum"``, so they add up over learners): ``sipo_episode_diversity_sum_j``
 (sum over complete episodes of their intrinsic return against archive j),
 ``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j`` (all
 before any switching); with ``constraint_mode="filter"`` also ``sipo_num_judged_trajectories``,
-``sipo_num_accepted_trajectories`` and ``sipo_num_novel_trajectories_j``.
+``sipo_num_accepted_trajectories`` and ``sipo_num_novel_trajectories_j``; with "mmd" ``sipo_mmd2_j`` and
+``sipo_closest_archive_count_j``.
 
 The row bookkeeping is plain numpy, unit-tested on hand-built inputs: :func:`scored_rows` (which
 feature row each step reaches, which steps are scored), :func:`pad_chunks` (one zero row per chunk
@@ -56,6 +62,7 @@ from rllib_sipo.diversity import (
     wd_intrinsic_reward,
 )
 from rllib_sipo.diversity.episode_diversity import check_aggregate
+from rllib_sipo.diversity.mmd import closest_archive_weights, mmd_witness_rewards, self_similarity
 from rllib_sipo.diversity.reward_switching import reward_switch, trajectory_novelty
 
 
@@ -211,6 +218,30 @@ class IntrinsicRewards(ConnectorV2):
         self.constraint_mode = constraint_mode
         self.delta = delta
         self.filter_intrinsic = filter_intrinsic
+        self._self_similarities: Dict[Any, tuple] = {}
+
+    def archive_self_similarities(self, module_id, module) -> list:
+        """``mean k(y, y')`` over each normalized archive (the archive-only term of ``MMD^2``), computed once
+        per module and normalized archives (``O(M^2)`` per archive, at the first batch)."""
+        archives = self.archives.normalized(module_id, module)
+        cached = self._self_similarities.get(module_id)
+        if cached is None or cached[0] is not archives:
+            values = [self_similarity(a, sigma2=self.rbf_sigma2, chunk_size=self.rbf_chunk_size) for a in archives]
+            cached = (archives, values)
+            self._self_similarities[module_id] = cached
+        return cached[1]
+
+    def mmd_rewards(self, states: torch.Tensor, module_id, module):
+        """DIPG: ``(N, K)`` witness rewards of the module's scored ``states`` and ``(K,)`` ``MMD^2`` per archive."""
+        with torch.no_grad():
+            return mmd_witness_rewards(
+                states,
+                self.archives.normalized(module_id, module),
+                sigma2=self.rbf_sigma2,
+                archive_self_similarities=self.archive_self_similarities(module_id, module),
+                horizon=self.horizon,
+                chunk_size=self.rbf_chunk_size,
+            )
 
     def rbf_coresets(self, module_id, module) -> list:
         """One coreset per normalized archive, rebuilt only when the normalized archives change."""
@@ -311,7 +342,11 @@ class IntrinsicRewards(ConnectorV2):
                     torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
                 )
                 chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
-                if len(chosen):
+                if self.diversity_measure == "mmd":
+                    scored_rewards, mmd2 = self.mmd_rewards(states[chosen], module_id, module)
+                    rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
+                    self._choose_closest(module_id, module, mmd2, metrics)
+                elif len(chosen):
                     rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
                         states[chosen], states[chosen - 1], module_id, module
                     )
@@ -359,6 +394,17 @@ class IntrinsicRewards(ConnectorV2):
                 metrics.log_value((module_id, key), int(masks.novel[:, j].sum()), reduce="sum")
         switched = (rewards * masks.intrinsic[step_chunk]).astype(np.float32)
         return switched, masks.task[step_chunk]
+
+    def _choose_closest(self, module_id, module, mmd2: torch.Tensor, metrics) -> None:
+        """DIPG acts against the closest archive: the multipliers become the one-hot choice (smallest MMD^2)."""
+        weights = closest_archive_weights(mmd2)
+        if not bool(weights.any()):
+            return  # no scored state: keep the previous choice
+        module.set_lambdas(weights)
+        if metrics is not None:
+            for j, (value, weight) in enumerate(zip(mmd2.tolist(), weights.tolist()), start=1):
+                metrics.log_value((module_id, C.per_archive_key(C.MMD2_BATCH, j)), float(value), reduce="sum")
+                metrics.log_value((module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j)), weight, reduce="sum")
 
     def _add(self, batch, column: str, values: np.ndarray, rows: ScoredRows, chunks) -> None:
         for chunk, episode in zip(pad_chunks(values, rows.lengths), chunks):
