@@ -442,8 +442,11 @@ def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tm
 
 
 def finished_state(run_dir):
-    """Finished records and their archive bytes: what no later run may change."""
+    """Finished records and their archive bytes: what no later run may change. A run directory without a
+    manifest (none yet, or a kill before the driver wrote it: only its lock and Tune's folders) has none."""
     state = {}
+    if not os.path.exists(os.path.join(run_dir, M.MANIFEST_FILE)):
+        return state
     for record in (load_manifest(run_dir) or {}).get(M.POLICIES, []):
         if record[M.STATUS] == M.STATUS_FINISHED:
             state[record[M.POLICY]] = (record, tree_digest(os.path.join(run_dir, record[M.ARCHIVE_PATH])))
@@ -460,7 +463,7 @@ def check_chained_kills(tmp_path, kills, seed):
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
     moments = []
     for kill in range(kills):
-        before = finished_state(run_dir) if os.path.exists(run_dir) else {}
+        before = finished_state(run_dir)
         at = rng.uniform(3.0, 30.0)
         moments.append(at)
         started = time.time()

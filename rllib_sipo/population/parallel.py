@@ -177,17 +177,29 @@ class _Runner:
                 print(payload, file=self.out or sys.stdout, flush=True)
 
     def _stop_running(self) -> None:
-        """SIGINT to each running job's process (a graceful Tune stop), then wait; kill on timeout or a 2nd Ctrl-C."""
+        """SIGINT to each running job's process (a graceful Tune stop), then wait; kill on timeout or a 2nd Ctrl-C.
+
+        A job whose process id has not arrived yet is cancelled (if it has not started, nothing is lost);
+        if its id arrives while we wait (it had started after all: a cancel may miss a task that is just
+        starting), it gets its SIGINT then, so no job runs on until the grace period ends.
+        """
         import ray
 
         self._forward()
+        signalled = set()
+
+        def interrupt_started_jobs():
+            for index in self.running.values():
+                pid = self.pids.get(index)
+                if pid is not None and index not in signalled:
+                    signalled.add(index)
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGINT)
+
         for ref, index in self.running.items():
-            pid = self.pids.get(index)
-            if pid is None:
+            if self.pids.get(index) is None:
                 ray.cancel(ref, recursive=False)  # not started yet: nothing to save
-                continue
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGINT)
+        interrupt_started_jobs()
         deadline = time.monotonic() + INTERRUPT_GRACE_S
         try:
             while self.running and time.monotonic() < deadline:
@@ -195,6 +207,7 @@ class _Runner:
                 self._forward()
                 for ref in ready:
                     self.running.pop(ref)
+                interrupt_started_jobs()
         except KeyboardInterrupt:
             pass
         for ref in self.running:

@@ -167,7 +167,9 @@ def test_rspo_switch_zeros_the_task_reward_of_exactly_the_non_novel_trajectories
     accepted = novel.all(axis=1)
     assert 0 < accepted.sum() < len(episodes), "the constructed case needs both kinds of trajectories"
 
-    config = tiny_config(seed=5, delta=delta, constraint_mode="filter", diversity_aggregate="mean", **probe)
+    config = tiny_config(
+        seed=5, delta=delta, constraint_mode="filter", diversity_aggregate="mean", lambda_init=1.0, **probe
+    )
     algo = config.build_algo()
     try:
         batch, module = _pipeline(algo, episodes)
@@ -241,7 +243,7 @@ def test_rspo_trains_without_dual_steps_and_reports_the_acceptance(nav_policies)
             {"constraint_mode": "switch"},
             "constraint_mode='switch' is invalid: it must be one of ['lagrangian', 'filter']",
         ),
-        ({"filter_intrinsic": "all"}, "it must be one of ['rejected', 'rejection_rate']"),
+        ({"filter_intrinsic": "all"}, "it must be one of ['rejected', 'rejection_rate', 'every']"),
         ({"action_novelty_form": "kl"}, "it must be one of ['nll', 'rspo']"),
         ({"archive_policy_checkpoints": [""]}, "one per archive"),
     ],
