@@ -59,12 +59,19 @@ DEFAULT_C2 = 0.9
 #: Critic updates for the WD split-half estimate (RMSprop at SIPO's wd_critic_lr; see wd_split_half).
 DEFAULT_WD_CRITIC_STEPS = 2000
 DEFAULT_WD_CRITIC_LR = 1e-4
+#: Log-form SIPO-RBF: the smallest per-state ``delta`` that ``delta: auto`` chooses, ``-log K`` of a state two
+#: kernel widths (2 sigma) from every archived state: ``-log exp(-(2 sigma)^2 / (2 sigma^2)) = 2``. The
+#: self-spread of a converged policy's end states can be ~0.01 (they all end on one spot), and 1.3 times
+#: that is met by ending a fraction of a kernel width away from the same spot: the same strategy. The
+#: kernel width is what SIPO-RBF calls "different" (Eq. 7), so the threshold asks for at least two.
+RBF_LOG_DELTA_FLOOR = 2.0
 #: Orientation of D per measure and form: +1 when D >= 0 (more diverse = larger), -1 when D <= 0.
 ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
 
 RULE_TEXT = (
-    "delta = c1 x (mean self-spread) for D >= 0, (mean self-spread) / c1 for D <= 0 (App. B.6 with the "
-    "same-strategy level measured from the archive's own episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
+    "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths), "
+    "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
+    "episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
     "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
 )
 
@@ -303,6 +310,7 @@ class Calibration:
     task_return: Optional[float] = None
     c2: Optional[float] = None
     lambda_max: Optional[float] = None
+    floor: Optional[float] = None
     rule: str = RULE_TEXT
 
     def to_dict(self) -> Dict:
@@ -314,6 +322,8 @@ class Calibration:
             f"({self.spread['episodes']} episodes, {self.aggregate} D: mean {self.spread['mean']:.4g}, "
             f"std {self.spread['std']:.3g}, range [{self.spread['min']:.4g}, {self.spread['max']:.4g}]), c1={self.c1}"
         )
+        if self.floor is not None:
+            text += f", at least {self.floor:.4g} (two RBF kernel widths from the archive)"
         if self.alpha is not None:
             text += (
                 f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "
@@ -331,12 +341,22 @@ def calibrate(
     lambda_max: Optional[float] = None,
     c2: float = DEFAULT_C2,
     delta: Optional[float] = None,
+    floor: Optional[float] = None,
 ) -> Calibration:
     """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
 
     A given ``delta`` (the user's own, with ``alpha="auto"`` only) is kept and used for ``alpha``.
+    ``floor`` (``D >= 0`` measures only): the chosen ``delta`` is at least this, e.g.
+    :data:`RBF_LOG_DELTA_FLOOR` for the log-form RBF's per-state ``D``.
     """
-    delta = threshold_from_level(spread.mean, orientation, c1) if delta is None else float(delta)
+    if floor is not None and orientation != ORIENTATION_POSITIVE:
+        raise ValueError(f"floor={floor!r} applies to a measure whose D is >= 0 (orientation +1), not {orientation}.")
+    chosen = delta is None
+    if chosen:
+        delta = threshold_from_level(spread.mean, orientation, c1)
+        if floor is not None:
+            delta = max(delta, float(floor))
+    delta = float(delta)
     result = Calibration(
         delta=delta,
         level=spread.mean,
@@ -345,6 +365,7 @@ def calibrate(
         orientation=orientation,
         aggregate=spread.aggregate,
         measure=spread.measure,
+        floor=float(floor) if chosen and floor is not None else None,
     )
     if task_returns is not None:
         if lambda_max is None:

@@ -26,6 +26,7 @@ from rllib_sipo.diversity.calibration import (
     DEFAULT_C1,
     DEFAULT_C2,
     DEFAULT_WD_CRITIC_STEPS,
+    RBF_LOG_DELTA_FLOOR,
     Calibration,
     SelfSpread,
     calibrate,
@@ -80,6 +81,15 @@ class MeasureSettings:
     @property
     def orientation(self) -> int:
         return measure_orientation(self.diversity_measure, self.rbf_reward_form)
+
+    @property
+    def delta_floor(self) -> Optional[float]:
+        """:data:`RBF_LOG_DELTA_FLOOR` where ``D`` is a per-state log-form RBF novelty (episode-end scoring,
+        or the ``"mean"`` aggregate); None otherwise (a summed every-step ``D`` scales with the episode)."""
+        per_state = self.intrinsic_reward_at == "episode_end" or self.diversity_aggregate == "mean"
+        if self.diversity_measure == "rbf" and self.rbf_reward_form == "log" and per_state:
+            return RBF_LOG_DELTA_FLOOR
+        return None
 
     @property
     def form(self) -> str:
@@ -205,6 +215,7 @@ def auto_calibration(
         lambda_max=config.lambda_max if policy_returns is not None else None,
         c2=c2,
         delta=delta,
+        floor=settings.delta_floor,
     )
 
 
@@ -245,7 +256,8 @@ def diversity_report(config, archive_paths: Sequence[str], *, c1: float = DEFAUL
     deltas = []
     for level in levels:
         try:
-            deltas.append(threshold_from_level(level, settings.orientation, c1))
+            delta = threshold_from_level(level, settings.orientation, c1)
+            deltas.append(max(delta, settings.delta_floor) if settings.delta_floor is not None else delta)
         except ValueError:
             deltas.append(float("nan"))
     matrix = np.full((n, n), np.nan)

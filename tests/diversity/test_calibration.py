@@ -15,6 +15,7 @@ import torch
 from rllib_sipo.diversity.calibration import (
     ORIENTATION_NEGATIVE,
     ORIENTATION_POSITIVE,
+    RBF_LOG_DELTA_FLOOR,
     alpha_from_balance,
     calibrate,
     measure_orientation,
@@ -47,6 +48,26 @@ def test_rbf_leave_one_out_log_form_matches_hand_values():
     result = calibrate(spread, orientation=ORIENTATION_POSITIVE, c1=1.3)
     assert result.delta == pytest.approx(1.3 * (a + b + (c0 + c2) / 2) / 3, rel=1e-9)
     assert result.delta == pytest.approx(1.2065, abs=1e-3)
+
+
+def test_log_form_floor_of_two_kernel_widths():
+    """End states that all sit on one spot have a tiny self-spread; 1.3 x it would be met a fraction of a
+    kernel width away. The floor is -log K two widths from the archive: exp(-(2 sigma)^2 / (2 sigma^2))."""
+    sigma2 = 0.09
+    archive = [np.array([[0.5 + 0.001 * k]]) for k in range(6)]  # one landmark, end states 0.001 apart
+    spread = rbf_leave_one_out(archive, sigma2=sigma2, form="log", aggregate="mean")
+    assert 1.3 * spread.mean < 1e-3
+    result = calibrate(spread, orientation=ORIENTATION_POSITIVE, floor=RBF_LOG_DELTA_FLOOR)
+    assert result.delta == RBF_LOG_DELTA_FLOOR == 2.0 and "two RBF kernel widths" in result.describe()
+    two_widths = np.array([[0.5 + 2 * math.sqrt(sigma2)]])
+    novelty = rbf_leave_one_out([*archive, two_widths], sigma2=sigma2, form="log", aggregate="mean").values[-1]
+    assert novelty == pytest.approx(2.0, abs=0.05)  # a state two widths from the spot: about the floor
+    # A self-spread above the floor is kept (the floor only raises), and a given delta is never floored.
+    wide = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
+    assert calibrate(wide, orientation=ORIENTATION_POSITIVE, floor=0.1).delta == pytest.approx(1.3 * wide.mean)
+    assert calibrate(spread, orientation=ORIENTATION_POSITIVE, floor=2.0, delta=0.5).delta == 0.5
+    with pytest.raises(ValueError, match="orientation"):
+        calibrate(spread, orientation=ORIENTATION_NEGATIVE, floor=2.0)
 
 
 def test_rbf_leave_one_out_paper_form_and_threshold():
