@@ -171,6 +171,23 @@ def _choice(allowed: Sequence[str]) -> Callable:
     return check
 
 
+def _only_with(rule: Callable, setting: str, needed: str) -> Callable:
+    """``rule``, and a value other than the default is refused unless ``setting == needed`` (it would be ignored)."""
+
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        rule(name, value, values)
+        default = SIPOSettings.__dataclass_fields__[name].default
+        if value != default and values.get(setting) != needed:
+            raise _error(
+                name,
+                value,
+                f"it only acts with {setting}={needed!r}, and {setting}={values.get(setting)!r}, so it would be ignored",
+                f"set {setting}={needed!r}, or drop {name}",
+            )
+
+    return check
+
+
 def _boolean(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if not isinstance(value, (bool, np.bool_)):
         raise _error(name, value, "it must be True or False", f"pass {name}=True or {name}=False")
@@ -395,8 +412,8 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
 SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "diversity_measure": _check_diversity_measure,
     "constraint_mode": _check_constraint_mode,
-    "filter_intrinsic": _choice(FILTER_INTRINSIC),
-    "action_novelty_form": _choice(ACTION_NOVELTY_FORMS),
+    "filter_intrinsic": _only_with(_choice(FILTER_INTRINSIC), "constraint_mode", "filter"),
+    "action_novelty_form": _only_with(_choice(ACTION_NOVELTY_FORMS), "diversity_measure", "ce"),
     "delta": _auto_or(_check_delta),
     "alpha": _auto_or(
         _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")

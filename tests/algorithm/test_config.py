@@ -54,6 +54,18 @@ BAD_SETTINGS = [
         "intrinsic objective weighs nothing",
         "set lambda_init > 0",
     ),
+    (
+        {"filter_intrinsic": "every"},
+        "filter_intrinsic='every'",
+        "only acts with constraint_mode='filter'",
+        "set constraint_mode='filter', or drop filter_intrinsic",
+    ),
+    (
+        {"action_novelty_form": "rspo"},
+        "action_novelty_form='rspo'",
+        "only acts with diversity_measure='ce'",
+        "set diversity_measure='ce', or drop action_novelty_form",
+    ),
     ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp'", "one of", "set rbf_reward_form"),
     ({"alpha": -0.5}, "alpha=-0.5", "finite number >= 0", "alpha=0 trains unconstrained"),
     ({"alpha": True}, "alpha=True", "finite number >= 0", "pass a number"),
@@ -289,9 +301,11 @@ VALUES = {
     "diversity_measure": st.sampled_from(["rbf", "wd", "ce", "mmd"]).map(lambda v: ({"diversity_measure": v}, {})),
     "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
     "filter_intrinsic": st.sampled_from(["rejected", "rejection_rate", "every"]).map(
-        lambda v: ({"filter_intrinsic": v}, {})
+        lambda v: ({"filter_intrinsic": v}, {"constraint_mode": "filter"})
     ),
-    "action_novelty_form": st.sampled_from(["nll", "rspo"]).map(lambda v: ({"action_novelty_form": v}, {})),
+    "action_novelty_form": st.sampled_from(["nll", "rspo"]).map(
+        lambda v: ({"action_novelty_form": v}, {"diversity_measure": "ce"})
+    ),
     "archive_policy_checkpoints": st.lists(st.text(min_size=1, max_size=20), min_size=1, max_size=3).map(
         lambda v: (
             {"archive_policy_checkpoints": v},
