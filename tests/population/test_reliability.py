@@ -30,7 +30,7 @@ BAD_INPUTS = [
     ({"lambda_max": -1.0}, "lambda_max=-1.0 is invalid"),
     ({"lambda_lr": -0.5}, "lambda_lr=-0.5 is invalid"),
     ({"lambda_max": 0}, "for unconstrained policies set alpha=0"),
-    ({"diversity_measure": "kl"}, "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd']"),
+    ({"diversity_measure": "kl"}, "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd', 'ce', 'mmd']"),
     ({"state_stack": 0}, "state_stack=0 is invalid: it must be an int >= 1"),
     ({"state_stack": 2.0}, "state_stack=2.0 is invalid: it must be an int >= 1"),
     ({"lambda_warmup_iters": 1.5}, "lambda_warmup_iters=1.5 is invalid"),
