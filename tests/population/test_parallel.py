@@ -14,6 +14,7 @@ import glob
 import json
 import operator
 import os
+import subprocess
 import threading
 import time
 from datetime import datetime
@@ -57,11 +58,20 @@ def test_runner_forwards_output_returns_values_and_reports_lost_tasks(ray_sessio
     assert "hello from a task" in capsys.readouterr().out
 
 
-def test_runner_stops_the_running_jobs_when_one_raises(ray_session):
+def test_runner_stops_the_running_jobs_when_one_raises(ray_session, tmp_path):
+    """The failing job raises once the long one is running (it waits for the long one's marker file): a
+    failure right at the start raced the long job's report of its process id, and on a loaded machine
+    the long job then ran out its time. The long job gets SIGINT (KeyboardInterrupt in its task, which
+    ends its shell) instead of running its 120 s."""
+    marker = tmp_path / "long_job_running"
+    long_job = functools.partial(subprocess.run, ["sh", "-c", f"touch {marker}; sleep 120"])
+    failing = functools.partial(
+        subprocess.run, ["sh", "-c", f"for i in $(seq 1200); do [ -f {marker} ] && exit 1; sleep 0.1; done"], check=True
+    )
     began = time.monotonic()
-    with pytest.raises(ValueError, match="invalid literal"):
-        parallel.run_concurrently([functools.partial(time.sleep, 120), functools.partial(int, "x")], 2)
-    # The sleeping job got SIGINT (KeyboardInterrupt in its task) instead of running out its 120 s.
+    with pytest.raises(subprocess.CalledProcessError):
+        parallel.run_concurrently([long_job, failing], 2)
+    assert marker.exists()
     assert time.monotonic() - began < 100
 
 
