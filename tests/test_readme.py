@@ -93,6 +93,7 @@ RUN_HERE = [
     "python benchmarks/gridworld_measures.py",
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
     "python benchmarks/landmarks.py --out runs/landmarks",
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf --auto --out runs/landmarks",
     "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",

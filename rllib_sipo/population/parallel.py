@@ -91,12 +91,17 @@ def _run_job(job: Callable[[], Any], queue, index: int) -> Any:
     """
     queue.put((index, _PID, os.getpid()))
     forwarder = _LineForwarder(queue, index)
+    # Ray reuses worker processes: a Tune run of an earlier job left its own SIGINT handler (which only
+    # asks Tune to stop) in this process. Each job starts with Python's default (KeyboardInterrupt) and
+    # the worker gets back what it had.
+    handler = signal.signal(signal.SIGINT, signal.default_int_handler)
     mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
     try:
         with contextlib.redirect_stdout(forwarder):
             return job()
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        signal.signal(signal.SIGINT, handler)
         forwarder.flush()
 
 
