@@ -25,6 +25,7 @@ from ray import tune
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import parallel, sweep
 from rllib_sipo.population.signals import DriverStopped
+from tests.conftest import LOCAL_RAY
 from tests.tiny import TINY
 
 STOP = {"num_env_steps_sampled_lifetime": 200}
@@ -58,11 +59,22 @@ def test_runner_forwards_output_returns_values_and_reports_lost_tasks(ray_sessio
     assert "hello from a task" in capsys.readouterr().out
 
 
-def test_runner_stops_the_running_jobs_when_one_raises(ray_session, tmp_path):
-    """The failing job raises once the long one is running (it waits for the long one's marker file): a
-    failure right at the start raced the long job's report of its process id, and on a loaded machine
-    the long job then ran out its time. The long job gets SIGINT (KeyboardInterrupt in its task, which
-    ends its shell) instead of running its 120 s."""
+@pytest.fixture
+def fresh_ray(ray_session):
+    """The session's Ray started anew: in the whole suite, worker processes left by earlier tests filled
+    Ray's worker pool, so the second job's task waited for the first one's worker (both ran one after
+    the other, 121 s), although 0-CPU tasks need no free CPU."""
+    import ray
+
+    ray.shutdown()
+    ray.init(**LOCAL_RAY)
+    yield
+
+
+def test_runner_stops_the_running_jobs_when_one_raises(fresh_ray, tmp_path):
+    """The failing job raises once the long one is running (it waits for the long one's marker file, so
+    there is no race with the long job's report of its process id). The long job gets SIGINT
+    (KeyboardInterrupt in its task, which ends its shell) instead of running its 120 s."""
     marker = tmp_path / "long_job_running"
     long_job = functools.partial(subprocess.run, ["sh", "-c", f"touch {marker}; sleep 120"])
     failing = functools.partial(
