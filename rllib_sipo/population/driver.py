@@ -517,6 +517,9 @@ class _Population:
             ):
                 self.signals.where = f"while training policy {index}"
                 self._train(index, record, wanted, config_changed)
+                # Trained and recorded: a stop from here on leaves the archive to collect on the rerun
+                # (the constraint diagnosis below is bookkeeping of the collection step).
+                self.signals.where = f"while collecting archive {index}"
                 self._diagnose(index, record, wanted)
             self.signals.where = f"while collecting archive {index}"
             self._collect(index, record)
