@@ -23,9 +23,9 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.archives.format import ArchiveMetadata, write_archive
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
+from tests.position_archives import write_position_archive
 from tests.tiny import POSITION_FEATURES, TINY, tiny_config
 
 #: Final-state scoring of the agent's raw position (the navigation tuned examples' setup).
@@ -40,28 +40,7 @@ NEAR, FAR = np.array([0.5, 0.5]), np.array([-0.5, -0.5])
 
 def position_archive(path, final_positions, policy_index=1) -> str:
     """An archive of 2-state episodes (start at the origin) ending at ``final_positions``."""
-    n = len(final_positions)
-    positions = np.stack([np.zeros((n, 2)), np.asarray(final_positions)], axis=1).reshape(-1, 2)
-    meta = ArchiveMetadata(
-        feature_spec={"kind": "indices", "arg": list(POSITION_FEATURES)},
-        feature_dim=2,
-        state_stack=1,
-        env_id="Navigation2D",
-        policy_index=policy_index,
-        seed=0,
-    )
-    write_archive(
-        str(path),
-        features=positions.astype(np.float32),
-        episode_ids=np.repeat(np.arange(n), 2),
-        timesteps=np.tile([0, 1], n),
-        rewards=np.zeros(2 * n),
-        episode_returns=np.zeros(2 * n),
-        is_last=np.tile([False, True], n),
-        terminated=np.tile([False, True], n),
-        metadata=meta,
-    )
-    return str(path)
+    return write_position_archive(path, final_positions, policy_index=policy_index)
 
 
 def episodes_ending_at(algo, finals, reward=1.0):

@@ -3,37 +3,14 @@
 import numpy as np
 import pytest
 
-from rllib_sipo.archives.format import ArchiveMetadata, write_archive
 from rllib_sipo.envs import Navigation2D
 from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts, archive_main_landmark
+from tests.position_archives import write_position_archive
 
 
 def write(path, final_positions, *, with_observations=True):
     """One 2-state episode per final position; the first state is the env's start."""
-    n = len(final_positions)
-    positions = np.stack([np.zeros((n, 2)), np.asarray(final_positions)], axis=1).reshape(-1, 2)
-    observations = [np.concatenate([p, [0.0, 0.0]]) for p in positions]  # (x, y, vx, vy)-like rows
-    meta = ArchiveMetadata(
-        feature_spec={"kind": "indices", "arg": [0, 1]},
-        feature_dim=2,
-        state_stack=1,
-        env_id="Navigation2D",
-        policy_index=1,
-        seed=0,
-    )
-    write_archive(
-        str(path),
-        features=positions.astype(np.float32),
-        episode_ids=np.repeat(np.arange(n), 2),
-        timesteps=np.tile([0, 1], n),
-        rewards=np.zeros(2 * n),
-        episode_returns=np.zeros(2 * n),
-        is_last=np.tile([False, True], n),
-        terminated=np.tile([False, True], n),
-        metadata=meta,
-        observations=observations if with_observations else None,
-    )
-    return str(path)
+    return write_position_archive(path, final_positions, with_observations=with_observations)
 
 
 def test_counts_each_episode_by_the_landmark_its_last_state_touches(tmp_path):
