@@ -234,8 +234,16 @@ def wd_split_half(
     return SelfSpread(values, aggregate, "wd")
 
 
-def threshold_from_level(level: float, orientation: int, c1: float = DEFAULT_C1) -> float:
-    """App. B.6's ``delta = c1 * level``, applied in the direction of more diversity (see the module docstring)."""
+def threshold_from_level(
+    level: float, orientation: int, c1: float = DEFAULT_C1, *, floor: Optional[float] = None
+) -> float:
+    """App. B.6's ``delta = c1 * level``, applied in the direction of more diversity (see the module docstring).
+
+    ``floor`` (``D >= 0`` measures only): the threshold is at least this, e.g. :data:`RBF_LOG_DELTA_FLOOR`
+    for the log-form RBF's per-state ``D``.
+    """
+    if floor is not None and orientation != ORIENTATION_POSITIVE:
+        raise ValueError(f"floor={floor!r} applies to a measure whose D is >= 0 (orientation +1), not {orientation}.")
     check_positive(c1, "c1", "pass App. B.6's margin, e.g. c1=1.3 (1.2-1.4).")
     if c1 < 1.0:
         raise ValueError(f"c1={c1!r} must be >= 1: a threshold below the same-strategy level is met by repeating it.")
@@ -247,7 +255,7 @@ def threshold_from_level(level: float, orientation: int, c1: float = DEFAULT_C1)
                 f"the same-strategy level is {level:.4g} <= 0 for a measure whose D is >= 0; no multiple of it is a "
                 "useful threshold. Check the features (constant features give no diversity) or set delta by hand."
             )
-        return c1 * level
+        return c1 * level if floor is None else max(c1 * level, float(floor))
     if orientation == ORIENTATION_NEGATIVE:
         if level >= 0:
             raise ValueError(
@@ -346,17 +354,10 @@ def calibrate(
     """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
 
     A given ``delta`` (the user's own, with ``alpha="auto"`` only) is kept and used for ``alpha``.
-    ``floor`` (``D >= 0`` measures only): the chosen ``delta`` is at least this, e.g.
-    :data:`RBF_LOG_DELTA_FLOOR` for the log-form RBF's per-state ``D``.
+    ``floor``: see :func:`threshold_from_level` (not applied to a given ``delta``).
     """
-    if floor is not None and orientation != ORIENTATION_POSITIVE:
-        raise ValueError(f"floor={floor!r} applies to a measure whose D is >= 0 (orientation +1), not {orientation}.")
     chosen = delta is None
-    if chosen:
-        delta = threshold_from_level(spread.mean, orientation, c1)
-        if floor is not None:
-            delta = max(delta, float(floor))
-    delta = float(delta)
+    delta = threshold_from_level(spread.mean, orientation, c1, floor=floor) if chosen else float(delta)
     result = Calibration(
         delta=delta,
         level=spread.mean,

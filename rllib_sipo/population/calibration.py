@@ -256,8 +256,7 @@ def diversity_report(config, archive_paths: Sequence[str], *, c1: float = DEFAUL
     deltas = []
     for level in levels:
         try:
-            delta = threshold_from_level(level, settings.orientation, c1)
-            deltas.append(max(delta, settings.delta_floor) if settings.delta_floor is not None else delta)
+            deltas.append(threshold_from_level(level, settings.orientation, c1, floor=settings.delta_floor))
         except ValueError:
             deltas.append(float("nan"))
     matrix = np.full((n, n), np.nan)
