@@ -118,8 +118,10 @@ class ArchiveStates:
             self._normalized[module_id] = cached
         return cached[2]
 
-    def sample(self, module_id, module, count: int) -> torch.Tensor:
+    def sample(self, module_id, module, count: int, fallback=None) -> torch.Tensor:
         """``(K, count, D)``: ``count`` normalized states drawn uniformly with replacement from each
-        archive (torch's global RNG, on the archives' device), for the WD critics' loss."""
+        archive (torch's global RNG, on the archives' device), for the WD critics' loss. ``fallback``
+        (the policy's own states, for an empty archive) is never needed here: archive files are never
+        empty (:class:`~rllib_sipo.algorithm.joint_population.PeerStates` can be)."""
         archives = self.normalized(module_id, module)
         return torch.stack([a[torch.randint(len(a), (count,), device=a.device)] for a in archives])

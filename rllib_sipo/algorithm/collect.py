@@ -7,13 +7,14 @@ archive format of :mod:`rllib_sipo.archives.format`, with the same feature funct
 
 from __future__ import annotations
 
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 from ray.rllib.core import COMPONENT_ENV_RUNNER, COMPONENT_LEARNER, COMPONENT_RL_MODULE
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
+from rllib_sipo.algorithm.constants import ROLLOUT_MEMBER
 from rllib_sipo.archives.format import ArchiveMetadata, write_archive
 from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.diversity.features import FeatureSpec, episode_state_features
@@ -89,17 +90,21 @@ def collect_archive(
     policy_index: int,
     overwrite: bool = False,
     keep_observations: bool = True,
+    member: Optional[int] = None,
 ) -> ArchiveMetadata:
     """Rolls out ``num_episodes`` whole episodes of a trained SIPO (or PPO) algorithm and archives them.
 
     Uses a fresh env runner built from the algorithm's config and loaded with its current
     env-runner state (module weights and connector state), so training env runners are not
     disturbed. ``explore=True`` samples actions from the policy (stochastic, what the state
-    distribution of Alg. 1 line 30 means); ``False`` takes the deterministic action.
+    distribution of Alg. 1 line 30 means); ``False`` takes the deterministic action. ``member``
+    (PBT, ``pbt_members``): every episode is played by that member (1-based), whose archive this is.
     """
     if not isinstance(num_episodes, int) or num_episodes < 1:
         raise ValueError(f"collect_archive: num_episodes={num_episodes!r} must be an int >= 1; pass e.g. 20.")
     config = algo.config.copy(copy_frozen=False)
+    if member is not None:
+        config.__dict__[ROLLOUT_MEMBER] = member  # read by the PBT policy_mapping_fn (SIPOConfig)
     runner = sampling_env_runner(config)
     try:
         state = algo.get_state(components=[COMPONENT_ENV_RUNNER])[COMPONENT_ENV_RUNNER]
@@ -115,7 +120,9 @@ def collect_archive(
     spec = FeatureSpec(getattr(config, "diversity_features", None))
     stack = int(getattr(config, "state_stack", 1))
     columns = episodes_to_archive_columns(episodes, spec, stack)
-    env_id = config.env if isinstance(config.env, str) else getattr(config.env, "__name__", str(config.env))
+    # The user's env and env_config (a PBT config reads back its wrapper from config.env).
+    env, env_config = config.__dict__.get("env", config.env), config.__dict__.get("env_config", config.env_config)
+    env_id = env if isinstance(env, str) else getattr(env, "__name__", str(env))
     metadata = ArchiveMetadata(
         feature_spec=spec.to_dict(),
         feature_dim=columns["features"].shape[1] // stack,
@@ -124,7 +131,7 @@ def collect_archive(
         policy_index=policy_index,
         seed=config.seed,
         explore=explore,
-        extra={"env_config": jsonable(dict(config.env_config or {}))},
+        extra={"env_config": jsonable(dict(env_config or {}))},
     )
     return write_archive(
         path,

@@ -77,3 +77,9 @@ WD_OPTIMIZER_NAME = "sipo_wd_critics"
 def per_archive_key(name: str, archive_index: int) -> str:
     """``per_archive_key("lambda", 1) == "lambda_1"``: archive indices are 1-based like the paper's j."""
     return f"{name}_{archive_index}"
+
+
+# --- Private config attributes. ------------------------------------------------------------------
+#: With ``pbt_members``: the member (1-based) whose rollouts a copied config samples (archive
+#: collection, evaluation); unset = every member in turn.
+ROLLOUT_MEMBER = "_sipo_rollout_member"

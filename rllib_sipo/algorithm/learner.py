@@ -32,6 +32,7 @@ from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_policies import ArchivePolicies
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
+from rllib_sipo.algorithm.joint_population import PeerStates, empty_bounds
 from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
 from rllib_sipo.diversity.lagrange import dual_ascent_step
 
@@ -41,10 +42,20 @@ class SIPOTorchLearner(PPOTorchLearner):
     def build(self) -> None:
         super().build()
         config = self.config
-        #: The archives (and their normalized copies), shared by the connector and the WD loss.
-        self._sipo_archives: Optional[ArchiveStates] = (
-            ArchiveStates.from_config(config, self._device) if config.archives else None
-        )
+        #: The archives (and their normalized copies), shared by the connector and the WD loss; with PBT
+        #: (pbt_members) the other members' states of each batch instead (joint_population.PeerStates).
+        self._sipo_archives: Optional[ArchiveStates] = None
+        if config.pbt_members:
+            dim = config.stacked_feature_dim()
+            bounds = config.feature_bounds if config.feature_bounds is not None else empty_bounds(dim)
+            self._sipo_archives = PeerStates(
+                config.pbt_members,
+                *bounds,
+                normalize=config.feature_normalization == "minmax",
+                max_states=config.archive_max_states,
+            )
+        elif config.archives:
+            self._sipo_archives = ArchiveStates.from_config(config, self._device)
         for module in self._sipo_modules().values():
             module.set_lambdas(np.full(module.num_archives, config.lambda_init))
             if self._sipo_archives is not None:
@@ -61,7 +72,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 gamma=config.gamma,
                 lambda_=config.lambda_,
                 # Without archives alpha weighs nothing (and may still be "auto": chosen after policy 1).
-                alpha=config.alpha if config.archives else 0.0,
+                alpha=config.alpha if config.num_archives else 0.0,
                 value_norm_decay=config.value_norm_decay,
             )
         )
@@ -91,6 +102,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 constraint_mode=config.constraint_mode,
                 delta=config.delta,
                 filter_intrinsic=config.filter_intrinsic,
+                peers=self._sipo_archives if config.pbt_members else None,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))
@@ -160,7 +172,7 @@ class SIPOTorchLearner(PPOTorchLearner):
         critics = module.wd_critics
         if len(states) == 0:
             return sum(p.sum() for p in critics.parameters()) * 0.0  # keeps every grad defined
-        samples = self._sipo_archives.sample(module_id, module, len(states))
+        samples = self._sipo_archives.sample(module_id, module, len(states), fallback=states)
         losses = wasserstein_critic_loss(critics, states, samples)
         for j, loss in enumerate(losses.detach()):
             self.metrics.log_value((module_id, C.per_archive_key(C.WD_CRITIC_LOSS, j + 1)), loss, window=1)

@@ -100,6 +100,7 @@ class SIPOSettings:
     archive_policy_checkpoints: List[str] = field(default_factory=list)
     archive_max_states: Optional[int] = 20000
     shared_policy: Optional[str] = None
+    pbt_members: int = 0
 
 
 SIPO_SETTING_NAMES = tuple(f.name for f in dataclasses.fields(SIPOSettings))
@@ -406,6 +407,69 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
         )
 
 
+#: The measures PBT (``pbt_members``) can score the other members' current states with.
+PBT_MEASURES = ("rbf", "wd")
+
+
+def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """PBT (paper Eq. 1): 0 = iterative learning, M >= 2 = M members jointly; the archives are the members."""
+    if not _is_int(value) or value < 0 or value == 1:
+        raise _error(
+            name,
+            value,
+            "it must be 0 (iterative learning: one policy, constrained by archives) or an int M >= 2 "
+            "(PBT: M policies trained jointly, each constrained against the others)",
+            "pass e.g. pbt_members=4, or 0",
+        )
+    if not value:
+        return
+    conflicts = [
+        ("archives", bool(values.get("archives")), "the members are each other's archives", "drop archives"),
+        (
+            "diversity_measure",
+            values.get("diversity_measure") not in PBT_MEASURES,
+            f"PBT scores the other members' current states, which only the state measures {list(PBT_MEASURES)} do",
+            f"set diversity_measure to one of {list(PBT_MEASURES)}",
+        ),
+        (
+            "constraint_mode",
+            values.get("constraint_mode") != "lagrangian",
+            "PBT is the constrained problem of Eq. 1, solved with the Lagrangian (GDA)",
+            "drop constraint_mode",
+        ),
+        (
+            "shared_policy",
+            bool(values.get("shared_policy")),
+            "every member already plays all agents of its episodes (one shared policy per member)",
+            "drop shared_policy",
+        ),
+        (
+            "feature_normalization",
+            values.get("feature_normalization") == "minmax" and values.get("feature_bounds") is None,
+            "min-max bounds come from archive files, and PBT has none",
+            "set feature_bounds=[[low, ...], [high, ...]] (one per stacked feature), or feature_normalization='none'",
+        ),
+        (
+            "rbf_estimator",
+            values.get("rbf_estimator") != RBF_ESTIMATOR_EXACT,
+            "a coreset summarizes a fixed archive, and PBT's archives change every batch",
+            "drop rbf_estimator",
+        ),
+    ]
+    for setting, conflict, rule, fix in conflicts:
+        if conflict:
+            raise _error(name, value, f"with {setting}={values.get(setting)!r}: {rule}", fix)
+    for setting in ("delta", "alpha"):
+        if values.get(setting) is None or values.get(setting) == AUTO:
+            raise _error(
+                name,
+                value,
+                f"with {setting}={values.get(setting)!r}: PBT constrains every pair of members by D >= delta "
+                "from the first iteration, and 'auto' is chosen from a first policy's archive, which PBT does not train",
+                f"set {setting} to a number (e.g. the iterative example's value)",
+            )
+
+
 #: One rule per setting: ``rule(name, value, all_values)`` raises :class:`SIPOSettingsError`.
 #: Zeros: alpha = 0 is the repeated-PPO baseline (kept); lambda_max = 0 would clip every multiplier
 #: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
@@ -457,6 +521,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "archive_policy_checkpoints": _check_archive_policy_checkpoints,
     "archive_max_states": _integer(1, "pass an int such as 20000", none_means="every state"),
     "shared_policy": _check_shared_policy,
+    "pbt_members": _check_pbt_members,
 }
 
 

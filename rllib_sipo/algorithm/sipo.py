@@ -37,6 +37,13 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import LEARNER_RESULTS
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.joint_population import (
+    INNER_ENV_KEY,
+    EpisodeMember,
+    JointPopulationEnv,
+    member_ids,
+    probe_feature_dim,
+)
 from rllib_sipo.algorithm.learner import SIPOTorchLearner
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettings, check_settings
@@ -93,9 +100,19 @@ def _stacking_lookback(config: "SIPOConfig", user_value):
     return user_value  # validate() reports a bad state_stack
 
 
+def _pbt_members(config: "SIPOConfig") -> int:
+    """M of PBT (``pbt_members``), 0 for iterative learning (or while the value is still invalid)."""
+    value = config.__dict__.get("pbt_members")
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 2 else 0
+
+
 def _shared_policies(config: "SIPOConfig", user_value):
     """With ``shared_policy`` set: one module, ``{shared_policy: spec}`` (the user's spec for that id if
-    given, else a default one); otherwise the user's ``multi_agent(policies=...)``."""
+    given, else a default one); with ``pbt_members = M``: the M member modules; otherwise the user's
+    ``multi_agent(policies=...)``."""
+    members = _pbt_members(config)
+    if members:
+        return {mid: PolicySpec() for mid in member_ids(members)}
     shared = config.__dict__.get("shared_policy")
     if not shared:
         return user_value
@@ -104,13 +121,43 @@ def _shared_policies(config: "SIPOConfig", user_value):
 
 
 def _shared_policy_mapping(config: "SIPOConfig", user_value):
-    """With ``shared_policy`` set: every agent maps to it; otherwise the user's ``policy_mapping_fn``."""
+    """With ``shared_policy`` set: every agent maps to it; with ``pbt_members``: every episode to one
+    member, in turn (:class:`~rllib_sipo.algorithm.joint_population.EpisodeMember`); otherwise the
+    user's ``policy_mapping_fn``."""
+    members = _pbt_members(config)
+    if members:
+        # One instance per config: it counts the episodes it dealt (RLlib reads the attribute per episode).
+        mapping = EpisodeMember(members, only=config.__dict__.get(_ROLLOUT_MEMBER))
+        if config.__dict__.get(_EPISODE_MEMBER) != mapping:
+            config.__dict__[_EPISODE_MEMBER] = mapping
+        return config.__dict__[_EPISODE_MEMBER]
     shared = config.__dict__.get("shared_policy")
     return MapEveryAgentTo(shared) if shared else user_value
 
 
+def _joint_env(config: "SIPOConfig", user_value):
+    """With ``pbt_members``: :class:`~rllib_sipo.algorithm.joint_population.JointPopulationEnv` around the
+    user's env (so M member modules share the run); otherwise the user's env."""
+    return JointPopulationEnv if _pbt_members(config) and user_value is not None else user_value
+
+
+def _joint_env_config(config: "SIPOConfig", user_value):
+    """With ``pbt_members``: the user's env_config plus the env to wrap (read by ``JointPopulationEnv``)."""
+    if not _pbt_members(config) or config.__dict__.get("env") is None:
+        return user_value
+    return {**dict(user_value or {}), INNER_ENV_KEY: config.__dict__["env"]}
+
+
 #: Private attribute of the archive-metadata cache (kept out of to_dict/get_state, see below).
 _ARCHIVE_METADATA_CACHE = "_sipo_archive_metadata_cache"
+#: Private attribute of the PBT feature-dim cache (same treatment).
+_FEATURE_DIM_CACHE = "_sipo_feature_dim_cache"
+#: Private attribute: with ``pbt_members``, the member whose rollouts a copied config samples
+#: (:func:`rllib_sipo.algorithm.collect.collect_archive`); None = every member in turn.
+_ROLLOUT_MEMBER = C.ROLLOUT_MEMBER
+#: Private attribute: the config's one ``EpisodeMember`` (PBT's mapping, which counts episodes).
+_EPISODE_MEMBER = "_sipo_episode_member"
+_PRIVATE_ATTRIBUTES = (_ARCHIVE_METADATA_CACHE, _FEATURE_DIM_CACHE, _EPISODE_MEMBER)
 
 
 class SIPOConfig(PPOConfig):
@@ -127,12 +174,17 @@ class SIPOConfig(PPOConfig):
 
     Two PPO settings follow from SIPO's where RLlib reads them, without ever being overwritten:
     ``episode_lookback_horizon`` is at least ``state_stack - 1``, and ``shared_policy`` makes
-    ``policies`` one module and ``policy_mapping_fn`` map every agent to it.
+    ``policies`` one module and ``policy_mapping_fn`` map every agent to it. With ``pbt_members = M``
+    (PBT, :mod:`rllib_sipo.algorithm.joint_population`) ``policies`` are the M members, each episode
+    maps to one of them, ``env`` is the user's env wrapped in ``JointPopulationEnv`` (``env_config``
+    carries the user's env) and ``train_batch_size_per_learner`` is M x the user's.
     """
 
     episode_lookback_horizon = _DerivedFromSettings(_stacking_lookback)
     policies = _DerivedFromSettings(_shared_policies)
     policy_mapping_fn = _DerivedFromSettings(_shared_policy_mapping)
+    env = _DerivedFromSettings(_joint_env)
+    env_config = _DerivedFromSettings(_joint_env_config)
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or SIPO)
@@ -179,6 +231,7 @@ class SIPOConfig(PPOConfig):
         archive_policy_checkpoints: List[str] = NotProvided,
         archive_max_states: Optional[int] = NotProvided,
         shared_policy: Optional[str] = NotProvided,
+        pbt_members: int = NotProvided,
         **kwargs,
     ) -> "SIPOConfig":
         """Sets the training related configuration: SIPO's settings, then PPO's.
@@ -287,6 +340,14 @@ class SIPOConfig(PPOConfig):
                 ``policies`` is that one module and ``policy_mapping_fn`` maps every agent to it,
                 so YAML files need no Python mapping function. None = configure
                 ``multi_agent()`` yourself.
+            pbt_members: 0 = iterative learning (the paper's IL, Eq. 2: this run is one policy,
+                constrained by ``archives``). M >= 2 = population-based training (PBT, Eq. 1; Sec. 4.1,
+                Table 1, the PBT ablation of Table 5): M member modules ``member_1..member_M`` trained
+                jointly in this run, episodes dealt to the members in turn, each member constrained
+                against the other members' states of the same batch (its own multipliers, value heads
+                and WD critics; rllib_sipo.algorithm.joint_population). No archives; delta and alpha
+                numbers; feature_bounds or feature_normalization="none". Give the run M x a policy's
+                IL env steps (the population driver does) for IL's total budget.
             **kwargs: PPO's and RLlib's training settings, forwarded to ``PPOConfig.training()``.
 
         Returns:
@@ -304,7 +365,8 @@ class SIPOConfig(PPOConfig):
     @override(PPOConfig)
     def to_dict(self) -> Dict[str, Any]:
         config = super().to_dict()
-        config.pop(_ARCHIVE_METADATA_CACHE, None)
+        for private in _PRIVATE_ATTRIBUTES:
+            config.pop(private, None)
         return config
 
     def sipo_settings(self) -> SIPOSettings:
@@ -316,8 +378,22 @@ class SIPOConfig(PPOConfig):
         return FeatureSpec(self.diversity_features)
 
     @property
+    def train_batch_size_per_learner(self) -> int:
+        """RLlib's, times M with ``pbt_members = M``: each member then trains on about the user's batch per
+        iteration (IL's per-policy batch), so an iteration takes one IL iteration's steps per member."""
+        value = PPOConfig.train_batch_size_per_learner.fget(self)
+        members = _pbt_members(self)
+        return value * members if members and isinstance(value, int) else value
+
+    @train_batch_size_per_learner.setter
+    def train_batch_size_per_learner(self, value: int) -> None:
+        PPOConfig.train_batch_size_per_learner.fset(self, value)
+
+    @property
     def num_archives(self) -> int:
-        return len(self.archives)
+        """K, the constraints (archive heads) of each module: the archives, or with PBT the other M - 1 members."""
+        members = _pbt_members(self)
+        return members - 1 if members else len(self.archives)
 
     def archive_metadata(self):
         """Metadata of every archive: read once per list of paths (the Parquet footers) and cached.
@@ -345,7 +421,21 @@ class SIPOConfig(PPOConfig):
         return list(metas)
 
     def stacked_feature_dim(self) -> int:
-        """Dimension of one (stacked) feature vector, from the archives; 0 without archives."""
+        """Dimension of one (stacked) feature vector, from the archives; 0 without archives. With PBT:
+        from ``feature_bounds`` if given, else from one reset of the env (cached like the metadata)."""
+        if _pbt_members(self):
+            if self.feature_bounds is not None:
+                return len(self.feature_bounds[0])
+            user_env = self.__dict__.get("env")
+            user_env_config = self.__dict__.get("env_config")
+            key = (repr(user_env), repr(sorted((user_env_config or {}).items())), repr(self.diversity_features))
+            key = key + (self.state_stack,)
+            cached = self.__dict__.get(_FEATURE_DIM_CACHE)
+            if cached is None or cached[0] != key:
+                dim = probe_feature_dim(user_env, user_env_config or {}, self.feature_spec, self.state_stack)
+                cached = (key, dim)
+                self.__dict__[_FEATURE_DIM_CACHE] = cached
+            return cached[1]
         metas = self.archive_metadata()
         return metas[0].stacked_dim if metas else 0
 
@@ -362,7 +452,7 @@ class SIPOConfig(PPOConfig):
     def _model_config_auto_includes(self) -> Dict[str, Any]:
         return super()._model_config_auto_includes | {
             C.MODEL_NUM_ARCHIVES: self.num_archives,
-            C.MODEL_FEATURE_DIM: self.stacked_feature_dim() if self.archives else 0,
+            C.MODEL_FEATURE_DIM: self.stacked_feature_dim() if self.num_archives else 0,
             C.MODEL_USE_WD: self.diversity_measure == "wd",
             C.MODEL_WD_HIDDEN: tuple(self.wd_critic_hidden),
         }
@@ -380,12 +470,13 @@ class SIPOConfig(PPOConfig):
         state = super().get_state()
         fresh = type(self)().__dict__
         for key, value in self.__dict__.items():
-            if key in state or key in ("algo_class", "_is_frozen", _ARCHIVE_METADATA_CACHE):
+            if key in state or key in ("algo_class", "_is_frozen", *_PRIVATE_ATTRIBUTES):
                 continue  # kept by RLlib, or never part of the state
             placeholder = type(fresh.get(key)) is int and fresh[key] == DEPRECATED_VALUE
             if not placeholder:
                 state[key] = value
-        state.pop(_ARCHIVE_METADATA_CACHE, None)
+        for private in _PRIVATE_ATTRIBUTES:
+            state.pop(private, None)
         return state
 
     @override(PPOConfig)

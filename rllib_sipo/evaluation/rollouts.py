@@ -50,6 +50,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.joint_population import member_index
 from rllib_sipo.archives import storage
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.experiment import CONFIG_DELTA
@@ -353,6 +355,8 @@ def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = Non
     config = checkpoint_config(checkpoint, archives)
     if seed is not None:
         config.debugging(seed=seed)
+    if record.get(M.MEMBER):  # PBT: every policy is a member module of one joint checkpoint; roll out this one
+        config.__dict__[C.ROLLOUT_MEMBER] = member_index(record[M.MEMBER])
     runner = sampling_env_runner(config)
     try:
         runner.restore_from_path(storage.join(checkpoint, COMPONENT_ENV_RUNNER))
@@ -368,9 +372,10 @@ def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = Non
 
 def env_layout(config) -> EnvLayout:
     """The env's kind and geometry, from its name and env config (landmarks as the env draws them)."""
-    env = config.env
+    # The user's env and env_config (a PBT config reads back its JointPopulationEnv wrapper from config.env).
+    env = config.__dict__.get("env", config.env)
     env_id = env if isinstance(env, str) else getattr(env, "__name__", str(env))
-    env_config = dict(config.env_config or {})
+    env_config = dict(config.__dict__.get("env_config", config.env_config) or {})
     from rllib_sipo.envs import CooperativeLandmarks, GridWorld, Navigation2D
     from rllib_sipo.envs import registration as R
 
@@ -451,7 +456,7 @@ def _episode_positions(episode, layout: EnvLayout) -> Optional[np.ndarray]:
 def _episode_landmark(episode, layout: EnvLayout) -> Optional[str]:
     """Navigation2D: the landmark touched at the last step; CooperativeLandmarks: each agent's landmark."""
     if layout.kind == ENV_NAVIGATION:
-        last = episode.get_infos()[-1]
+        last = _agent_episodes(episode)[0].get_infos()[-1]  # PBT plays the env as its one agent
         landmark = int(last.get(_INFO_LANDMARK, -1))
         return str(landmark) if landmark >= 0 else NO_LANDMARK_LABEL
     if layout.kind == ENV_COOPERATIVE_LANDMARKS:

@@ -327,6 +327,10 @@ class _Population:
         for diagnosis in tracker.diagnoses():
             self.manifest.add_event(index, EVENT_CONSTRAINT, diagnosis.message)
 
+    def _policy_config(self, base: Mapping[str, Any], run_dir: str, index: int, checkpoints: Sequence[str]):
+        """The config policy ``index`` trains with (:func:`policy_config`; PBT's driver overrides it)."""
+        return policy_config(base, run_dir, index, self.base_seed, checkpoints)
+
     def _path(self, relative: Optional[str]) -> Optional[str]:
         """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
         return storage.join(self.run_dir, relative) if relative else None
@@ -369,7 +373,7 @@ class _Population:
                     f"{[record.get(M.CONFIG, {}).get(name) for name in self.auto]}, not 'auto'"
                 )
                 continue
-            wanted = jsonable(policy_config(base, "", index, self.base_seed, earlier_checkpoints(manifest, index)))
+            wanted = jsonable(self._policy_config(base, "", index, earlier_checkpoints(manifest, index)))
             paths = config_differences(record.get(M.CONFIG), wanted)
             if paths:
                 problems.append(
@@ -483,8 +487,8 @@ class _Population:
         record = self.manifest.ensure_policy(index)
         base = self._base_for(index)
         checkpoints = earlier_checkpoints(self.manifest, index)
-        wanted = policy_config(base, self.run_dir, index, self.base_seed, checkpoints)
-        recorded = jsonable(policy_config(base, "", index, self.base_seed, checkpoints))
+        wanted = self._policy_config(base, self.run_dir, index, checkpoints)
+        recorded = jsonable(self._policy_config(base, "", index, checkpoints))
         config_changed = record.get(M.CONFIG) is not None and (
             record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
         )
@@ -584,6 +588,7 @@ class _Population:
                     self.label,
                     delta=config.delta,
                     lambda_max=config.lambda_max,
+                    joint_members=config.pbt_members,
                 ),
             )
         run_config = tune.RunConfig(
@@ -666,6 +671,10 @@ class _Population:
         if self.signals.received:  # it came as the trial reached its stop: trained, archive not yet collected
             raise DriverStopped(self.signals.received, self.signals.where)
 
+    def _archive_member(self, index: int) -> Optional[int]:
+        """The PBT member whose rollouts make archive ``index`` (None: the run's only policy)."""
+        return None
+
     @staticmethod
     def _remove_partial_archives(archive_dir: str, index: int) -> None:
         """Deletes half-written archives of ``index`` left by a killed collection (never a final archive)."""
@@ -715,6 +724,7 @@ class _Population:
                     explore=self.settings.archive_explore,
                     policy_index=index,
                     keep_observations=self.settings.archive_keep_observations,
+                    member=self._archive_member(index),
                 )
             finally:
                 algo.stop()
@@ -820,7 +830,10 @@ def _make_population(
         checkpoint_frequency=checkpoint_frequency,
         checkpoint_num_to_keep=checkpoint_num_to_keep,
     )
-    return _Population(
+    from rllib_sipo.population.joint import JointPopulation, is_joint
+
+    population_class = JointPopulation if is_joint(config) else _Population
+    return population_class(
         config, num_policies, storage_path, stop, settings, progress_output, tune_verbose, label, callbacks
     )
 

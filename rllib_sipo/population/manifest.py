@@ -98,6 +98,10 @@ SIPO_FINAL = "sipo_final"
 ATTEMPTS = "attempts"
 EVENTS = "events"
 ERROR = "error"
+#: PBT (pbt_members) only: the member module (member_<k>) of the joint trial whose rollouts are this
+#: policy, and the joint trial's env steps (all members; env_steps is this member's share).
+MEMBER = "member"
+JOINT_ENV_STEPS = "joint_env_steps"
 
 #: The order of the keys in a policy record (events last: they grow).
 RECORD_KEYS = (

@@ -106,7 +106,10 @@ class PopulationProgress(Callback):
         *,
         delta: Optional[float] = None,
         lambda_max: Optional[float] = None,
+        joint_members: int = 0,
     ):
+        """``joint_members``: PBT's M (``pbt_members``): the trial trains policies 1..M jointly."""
+        self.joint_members = joint_members
         self.policy = policy
         self.num_policies = num_policies
         self.stop = dict(stop)
@@ -122,10 +125,12 @@ class PopulationProgress(Callback):
     def on_trial_start(self, iteration, trials, trial, **info):
         self._started = time.time()
         archives = self.policy - 1
-        self._print(
-            f"{self.label}[policy {self.policy}/{self.num_policies}] training against {archives} archive(s)"
-            f"; stop at {self._stop_text()}"
+        what = (
+            f"training all {self.joint_members} policies jointly (PBT: each against the other {self.joint_members - 1})"
+            if self.joint_members
+            else f"training against {archives} archive(s)"
         )
+        self._print(f"{self.label}[policy {self.policy}/{self.num_policies}] {what}; stop at {self._stop_text()}")
 
     def on_trial_restore(self, iteration, trials, trial, **info):
         self._print(f"{self.label}[policy {self.policy}/{self.num_policies}] resumed from its latest checkpoint")
@@ -151,7 +156,12 @@ class PopulationProgress(Callback):
         parts.append(f"return {fmt(lookup(result, RETURN_KEY))}")
         flat = flatten_sipo(result.get(C.RESULTS_KEY) or {})
         lambdas, diversities = per_archive(flat, C.LAMBDA), per_archive(flat, C.DIVERSITY)
-        if lambdas:
+        if lambdas and any("/" in key for key in lambdas):  # several modules: "member_1: lambda 10 9.2 D 1.3 2.4"
+            for module in dict.fromkeys(key.rpartition("/")[0] for key in lambdas):
+                keys = [key for key in lambdas if key.rpartition("/")[0] == module]
+                values = " ".join(fmt(lambdas[key]) for key in keys)
+                parts.append(f"{module}: lambda {values} D {' '.join(fmt(diversities.get(key)) for key in keys)}")
+        elif lambdas:
             parts.append(" ".join(f"lambda_{j} {fmt(v)} D_{j} {fmt(diversities.get(j))}" for j, v in lambdas.items()))
         if self.constraints is not None:
             self.constraints.add(result)

@@ -52,6 +52,7 @@ from ray.rllib.utils.annotations import override
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_policies import ArchivePolicies, episode_observations_and_actions
 from rllib_sipo.algorithm.archive_states import ArchiveStates
+from rllib_sipo.algorithm.joint_population import member_index
 from rllib_sipo.diversity import (
     RBF_CORESET_SIZE,
     RBF_ESTIMATOR_CORESET,
@@ -185,6 +186,7 @@ class IntrinsicRewards(ConnectorV2):
         constraint_mode: str = "lagrangian",
         delta: Optional[float] = None,
         filter_intrinsic: str = "rejected",
+        peers=None,
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
@@ -195,7 +197,9 @@ class IntrinsicRewards(ConnectorV2):
         built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
         archived policies' novelty of the taken actions (``archive_policies``, see
         :mod:`rllib_sipo.algorithm.archive_policies`); with ``constraint_mode="filter"`` each chunk's
-        rewards are switched against ``delta`` (:func:`switch_rewards`)."""
+        rewards are switched against ``delta`` (:func:`switch_rewards`). ``peers`` (PBT, the
+        learner's :class:`~rllib_sipo.algorithm.joint_population.PeerStates`, also ``archives``): every
+        batch first stores each member's scored states there, then scores each member against the others'."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -218,6 +222,7 @@ class IntrinsicRewards(ConnectorV2):
         self.constraint_mode = constraint_mode
         self.delta = delta
         self.filter_intrinsic = filter_intrinsic
+        self.peers = peers
         self._self_similarities: Dict[Any, tuple] = {}
 
     def archive_self_similarities(self, module_id, module) -> list:
@@ -253,8 +258,19 @@ class IntrinsicRewards(ConnectorV2):
         return cached[1]
 
     def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
-        """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD)."""
+        """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD). An empty
+        archive (PBT: a member without a scored state in this batch) scores 0."""
         archives = self.archives.normalized(module_id, module)
+        empty = [len(a) == 0 for a in archives]
+        if any(empty):
+            rewards = self._rewards_against(
+                states, prev_states, module_id, module, [states if e else a for a, e in zip(archives, empty)]
+            )
+            rewards[:, torch.tensor(empty, device=rewards.device)] = 0.0
+            return rewards
+        return self._rewards_against(states, prev_states, module_id, module, archives)
+
+    def _rewards_against(self, states, prev_states, module_id, module, archives) -> torch.Tensor:
         with torch.no_grad():
             if self.diversity_measure == "wd":
                 # All K critics at once: scores (K, N) -> rewards (N, K).
@@ -317,6 +333,7 @@ class IntrinsicRewards(ConnectorV2):
         for i, episode in enumerate(sa_episodes):
             by_module[episode.module_id or DEFAULT_MODULE_ID].append(i)
 
+        prepared = {}
         for module_id, indices in by_module.items():
             module = rl_module[module_id].unwrapped()
             chunks = [sa_episodes[i] for i in indices]
@@ -328,6 +345,20 @@ class IntrinsicRewards(ConnectorV2):
             assert all(len(e) == n + 1 for e, n in zip(chunks, rows.lengths)), (
                 "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
             )
+            states = chosen = None
+            if self.diversity_measure != "ce":
+                device = module.lambdas.device
+                states = self.archives.normalize(
+                    torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
+                )
+                chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
+            prepared[module_id] = (module, indices, chunks, rows, states, chosen)
+        if self.peers is not None:  # PBT: this batch's scored states of every member are the archives
+            self.peers.set_batch(
+                {member_index(mid): states[chosen] for mid, (_, _, _, _, states, chosen) in prepared.items()}
+            )
+
+        for module_id, (module, indices, chunks, rows, states, chosen) in prepared.items():
             device = module.lambdas.device
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
             if self.diversity_measure == "ce":
@@ -338,10 +369,6 @@ class IntrinsicRewards(ConnectorV2):
                         module_id, observations[rows.scored], actions[rows.scored]
                     ).to(rewards.dtype)
             else:
-                states = self.archives.normalize(
-                    torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
-                )
-                chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
                 if self.diversity_measure == "mmd":
                     scored_rewards, mmd2 = self.mmd_rewards(states[chosen], module_id, module)
                     rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
