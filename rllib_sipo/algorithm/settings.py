@@ -541,7 +541,8 @@ def check_settings(values: Mapping[str, Any]) -> None:
         )
     defaults = SIPOSettings()
     merged = {name: values.get(name, getattr(defaults, name)) for name in SIPO_SETTING_NAMES}
-    # Settings that others' rules read (the archives, for delta; the reward form) go first.
-    first = ("archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "lambda_max")
+    # Settings that others' rules read (the archives, for delta; the reward form) go first; PBT first of all
+    # (it explains why archives or an "auto" value cannot be used).
+    first = ("pbt_members", "archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "lambda_max")
     for name in (*first, *(n for n in SIPO_SETTING_NAMES if n not in first)):
         SETTING_RULES[name](name, merged[name], merged)
