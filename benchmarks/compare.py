@@ -5,8 +5,10 @@ Every method trains its population through the same :func:`rllib_sipo.population
 ones), with the same env-step budget per policy on a task, the same seeds and the same scoring, so the
 rows of the table differ only by the method. Methods come from :data:`METHODS`: each names, per task, a
 tuned example and an overlay of config values on it. A method whose tuned example or config values do
-not exist on this checkout (PBT; RSPO on the cooperative task) is listed as pending and
-skipped; it runs as soon as its YAML and settings exist.
+not exist on this checkout (RSPO on the cooperative task) is listed as pending and
+skipped; it runs as soon as its YAML and settings exist. PBT (``pbt_members``) goes through the same
+driver, which trains its M policies jointly in one trial (M x the per-policy budget, so the same total
+env steps) and archives each member (:mod:`rllib_sipo.population.joint`).
 
 Tasks (:data:`TASKS`):
 
@@ -52,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 import rllib_sipo  # noqa: F401
-from rllib_sipo.algorithm.settings import SIPOSettingsError, check_settings
+from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettingsError, check_settings
 from rllib_sipo.envs import Navigation2D
 from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts
 from rllib_sipo.population import manifest as M
@@ -158,9 +160,14 @@ METHODS: Dict[str, Method] = {
     ),
     "pbt": Method(
         "PBT",
-        "Eq. 1, Tables 1 and 5",
-        {},
-        pending_reason="PBT trains M policies jointly in one run, not through the iterative driver",
+        "Eq. 1, Sec. 4.1, Tables 1 and 5",
+        {
+            # Table 1: PBT beside IL under one measure (SIPO-RBF's navigation settings).
+            "navigation": Source("navigation_4_pbt.yaml"),
+            # Table 5: the PBT ablation of SIPO-WD. Min-max bounds come from archive files, which PBT has none
+            # of; each member is one policy shared by the agents of its episodes, so no shared_policy.
+            "cooperative": Source(COOP_WD, {"pbt_members": 3, "feature_normalization": "none", "shared_policy": None}),
+        },
     ),
 }
 DEFAULT_METHODS = list(METHODS)
@@ -176,7 +183,8 @@ def pending_reason(method: str, task: str) -> Optional[str]:
         return f"no source for task {task!r}"
     if not (EXAMPLES / source.example).is_file():
         return f"tuned_examples/{source.example} does not exist yet"
-    sipo_values = {k: v for k, v in source.overlay.items() if k != "delta"}
+    config, _, _ = method_spec(method, task)
+    sipo_values = {k: v for k, v in config.items() if k in SIPO_SETTING_NAMES}
     try:
         check_settings(sipo_values)
     except SIPOSettingsError as error:
@@ -231,6 +239,8 @@ def run_population(
     if batch:  # smoke runs only: the comparison itself uses the YAMLs' batches
         config.update(train_batch_size_per_learner=batch, minibatch_size=max(1, batch // 2), num_epochs=1)
     policies = num_policies or default_policies
+    if config.get("pbt_members"):  # PBT trains all the population's policies as members of one run
+        config["pbt_members"] = policies
     run_dir = out / task / method / f"seed{seed}"
     start = time.time()
     result = train_population(

@@ -63,7 +63,7 @@ BENCHMARK_SMOKE_ARGS = {
     "benchmarks/chaos.py": ["--trials", "1"],
     "benchmarks/scaling.py": ["--rounds", "1", "--batch", "400", "--epochs", "1", "--steps", "200"],
     "benchmarks/compare.py": [
-        *("--tasks", "navigation", "cooperative", "--methods", "fix-l", "filter", "dipg", "ce", "rspo"),
+        *("--tasks", "navigation", "cooperative", "--methods", "fix-l", "filter", "dipg", "ce", "rspo", "pbt"),
         *("--seeds", "0", "--policies", "2", "--steps", "200", "--batch", "200", "--out", "runs/compare-smoke"),
     ],
 }

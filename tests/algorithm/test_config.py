@@ -360,6 +360,9 @@ VALUES = {
     ),
     "archive_max_states": st.one_of(st.none(), st.integers(1, 2**40)).map(lambda v: ({"archive_max_states": v}, {})),
     "shared_policy": st.one_of(st.none(), st.text(min_size=1, max_size=10)).map(lambda v: ({"shared_policy": v}, {})),
+    "pbt_members": st.one_of(st.just(0), st.integers(2, 64)).map(
+        lambda v: ({"pbt_members": v}, {"delta": 1.0, "feature_normalization": "none"})
+    ),
 }
 
 
