@@ -16,7 +16,9 @@ With ``pbt_members = M`` a SIPO run is PBT:
   learner batch, each member's scored states of that batch; the intrinsic rewards (Eq. 7 / 8), the
   SIPO-WD critics and ``D_j`` are then SIPO's, against those states. Each member keeps its own
   multipliers, value heads and (SIPO-WD) critics, and takes its own dual step: everything SIPO does
-  per module.
+  per module. So each *ordered* pair has a multiplier: SIPO's ``D`` of member i against member j is
+  not symmetric. (The authors' navigation script, ``scripts/pbt_vs_iter.py --paradigm pbt``, keeps one
+  multiplier per unordered pair on the symmetric mean L2 distance of final positions.)
 
 Members are module ids ``member_1 .. member_M`` (:func:`member_id`), the policy indices of the
 population they form.
