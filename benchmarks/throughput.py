@@ -16,6 +16,13 @@ Two measurements, both on Navigation2D with 4 landmarks and PPO's 4000-step batc
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings --rounds 5
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part population --steps 320000
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5   # short episodes (issue 14)
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py --part versus-authors --authors-repo /path/to/sipo
+
+3. ``versus-authors``: part 2 and the authors' own script (``scripts/pbt_vs_iter.py --paradigm iter``
+   from a checkout of their repository, run as :mod:`benchmarks.authors_navigation` describes) at
+   the same time, each pinned to its own core (``taskset``), both at the authors' 4 x 320k budget;
+   prints both whole-process wall times, their ratio and the landmarks each population reached (each
+   on its own layout: the two scripts draw landmarks differently).
 
 ``OMP_NUM_THREADS=1`` pins torch to one thread per process: for these tiny networks, threads only add
 synchronization, and the authors' figure is for one core too.
@@ -174,11 +181,68 @@ def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
     )
 
 
+def measure_versus_authors(repo: Path, seed: int, out: Path) -> pd.DataFrame:
+    """Both populations at once, ours on core 0 and the authors' on core 1 (whole processes timed)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import subprocess
+
+    from benchmarks.authors_navigation import (
+        AUTHORS_POLICIES,
+        AUTHORS_STEPS_PER_POLICY,
+        LOG_FILE,
+        authors_landmarks,
+        start_authors,
+    )
+
+    out.mkdir(parents=True, exist_ok=True)
+    cores = sorted(os.sched_getaffinity(0))
+    ours_core, theirs_core = (cores[0], cores[1]) if len(cores) >= 2 else (None, None)
+    ours_command = [sys.executable, __file__, "--part", "population", "--steps", str(AUTHORS_STEPS_PER_POLICY)]
+    ours_command += ["--seed", str(seed), "--out", str(out / "ours"), "--csv", str(out / "ours.csv")]
+    if ours_core is not None:
+        ours_command = ["taskset", "-c", str(ours_core), *ours_command]
+    started = time.perf_counter()
+    with open(out / "ours_output.txt", "w") as output:
+        ours = subprocess.Popen(ours_command, stdout=output, stderr=subprocess.STDOUT)
+    theirs = start_authors(sys.executable, repo, seed, out / "authors", theirs_core)
+    ended = {}
+    while len(ended) < 2:
+        for name, process in (("ours", ours), ("authors", theirs)):
+            if name not in ended and process.poll() is not None:
+                ended[name] = time.perf_counter() - started
+                if process.returncode != 0:
+                    raise RuntimeError(f"{name} exited with {process.returncode}: see {out}/*output.txt")
+        time.sleep(0.5)
+    ours_row = pd.read_csv(out / "ours.csv").iloc[0]
+    their_landmarks = authors_landmarks((out / "authors" / LOG_FILE).read_text())
+    rows = [
+        {
+            "population": f"ours: tuned_examples/navigation_4_rbf.yaml, seed {seed}",
+            "core": ours_core,
+            "policies": int(ours_row["policies"]),
+            "env_steps_per_policy": int(ours_row["env_steps_per_policy"]),
+            "whole_process_s": round(ended["ours"], 1),
+            "distinct_landmarks": int(ours_row["distinct_landmarks"]),
+        },
+        {
+            "population": f"authors: scripts/pbt_vs_iter.py --paradigm iter --seed {seed}",
+            "core": theirs_core,
+            "policies": AUTHORS_POLICIES,
+            "env_steps_per_policy": AUTHORS_STEPS_PER_POLICY,
+            "whole_process_s": round(ended["authors"], 1),
+            "distinct_landmarks": len({lm for lm in their_landmarks if lm is not None}),
+        },
+    ]
+    table = pd.DataFrame(rows)
+    table["ratio_to_authors"] = (table["whole_process_s"] / ended["authors"]).round(2)
+    return table
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--part",
-        choices=["settings", "population", "episodes", "both"],
+        choices=["settings", "population", "episodes", "both", "versus-authors"],
         default="both",
         help="both = settings and population; episodes = sampling time as episodes get short (issue 14)",
     )
@@ -187,7 +251,25 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="run dir for the population (default: a temp dir)")
     parser.add_argument("--markdown", type=Path)
+    parser.add_argument("--csv", type=Path, help="also write the last table as CSV")
+    parser.add_argument(
+        "--authors-repo", type=Path, help="--part versus-authors: a checkout of github.com/garrett4wade/sipo"
+    )
     args = parser.parse_args(argv)
+    if args.part == "versus-authors":
+        if args.authors_repo is None:
+            parser.error("--part versus-authors needs --authors-repo (a checkout of github.com/garrett4wade/sipo)")
+        with tempfile.TemporaryDirectory() as tmp:
+            table = measure_versus_authors(args.authors_repo, args.seed, args.out or Path(tmp))
+        text = (
+            "Ours and the authors' navigation population side by side, one core each, "
+            f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}\n\n"
+            + markdown_table(list(table.columns), table.astype(str).values.tolist())
+        )
+        print(text, flush=True)
+        if args.markdown:
+            args.markdown.write_text(text + "\n")
+        return
 
     import ray
 
@@ -220,6 +302,8 @@ def main(argv=None):
         print(sections[-1], flush=True)
     if args.markdown:
         args.markdown.write_text("\n\n".join(sections) + "\n")
+    if args.csv:
+        table.to_csv(args.csv, index=False)
 
 
 if __name__ == "__main__":
