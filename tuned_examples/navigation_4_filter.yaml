@@ -24,6 +24,7 @@ navigation-4-filter:
     num_env_runners: 0
     num_envs_per_env_runner: 32
     normalize_actions: false
+    gym_env_vectorize_mode: vector_entry_point
     model_config:
       fcnet_hiddens: [64, 64]
     train_batch_size_per_learner: 4000

@@ -14,6 +14,9 @@
 #   normalize_actions false: speed only (issue 14): the env clips its velocities to [-1, 1] itself, as
 #     RLlib's unsquash + clip did (the same actions up to float32 rounding, 6e-8); sampling ~30% faster
 #     (benchmarks/throughput.py --part episodes). The README's landmark table predates it.
+#   gym_env_vectorize_mode vector_entry_point: speed only (issue 14): Navigation2DVector steps the 32 env
+#     copies as arrays; the same episodes as RLlib's sync vectorization, bit for bit
+#     (tests/envs/test_navigation_vector.py); sampling ~1.4x faster.
 navigation-5-wd:
   run: SIPO
   env: Navigation2D
@@ -26,6 +29,7 @@ navigation-5-wd:
     num_env_runners: 0
     num_envs_per_env_runner: 32
     normalize_actions: false
+    gym_env_vectorize_mode: vector_entry_point
     model_config:
       fcnet_hiddens: [64, 64]
     train_batch_size_per_learner: 4000

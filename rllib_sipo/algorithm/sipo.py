@@ -511,6 +511,13 @@ class SIPOConfig(PPOConfig):
             check_settings({name: getattr(self, name) for name in SIPO_SETTING_NAMES})
         if self.archives:
             self._validate_archives()
+        mode = str(getattr(self.gym_env_vectorize_mode, "value", self.gym_env_vectorize_mode)).lower()
+        if _pbt_members(self) and mode == "vector_entry_point":
+            self._value_error(
+                f"SIPOConfig: gym_env_vectorize_mode={self.gym_env_vectorize_mode!r} cannot be used with "
+                f"pbt_members={self.pbt_members}: PBT runs the env as a multi-agent env, which RLlib vectorizes "
+                "itself. Fix: drop gym_env_vectorize_mode (or set it to 'sync')."
+            )
 
     def _validate_archives(self) -> None:
         metas = self.archive_metadata()

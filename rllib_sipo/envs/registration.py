@@ -36,9 +36,16 @@ def _make_humanoid(env_config):
 
 
 def _make_navigation(env_config):
+    """Navigation2D; with ``num_envs`` in the config (RLlib's ``gym_env_vectorize_mode: vector_entry_point``)
+    the array-stepped :class:`~rllib_sipo.envs.navigation_vector.Navigation2DVector` of that many copies."""
     from rllib_sipo.envs.navigation import Navigation2D
 
-    return Navigation2D(**dict(env_config or {}))
+    config = dict(env_config or {})
+    if "num_envs" in config:
+        from rllib_sipo.envs.navigation_vector import Navigation2DVector
+
+        return Navigation2DVector(config.pop("num_envs"), **config)
+    return Navigation2D(**config)
 
 
 def _make_grid_world(env_config):

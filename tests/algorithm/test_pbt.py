@@ -178,3 +178,9 @@ def test_population_driver_trains_one_joint_trial_and_archives_each_member(tmp_p
     assert [r[M.ARCHIVE_CHECKSUM] for r in again.manifest[M.POLICIES]] == [r[M.ARCHIVE_CHECKSUM] for r in records]
     with pytest.raises(ExperimentSpecError, match="num_policies"):
         train_population(config, 3, str(tmp_path / "other"), stop, progress_output=False)
+
+
+def test_the_vector_entry_point_is_refused_with_pbt():
+    config = pbt_config().env_runners(gym_env_vectorize_mode="vector_entry_point")
+    with pytest.raises(ValueError, match="gym_env_vectorize_mode"):
+        config.validate()
