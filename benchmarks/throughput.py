@@ -103,25 +103,31 @@ def measure_settings(rounds: int) -> pd.DataFrame:
 EPISODE_LENGTHS = (6, 12, 25, 50, 100)
 
 
+#: (normalize_actions, gym_env_vectorize_mode) variants of --part episodes; the last is the tuned examples'.
+EPISODE_VARIANTS = ((True, "sync"), (False, "sync"), (False, "vector_entry_point"))
+
+
 def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
     """Sampling time of one 4000-step batch (env runner only, no learning) as episodes get short.
 
     An untrained [64, 64] policy with 32 envs; ``max_episode_steps = L`` ends (almost) every episode by
     truncation after ``L`` steps, so a batch holds ~4000 / L episodes: the trained navigation policies
-    reach a landmark in ~6 steps. Both values of RLlib's ``normalize_actions``; a least-squares line
-    ``t = a + b * episodes`` over the lengths splits the time into per-step and per-episode work.
+    reach a landmark in ~6 steps. Variants (:data:`EPISODE_VARIANTS`): RLlib's ``normalize_actions`` on
+    and off, and RLlib's synchronous vectorization (``SyncVectorEnv`` of 32 ``Navigation2D``) against
+    ``Navigation2DVector`` (``gym_env_vectorize_mode: vector_entry_point``). A least-squares line
+    ``t = a + b * episodes`` over the lengths splits each variant's time into per-step and per-episode work.
     """
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
     runners = {}
-    for normalize in (True, False):
+    for normalize, mode in EPISODE_VARIANTS:
         for length in lengths:
             config = (
                 settings_config(32, [64, 64])
                 .environment(env_config={"num_landmarks": 4, "max_episode_steps": length}, normalize_actions=normalize)
-                .env_runners(num_env_runners=0)
+                .env_runners(num_env_runners=0, gym_env_vectorize_mode=mode)
             )
-            runners[normalize, length] = SingleAgentEnvRunner(config=config, worker_index=0, num_workers=0)
+            runners[normalize, mode, length] = SingleAgentEnvRunner(config=config, worker_index=0, num_workers=0)
     times = {key: [] for key in runners}
     episodes = {key: [] for key in runners}
     try:
@@ -137,8 +143,8 @@ def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
         for runner in runners.values():
             runner.stop()
     rows = []
-    for normalize in (True, False):
-        keys = [(normalize, length) for length in lengths]
+    for normalize, mode in EPISODE_VARIANTS:
+        keys = [(normalize, mode, length) for length in lengths]
         medians = [statistics.median(times[k]) for k in keys]
         done = [statistics.median(episodes[k]) for k in keys]
         slope, intercept = np.polyfit(done, medians, 1)
@@ -146,7 +152,8 @@ def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
             rows.append(
                 {
                     "normalize_actions": normalize,
-                    "max_episode_steps": key[1],
+                    "gym_env_vectorize_mode": mode,
+                    "max_episode_steps": key[2],
                     "episodes_per_batch": int(count),
                     "sample_s_per_4000_steps": round(median, 3),
                     "env_steps_per_s": round(BATCH / median),
