@@ -90,6 +90,7 @@ RUN_HERE = [
     "rllib-sipo evaluate ~/ray_results/navigation-quick",
     "rllib-sipo train file tuned_examples/navigation_4_ce.yaml",
     "rllib-sipo train file tuned_examples/navigation_4_rspo.yaml",
+    "rllib-sipo train file tuned_examples/navigation_4_pbt.yaml",
     "python benchmarks/gridworld_measures.py",
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
     "python benchmarks/landmarks.py --out runs/landmarks",
