@@ -65,7 +65,31 @@ def load_archive_states(config) -> Tuple[List[np.ndarray], np.ndarray, np.ndarra
     return used, low, high
 
 
-class ArchiveStates:
+class FeatureSpace:
+    """The min-max feature bounds of a learner's archives: written into each SIPO module (:meth:`install`,
+    checkpointed with it) and read back from the module by :meth:`normalize`."""
+
+    def __init__(self, low: np.ndarray, high: np.ndarray, *, normalize: bool):
+        """``low``/``high``: ``(D,)`` bounds; ``normalize``: ``feature_normalization == "minmax"``."""
+        self.low = np.asarray(low, dtype=np.float32)
+        self.high = np.asarray(high, dtype=np.float32)
+        self.normalize_features = normalize
+
+    @property
+    def feature_dim(self) -> int:
+        """Dimension D of one (stacked) feature vector."""
+        return len(self.low)
+
+    def install(self, module) -> None:
+        """Writes the bounds into a SIPO module's (checkpointed) buffers."""
+        module.set_feature_bounds(self.low, self.high)
+
+    def normalize(self, states: torch.Tensor, module) -> torch.Tensor:
+        """``states`` ``(..., D)`` in the module's normalized feature space (unchanged without "minmax")."""
+        return minmax_normalize(states, *module.feature_bounds) if self.normalize_features else states
+
+
+class ArchiveStates(FeatureSpace):
     """The archives one learner scores against, and their normalized copies per module."""
 
     def __init__(self, states: Sequence[torch.Tensor], low: np.ndarray, high: np.ndarray, *, normalize: bool):
@@ -73,10 +97,8 @@ class ArchiveStates:
         ``low``/``high``: ``(D,)`` bounds; ``normalize``: ``feature_normalization == "minmax"``."""
         if not states:
             raise ValueError("ArchiveStates needs at least one archive (with none, SIPO is plain PPO).")
+        super().__init__(low, high, normalize=normalize)
         self.states = list(states)
-        self.low = np.asarray(low, dtype=np.float32)
-        self.high = np.asarray(high, dtype=np.float32)
-        self.normalize_features = normalize
         self._normalized: Dict[Any, Tuple[torch.Tensor, torch.Tensor, List[torch.Tensor]]] = {}
 
     @classmethod
@@ -93,19 +115,6 @@ class ArchiveStates:
     @property
     def num_archives(self) -> int:
         return len(self.states)
-
-    @property
-    def feature_dim(self) -> int:
-        """Dimension D of one (stacked) feature vector."""
-        return len(self.low)
-
-    def install(self, module) -> None:
-        """Writes the bounds into a SIPO module's (checkpointed) buffers."""
-        module.set_feature_bounds(self.low, self.high)
-
-    def normalize(self, states: torch.Tensor, module) -> torch.Tensor:
-        """``states`` ``(..., D)`` in the module's normalized feature space (unchanged without "minmax")."""
-        return minmax_normalize(states, *module.feature_bounds) if self.normalize_features else states
 
     def normalized(self, module_id, module) -> List[torch.Tensor]:
         """Every archive in the module's normalized feature space (cached per module id and bounds)."""

@@ -33,7 +33,8 @@ import numpy as np
 import torch
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
-from rllib_sipo.diversity.features import FeatureSpec, minmax_normalize
+from rllib_sipo.algorithm.archive_states import FeatureSpace
+from rllib_sipo.diversity.features import FeatureSpec
 
 #: The env_config key under which :class:`JointPopulationEnv` receives the user's env descriptor.
 INNER_ENV_KEY = "_sipo_pbt_env"
@@ -192,7 +193,7 @@ def probe_feature_dim(env: Any, env_config: Dict[str, Any], feature_spec: Featur
     return int(np.asarray(features).reshape(1, -1).shape[1]) * int(state_stack)
 
 
-class PeerStates:
+class PeerStates(FeatureSpace):
     """The archives of PBT members: each member's scored states of the current learner batch.
 
     The same interface as :class:`~rllib_sipo.algorithm.archive_states.ArchiveStates` (what the
@@ -203,27 +204,15 @@ class PeerStates:
     """
 
     def __init__(self, num_members: int, low, high, *, normalize: bool, max_states: Optional[int]):
+        """``low``/``high``: ``feature_bounds`` (or placeholders without normalization, :func:`empty_bounds`)."""
+        super().__init__(low, high, normalize=normalize)
         self.num_members = int(num_members)
-        self.low = np.asarray(low, dtype=np.float32)
-        self.high = np.asarray(high, dtype=np.float32)
-        self.normalize_features = normalize
         self.max_states = max_states
         self._batch: Dict[int, torch.Tensor] = {}
 
     @property
     def num_archives(self) -> int:
         return self.num_members - 1
-
-    @property
-    def feature_dim(self) -> int:
-        return len(self.low)
-
-    def install(self, module) -> None:
-        """Writes the fixed bounds (``feature_bounds``, or zeros without normalization) into a member's buffers."""
-        module.set_feature_bounds(self.low, self.high)
-
-    def normalize(self, states: torch.Tensor, module) -> torch.Tensor:
-        return minmax_normalize(states, *module.feature_bounds) if self.normalize_features else states
 
     def set_batch(self, states_by_member: Dict[int, torch.Tensor]) -> None:
         """This batch's normalized scored states of every member (a member absent: no state)."""
