@@ -103,8 +103,8 @@ RUN_HERE = [
     "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --out runs/compare",
     (
-        "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --seeds 0 1 "
-        "--methods fix-l filter dipg ce rspo --out runs/compare"
+        "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --seeds 0 1 2 3 4 5 "
+        "--methods fix-l filter dipg ce rspo pbt --out runs/compare"
     ),
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
@@ -199,10 +199,6 @@ EXCUSED = {
         "python benchmarks/intrinsic_reward.py --part accuracy "
         "--archives '/tmp/sipo-bench/archives-navigation/archives/*.parquet'"
     ): "reads the archives of the line above; tests/diversity/test_coreset.py covers the estimator's error",
-    "python benchmarks/compare.py": (
-        "the whole comparison (2 tasks, 6 seeds, every method: hours); the two compare.py lines run here run "
-        "the same script at a tiny size"
-    ),
     "rllib-sipo calibrate RUN_DIR": (
         "needs a trained population; tests/population/test_auto_calibration.py runs it on one and checks the "
         "matrix, self-spreads, suggestion and verdicts it prints"
