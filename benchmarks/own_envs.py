@@ -256,7 +256,7 @@ def run_population(
     from rllib_sipo.population import manifest as M
     from rllib_sipo.population.calibration import CALIBRATION
     from rllib_sipo.population.constraints import CONSTRAINT_KEY, constraint_summary
-    from rllib_sipo.population.driver import train_population
+    from rllib_sipo.population.driver import PopulationError, train_population
 
     config = copy.deepcopy(task.config)
     config.update({"env": task.env_name, "seed": 1000 * seed, "delta": 1.0})  # delta: unused with alpha = 0
@@ -265,15 +265,32 @@ def run_population(
     tag = "-".join(f"{k}={v}" for k, v in sorted(overrides.items())) or "default"
     run_dir = out / task.name / method / tag / f"seed{seed}"
     start = time.time()
-    result = train_population(
-        config,
-        num_policies,
-        str(run_dir),
-        {"num_env_steps_sampled_lifetime": steps},
-        archive_episodes=20,
-        archive_explore=True,
-        progress_output=False,
-    )
+    try:
+        result = train_population(
+            config,
+            num_policies,
+            str(run_dir),
+            {"num_env_steps_sampled_lifetime": steps},
+            archive_episodes=20,
+            archive_explore=True,
+            progress_output=False,
+        )
+    except (ValueError, PopulationError) as error:
+        # A population the driver stopped (e.g. alpha 'auto' after a policy 1 that never reached the goal)
+        # is a result of this task too: reported as a seed with no strategy and the reason, not skipped.
+        reason = str(error).split(". ")[0]
+        return {
+            "task": task.name,
+            "method": method,
+            "settings": tag,
+            "seed": seed,
+            "distinct": 0,
+            "policy_strategies": f"stopped: {reason}",
+            "delta": config.get("delta"),
+            "alpha": config.get("alpha"),
+            "constraints": "-",
+            "wall_s": round(time.time() - start, 1),
+        }
     strategies, histories = [], []
     for record in result.manifest[M.POLICIES]:
         counts = policy_strategies(task, os.path.join(str(run_dir), record[M.ARCHIVE_PATH]))
