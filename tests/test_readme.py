@@ -189,8 +189,8 @@ EXCUSED = {
     ),
     (
         "python benchmarks/own_envs.py --task minigrid-distshift --methods ppo rbf --seeds 0 1 2 3 --policies 2 "
-        "--steps 40000"
-    ): "trains 8 populations (about 40 minutes on 2 cores); the same code path as the minigrid-empty8 line",
+        "--steps 200000"
+    ): "trains 8 populations (about 30 minutes on one core); the same code path as the minigrid-empty8 line",
     "rllib-sipo train file benchmarks/archives_navigation.yaml --storage-path /tmp/sipo-bench": (
         "trains 3 policies and collects 2000 archive episodes of each (the real archives of the accuracy "
         "table); tests/diversity/test_coreset.py checks the coreset against the exact kernel on trajectories"
