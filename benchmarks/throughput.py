@@ -9,8 +9,9 @@ Two measurements, both on Navigation2D with 4 landmarks and PPO's 4000-step batc
 2. ``population``: the end-to-end wall time of the tuned SIPO-RBF population
    (``tuned_examples/navigation_4_rbf.yaml``, 4 policies) at the authors' budget of 320k env steps per
    policy, with everything the driver does (Tune trial start, checkpoints, archive rollouts), its
-   env steps/s, and the landmarks it found. Reference: the authors' single-file script trains the same
-   4 x 320k population in about 8.5 minutes on one core of this machine (~2,500 env steps/s).
+   env steps/s, and the landmarks it found. Reference: the issue's figure for the authors' single-file
+   script, the same 4 x 320k population in about 8.5 minutes on one core (~2,500 env steps/s); part 3
+   measures theirs beside ours instead (341 s there, on the quiet machine).
 
     OMP_NUM_THREADS=1 python benchmarks/throughput.py                 # both parts
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings --rounds 5

@@ -199,6 +199,10 @@ EXCUSED = {
         "python benchmarks/intrinsic_reward.py --part accuracy "
         "--archives '/tmp/sipo-bench/archives-navigation/archives/*.parquet'"
     ): "reads the archives of the line above; tests/diversity/test_coreset.py covers the estimator's error",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part versus-authors --authors-repo /path/to/sipo": (
+        "needs a checkout of the authors' repository (github.com/garrett4wade/sipo), which CI does not have; "
+        "tests/test_authors_navigation.py checks how the benchmark reads their log"
+    ),
     "rllib-sipo calibrate RUN_DIR": (
         "needs a trained population; tests/population/test_auto_calibration.py runs it on one and checks the "
         "matrix, self-spreads, suggestion and verdicts it prints"
