@@ -14,7 +14,7 @@ from ray.rllib.core import COMPONENT_ENV_RUNNER, COMPONENT_LEARNER, COMPONENT_RL
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
-from rllib_sipo.algorithm.constants import ROLLOUT_MEMBER
+from rllib_sipo.algorithm.joint_population import play_as_member, user_env
 from rllib_sipo.archives.format import ArchiveMetadata, write_archive
 from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.diversity.features import FeatureSpec, episode_state_features
@@ -104,7 +104,7 @@ def collect_archive(
         raise ValueError(f"collect_archive: num_episodes={num_episodes!r} must be an int >= 1; pass e.g. 20.")
     config = algo.config.copy(copy_frozen=False)
     if member is not None:
-        config.__dict__[ROLLOUT_MEMBER] = member  # read by the PBT policy_mapping_fn (SIPOConfig)
+        play_as_member(config, member)
     runner = sampling_env_runner(config)
     try:
         state = algo.get_state(components=[COMPONENT_ENV_RUNNER])[COMPONENT_ENV_RUNNER]
@@ -120,8 +120,7 @@ def collect_archive(
     spec = FeatureSpec(getattr(config, "diversity_features", None))
     stack = int(getattr(config, "state_stack", 1))
     columns = episodes_to_archive_columns(episodes, spec, stack)
-    # The user's env and env_config (a PBT config reads back its wrapper from config.env).
-    env, env_config = config.__dict__.get("env", config.env), config.__dict__.get("env_config", config.env_config)
+    env, env_config = user_env(config)
     env_id = env if isinstance(env, str) else getattr(env, "__name__", str(env))
     metadata = ArchiveMetadata(
         feature_spec=spec.to_dict(),
@@ -131,7 +130,7 @@ def collect_archive(
         policy_index=policy_index,
         seed=config.seed,
         explore=explore,
-        extra={"env_config": jsonable(dict(env_config or {}))},
+        extra={"env_config": jsonable(env_config)},
     )
     return write_archive(
         path,

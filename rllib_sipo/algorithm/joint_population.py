@@ -27,12 +27,13 @@ population they form.
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
+from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import FeatureSpace
 from rllib_sipo.diversity.features import FeatureSpec
 
@@ -179,6 +180,21 @@ class JointPopulationEnv(MultiAgentEnv):
         self.inner.close()
 
 
+def user_env(config) -> Tuple[Any, Dict[str, Any]]:
+    """The env and env_config the user set: a PBT config reads back ``JointPopulationEnv`` as its env, whose
+    env_config carries the user's env under :data:`INNER_ENV_KEY`; any other config is returned as it is."""
+    env, env_config = config.env, dict(config.env_config or {})
+    if env is JointPopulationEnv:
+        env = env_config.pop(INNER_ENV_KEY)
+    return env, env_config
+
+
+def play_as_member(config, member: int) -> None:
+    """Every episode of env runners built from this (copied) PBT config is played by ``member`` (1-based):
+    the rollouts of one member, for its archive or its evaluation (read by SIPOConfig's mapping)."""
+    config.__dict__[C.ROLLOUT_MEMBER] = member
+
+
 def probe_feature_dim(env: Any, env_config: Dict[str, Any], feature_spec: FeatureSpec, state_stack: int) -> int:
     """Dimension of one stacked feature vector of the env, from one reset (PBT has no archive to read it from)."""
     inner = make_inner_env(env, dict(env_config or {}))
@@ -259,6 +275,8 @@ __all__ = [
     "member_id",
     "member_ids",
     "member_index",
+    "play_as_member",
     "peer_members",
     "probe_feature_dim",
+    "user_env",
 ]

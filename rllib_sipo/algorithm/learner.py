@@ -102,7 +102,6 @@ class SIPOTorchLearner(PPOTorchLearner):
                 constraint_mode=config.constraint_mode,
                 delta=config.delta,
                 filter_intrinsic=config.filter_intrinsic,
-                peers=self._sipo_archives if config.pbt_members else None,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))

@@ -50,8 +50,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.joint_population import member_index
+from rllib_sipo.algorithm.joint_population import member_index, play_as_member, user_env
 from rllib_sipo.archives import storage
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.experiment import CONFIG_DELTA
@@ -356,7 +355,7 @@ def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = Non
     if seed is not None:
         config.debugging(seed=seed)
     if record.get(M.MEMBER):  # PBT: every policy is a member module of one joint checkpoint; roll out this one
-        config.__dict__[C.ROLLOUT_MEMBER] = member_index(record[M.MEMBER])
+        play_as_member(config, member_index(record[M.MEMBER]))
     runner = sampling_env_runner(config)
     try:
         runner.restore_from_path(storage.join(checkpoint, COMPONENT_ENV_RUNNER))
@@ -372,10 +371,8 @@ def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = Non
 
 def env_layout(config) -> EnvLayout:
     """The env's kind and geometry, from its name and env config (landmarks as the env draws them)."""
-    # The user's env and env_config (a PBT config reads back its JointPopulationEnv wrapper from config.env).
-    env = config.__dict__.get("env", config.env)
+    env, env_config = user_env(config)  # a PBT config's own env is its JointPopulationEnv wrapper
     env_id = env if isinstance(env, str) else getattr(env, "__name__", str(env))
-    env_config = dict(config.__dict__.get("env_config", config.env_config) or {})
     from rllib_sipo.envs import CooperativeLandmarks, GridWorld, Navigation2D
     from rllib_sipo.envs import registration as R
 

@@ -804,39 +804,37 @@ class _JointPopulation(_Population):
 
     def _policy_config(self, base: Mapping[str, Any], run_dir: str, index: int, checkpoints: Sequence[str]):
         """Every member trains in policy 1's run: its config (seed, no archives) for every index."""
-        config = policy_config(base, run_dir, 1, self.base_seed, ())
-        config[X.CONFIG_ARCHIVES] = []
-        return config
+        return policy_config(base, run_dir, 1, self.base_seed, ())
 
     def _archive_member(self, index: int) -> Optional[int]:
         return index
 
     def _run_policy(self, index: int) -> None:
-        if index == 1:
-            super()._run_policy(1)
-            record = self.manifest.policy(1)
-            record[M.JOINT_ENV_STEPS] = record.get(M.JOINT_ENV_STEPS) or record.get(M.ENV_STEPS)
-            record.update(self._member_results(record, 1))
-            self.manifest.save()
-            return
+        """Policy 1 trains the joint trial; policy ``k >= 2`` starts as trained (policy 1's trial and
+        checkpoint), so the shared bookkeeping only collects its archive."""
+        if index >= 2:
+            record = self.manifest.ensure_policy(index)
+            if record.get(M.STATUS) != M.STATUS_TRAINED:
+                joint = self.manifest.policy(1)
+                record.update({key: copy.deepcopy(joint.get(key)) for key in SHARED_TRAINING_KEYS})
+                record[M.STATUS] = M.STATUS_TRAINED
+                self.manifest.add_event(
+                    index, M.EVENT_TRAINED, f"jointly with policy 1 ({member_id(index)} of its trial)"
+                )
+        super()._run_policy(index)
+
+    def _train(self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool) -> None:
+        super()._train(index, record, wanted, config_changed)
+        record[M.JOINT_ENV_STEPS] = record.get(M.ENV_STEPS)  # all members; env_steps becomes policy 1's share
+
+    def _collect(self, index: int, record: Dict[str, Any]) -> None:
+        """Member ``index``'s view of the joint trial goes into its record, then its archive is collected."""
         joint = self.manifest.policy(1)
-        started = time.time()
-        record = self.manifest.ensure_policy(index)
-        record.update({key: copy.deepcopy(joint.get(key)) for key in SHARED_TRAINING_KEYS})
-        record[M.JOINT_ENV_STEPS] = joint.get(M.JOINT_ENV_STEPS)
+        if joint.get(M.JOINT_ENV_STEPS) is None:  # a kill right after training, before _train recorded it
+            joint[M.JOINT_ENV_STEPS] = joint.get(M.ENV_STEPS)
+        record[M.JOINT_ENV_STEPS] = joint[M.JOINT_ENV_STEPS]
         record.update(self._member_results(joint, index))
-        record.update({M.STATUS: M.STATUS_TRAINED, M.ERROR: None})
-        record[M.ATTEMPTS] = record.get(M.ATTEMPTS, 0) + 1
-        self.manifest.add_event(index, M.EVENT_TRAINED, f"jointly with policy 1 ({member_id(index)} of its trial)")
-        try:
-            self.signals.where = f"while collecting archive {index}"
-            self._collect(index, record)
-            self.signals.where = ""
-        finally:
-            record[M.WALL_TIME_S] = float(record.get(M.WALL_TIME_S) or 0.0) + (time.time() - started)
-            self.manifest.save()
-        record[M.STATUS] = M.STATUS_FINISHED
-        self.manifest.add_event(index, M.EVENT_FINISHED, f"archive {record[M.ARCHIVE_PATH]}")
+        super()._collect(index, record)
 
     def _member_results(self, joint: Dict[str, Any], index: int) -> Dict[str, Any]:
         """Member ``index``'s view of the joint trial: its module id, its share of the env steps, and its
@@ -866,8 +864,10 @@ class _JointPopulation(_Population):
         if not result_file or not storage.exists(result_file):
             return None
         lines = [line for line in storage.read_text(result_file).splitlines() if line.strip()]
+        if not lines:
+            return None
         returns = (json.loads(lines[-1]).get(ENV_RUNNER_RESULTS) or {}).get(EPISODE_MODULE_RETURN_MEAN) or {}
-        return progress.as_float(returns.get(member_id(index))) if lines else None
+        return progress.as_float(returns.get(member_id(index)))
 
 
 def _partial_prefix(index: int) -> str:

@@ -52,7 +52,7 @@ from ray.rllib.utils.annotations import override
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_policies import ArchivePolicies, episode_observations_and_actions
 from rllib_sipo.algorithm.archive_states import ArchiveStates
-from rllib_sipo.algorithm.joint_population import member_index
+from rllib_sipo.algorithm.joint_population import PeerStates, member_index
 from rllib_sipo.diversity import (
     RBF_CORESET_SIZE,
     RBF_ESTIMATOR_CORESET,
@@ -171,7 +171,7 @@ class IntrinsicRewards(ConnectorV2):
         input_observation_space=None,
         input_action_space=None,
         *,
-        archives: ArchiveStates,
+        archives: ArchiveStates | PeerStates,
         diversity_measure: str,
         rbf_sigma2: float,
         rbf_reward_form: str,
@@ -186,7 +186,6 @@ class IntrinsicRewards(ConnectorV2):
         constraint_mode: str = "lagrangian",
         delta: Optional[float] = None,
         filter_intrinsic: str = "rejected",
-        peers=None,
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
@@ -197,9 +196,9 @@ class IntrinsicRewards(ConnectorV2):
         built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
         archived policies' novelty of the taken actions (``archive_policies``, see
         :mod:`rllib_sipo.algorithm.archive_policies`); with ``constraint_mode="filter"`` each chunk's
-        rewards are switched against ``delta`` (:func:`switch_rewards`). ``peers`` (PBT, the
-        learner's :class:`~rllib_sipo.algorithm.joint_population.PeerStates`, also ``archives``): every
-        batch first stores each member's scored states there, then scores each member against the others'."""
+        rewards are switched against ``delta`` (:func:`switch_rewards`). With PBT ``archives`` is the
+        learner's :class:`~rllib_sipo.algorithm.joint_population.PeerStates`: every batch first stores each
+        member's scored states there, then scores each member against the others'."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -222,7 +221,6 @@ class IntrinsicRewards(ConnectorV2):
         self.constraint_mode = constraint_mode
         self.delta = delta
         self.filter_intrinsic = filter_intrinsic
-        self.peers = peers
         self._self_similarities: Dict[Any, tuple] = {}
 
     def archive_self_similarities(self, module_id, module) -> list:
@@ -353,8 +351,8 @@ class IntrinsicRewards(ConnectorV2):
                 )
                 chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
             prepared[module_id] = (module, indices, chunks, rows, states, chosen)
-        if self.peers is not None:  # PBT: this batch's scored states of every member are the archives
-            self.peers.set_batch(
+        if isinstance(self.archives, PeerStates):  # PBT: this batch's scored states of every member are the archives
+            self.archives.set_batch(
                 {member_index(mid): states[chosen] for mid, (_, _, _, _, states, chosen) in prepared.items()}
             )
 
