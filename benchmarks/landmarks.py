@@ -11,6 +11,7 @@ number of distinct landmarks over its population. Every seed is reported, not a 
     python benchmarks/landmarks.py --landmarks 4 --seeds 0 1 2 --methods rbf ppo
     python benchmarks/landmarks.py --steps 80000 --out runs/landmarks   # smaller budget per policy
     python benchmarks/landmarks.py --methods rbf wd --auto              # also delta/alpha "auto" rows
+    python benchmarks/landmarks.py --methods rbf-step rbf-step-coreset  # exact vs coreset reward (issue 14)
 
 Runs are resumable (the driver's manifest): rerunning the same command skips finished populations.
 Writes ``landmarks.csv`` and ``landmarks.md`` into ``--out``. Reference: the paper's iterative
@@ -39,6 +40,13 @@ from rllib_sipo.population.experiment import load_experiment_file
 from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
+#: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
+#: the final state, whose archives (~20 states) every estimator holds exactly. Here every state of an
+#: episode is scored, D_j is the episode's mean novelty (so the tuned delta and alpha keep their scale),
+#: and the archive keeps 200 episodes' states in full (thousands of states, several per coreset cell).
+EVERY_STEP = {"intrinsic_reward_at": "every_step", "diversity_aggregate": "mean", "archive_max_states": None}
+#: Coreset size of the parity rows: 1024 cells for archives of ~2-6k states (README accuracy table).
+PARITY_CORESET_SIZE = 1024
 #: method -> (table label, tuned example's measure, settings replacing the example's).
 METHODS = {
     "rbf": ("SIPO-RBF", "rbf", {}),
@@ -47,7 +55,16 @@ METHODS = {
     # delta and alpha chosen by the driver after policy 1 (App. B.6 automated, issue 15); the rest as tuned.
     "rbf-auto": ("SIPO-RBF auto", "rbf", {"delta": "auto", "alpha": "auto"}),
     "wd-auto": ("SIPO-WD auto", "wd", {"delta": "auto", "alpha": "auto"}),
+    # The same every-step SIPO-RBF population with the exact kernel and with the coreset estimator.
+    "rbf-step": ("SIPO-RBF step exact", "rbf", EVERY_STEP),
+    "rbf-step-coreset": (
+        "SIPO-RBF step coreset",
+        "rbf",
+        {**EVERY_STEP, "rbf_estimator": "coreset", "rbf_coreset_size": PARITY_CORESET_SIZE},
+    ),
 }
+#: method -> archived episodes per policy, where it differs from the tuned example's.
+ARCHIVE_EPISODES = {"rbf-step": 200, "rbf-step-coreset": 200}
 
 
 def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: Path) -> Dict:
@@ -63,16 +80,17 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
         spec.settings.num_policies,
         str(run_dir),
         {"num_env_steps_sampled_lifetime": steps},
-        archive_episodes=spec.settings.archive_episodes,
+        archive_episodes=ARCHIVE_EPISODES.get(method, spec.settings.archive_episodes),
         archive_explore=spec.settings.archive_explore,
         progress_output=False,
     )
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
     calibration = result.manifest.get(CALIBRATION) or {}
-    policies, env_steps, train_time = [], [], 0.0
+    policies, env_steps, archive_states, train_time = [], [], [], 0.0
     for record in result.manifest[M.POLICIES]:
         policies.append(archive_main_landmark(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env))
         env_steps.append(record.get(M.ENV_STEPS) or 0)
+        archive_states.append(record.get(M.ARCHIVE_NUM_STATES) or 0)
         train_time += record.get(M.WALL_TIME_S) or 0.0
     distinct = len({p for p in policies if p >= 0})
     return {
@@ -82,6 +100,7 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
         "distinct_landmarks": distinct,
         "policy_landmarks": " ".join(str(p) for p in policies),
         "env_steps_per_policy": int(np.mean(env_steps)),
+        "archive_states_per_policy": int(np.mean(archive_states)),
         "delta": float(f"{calibration.get('delta', config['delta']):.4g}"),
         "alpha": float(f"{calibration.get('alpha', config['alpha']):.4g}"),
         "population_wall_s": round(train_time, 1),
