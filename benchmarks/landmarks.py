@@ -43,9 +43,9 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 #: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
 #: the final state, whose archives (~20 states) every estimator holds exactly. Here every state of an
 #: episode is scored, D_j is the episode's mean novelty (so the tuned delta and alpha keep their scale),
-#: and the archive keeps 200 episodes' states in full (thousands of states, several per coreset cell).
+X
 EVERY_STEP = {"intrinsic_reward_at": "every_step", "diversity_aggregate": "mean", "archive_max_states": None}
-#: Coreset size of the parity rows: 1024 cells for archives of ~2-6k states (README accuracy table).
+#: Coreset size of the parity rows (README accuracy table: within 0.3% of the exact D_j on navigation archives).
 PARITY_CORESET_SIZE = 1024
 #: method -> (table label, tuned example's measure, settings replacing the example's).
 METHODS = {
@@ -64,7 +64,7 @@ METHODS = {
     ),
 }
 #: method -> archived episodes per policy, where it differs from the tuned example's.
-ARCHIVE_EPISODES = {"rbf-step": 200, "rbf-step-coreset": 200}
+ARCHIVE_EPISODES = {"rbf-step": 2000, "rbf-step-coreset": 2000}
 
 
 def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: Path) -> Dict:
