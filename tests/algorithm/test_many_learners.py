@@ -17,6 +17,7 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.registration import register_with_ray
+from tests.position_archives import write_position_archive
 from tests.tiny import tiny_config
 
 BATCH_PER_LEARNER = 100
@@ -133,6 +134,41 @@ def test_lambda_spread_reports_a_learner_whose_multipliers_diverged(many_learner
     results, _, spread = many_learner_run
     before = [results[-1]["sipo"]["lambda_1"], results[-1]["sipo"]["lambda_2"]]
     np.testing.assert_allclose(spread, [abs(0.9 - before[0]), abs(0.1 - before[1])], atol=1e-6)
+
+
+def test_dipg_learners_choose_one_closest_archive_from_the_whole_batch(ray_with_six_cpus, tmp_path):
+    """DIPG with 2 learners: each iteration both learners choose the same archive (closest_fraction_j is
+    0 or 1, never 1/2), the one of smallest MMD^2 over both shards (mmd2_j: their mean; the shards
+    hold the same number of scored states). The two archives end at mirror-image points around the
+    start, so the shards' own MMD^2 order is close to a coin flip. Seen failing with every learner
+    choosing from its own shard: closest_fraction 0.5 within the 6 iterations."""
+    archives = [
+        write_position_archive(tmp_path / f"archive_{j}.parquet", [[x, 0.0]] * 4, policy_index=j)
+        for j, x in ((1, 0.3), (2, -0.3))
+    ]
+    config = (
+        tiny_config(
+            archives=archives,
+            diversity_measure="mmd",
+            alpha=0.1,
+            rbf_sigma2=0.05,
+            state_stack=1,
+            feature_normalization="none",
+        )
+        .env_runners(num_env_runners=2)
+        .learners(num_learners=NUM_LEARNERS)
+        .training(train_batch_size_per_learner=BATCH_PER_LEARNER, minibatch_size=50)
+    )
+    algo = config.build_algo()
+    try:
+        for _ in range(6):
+            sipo = algo.train()["sipo"]
+            fractions = [sipo["closest_fraction_1"], sipo["closest_fraction_2"]]
+            assert sorted(fractions) == [0.0, 1.0]
+            closest = int(np.argmin([sipo["mmd2_1"], sipo["mmd2_2"]]))
+            assert fractions[closest] == 1.0
+    finally:
+        algo.stop()
 
 
 def test_lambda_spread_is_max_minus_min_over_learners():

@@ -21,7 +21,8 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 With ``diversity_measure="mmd"`` (DIPG, :mod:`rllib_sipo.diversity.mmd`) column j is the MMD witness
 reward ``2 (mu_P(s) - mu_Qj(s))`` with ``mu_P`` over this module's scored states of the batch, and the
 module's multipliers are set to the one-hot choice of the closest archive (smallest ``MMD^2``), which
-``MultiHeadGAE`` then reads as the weights: DIPG's loss acts against that archive only.
+``MultiHeadGAE`` then reads as the weights: DIPG's loss acts against that archive only. With several
+learners the choice is made from every shard's ``MMD^2`` (:func:`mmd2_over_learners`), the same on all.
 
 Metrics (per module, ``reduce="sum"``, so they add up over learners): ``sipo_episode_diversity_sum_j``
 (sum over complete episodes of their intrinsic return against archive j),
@@ -39,6 +40,7 @@ batch of states against every archive come from one method, :meth:`IntrinsicRewa
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
@@ -163,6 +165,40 @@ def log_diversity_sums(metrics, module_id, sums: DiversitySums) -> None:
     for j, (diversity, reward) in enumerate(zip(sums.episode_diversity_sum, sums.intrinsic_reward_sum), start=1):
         metrics.log_value((module_id, C.per_archive_key(C.DIVERSITY_SUM, j)), float(diversity), reduce="sum")
         metrics.log_value((module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j)), float(reward), reduce="sum")
+
+
+def mmd2_over_learners(rl_module, batch_mmd2: Dict[str, Any]) -> Dict[str, torch.Tensor]:
+    """DIPG's ``(K,)`` MMD^2 per module, from this learner's shard alone or, with several learners, agreed on.
+
+    ``batch_mmd2``: module id -> (this shard's MMD^2, its number of scored states). With ``num_learners > 1``
+    each learner's connector sees one shard of the batch, so shards could choose different "closest"
+    archives; here the shards' MMD^2 are averaged, weighted by their scored states, with one
+    ``torch.distributed.all_reduce`` per batch over every SIPO module of the MultiRLModule (the same
+    tensor shape on every learner, also where a shard lacks a module), as RLlib's own update plan syncs.
+    Modules no learner scored a state for get NaNs (their choice is kept).
+    """
+    if not (
+        torch.distributed.is_available()
+        and torch.distributed.is_initialized()
+        and torch.distributed.get_world_size() > 1
+    ):
+        return {mid: mmd2 for mid, (mmd2, _) in batch_mmd2.items()}
+    module_ids = sorted(mid for mid in rl_module.keys() if getattr(rl_module[mid].unwrapped(), "num_archives", 0))
+    width = max(rl_module[mid].unwrapped().num_archives for mid in module_ids)
+    device = next(iter(rl_module[module_ids[0]].unwrapped().buffers())).device
+    sums = torch.zeros((len(module_ids), width + 1), dtype=torch.float64, device=device)
+    for row, mid in enumerate(module_ids):
+        mmd2, count = batch_mmd2.get(mid, (None, 0))
+        if count:  # a shard without scored states has NaN MMD^2 and adds nothing
+            sums[row, : len(mmd2)] = mmd2.to(torch.float64) * count
+            sums[row, width] = count
+    torch.distributed.all_reduce(sums)
+    agreed = {}
+    for row, mid in enumerate(module_ids):
+        k = rl_module[mid].unwrapped().num_archives
+        count = sums[row, width]
+        agreed[mid] = sums[row, :k] / count if count > 0 else torch.full((k,), math.nan, device=device)
+    return agreed
 
 
 class IntrinsicRewards(ConnectorV2):
@@ -356,6 +392,7 @@ class IntrinsicRewards(ConnectorV2):
                 {member_index(mid): states[chosen] for mid, (_, _, _, _, states, chosen) in prepared.items()}
             )
 
+        batch_mmd2 = {}  # DIPG: module id -> (K,) MMD^2 of this shard and its number of scored states
         for module_id, (module, indices, chunks, rows, states, chosen) in prepared.items():
             device = module.lambdas.device
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
@@ -370,7 +407,7 @@ class IntrinsicRewards(ConnectorV2):
                 if self.diversity_measure == "mmd":
                     scored_rewards, mmd2 = self.mmd_rewards(states[chosen], module_id, module)
                     rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
-                    self._choose_closest(module_id, module, mmd2, metrics)
+                    batch_mmd2[module_id] = (mmd2, int(chosen.numel()))
                 elif len(chosen):
                     rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
                         states[chosen], states[chosen - 1], module_id, module
@@ -399,6 +436,8 @@ class IntrinsicRewards(ConnectorV2):
                     raw = diversity_sums(per_step, rows, complete)
                     sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
                 log_diversity_sums(metrics, module_id, sums)
+        if self.diversity_measure == "mmd":
+            self._choose_closest(rl_module, batch_mmd2, metrics)
         return batch
 
     def switch_rewards(self, per_step: np.ndarray, rewards: np.ndarray, rows: ScoredRows, module_id, metrics):
@@ -420,16 +459,20 @@ class IntrinsicRewards(ConnectorV2):
         switched = (rewards * masks.intrinsic[step_chunk]).astype(np.float32)
         return switched, masks.task[step_chunk]
 
-    def _choose_closest(self, module_id, module, mmd2: torch.Tensor, metrics) -> None:
-        """DIPG acts against the closest archive: the multipliers become the one-hot choice (smallest MMD^2)."""
-        weights = closest_archive_weights(mmd2)
-        if not bool(weights.any()):
-            return  # no scored state: keep the previous choice
-        module.set_lambdas(weights)
-        if metrics is not None:
-            for j, (value, weight) in enumerate(zip(mmd2.tolist(), weights.tolist()), start=1):
-                metrics.log_value((module_id, C.per_archive_key(C.MMD2_BATCH, j)), float(value), reduce="sum")
-                metrics.log_value((module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j)), weight, reduce="sum")
+    def _choose_closest(self, rl_module, batch_mmd2: Dict[str, Any], metrics) -> None:
+        """DIPG acts against the closest archive: each module's multipliers become the one-hot choice
+        (smallest MMD^2) of :func:`mmd2_over_learners`, so every learner picks the same archive."""
+        for module_id, mmd2 in mmd2_over_learners(rl_module, batch_mmd2).items():
+            module = rl_module[module_id].unwrapped()
+            weights = closest_archive_weights(mmd2)
+            if not bool(weights.any()):
+                continue  # no scored state on any learner: keep the previous choice
+            module.set_lambdas(weights)
+            if metrics is not None:
+                own = batch_mmd2[module_id][0].tolist() if module_id in batch_mmd2 else [math.nan] * len(weights)
+                for j, (value, weight) in enumerate(zip(own, weights.tolist()), start=1):
+                    metrics.log_value((module_id, C.per_archive_key(C.MMD2_BATCH, j)), float(value), reduce="sum")
+                    metrics.log_value((module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j)), weight, reduce="sum")
 
     def _add(self, batch, column: str, values: np.ndarray, rows: ScoredRows, chunks) -> None:
         for chunk, episode in zip(pad_chunks(values, rows.lengths), chunks):
