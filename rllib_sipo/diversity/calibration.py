@@ -65,11 +65,17 @@ DEFAULT_WD_CRITIC_LR = 1e-4
 #: that is met by ending a fraction of a kernel width away from the same spot: the same strategy. The
 #: kernel width is what SIPO-RBF calls "different" (Eq. 7), so the threshold asks for at least two.
 RBF_LOG_DELTA_FLOOR = 2.0
+#: SIPO-WD's floor, in the same unit: ``delta: auto`` is at least the ``D`` that SIPO's critic reaches between
+#: archive 1 and a copy of it displaced by this many RBF kernel widths (:func:`displaced_copy`). A critic has
+#: no length scale of its own (weight clipping fixes its units), so the distance that the RBF floor calls
+#: "different" is converted into the critic's units by training the critic on it.
+FLOOR_KERNEL_WIDTHS = 2.0
 #: Orientation of D per measure and form: +1 when D >= 0 (more diverse = larger), -1 when D <= 0.
 ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
 
 RULE_TEXT = (
-    "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths), "
+    "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths; WD: "
+    "at least the critic's D between archive 1 and its copy displaced by two kernel widths), "
     "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
     "episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
     "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
@@ -234,6 +240,22 @@ def wd_split_half(
     return SelfSpread(values, aggregate, "wd")
 
 
+def displaced_copy(episodes: Sequence[np.ndarray], distance: float, *, seed: int = 0) -> List[np.ndarray]:
+    """The episodes with every state moved by ``distance`` along one direction (seeded, uniform on the sphere).
+
+    The Wasserstein-1 distance between a state distribution and its translate is the translation's
+    length whatever the distribution, so this copy is "a strategy ``distance`` away" for any archive,
+    including one whose states all sit on one spot (where the self-spread is ~0).
+    """
+    check_positive(distance, "distance", "pass a displacement length in feature units, e.g. 2 kernel widths.")
+    eps = [np.asarray(e, dtype=np.float64) for e in episodes if len(e)]
+    if not eps:
+        raise ValueError("displaced_copy needs at least one non-empty episode.")
+    direction = np.random.default_rng(seed).standard_normal(eps[0].shape[1])
+    direction *= distance / np.linalg.norm(direction)
+    return [e + direction for e in eps]
+
+
 def threshold_from_level(
     level: float, orientation: int, c1: float = DEFAULT_C1, *, floor: Optional[float] = None
 ) -> float:
@@ -331,7 +353,8 @@ class Calibration:
             f"std {self.spread['std']:.3g}, range [{self.spread['min']:.4g}, {self.spread['max']:.4g}]), c1={self.c1}"
         )
         if self.floor is not None:
-            text += f", at least {self.floor:.4g} (two RBF kernel widths from the archive)"
+            what = "the critic's D of archive 1 moved by" if self.measure == "wd" else "a state"
+            text += f", at least {self.floor:.4g} ({what} two RBF kernel widths from the archive)"
         if self.alpha is not None:
             text += (
                 f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "

@@ -26,10 +26,12 @@ from rllib_sipo.diversity.calibration import (
     DEFAULT_C1,
     DEFAULT_C2,
     DEFAULT_WD_CRITIC_STEPS,
+    FLOOR_KERNEL_WIDTHS,
     RBF_LOG_DELTA_FLOOR,
     Calibration,
     SelfSpread,
     calibrate,
+    displaced_copy,
     measure_orientation,
     rbf_leave_one_out,
     threshold_from_level,
@@ -83,15 +85,6 @@ class MeasureSettings:
         return measure_orientation(self.diversity_measure, self.rbf_reward_form)
 
     @property
-    def delta_floor(self) -> Optional[float]:
-        """:data:`RBF_LOG_DELTA_FLOOR` where ``D`` is a per-state log-form RBF novelty (episode-end scoring,
-        or the ``"mean"`` aggregate); None otherwise (a summed every-step ``D`` scales with the episode)."""
-        per_state = self.intrinsic_reward_at == "episode_end" or self.diversity_aggregate == "mean"
-        if self.diversity_measure == "rbf" and self.rbf_reward_form == "log" and per_state:
-            return RBF_LOG_DELTA_FLOOR
-        return None
-
-    @property
     def form(self) -> str:
         return self.rbf_reward_form if self.diversity_measure == "rbf" else self.wd_reward_form
 
@@ -126,6 +119,29 @@ def load_archive_episodes(paths: Sequence[str], settings: MeasureSettings) -> Li
 
 def _sigma2(settings: MeasureSettings, dim: int) -> float:
     return settings.rbf_sigma2 if settings.rbf_sigma2 is not None else rbf_sigma2(dim, gamma=settings.rbf_gamma)
+
+
+def delta_floor(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> Optional[float]:
+    """The smallest ``delta`` that ``auto`` chooses for this archive, in ``D``'s own units; None: no floor.
+
+    * Log-form SIPO-RBF with a per-state ``D`` (episode-end scoring or the ``"mean"`` aggregate):
+      :data:`RBF_LOG_DELTA_FLOOR`, the novelty of a state two kernel widths from the archive (a summed
+      every-step ``D`` scales with the episode, so no constant is its floor; the paper form has ``D <= 0``).
+    * SIPO-WD (any aggregate): ``D`` of the archive's :func:`displaced_copy`, moved by
+      :data:`FLOOR_KERNEL_WIDTHS` kernel widths ``sigma`` (``rbf_sigma2``, or ``rbf_gamma`` x feature dim:
+      the width SIPO-RBF would use on these features), under a critic trained as training trains it
+      (:func:`cross_diversity`). On the navigation task the split-half self-spread of an archive whose
+      end states sit on one spot is 0.002-0.06, while a policy on the same landmark reaches 0.2-0.3.
+    """
+    per_state = settings.intrinsic_reward_at == "episode_end" or settings.diversity_aggregate == "mean"
+    if settings.diversity_measure == "rbf":
+        return RBF_LOG_DELTA_FLOOR if settings.rbf_reward_form == "log" and per_state else None
+    if settings.diversity_measure != "wd":
+        return None
+    dim = next(len(e[0]) for e in episodes if len(e))
+    distance = FLOOR_KERNEL_WIDTHS * float(np.sqrt(_sigma2(settings, dim)))
+    moved = displaced_copy(episodes, distance, seed=settings.seed)
+    return float(np.nanmean(cross_diversity(moved, episodes, settings)))
 
 
 def self_spread(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> SelfSpread:
@@ -215,7 +231,7 @@ def auto_calibration(
         lambda_max=config.lambda_max if policy_returns is not None else None,
         c2=c2,
         delta=delta,
-        floor=settings.delta_floor,
+        floor=delta_floor(episodes, settings) if delta is None else None,
     )
 
 
@@ -254,9 +270,10 @@ def diversity_report(config, archive_paths: Sequence[str], *, c1: float = DEFAUL
     spreads = [self_spread(e, settings) for e in episodes]
     levels = [s.mean for s in spreads]
     deltas = []
-    for level in levels:
+    for level, archive in zip(levels, episodes):
         try:
-            deltas.append(threshold_from_level(level, settings.orientation, c1, floor=settings.delta_floor))
+            floor = delta_floor(archive, settings)
+            deltas.append(threshold_from_level(level, settings.orientation, c1, floor=floor))
         except ValueError:
             deltas.append(float("nan"))
     matrix = np.full((n, n), np.nan)

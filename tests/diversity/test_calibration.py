@@ -18,6 +18,7 @@ from rllib_sipo.diversity.calibration import (
     RBF_LOG_DELTA_FLOOR,
     alpha_from_balance,
     calibrate,
+    displaced_copy,
     measure_orientation,
     rbf_leave_one_out,
     task_return_range,
@@ -68,6 +69,19 @@ def test_log_form_floor_of_two_kernel_widths():
     assert calibrate(spread, orientation=ORIENTATION_POSITIVE, floor=2.0, delta=0.5).delta == 0.5
     with pytest.raises(ValueError, match="orientation"):
         calibrate(spread, orientation=ORIENTATION_NEGATIVE, floor=2.0)
+
+
+def test_displaced_copy_moves_every_state_by_the_distance_along_one_direction():
+    rng = np.random.default_rng(3)
+    episodes = [rng.standard_normal((n, 4)) for n in (3, 5, 1)]
+    moved = displaced_copy(episodes, 0.4, seed=7)
+    shifts = np.concatenate([m - e for m, e in zip(moved, episodes)])
+    np.testing.assert_allclose(np.linalg.norm(shifts, axis=1), 0.4, rtol=1e-12)
+    np.testing.assert_allclose(shifts, np.broadcast_to(shifts[0], shifts.shape), atol=1e-12)  # one direction
+    again = displaced_copy(episodes, 0.4, seed=7)
+    assert all(np.array_equal(a, b) for a, b in zip(moved, again))
+    with pytest.raises(ValueError, match="distance"):
+        displaced_copy(episodes, 0.0)
 
 
 def test_rbf_leave_one_out_paper_form_and_threshold():
