@@ -11,7 +11,7 @@ column. Plain data, so the Tune callback that owns one pickles.
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, List, Mapping
+from typing import Any, Dict, List, Mapping, Optional
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.diversity.diagnostics import DEFAULT_INFEASIBLE_STEPS, ConstraintDiagnosis, diagnose_constraint
@@ -32,7 +32,16 @@ def _number(value: Any) -> float:
 class ConstraintTracker:
     """Per-archive ``(lambda_j, D_j)`` history of one policy's training and its diagnoses."""
 
-    def __init__(self, delta: float, lambda_max: float, infeasible_steps: int = DEFAULT_INFEASIBLE_STEPS):
+    def __init__(
+        self,
+        delta: float,
+        lambda_max: float,
+        infeasible_steps: int = DEFAULT_INFEASIBLE_STEPS,
+        module_id: Optional[str] = None,
+    ):
+        """``module_id``: read that module's keys (``result["sipo"][module_id]``, several SIPO modules, e.g.
+        a PBT member) instead of the single module's (``result["sipo"]``)."""
+        self.module_id = module_id
         self.delta = float(delta)
         self.lambda_max = float(lambda_max)
         self.infeasible_steps = infeasible_steps
@@ -40,9 +49,11 @@ class ConstraintTracker:
         self.diversities: Dict[int, List[float]] = {}
 
     def add(self, result: Mapping[str, Any]) -> None:
-        """Records one Tune result (single-module SIPO results: ``result["sipo"]["lambda_j"]``, ``["D_j"]``)."""
+        """Records one Tune result (``result["sipo"]["lambda_j"]``, ``["D_j"]``, or those of ``module_id``)."""
         sipo = result.get(C.RESULTS_KEY) or {}
         count = _number(sipo.get(C.NUM_ARCHIVES))
+        if self.module_id is not None:
+            sipo = sipo.get(self.module_id) or {}
         count = int(count) if math.isfinite(count) else 0
         for j in range(1, count + 1):
             lam = sipo.get(C.per_archive_key(C.LAMBDA, j))

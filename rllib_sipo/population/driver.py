@@ -314,14 +314,20 @@ class _Population:
         """Classifies each constraint of policy ``index`` over its training results (manifest + events)."""
         if index < 2 or not record.get(M.TRIAL_PATH):
             return
-        path = storage.join(self._path(record[M.TRIAL_PATH]), CAL.RESULT_FILE)
+        self._record_diagnosis(index, record, wanted, record[M.TRIAL_PATH])
+
+    def _record_diagnosis(
+        self, index: int, record: Dict[str, Any], wanted: Mapping[str, Any], trial: str, module_id: Optional[str] = None
+    ) -> None:
+        """Reads ``trial``'s results (of ``module_id``, if given) into policy ``index``'s constraint states and events."""
+        path = storage.join(self._path(trial), CAL.RESULT_FILE)
         if not storage.exists(path):
             return
         config = build_sipo_config({k: v for k, v in wanted.items() if k not in X.DRIVER_OWNED_KEYS})
         if config.delta is None or config.constraint_mode == "filter":
             # DIPG ("mmd") has no threshold; the filter takes no dual step: no multiplier to read a state from.
             return
-        tracker = ConstraintTracker(config.delta, config.lambda_max)
+        tracker = ConstraintTracker(config.delta, config.lambda_max, module_id=module_id)
         for line in storage.read_text(path).splitlines():
             if line.strip():
                 tracker.add(json.loads(line))
@@ -834,7 +840,13 @@ class _JointPopulation(_Population):
             joint[M.JOINT_ENV_STEPS] = joint.get(M.ENV_STEPS)
         record[M.JOINT_ENV_STEPS] = joint[M.JOINT_ENV_STEPS]
         record.update(self._member_results(joint, index))
+        if CONSTRAINT_KEY not in record and joint.get(M.TRIAL_PATH):
+            # Every member (policy 1 too) has constraints against the others: its module's multipliers and D.
+            self._record_diagnosis(index, record, joint[M.CONFIG], joint[M.TRIAL_PATH], module_id=member_id(index))
         super()._collect(index, record)
+
+    def _diagnose(self, index: int, record: Dict[str, Any], wanted: Mapping[str, Any]) -> None:
+        """Per member, in :meth:`_collect` (the joint trial's results hold every member's constraints)."""
 
     def _member_results(self, joint: Dict[str, Any], index: int) -> Dict[str, Any]:
         """Member ``index``'s view of the joint trial: its module id, its share of the env steps, and its

@@ -34,7 +34,9 @@ from rllib_sipo.algorithm.joint_population import (
 )
 from rllib_sipo.algorithm.settings import SIPOSettingsError, check_settings
 from rllib_sipo.archives.format import read_archive
+from rllib_sipo.diversity.diagnostics import CONSTRAINT_STATES
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import ExperimentSpecError
 from tests.tiny import NAV_ENV_CONFIG, TINY, tiny_config
@@ -174,6 +176,11 @@ def test_population_driver_trains_one_joint_trial_and_archives_each_member(tmp_p
     assert all(a.metadata.env_id == "Navigation2D" for a in archives)
     # Each member's own policy dict key 'lambda_j' = its multipliers against the other member only.
     assert all(list(r[M.LAMBDA]) == ["1"] for r in records)
+    # Every member's constraint (policy 1's too) is diagnosed from its own module's results.
+    assert all(set(r[CONSTRAINT_KEY]) == {"1"} and r[CONSTRAINT_KEY]["1"] in CONSTRAINT_STATES for r in records)
+    for index in (1, 2):
+        events = [e for e in result.manifest[M.POLICIES][index - 1][M.EVENTS] if e[M.EVENT_NAME] == EVENT_CONSTRAINT]
+        assert len(events) == 1 and "constraint 1" in events[0][M.EVENT_DETAIL]
     again = train_population(config, 2, str(tmp_path / "run"), stop, archive_episodes=3, progress_output=False)
     assert [r[M.ARCHIVE_CHECKSUM] for r in again.manifest[M.POLICIES]] == [r[M.ARCHIVE_CHECKSUM] for r in records]
     with pytest.raises(ExperimentSpecError, match="num_policies"):
