@@ -25,7 +25,7 @@ import copy
 import os
 import time
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 import numpy as np
 import pandas as pd
@@ -68,7 +68,9 @@ METHODS = {
 ARCHIVE_EPISODES = {"rbf-step": 2000, "rbf-step-coreset": 2000}
 
 
-def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: Path) -> Dict:
+def run_population(
+    method: str, num_landmarks: int, seed: int, steps: int, out: Path, archive_episodes: Optional[int] = None
+) -> Dict:
     label, measure, overrides = METHODS[method]
     spec = load_experiment_file(str(EXAMPLES / f"navigation_{num_landmarks}_{measure}.yaml"))
     config = {**copy.deepcopy(spec.config), **overrides}
@@ -81,7 +83,7 @@ def run_population(method: str, num_landmarks: int, seed: int, steps: int, out: 
         spec.settings.num_policies,
         str(run_dir),
         {"num_env_steps_sampled_lifetime": steps},
-        archive_episodes=ARCHIVE_EPISODES.get(method, spec.settings.archive_episodes),
+        archive_episodes=archive_episodes or ARCHIVE_EPISODES.get(method, spec.settings.archive_episodes),
         archive_explore=spec.settings.archive_explore,
         progress_output=False,
     )
@@ -142,6 +144,12 @@ def main(argv=None):
         help="also run each chosen SIPO method with delta and alpha on auto (rbf -> rbf-auto, wd -> wd-auto)",
     )
     parser.add_argument("--steps", type=int, default=None, help="env steps per policy (default: the YAML's stop)")
+    parser.add_argument(
+        "--archive-episodes",
+        type=int,
+        default=None,
+        help="archived episodes per policy (default: the example's 20, or 2000 for the rbf-step rows)",
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/landmarks"))
     args = parser.parse_args(argv)
     if args.auto:
@@ -161,7 +169,7 @@ def main(argv=None):
             spec = load_experiment_file(str(EXAMPLES / f"navigation_{num_landmarks}_{METHODS[method][1]}.yaml"))
             steps = args.steps or spec.stop["num_env_steps_sampled_lifetime"]
             for seed in args.seeds:
-                row = run_population(method, num_landmarks, seed, steps, args.out)
+                row = run_population(method, num_landmarks, seed, steps, args.out, args.archive_episodes)
                 rows.append(row)
                 print(
                     f"N_L={num_landmarks} {row['method']:<14} seed {seed}: {row['distinct_landmarks']} distinct "
