@@ -49,7 +49,9 @@ SMOKE_EPISODES = "2"
 """Replaces the ``--episodes`` of every documented ``rllib-sipo evaluate``."""
 
 BENCHMARK_SMOKE_ARGS = {
-    "benchmarks/landmarks.py": ["--landmarks", "4", "--seeds", "0", "--methods", "rbf", "--steps", "200"],
+    "benchmarks/landmarks.py": [
+        *("--landmarks", "4", "--seeds", "0", "--methods", "rbf", "--steps", "200", "--archive-episodes", "3")
+    ],
     "benchmarks/overhead.py": [
         *("--rounds", "1", "--ks", "0", "1", "--measures", "rbf"),
         *("--batch", "400", "--minibatch", "200", "--epochs", "1", "--archive-states", "512"),
@@ -100,6 +102,11 @@ RUN_HERE = [
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
     "python benchmarks/intrinsic_reward.py --quick",
     "python benchmarks/intrinsic_reward.py --part scaling",
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf-step rbf-step-coreset --out runs/parity",
+    (
+        "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 5 --methods rbf-step rbf-step-coreset "
+        "--archive-episodes 500 --out runs/parity5"
+    ),
     "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --out runs/compare",
     (
