@@ -468,8 +468,8 @@ class IntrinsicRewards(ConnectorV2):
             if not bool(weights.any()):
                 continue  # no scored state on any learner: keep the previous choice
             module.set_lambdas(weights)
-            if metrics is not None:
-                own = batch_mmd2[module_id][0].tolist() if module_id in batch_mmd2 else [math.nan] * len(weights)
+            if metrics is not None and module_id in batch_mmd2:  # each learner reports its own shard's batch
+                own = batch_mmd2[module_id][0].tolist()
                 for j, (value, weight) in enumerate(zip(own, weights.tolist()), start=1):
                     metrics.log_value((module_id, C.per_archive_key(C.MMD2_BATCH, j)), float(value), reduce="sum")
                     metrics.log_value((module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j)), weight, reduce="sum")
