@@ -43,8 +43,9 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 #: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
 #: the final state, whose archives (~20 states) every estimator holds exactly. Here every state of an
 #: episode is scored, D_j is the episode's mean novelty (so the tuned delta and alpha keep their scale),
-#: and the archive keeps 2000 episodes' states in full (6-20k states: a trained policy's episodes here
-#: last 3-10 steps), so 1024 coreset cells hold 6-20 states each and the estimator really approximates.
+#: and the archive keeps 2000 episodes' states in full (measured: 6k-24k states where the policy reaches a
+#: landmark in 3-10 steps, up to 1.07M where its episodes run to the time limit), so 1024 coreset cells
+#: hold several states each and the estimator really approximates.
 EVERY_STEP = {"intrinsic_reward_at": "every_step", "diversity_aggregate": "mean", "archive_max_states": None}
 #: Coreset size of the parity rows (README accuracy table: within 0.3% of the exact D_j on navigation archives).
 PARITY_CORESET_SIZE = 1024

@@ -183,19 +183,20 @@ def mmd2_over_learners(rl_module, batch_mmd2: Dict[str, Any]) -> Dict[str, torch
         and torch.distributed.get_world_size() > 1
     ):
         return {mid: mmd2 for mid, (mmd2, _) in batch_mmd2.items()}
-    module_ids = sorted(mid for mid in rl_module.keys() if getattr(rl_module[mid].unwrapped(), "num_archives", 0))
-    width = max(rl_module[mid].unwrapped().num_archives for mid in module_ids)
-    device = next(iter(rl_module[module_ids[0]].unwrapped().buffers())).device
-    sums = torch.zeros((len(module_ids), width + 1), dtype=torch.float64, device=device)
-    for row, mid in enumerate(module_ids):
+    # Archives per SIPO module, in one order on every learner.
+    archives = {mid: getattr(rl_module[mid].unwrapped(), "num_archives", 0) for mid in sorted(rl_module.keys())}
+    archives = {mid: k for mid, k in archives.items() if k}
+    width = max(archives.values())
+    device = next(iter(rl_module[next(iter(archives))].unwrapped().buffers())).device
+    sums = torch.zeros((len(archives), width + 1), dtype=torch.float64, device=device)
+    for row, mid in enumerate(archives):
         mmd2, count = batch_mmd2.get(mid, (None, 0))
         if count:  # a shard without scored states has NaN MMD^2 and adds nothing
             sums[row, : len(mmd2)] = mmd2.to(torch.float64) * count
             sums[row, width] = count
     torch.distributed.all_reduce(sums)
     agreed = {}
-    for row, mid in enumerate(module_ids):
-        k = rl_module[mid].unwrapped().num_archives
+    for row, (mid, k) in enumerate(archives.items()):
         count = sums[row, width]
         agreed[mid] = sums[row, :k] / count if count > 0 else torch.full((k,), math.nan, device=device)
     return agreed
