@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import functools
 import os
 import time
 from dataclasses import dataclass, field
@@ -192,10 +193,16 @@ def pending_reason(method: str, task: str) -> Optional[str]:
     return None
 
 
+@functools.lru_cache(maxsize=None)
+def load_example(name: str):
+    """A tuned example, parsed once per process (callers copy its config before changing it)."""
+    return load_experiment_file(str(EXAMPLES / name))
+
+
 def method_spec(method: str, task: str) -> Tuple[Dict[str, Any], int, Dict[str, Any]]:
     """The method's config on ``task`` (example + overlay), its number of policies and its archive settings."""
     source = METHODS[method].sources[task]
-    spec = load_experiment_file(str(EXAMPLES / source.example))
+    spec = load_example(source.example)
     config = deep_merge(copy.deepcopy(spec.config), source.overlay)
     return config, spec.settings.num_policies, spec.settings
 
@@ -335,10 +342,7 @@ def main(argv=None):
     for task in args.tasks:
         # One budget per policy for every method on a task: the SIPO-WD example's unless --steps says otherwise.
         steps = (
-            args.steps
-            or load_experiment_file(str(EXAMPLES / METHODS["sipo-wd"].sources[task].example)).stop[
-                "num_env_steps_sampled_lifetime"
-            ]
+            args.steps or load_example(METHODS["sipo-wd"].sources[task].example).stop["num_env_steps_sampled_lifetime"]
         )
         for method in args.methods:
             reason = pending_reason(method, task)
