@@ -5,9 +5,7 @@
 # critic and Lagrangian dual step. The driver hands each policy the final checkpoints of the policies
 # before it (archive_policy_checkpoints, from population.json).
 # Where each non-default value comes from:
-#   Everything not named below: as in navigation_4_wd.yaml (App. D.4: "the same as in the WD setting"),
-#     but lambda_lr 2.0: the WD example's value when the README's compare table was measured (it is 0.5
-#     since issue 15; the CE row has not been rerun with it).
+#   Everything not named below: as in navigation_4_wd.yaml (App. D.4: "the same as in the WD setting").
 #   delta 3.8: App. D.4 (the CE threshold), against D_j = the per-step mean cross-entropy
 #     (diversity_aggregate mean: the authors' per-step quantity).
 #   alpha 0.001: App. D.4, 1/1000 of the WD setting's alpha (1.0 in navigation_4_wd.yaml).
