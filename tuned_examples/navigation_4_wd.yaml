@@ -9,14 +9,10 @@
 #     Lipschitz constant so tightly that D_j ~ 1e-3 on this 2-D task (measured); 0.1 gives D_j ~ 1 for
 #     landmarks 0.6+ apart. The scale of D_j only sets the scale of delta.
 #   wd_critic_lr 1e-3: ours (Table 12 uses 1e-4 with far longer runs).
-#   delta 0.5, alpha 1.0: ours, for D_j ~ 1 (App. B.6: alpha * lambda_max * delta of the order of the
-#     env return).
-#   lambda_lr 0.5: ours (issue 15). With our first value, 2.0, a satisfied multiplier fell from lambda_max
-#     to 0 within ~5 dual steps (D_j - delta ~ 1), so a later policy that its constraint pushed off one
-#     archived landmark went to another whose multiplier had already decayed, and swung between the two
-#     to the end (N_L = 4, seed 1, policy 4: D_1 and D_3 took turns below delta; landmarks 2 3 1 1).
-#     0.5 keeps a satisfied lambda_j on for ~20 iterations, half the run. The paper's WD setting moves
-#     lambda_j far less per step still (Table 12: lambda_lr 0.1 with D_j ~ 1e-3, lambda_max 1).
+#   delta 0.5, alpha 1.0, lambda_lr 2.0: ours, for D_j ~ 1 (App. B.6: alpha * lambda_max * delta of the
+#     order of the env return). lambda_lr 0.5 was measured against 2.0 (issue 15; README, "delta and
+#     alpha on auto"): one landmark more at N_L = 4, one fewer at N_L = 5 over seeds 0-5, the same on
+#     held-out seeds 6-11, so 2.0 stays.
 #   normalize_actions false: speed only (issue 14): the env clips its velocities to [-1, 1] itself, as
 #     RLlib's unsquash + clip did (the same actions up to float32 rounding, 6e-8); sampling ~30% faster
 #     (benchmarks/throughput.py --part episodes). The README's landmark table predates it.
@@ -59,7 +55,7 @@ navigation-4-wd:
     alpha: 1.0
     lambda_init: 10.0
     lambda_max: 10.0
-    lambda_lr: 0.5
+    lambda_lr: 2.0
   sipo:
     num_policies: 4
     archive_episodes: 20
