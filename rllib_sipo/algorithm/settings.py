@@ -25,6 +25,7 @@ from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
 from rllib_sipo.diversity.reward_switching import CONSTRAINT_MODES, FILTER_INTRINSIC
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
+from rllib_sipo.diversity.wasserstein_exact import WD_ESTIMATORS
 
 __all__ = [
     "ACTION_NOVELTY_FORMS",
@@ -87,6 +88,7 @@ class SIPOSettings:
     wd_clip: float = WD_WEIGHT_CLIP
     wd_critic_hidden: Tuple[int, ...] = WD_CRITIC_HIDDEN
     wd_reward_form: str = "paper"
+    wd_estimator: str = "critic"
     intrinsic_reward_horizon: float = 1.0
     value_norm_decay: float = 0.99
     diversity_aggregate: str = "sum"
@@ -510,6 +512,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "wd_clip": _number(0, strict=True, fix=f"pass a number > 0 (Sec. 5.2: {WD_WEIGHT_CLIP})"),
     "wd_critic_hidden": _check_wd_critic_hidden,
     "wd_reward_form": _choice(WD_REWARD_FORMS),
+    "wd_estimator": _choice(WD_ESTIMATORS),
     "intrinsic_reward_horizon": _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)"),
     "value_norm_decay": _number(0, strict=False, maximum=1, fix="pass e.g. 0.99"),
     "intrinsic_reward_at": _choice(INTRINSIC_REWARD_AT),

@@ -218,6 +218,7 @@ class SIPOConfig(PPOConfig):
         wd_clip: float = NotProvided,
         wd_critic_hidden: Tuple[int, ...] = NotProvided,
         wd_reward_form: str = NotProvided,
+        wd_estimator: str = NotProvided,
         intrinsic_reward_horizon: float = NotProvided,
         value_norm_decay: float = NotProvided,
         diversity_aggregate: str = NotProvided,
@@ -303,6 +304,12 @@ class SIPOConfig(PPOConfig):
                 units).
             wd_reward_form: "paper": Eq. 8, (1/H)(f(s) - mean f(archive)); "td": authors' code,
                 f(s_{t+1}) - f(s_t).
+            wd_estimator: How SIPO-WD gets the potential f of Eq. 8. "critic" (default, the
+                paper): a weight-clipped critic trained by RMSprop (wd_clip, wd_critic_lr,
+                wd_critic_hidden). "exact": the optimal-transport potential between each batch's
+                scored states and the archive (POT; rllib_sipo.diversity.wasserstein_exact), which
+                keeps pointing away from an archive the policy overlaps; D_j is then the exact W_1
+                in feature units. Meant for episode-end scoring or small archives (N x M per batch).
             intrinsic_reward_horizon: H in Eq. 7 and 8 (the "paper" forms divide by it); 1 = no
                 scaling.
             value_norm_decay: EMA decay of the archive heads' value normalization (MAPPO's
@@ -453,7 +460,7 @@ class SIPOConfig(PPOConfig):
         return super()._model_config_auto_includes | {
             C.MODEL_NUM_ARCHIVES: self.num_archives,
             C.MODEL_FEATURE_DIM: self.stacked_feature_dim() if self.num_archives else 0,
-            C.MODEL_USE_WD: self.diversity_measure == "wd",
+            C.MODEL_USE_WD: self.diversity_measure == "wd" and self.wd_estimator == "critic",
             C.MODEL_WD_HIDDEN: tuple(self.wd_critic_hidden),
         }
 

@@ -49,6 +49,7 @@ from rllib_sipo.diversity.wasserstein import (
     clip_critic_weights_,
     wasserstein_critic_loss,
 )
+from rllib_sipo.diversity.wasserstein_exact import WD_ESTIMATORS, KantorovichPotential
 
 #: The value of ``delta`` / ``alpha`` that asks the population driver to calibrate it after policy 1.
 AUTO = "auto"
@@ -185,12 +186,54 @@ def train_critic(
     return critic
 
 
+def fit_potential(
+    current: torch.Tensor,
+    reference: torch.Tensor,
+    *,
+    estimator: str = "critic",
+    steps: int = DEFAULT_WD_CRITIC_STEPS,
+    lr: float = DEFAULT_WD_CRITIC_LR,
+    clip: float = WD_WEIGHT_CLIP,
+    hidden: Sequence[int] = WD_CRITIC_HIDDEN,
+    batch_size: int = 256,
+    generator: Optional[torch.Generator] = None,
+    seed: int = 0,
+):
+    """The potential ``f`` SIPO-WD would reward ``current`` with against ``reference``, and ``mean f(reference)``.
+
+    ``estimator="critic"``: :func:`train_critic` (the other arguments are its settings);
+    ``"exact"``: the optimal-transport potential (:class:`KantorovichPotential`), which needs none of them.
+    Returns ``(f, reference_mean)`` with ``f`` mapping float64 states ``(n, d)`` to scores ``(n,)``.
+    """
+    if estimator not in WD_ESTIMATORS:
+        raise ValueError(f"estimator={estimator!r}; choose one of {WD_ESTIMATORS}.")
+    if estimator == "exact":
+        potential = KantorovichPotential(current, reference)
+        return potential, potential.archive_mean
+    if generator is None:
+        generator = torch.Generator().manual_seed(seed)
+    critic = train_critic(
+        current,
+        reference,
+        steps=steps,
+        lr=lr,
+        clip=clip,
+        hidden=tuple(hidden),
+        batch_size=batch_size,
+        generator=generator,
+        seed=seed,
+    )
+    with torch.no_grad():
+        return critic, float(critic(reference).mean())
+
+
 def wd_split_half(
     episodes: Sequence[np.ndarray],
     *,
     form: str,
     aggregate: str,
     horizon: float = 1.0,
+    estimator: str = "critic",
     steps: int = DEFAULT_WD_CRITIC_STEPS,
     lr: float = DEFAULT_WD_CRITIC_LR,
     clip: float = WD_WEIGHT_CLIP,
@@ -207,6 +250,8 @@ def wd_split_half(
     ``f(s) - mean f(B)``; ``form="td"``: ``f(s_{t+1}) - f(s_t)`` within the episode), and the roles
     are swapped for B. Training on the very states it scores is what SIPO's critic does too, so the
     result includes the critic's fit to sampling noise: the level two samples of one strategy reach.
+    ``estimator="exact"`` uses the exact potential between the halves instead of a critic
+    (:func:`fit_potential`; the critic settings are then unused).
     """
     check_aggregate(aggregate)
     if form not in WD_REWARD_FORMS:
@@ -221,18 +266,18 @@ def wd_split_half(
     for own, other in (halves, halves[::-1]):
         current = torch.from_numpy(np.concatenate([eps[i] for i in own])).double()
         reference = torch.from_numpy(np.concatenate([eps[i] for i in other])).double()
-        critic = train_critic(
+        critic, reference_mean = fit_potential(
             current,
             reference,
+            estimator=estimator,
             steps=steps,
             lr=lr,
             clip=clip,
-            hidden=tuple(hidden),
+            hidden=hidden,
             batch_size=batch_size,
             generator=generator,
         )
         with torch.no_grad():
-            reference_mean = float(critic(reference).mean())
             for i in own:
                 scores = critic(torch.from_numpy(eps[i]).double()).numpy()
                 rewards = (scores - reference_mean) / horizon if form == "paper" else np.diff(scores)

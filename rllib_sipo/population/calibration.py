@@ -32,10 +32,10 @@ from rllib_sipo.diversity.calibration import (
     SelfSpread,
     calibrate,
     displaced_copy,
+    fit_potential,
     measure_orientation,
     rbf_leave_one_out,
     threshold_from_level,
-    train_critic,
     wd_split_half,
 )
 from rllib_sipo.diversity.episode_diversity import aggregate_episode, episode_start_mask
@@ -71,6 +71,7 @@ class MeasureSettings:
     wd_critic_lr: float
     wd_clip: float
     wd_critic_hidden: Sequence[int]
+    wd_estimator: str = "critic"
     seed: int = 0
     extra: Dict[str, Any] = field(default_factory=dict)
 
@@ -161,6 +162,7 @@ def self_spread(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> Se
         form=settings.wd_reward_form,
         aggregate=settings.diversity_aggregate,
         horizon=horizon,
+        estimator=settings.wd_estimator,
         lr=settings.wd_critic_lr,
         clip=settings.wd_clip,
         hidden=tuple(settings.wd_critic_hidden),
@@ -188,20 +190,17 @@ def cross_diversity(
             for e in current
         ]
     else:
-        generator = torch.Generator().manual_seed(settings.seed)
-        critic = train_critic(
+        critic, ref_mean = fit_potential(
             torch.from_numpy(np.concatenate(current)),
             ref,
+            estimator=settings.wd_estimator,
             steps=DEFAULT_WD_CRITIC_STEPS,
             lr=settings.wd_critic_lr,
             clip=settings.wd_clip,
             hidden=tuple(settings.wd_critic_hidden),
-            batch_size=256,
-            generator=generator,
             seed=settings.seed,
         )
         with torch.no_grad():
-            ref_mean = float(critic(ref).mean())
             scores = [critic(torch.from_numpy(e)).numpy() for e in current]
         per_episode = [(s - ref_mean) / horizon if settings.wd_reward_form == "paper" else np.diff(s) for s in scores]
     return np.asarray([aggregate_episode(r, settings.diversity_aggregate) for r in per_episode])

@@ -15,8 +15,10 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 * ``TASK_REWARD_MASK`` ``(T + 1,)`` (``constraint_mode="filter"`` only): 1 if the chunk keeps its task
   reward, else 0; ``INTRINSIC_REWARDS`` are then the switched ones
   (:mod:`rllib_sipo.diversity.reward_switching`).
-* ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (SIPO-WD only): the normalized
-  scored states, so the learner trains each critic on exactly the states it rewards.
+* ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (SIPO-WD with critics only): the normalized
+  scored states, so the learner trains each critic on exactly the states it rewards. With
+  ``wd_estimator="exact"`` there is no critic: each archive's potential is solved exactly on the
+  module's scored states of the batch (:mod:`rllib_sipo.diversity.wasserstein_exact`).
 
 With ``diversity_measure="mmd"`` (DIPG, :mod:`rllib_sipo.diversity.mmd`) column j is the MMD witness
 reward ``2 (mu_P(s) - mu_Qj(s))`` with ``mu_P`` over this module's scored states of the batch, and the
@@ -67,6 +69,7 @@ from rllib_sipo.diversity import (
 from rllib_sipo.diversity.episode_diversity import check_aggregate
 from rllib_sipo.diversity.mmd import closest_archive_weights, mmd_witness_rewards, self_similarity
 from rllib_sipo.diversity.reward_switching import reward_switch, trajectory_novelty
+from rllib_sipo.diversity.wasserstein_exact import KantorovichPotential
 
 
 @dataclass(frozen=True)
@@ -215,6 +218,7 @@ class IntrinsicRewards(ConnectorV2):
         rbf_chunk_size: int,
         wd_reward_form: str,
         horizon: float,
+        wd_estimator: str = "critic",
         episode_end_only: bool,
         aggregate: str = "sum",
         rbf_estimator: str = RBF_ESTIMATOR_EXACT,
@@ -243,6 +247,7 @@ class IntrinsicRewards(ConnectorV2):
         self.rbf_reward_form = rbf_reward_form
         self.rbf_chunk_size = rbf_chunk_size
         self.wd_reward_form = wd_reward_form
+        self.wd_estimator = wd_estimator
         self.horizon = horizon
         self.episode_end_only = episode_end_only
         check_aggregate(aggregate)
@@ -307,6 +312,8 @@ class IntrinsicRewards(ConnectorV2):
 
     def _rewards_against(self, states, prev_states, module_id, module, archives) -> torch.Tensor:
         with torch.no_grad():
+            if self.diversity_measure == "wd" and self.wd_estimator == "exact":
+                return self._exact_wd_rewards(states, prev_states, archives)
             if self.diversity_measure == "wd":
                 # All K critics at once: scores (K, N) -> rewards (N, K).
                 critics = module.wd_critics
@@ -343,6 +350,22 @@ class IntrinsicRewards(ConnectorV2):
                 )
                 for archive in archives
             ]
+        return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
+
+    def _exact_wd_rewards(self, states, prev_states, archives) -> torch.Tensor:
+        """``(N, K)`` Eq. 8 rewards under each archive's exact potential, fit on these scored ``states``."""
+        columns = []
+        for archive in archives:
+            potential = KantorovichPotential(states, archive)
+            columns.append(
+                wd_intrinsic_reward(
+                    potential(states),
+                    potential(prev_states) if self.wd_reward_form == "td" else None,
+                    potential.archive_mean,
+                    form=self.wd_reward_form,
+                    horizon=self.horizon,
+                )
+            )
         return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
 
     @override(ConnectorV2)
@@ -426,7 +449,7 @@ class IntrinsicRewards(ConnectorV2):
                 self._add(batch, C.TASK_REWARD_MASK, task_mask, rows, chunks)
             else:
                 self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
-            if self.diversity_measure == "wd":  # only SIPO-WD trains on the scored states
+            if self.diversity_measure == "wd" and self.wd_estimator == "critic":  # only critics train on them
                 reached = states[torch.from_numpy(rows.reached).to(device)].cpu().numpy().astype(np.float32)
                 self._add(batch, C.FEATURES, reached, rows, chunks)
                 self._add(batch, C.SCORED_MASK, rows.scored, rows, chunks)
