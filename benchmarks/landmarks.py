@@ -57,9 +57,8 @@ METHODS = {
     # delta and alpha chosen by the driver after policy 1 (App. B.6 automated, issue 15); the rest as tuned.
     "rbf-auto": ("SIPO-RBF auto", "rbf", {"delta": "auto", "alpha": "auto"}),
     "wd-auto": ("SIPO-WD auto", "wd", {"delta": "auto", "alpha": "auto"}),
-    # SIPO-WD with the exact optimal-transport potential instead of a critic (issue 15); delta 0.3 is the
-    # env's final-state threshold c (App. C.1): final states at two landmarks are more than c apart.
-    "wd-exact": ("SIPO-WD exact", "wd", {"wd_estimator": "exact", "delta": 0.3}),
+    # SIPO-WD with the exact optimal-transport potential instead of a critic (issue 15), the example's delta.
+    "wd-exact": ("SIPO-WD exact", "wd", {"wd_estimator": "exact"}),
     "wd-exact-auto": ("SIPO-WD exact auto", "wd", {"wd_estimator": "exact", "delta": "auto", "alpha": "auto"}),
     # The same every-step SIPO-RBF population with the exact kernel and with the coreset estimator.
     "rbf-step": ("SIPO-RBF step exact", "rbf", EVERY_STEP),

@@ -512,7 +512,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "wd_clip": _number(0, strict=True, fix=f"pass a number > 0 (Sec. 5.2: {WD_WEIGHT_CLIP})"),
     "wd_critic_hidden": _check_wd_critic_hidden,
     "wd_reward_form": _choice(WD_REWARD_FORMS),
-    "wd_estimator": _choice(WD_ESTIMATORS),
+    "wd_estimator": _only_with(_choice(WD_ESTIMATORS), "diversity_measure", "wd"),
     "intrinsic_reward_horizon": _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)"),
     "value_norm_decay": _number(0, strict=False, maximum=1, fix="pass e.g. 0.99"),
     "intrinsic_reward_at": _choice(INTRINSIC_REWARD_AT),

@@ -76,7 +76,7 @@ ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
 
 RULE_TEXT = (
     "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths; WD: "
-    "at least the critic's D between archive 1 and its copy displaced by two kernel widths), "
+    "at least D (under wd_estimator's critic or exact potential) between archive 1 and its copy displaced by two kernel widths), "
     "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
     "episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
     "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"

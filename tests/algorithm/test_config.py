@@ -88,6 +88,18 @@ BAD_SETTINGS = [
     ({"rbf_sigma2": 0.0}, "rbf_sigma2=0.0", "> 0 or None", "pass a number > 0"),
     ({"rbf_gamma": float("nan")}, "rbf_gamma=nan", "finite number > 0", "Table 9"),
     ({"wd_clip": 0.0}, "wd_clip=0.0", "finite number > 0", "Sec. 5.2"),
+    (
+        {"diversity_measure": "wd", "wd_estimator": "lp"},
+        "wd_estimator='lp'",
+        r"one of \['critic', 'exact'\]",
+        "set wd_estimator",
+    ),
+    (
+        {"wd_estimator": "exact"},
+        "wd_estimator='exact'",
+        "only acts with diversity_measure='wd'",
+        "set diversity_measure='wd', or drop wd_estimator",
+    ),
     ({"wd_critic_lr": float("inf")}, "wd_critic_lr=inf", "finite number > 0", "Table 12"),
     ({"wd_critic_hidden": [64, 0]}, "wd_critic_hidden=[64, 0]", "list of positive ints", "[64, 64]"),
     ({"wd_critic_hidden": 64}, "wd_critic_hidden=64", "list of positive ints", "[64, 64]"),
@@ -340,6 +352,9 @@ VALUES = {
     "wd_clip": st.floats(1e-12, 1e12).map(lambda v: ({"wd_clip": v}, {})),
     "wd_critic_hidden": st.lists(st.integers(1, 4096), max_size=4).map(lambda v: ({"wd_critic_hidden": v}, {})),
     "wd_reward_form": st.sampled_from(["paper", "td"]).map(lambda v: ({"wd_reward_form": v}, {})),
+    "wd_estimator": st.sampled_from(["critic", "exact"]).map(
+        lambda v: ({"wd_estimator": v}, {"diversity_measure": "wd"})
+    ),
     "intrinsic_reward_horizon": st.floats(1e-12, 1e12).map(lambda v: ({"intrinsic_reward_horizon": v}, {})),
     "value_norm_decay": st.one_of(st.just(0), st.just(0.0), st.floats(0, 0.999999)).map(
         lambda v: ({"value_norm_decay": v}, {})

@@ -152,3 +152,47 @@ def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, fo
         assert np.all(rewards[~mask] == 0.0)
     finally:
         algo.stop()
+
+
+@pytest.mark.parametrize("form, horizon", [("paper", 10.0), ("td", 1.0)])
+def test_wd_exact_rewards_are_the_optimal_transport_potential(two_archives, form, horizon):
+    """``wd_estimator="exact"``: no critics are built, and each archive's rewards come from the exact
+    potential between this batch's scored (normalized) states and that archive: the paper form averages to
+    W_1 / H (POT's ``emd2`` recomputed here on the same states), the TD form telescopes within each episode."""
+    import ot
+
+    config = tiny_config(
+        diversity_measure="wd",
+        wd_estimator="exact",
+        delta=0.1,
+        archives=two_archives,
+        wd_reward_form=form,
+        archive_max_states=None,
+        intrinsic_reward_horizon=horizon,
+    )
+    algo = config.build_algo()
+    try:
+        episodes, batch, module = _through_learner_pipeline(algo)
+        assert module.wd_critics is None
+        rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy().astype(np.float64)
+        mask = batch["loss_mask"].cpu().numpy().astype(bool)
+        archives = [read_archive(p).features.astype(np.float64) for p in two_archives]
+        low, high = minmax_bounds(archives)
+        per_episode = [
+            minmax_normalize(episode_state_features(episode, FeatureSpec([0, 1]), 4).astype(np.float64), low, high)
+            for episode in episodes
+        ]
+        scored = np.concatenate([states[1:] for states in per_episode])
+        for j, archive in enumerate(archives):
+            column = rewards[mask][:, j]
+            if form == "paper":
+                w1 = ot.emd2([], [], ot.dist(scored, minmax_normalize(archive, low, high), metric="euclidean"))
+                assert column.mean() == pytest.approx(w1 / horizon, rel=1e-4)
+            else:
+                sums = np.add.reduceat(column, np.cumsum([0] + [len(s) - 1 for s in per_episode[:-1]]))
+                displacement = [np.linalg.norm(s[-1] - s[0]) for s in per_episode]
+                assert np.all(np.abs(sums) <= np.asarray(displacement) + 1e-4)  # f(s_T) - f(s_0), f 1-Lipschitz
+                assert np.abs(column).sum() > 0
+        assert np.all(rewards[~mask] == 0.0)
+    finally:
+        algo.stop()
