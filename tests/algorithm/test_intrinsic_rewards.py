@@ -111,6 +111,18 @@ def test_coreset_estimator_through_the_pipeline(two_archives):
             algo.stop()
 
 
+def _wd_config(two_archives, form, horizon, **settings):
+    """SIPO-WD against both archives, every state scored, with ``form`` and ``H = horizon``."""
+    return tiny_config(
+        diversity_measure="wd",
+        archives=two_archives,
+        wd_reward_form=form,
+        archive_max_states=None,
+        intrinsic_reward_horizon=horizon,
+        **settings,
+    )
+
+
 @pytest.mark.parametrize("form, horizon", [("paper", 10.0), ("td", 10.0)])
 def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form, horizon):
     """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j, divided by H (Eq. 8), or
@@ -118,15 +130,7 @@ def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, fo
     fails."""
     import torch
 
-    config = tiny_config(
-        diversity_measure="wd",
-        delta=1.0,
-        archives=two_archives,
-        wd_reward_form=form,
-        archive_max_states=None,
-        intrinsic_reward_horizon=horizon,
-    )
-    algo = config.build_algo()
+    algo = _wd_config(two_archives, form, horizon, delta=1.0).build_algo()
     try:
         episodes, batch, module = _through_learner_pipeline(algo)
         rewards = batch[C.INTRINSIC_REWARDS].cpu().numpy()
@@ -161,16 +165,7 @@ def test_wd_exact_rewards_are_the_optimal_transport_potential(two_archives, form
     W_1 / H (POT's ``emd2`` recomputed here on the same states), the TD form telescopes within each episode."""
     import ot
 
-    config = tiny_config(
-        diversity_measure="wd",
-        wd_estimator="exact",
-        delta=0.1,
-        archives=two_archives,
-        wd_reward_form=form,
-        archive_max_states=None,
-        intrinsic_reward_horizon=horizon,
-    )
-    algo = config.build_algo()
+    algo = _wd_config(two_archives, form, horizon, delta=0.1, wd_estimator="exact").build_algo()
     try:
         episodes, batch, module = _through_learner_pipeline(algo)
         assert module.wd_critics is None
