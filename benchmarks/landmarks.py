@@ -60,9 +60,6 @@ METHODS = {
     "wd-auto": ("SIPO-WD auto", "wd", {"delta": "auto", "alpha": "auto"}),
     # The tuned SIPO-WD examples with the paper's weight-clipped critic instead of the exact potential
     # (wd_estimator, issue 15): the example's critic settings, everything else the same.
-    # The tuned SIPO-WD with potential-based shaping of its episode-end reward (intrinsic_shaping, issue 15).
-    "wd-shaped": ("SIPO-WD shaped", "wd", {"intrinsic_shaping": True}),
-    "wd-shaped-auto": ("SIPO-WD shaped auto", "wd", {"intrinsic_shaping": True, "delta": "auto", "alpha": "auto"}),
     "wd-critic": ("SIPO-WD critic", "wd", {"wd_estimator": "critic"}),
     "wd-critic-auto": ("SIPO-WD critic auto", "wd", {"wd_estimator": "critic", "delta": "auto", "alpha": "auto"}),
     # The same every-step SIPO-RBF population with the exact kernel and with the coreset estimator.

@@ -23,8 +23,6 @@ SHARED_EPISODE_FEATURES = "sipo_episode_features"
 SHARED_EPISODE_IS_COMPLETE = "sipo_episode_is_complete"
 #: list of bools: whether the chunk's last step ends the episode (terminated or env-truncated).
 SHARED_EPISODE_ENDS = "sipo_episode_ends"
-#: list of bools: whether the chunk's last step terminates the episode (not a time-limit truncation).
-SHARED_EPISODE_TERMINATED = "sipo_episode_terminated"
 
 # --- Learner metric keys (logged by the connector and the learner, per module id). ------------------
 DIVERSITY_SUM = "sipo_episode_diversity_sum"  # sum over complete episodes of sum_t r_int_j (per archive)

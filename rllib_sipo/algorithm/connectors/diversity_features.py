@@ -7,8 +7,7 @@ Reads: the episodes (observations or infos, with their lookback buffers).
 Writes: ``shared_data[SHARED_EPISODE_FEATURES]`` (one ``(T + 1, D)`` array per single-agent
 episode chunk, states ``s_0..s_T``), ``shared_data[SHARED_EPISODE_IS_COMPLETE]`` (the chunk is a
 whole finished episode, so its intrinsic return is one sample of D_j), and
-``shared_data[SHARED_EPISODE_ENDS]`` (the chunk's last step ends the episode) and
-``shared_data[SHARED_EPISODE_TERMINATED]`` (it ends it by termination, not a time limit), all in
+``shared_data[SHARED_EPISODE_ENDS]`` (the chunk's last step ends the episode), all in
 ``single_agent_episode_iterator`` order, which later pieces share.
 """
 
@@ -48,14 +47,12 @@ class DiversityFeatures(ConnectorV2):
         **kwargs,
     ) -> Any:
         assert shared_data is not None, "DiversityFeatures needs the pipeline's shared_data dict."
-        features, is_complete, ends, terminated = [], [], [], []
+        features, is_complete, ends = [], [], []
         for episode in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False):
             features.append(episode_state_features(episode, self.feature_spec, self.state_stack))
             ends.append(bool(episode.is_done))
-            terminated.append(bool(episode.is_terminated))
             is_complete.append(bool(episode.is_done) and episode.t_started == 0)
         shared_data[C.SHARED_EPISODE_FEATURES] = features
         shared_data[C.SHARED_EPISODE_IS_COMPLETE] = is_complete
         shared_data[C.SHARED_EPISODE_ENDS] = ends
-        shared_data[C.SHARED_EPISODE_TERMINATED] = terminated
         return batch
