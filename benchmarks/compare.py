@@ -109,13 +109,7 @@ METHODS: Dict[str, Method] = {
             "cooperative": Source(COOP_WD, {"diversity_measure": "rbf", "rbf_reward_form": "log", "delta": "auto"}),
         },
     ),
-    # The paper's SIPO-WD, with its weight-clipped critic: the method the ablations below modify (their
-    # examples keep the critic); the navigation example itself uses the exact potential (issue 15).
-    "sipo-wd": Method(
-        "SIPO-WD",
-        "Sec. 5.2, Eq. 8",
-        {"navigation": Source(NAV_WD, {"wd_estimator": "critic"}), "cooperative": Source(COOP_WD)},
-    ),
+    "sipo-wd": Method("SIPO-WD", "Sec. 5.2, Eq. 8", {"navigation": Source(NAV_WD), "cooperative": Source(COOP_WD)}),
     "fix-l": Method(
         "fix-L",
         "Sec. 6.3, Table 5; App. D.4 (lambda = 0.2)",

@@ -11,7 +11,6 @@ number of distinct landmarks over its population. Every seed is reported, not a 
     python benchmarks/landmarks.py --landmarks 4 --seeds 0 1 2 --methods rbf ppo
     python benchmarks/landmarks.py --steps 80000 --out runs/landmarks   # smaller budget per policy
     python benchmarks/landmarks.py --methods rbf wd --auto              # also delta/alpha "auto" rows
-    python benchmarks/landmarks.py --methods wd-critic --auto           # SIPO-WD with the paper's critic
     python benchmarks/landmarks.py --methods rbf-step rbf-step-coreset  # exact vs coreset reward (issue 14)
 
 Runs are resumable (the driver's manifest): rerunning the same command skips finished populations.
@@ -58,10 +57,9 @@ METHODS = {
     # delta and alpha chosen by the driver after policy 1 (App. B.6 automated, issue 15); the rest as tuned.
     "rbf-auto": ("SIPO-RBF auto", "rbf", {"delta": "auto", "alpha": "auto"}),
     "wd-auto": ("SIPO-WD auto", "wd", {"delta": "auto", "alpha": "auto"}),
-    # The tuned SIPO-WD examples with the paper's weight-clipped critic instead of the exact potential
-    # (wd_estimator, issue 15): the example's critic settings, everything else the same.
-    "wd-critic": ("SIPO-WD critic", "wd", {"wd_estimator": "critic"}),
-    "wd-critic-auto": ("SIPO-WD critic auto", "wd", {"wd_estimator": "critic", "delta": "auto", "alpha": "auto"}),
+    # SIPO-WD with the exact optimal-transport potential instead of a critic (issue 15), the example's delta.
+    "wd-exact": ("SIPO-WD exact", "wd", {"wd_estimator": "exact"}),
+    "wd-exact-auto": ("SIPO-WD exact auto", "wd", {"wd_estimator": "exact", "delta": "auto", "alpha": "auto"}),
     # The same every-step SIPO-RBF population with the exact kernel and with the coreset estimator.
     "rbf-step": ("SIPO-RBF step exact", "rbf", EVERY_STEP),
     "rbf-step-coreset": (

@@ -11,8 +11,7 @@
 #   lambda_init 10 (held, no dual step): App. D.4 keeps "all the hyperparameters ... the same as those in
 #     the WD setting"; the WD setting's multipliers start at and are clipped to 10, so the intrinsic
 #     weight alpha * lambda = 10 is the WD setting's strongest (and initial) one.
-#   Everything else (delta 0.5, alpha 1, wd_clip 0.1, features, PPO): navigation_4_wd.yaml with its
-#   critic (wd_estimator: critic, the paper's SIPO-WD, which the ablations modify).
+#   Everything else (delta 0.5, alpha 1, wd_clip 0.1, features, PPO): navigation_4_wd.yaml as committed.
 navigation-4-filter:
   run: SIPO
   env: Navigation2D

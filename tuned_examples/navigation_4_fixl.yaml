@@ -4,8 +4,8 @@
 #   python benchmarks/compare.py --methods sipo-wd fix-l     # against SIPO-WD under the same driver and budget
 # Where each non-default value comes from:
 #   fixed_lambda true, lambda_init 0.2: App. D.4 ("fix-L: we set the Lagrange multiplier to be 0.2").
-#   Everything else: navigation_4_wd.yaml with its critic (wd_estimator: critic; the paper applies its
-#     ablations to SIPO-WD, Sec. 6.3); lambda_max, lambda_lr are unused with a fixed multiplier.
+#   Everything else: navigation_4_wd.yaml as committed (the paper applies its ablations to SIPO-WD,
+#     Sec. 6.3); lambda_max, lambda_lr are unused with a fixed multiplier.
 navigation-4-fixl:
   run: SIPO
   env: Navigation2D

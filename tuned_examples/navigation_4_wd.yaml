@@ -1,27 +1,18 @@
 # SIPO-WD on the 2-D navigation env with 4 landmarks (paper Sec. 4.1 and 5.2, Eq. 8).
 #   rllib-sipo train file tuned_examples/navigation_4_wd.yaml
 # Reward form: Eq. 8 as written ("paper"): f(s_T) - mean f(archive final states), for the episode's
-# final agent position (App. D.1).
-# wd_estimator exact (issue 15): f is the exact optimal-transport potential between each batch's final
-#   states and the archive's (rllib_sipo.diversity.wasserstein_exact), so D_j is the exact W_1 in arena
-#   units. The paper's weight-clipped critic (wd_estimator: critic, with the wd_clip / wd_critic_* values
-#   below) has nothing to fit once a new policy's final states overlap an archive's, and then stops pointing
-#   away from it; measured against it in the README ("SIPO-WD: a critic or the exact potential").
+# final agent position (App. D.1), with a weight-clipped critic (WGAN) trained by RMSprop.
 # Where each non-default value comes from:
 #   PPO settings, envs, model width, lambda_max, features, state_stack, normalization, lambda_init,
 #     entropy: as in navigation_4_rbf.yaml (Table 10 and ours).
-#   wd_clip, wd_critic_lr, wd_critic_hidden: used only with wd_estimator: critic.
 #   wd_clip 0.1: ours. The paper's 0.01 (for 72-dim GRF features) bounds a 2 -> 64 -> 64 -> 1 critic's
 #     Lipschitz constant so tightly that D_j ~ 1e-3 on this 2-D task (measured); 0.1 gives D_j ~ 1 for
 #     landmarks 0.6+ apart. The scale of D_j only sets the scale of delta.
 #   wd_critic_lr 1e-3: ours (Table 12 uses 1e-4 with far longer runs).
 #   delta 0.5, alpha 1.0, lambda_lr 2.0: ours, for D_j ~ 1 (App. B.6: alpha * lambda_max * delta of the
-#     order of the env return); kept for the exact potential, whose W_1 between two landmarks' final
-#     states is their distance (0.3 at the least by the env's spacing rule, 0.6-1.8 on these layouts).
-#     delta 0.3 with the exact potential was measured on seeds 0-5 at N_L = 4: seed 5's third policy met it
-#     on an archived landmark (D 0.32), so 0.5 stays. lambda_lr 0.5 was measured against 2.0 with the
-#     critic (issue 15; README, "delta and alpha on auto"): one landmark more at N_L = 4, one fewer at
-#     N_L = 5 over seeds 0-5, the same on held-out seeds 6-11, so 2.0 stays.
+#     order of the env return). lambda_lr 0.5 was measured against 2.0 (issue 15; README, "delta and
+#     alpha on auto"): one landmark more at N_L = 4, one fewer at N_L = 5 over seeds 0-5, the same on
+#     held-out seeds 6-11, so 2.0 stays.
 #   normalize_actions false: speed only (issue 14): the env clips its velocities to [-1, 1] itself, as
 #     RLlib's unsquash + clip did (the same actions up to float32 rounding, 6e-8); sampling ~30% faster
 #     (benchmarks/throughput.py --part episodes). The README's landmark table predates it.
@@ -53,7 +44,6 @@ navigation-4-wd:
     entropy_coeff: 0.01
     diversity_measure: wd
     wd_reward_form: paper
-    wd_estimator: exact
     wd_clip: 0.1
     wd_critic_lr: 0.001
     wd_critic_hidden: [64, 64]
