@@ -16,10 +16,14 @@ UNREACHABLE = 1e6
 TRIVIAL = {"rbf": 1e-6, "wd": -1e6}
 
 
-@pytest.mark.parametrize("measure", ["rbf", "wd"])
-def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two_archives, measure):
+@pytest.mark.parametrize("variant", ["rbf", "wd", "wd-exact"])
+def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two_archives, variant):
+    """``wd-exact``: SIPO-WD with ``wd_estimator="exact"``, whose D_j is the exact W_1 (>= 0)."""
+    measure = variant.split("-")[0]
+    extra = {"wd_estimator": "exact"} if variant == "wd-exact" else {}
     for delta, direction in ((UNREACHABLE, +1), (TRIVIAL[measure], -1)):
         config = tiny_config(
+            **extra,
             diversity_measure=measure,
             delta=delta,
             archives=two_archives,
@@ -37,6 +41,8 @@ def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two
                 lambdas.append([sipo["lambda_1"], sipo["lambda_2"]])
                 for j in (1, 2):
                     assert math.isfinite(sipo[f"D_{j}"]) and math.isfinite(sipo[f"intrinsic_reward_mean_{j}"])
+                    if extra:
+                        assert sipo[f"D_{j}"] >= -1e-6  # a Wasserstein distance
                     assert sipo[f"constraint_satisfied_{j}"] == (0.0 if direction > 0 else 1.0)
             first, last = lambdas[0], lambdas[-1]
             for j in range(2):
