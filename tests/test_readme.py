@@ -52,6 +52,7 @@ BENCHMARK_SMOKE_ARGS = {
     "benchmarks/landmarks.py": [
         *("--landmarks", "4", "--seeds", "0", "--methods", "rbf", "--steps", "200", "--archive-episodes", "3")
     ],
+    "benchmarks/landmark_probe.py": ["--iterations", "1"],
     "benchmarks/overhead.py": [
         *("--rounds", "1", "--ks", "0", "1", "--measures", "rbf"),
         *("--batch", "400", "--minibatch", "200", "--epochs", "1", "--archive-states", "512"),
@@ -97,6 +98,7 @@ RUN_HERE = [
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
     "python benchmarks/landmarks.py --out runs/landmarks",
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf --auto --out runs/landmarks",
+    "OMP_NUM_THREADS=1 python benchmarks/landmark_probe.py runs/landmarks/nl4/rbf/seed0 --policy 4",
     "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
