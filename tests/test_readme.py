@@ -405,6 +405,7 @@ EXPECTED_OUTPUT = {
     "benchmarks/throughput.py": "env_steps_per_s",
     "benchmarks/intrinsic_reward.py --quick": "states/s",
     "benchmarks/intrinsic_reward.py --part scaling": "archive states M",
+    "benchmarks/landmark_probe.py": "episodes ending on landmark",
     "benchmarks/chaos.py": "trials recovered completely",
     "benchmarks/scaling.py": "max_concurrent",
     "benchmarks/state_emd.py": "POT network simplex",
