@@ -234,12 +234,8 @@ def wd_split_half(
     aggregate: str,
     horizon: float = 1.0,
     estimator: str = "critic",
-    steps: int = DEFAULT_WD_CRITIC_STEPS,
-    lr: float = DEFAULT_WD_CRITIC_LR,
-    clip: float = WD_WEIGHT_CLIP,
-    hidden: Sequence[int] = WD_CRITIC_HIDDEN,
-    batch_size: int = 256,
     seed: int = 0,
+    **critic_settings,
 ) -> SelfSpread:
     """SIPO-WD self-spread: per episode, the Eq. 8 ``D`` under a critic trained to separate its half from the other.
 
@@ -250,8 +246,9 @@ def wd_split_half(
     ``f(s) - mean f(B)``; ``form="td"``: ``f(s_{t+1}) - f(s_t)`` within the episode), and the roles
     are swapped for B. Training on the very states it scores is what SIPO's critic does too, so the
     result includes the critic's fit to sampling noise: the level two samples of one strategy reach.
-    ``estimator="exact"`` uses the exact potential between the halves instead of a critic
-    (:func:`fit_potential`; the critic settings are then unused).
+    ``critic_settings`` are :func:`fit_potential`'s critic arguments (``steps``, ``lr``, ``clip``,
+    ``hidden``, ``batch_size``; its defaults where absent). ``estimator="exact"`` uses the exact potential
+    between the halves instead of a critic (the critic settings are then unused).
     """
     check_aggregate(aggregate)
     if form not in WD_REWARD_FORMS:
@@ -270,12 +267,8 @@ def wd_split_half(
             current,
             reference,
             estimator=estimator,
-            steps=steps,
-            lr=lr,
-            clip=clip,
-            hidden=hidden,
-            batch_size=batch_size,
             generator=generator,
+            **critic_settings,
         )
         with torch.no_grad():
             for i in own:

@@ -10,7 +10,7 @@ Why offer it: a critic only learns ``f`` where the two samples differ. Once a ne
 archived strategy, its states and the archive overlap, the critic's gap collapses towards 0 everywhere
 (its scores elsewhere are whatever the clipped network extrapolates), and the constraint loses the
 direction away from the archive at the very moment it is active (measured on the navigation task:
-archive 3's critic rated the unvisited landmark 0.13 above the archived one, the batch's own
+archive 3's critic rated the unvisited landmark 0.12 above the archived one, the batch's own
 exploring states gave it nothing to fit). The exact potential is the c-transform of the archive's
 dual variables, ``f(s) = min_k (||s - y_k|| - v_k)``: 1-Lipschitz everywhere, and for an archive on
 one spot it is the distance to that spot, so any exploring state the policy reaches is paid by how
