@@ -191,3 +191,61 @@ def test_wd_exact_rewards_are_the_optimal_transport_potential(two_archives, form
         assert np.all(rewards[~mask] == 0.0)
     finally:
         algo.stop()
+
+
+def test_intrinsic_shaping_adds_the_potential_difference_of_every_step(two_archives):
+    """``intrinsic_shaping``: the paid rewards are the episode-end rewards plus ``gamma phi(s_{t+1}) - phi(s_t)``
+    with ``phi`` the state's own episode-end reward (here the log-form RBF novelty, recomputed by brute force),
+    0 after an episode's last step (terminated or truncated); ``D_j`` (the logged intrinsic-reward sums) is the unshaped one."""
+    common = dict(
+        diversity_measure="rbf",
+        delta=1.0,
+        archives=two_archives,
+        intrinsic_reward_at="episode_end",
+        archive_max_states=None,
+    )
+    algos = [tiny_config(**common).build_algo(), tiny_config(**common, intrinsic_shaping=True).build_algo()]
+    try:
+        episodes = algos[0].env_runner.sample(num_timesteps=120, explore=True)
+        # Both ways an episode ends are in the sample: phi after a time limit counts 0 as after a termination.
+        assert any(e.is_terminated for e in episodes) and any(e.is_truncated for e in episodes)
+        batches, sums = [], []
+        for algo in algos:
+            learner = algo.learner_group._learner
+            batch = learner._learner_connector(
+                rl_module=learner.module,
+                batch={},
+                episodes=copy.deepcopy(episodes),
+                shared_data={},
+                metrics=learner.metrics,
+            )[DEFAULT_MODULE_ID]
+            batches.append(batch)
+            sums.append(learner.metrics.peek((DEFAULT_MODULE_ID, C.per_archive_key(C.INTRINSIC_REWARD_SUM, 1))))
+        mask = batches[0]["loss_mask"].cpu().numpy().astype(bool)
+        plain, shaped = (b[C.INTRINSIC_REWARDS].cpu().numpy()[mask].astype(np.float64) for b in batches)
+        loaded = [read_archive(p) for p in two_archives]
+        archives = [a.features.astype(np.float64) for a in loaded]
+        low, high = minmax_bounds(archives)
+        sigma2 = 0.02 * archives[0].shape[1]
+        gamma = algos[1].config.gamma
+        expected = []
+        for episode in episodes:
+            states = minmax_normalize(
+                episode_state_features(episode, FeatureSpec([0, 1]), 4).astype(np.float64), low, high
+            )
+            columns = []
+            for archive, archive_file in zip(archives, loaded):
+                phi = _brute_force_rbf(
+                    states, minmax_normalize(archive[archive_file.final_state_mask()], low, high), sigma2, "log", 1.0
+                )
+                following = phi[1:].copy()
+                if episode.is_done:  # terminated or truncated: the end reward pays phi(s_T)
+                    following[-1] = 0.0
+                columns.append(gamma * following - phi[:-1])
+            expected.append(np.stack(columns, axis=1))
+        np.testing.assert_allclose(shaped - plain, np.concatenate(expected), rtol=1e-4, atol=1e-4)
+        assert np.abs(shaped - plain).max() > 1e-3
+        assert sums[0] == pytest.approx(sums[1])
+    finally:
+        for algo in algos:
+            algo.stop()
