@@ -60,9 +60,6 @@ METHODS = {
     # SIPO-WD with the exact optimal-transport potential instead of a critic (issue 15), the example's delta.
     "wd-exact": ("SIPO-WD exact", "wd", {"wd_estimator": "exact"}),
     "wd-exact-auto": ("SIPO-WD exact auto", "wd", {"wd_estimator": "exact", "delta": "auto", "alpha": "auto"}),
-    # SIPO-WD with potential-based shaping of its episode-end reward (intrinsic_shaping, issue 15).
-    "wd-shaped": ("SIPO-WD shaped", "wd", {"intrinsic_shaping": True}),
-    "wd-shaped-auto": ("SIPO-WD shaped auto", "wd", {"intrinsic_shaping": True, "delta": "auto", "alpha": "auto"}),
     # The same every-step SIPO-RBF population with the exact kernel and with the coreset estimator.
     "rbf-step": ("SIPO-RBF step exact", "rbf", EVERY_STEP),
     "rbf-step-coreset": (

@@ -92,7 +92,6 @@ class SIPOTorchLearner(PPOTorchLearner):
                 rbf_coreset_size=config.rbf_coreset_size,
                 wd_reward_form=config.wd_reward_form,
                 wd_estimator=config.wd_estimator,
-                shaping_gamma=config.gamma if config.intrinsic_shaping else None,
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
                 aggregate=config.diversity_aggregate,

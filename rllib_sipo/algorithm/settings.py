@@ -94,7 +94,6 @@ class SIPOSettings:
     diversity_aggregate: str = "sum"
     archive_start_fraction: float = 0.0
     intrinsic_reward_at: str = "every_step"
-    intrinsic_shaping: bool = False
     diversity_features: Any = None
     feature_normalization: str = "minmax"
     feature_bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = None
@@ -190,29 +189,6 @@ def _only_with(rule: Callable, setting: str, needed: str) -> Callable:
             )
 
     return check
-
-
-def _check_intrinsic_shaping(name: str, value: Any, values: Mapping[str, Any]) -> None:
-    """Shaping adds the potential of the episode-end reward at every step: it needs that reward (episode-end
-    scoring, a per-state reward form) and the Lagrangian's plain reward sum (no switching, no MMD witness)."""
-    _boolean(name, value, values)
-    if not value:
-        return
-    needs = [
-        ("intrinsic_reward_at", values.get("intrinsic_reward_at") == "episode_end", "'episode_end'"),
-        ("diversity_measure", values.get("diversity_measure", "rbf") in ("rbf", "wd"), "'rbf' or 'wd'"),
-        ("wd_reward_form", values.get("wd_reward_form", "paper") == "paper", "'paper'"),
-        ("constraint_mode", values.get("constraint_mode", "lagrangian") == "lagrangian", "'lagrangian'"),
-    ]
-    for setting, ok, wanted in needs:
-        if not ok:
-            raise _error(
-                name,
-                value,
-                f"shaping spreads the episode-end reward of Eq. 7/8 over the episode's steps, so it needs "
-                f"{setting}={wanted}, and {setting}={values.get(setting)!r}",
-                f"set {setting}={wanted}, or drop {name}",
-            )
 
 
 def _boolean(name: str, value: Any, values: Mapping[str, Any]) -> None:
@@ -540,7 +516,6 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "intrinsic_reward_horizon": _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)"),
     "value_norm_decay": _number(0, strict=False, maximum=1, fix="pass e.g. 0.99"),
     "intrinsic_reward_at": _choice(INTRINSIC_REWARD_AT),
-    "intrinsic_shaping": _check_intrinsic_shaping,
     "diversity_features": _check_diversity_features,
     "feature_normalization": _choice(FEATURE_NORMALIZATIONS),
     "feature_bounds": _check_feature_bounds,

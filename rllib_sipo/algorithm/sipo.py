@@ -224,7 +224,6 @@ class SIPOConfig(PPOConfig):
         diversity_aggregate: str = NotProvided,
         archive_start_fraction: float = NotProvided,
         intrinsic_reward_at: str = NotProvided,
-        intrinsic_shaping: bool = NotProvided,
         diversity_features: Any = NotProvided,
         feature_normalization: str = NotProvided,
         feature_bounds: Optional[Tuple[Sequence[float], Sequence[float]]] = NotProvided,
@@ -325,13 +324,6 @@ class SIPOConfig(PPOConfig):
                 0 keeps every state.
             intrinsic_reward_at: "every_step" (Alg. 1) or "episode_end": only the final state is
                 scored (App. D.1, navigation).
-            intrinsic_shaping: With "episode_end" scoring, also pay each step the potential-based
-                shaping gamma * phi_j(s_{t+1}) - phi_j(s_t) (Ng et al. 1999), phi_j(s) = the state's
-                Eq. 7/8 reward against archive j (0 after the episode's last step, terminated or
-                at a time limit, since the end reward pays phi_j(s_T)). An episode's discounted
-                intrinsic return changes by -phi_j(s_0) only, so the optimum and D_j (measured
-                without it) stay; moving away from an archive is paid as it happens instead of
-                once at the episode's end (an exploration aid: issue 15). Default False.
             diversity_features: Where the diversity features come from (see
                 rllib_sipo.diversity.features): None = whole observation, [indices],
                 {"slice": [a, b]}, "info:KEY" (e.g. "info:global_state"), "fn:NAME".

@@ -95,19 +95,6 @@ BAD_SETTINGS = [
         "set wd_estimator",
     ),
     (
-        {"intrinsic_shaping": True},
-        "intrinsic_shaping=True",
-        "needs intrinsic_reward_at='episode_end'",
-        "set intrinsic_reward_at='episode_end', or drop intrinsic_shaping",
-    ),
-    (
-        {"intrinsic_shaping": True, "intrinsic_reward_at": "episode_end", "diversity_measure": "ce"},
-        "intrinsic_shaping=True",
-        "needs diversity_measure='rbf' or 'wd'",
-        "drop intrinsic_shaping",
-    ),
-    ({"intrinsic_shaping": 1}, "intrinsic_shaping=1", "True or False", "intrinsic_shaping=True"),
-    (
         {"wd_estimator": "exact"},
         "wd_estimator='exact'",
         "only acts with diversity_measure='wd'",
@@ -365,9 +352,6 @@ VALUES = {
     "wd_clip": st.floats(1e-12, 1e12).map(lambda v: ({"wd_clip": v}, {})),
     "wd_critic_hidden": st.lists(st.integers(1, 4096), max_size=4).map(lambda v: ({"wd_critic_hidden": v}, {})),
     "wd_reward_form": st.sampled_from(["paper", "td"]).map(lambda v: ({"wd_reward_form": v}, {})),
-    "intrinsic_shaping": st.booleans().map(
-        lambda v: ({"intrinsic_shaping": v}, {"intrinsic_reward_at": "episode_end"})
-    ),
     "wd_estimator": st.sampled_from(["critic", "exact"]).map(
         lambda v: ({"wd_estimator": v}, {"diversity_measure": "wd"})
     ),

@@ -12,7 +12,7 @@ import torch
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
-from rllib_sipo.algorithm.connectors.intrinsic_rewards import diversity_sums, pad_chunks, scored_rows, shaping_rewards
+from rllib_sipo.algorithm.connectors.intrinsic_rewards import diversity_sums, pad_chunks, scored_rows
 from rllib_sipo.algorithm.connectors.multi_head_gae import multi_head_gae, pad, unpad
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 
@@ -160,19 +160,3 @@ def test_archive_states_without_normalization_use_raw_states():
     torch.testing.assert_close(archives.normalize(torch.tensor([[7.0, 7.0]]), module), torch.tensor([[7.0, 7.0]]))
     with pytest.raises(ValueError, match="at least one archive"):
         ArchiveStates([], low=np.zeros(2), high=np.ones(2), normalize=True)
-
-
-def test_shaping_rewards_by_hand():
-    """Two chunks laid end to end: A (2 steps, ends its episode) with phi 1, 2, 3 at s_0..s_2; B (2 steps, still
-    running) with phi 5, 6, 7. gamma = 0.5: A pays 0.5 * 2 - 1 = 0, then 0.5 * 0 - 2 = -2 (phi of the
-    state after the episode's last step is 0); B pays 0.5 * 6 - 5 = -2, 0.5 * 7 - 6 = -2.5. A's discounted shaping is
-    0 + 0.5 * -2 = -1 = -phi(s_0): the shaped episode return differs from the plain one by a constant."""
-    rows = scored_rows([2, 2], [True, False], episode_end_only=True)
-    potentials = np.array([[1.0], [2.0], [3.0], [5.0], [6.0], [7.0]])
-    shaped = shaping_rewards(potentials, rows, [True, False], gamma=0.5)
-    np.testing.assert_allclose(shaped[:, 0], [0.0, -2.0, -2.0, -2.5])
-    assert shaped[0, 0] + 0.5 * shaped[1, 0] == pytest.approx(-potentials[0, 0])
-    # A chunk that does not end its episode (a rollout fragment) keeps phi of its last state: the next
-    # fragment goes on from it.
-    running = shaping_rewards(potentials, rows, [False, False], gamma=0.5)
-    assert running[1, 0] == pytest.approx(0.5 * 3.0 - 2.0)

@@ -106,25 +106,6 @@ def scored_rows(lengths: Sequence[int], ends: Sequence[bool], *, episode_end_onl
     return ScoredRows(lengths=lengths, reached=reached, scored=scored)
 
 
-def shaping_rewards(potentials: np.ndarray, rows: ScoredRows, ends: Sequence[bool], gamma: float) -> np.ndarray:
-    """Potential-based shaping ``gamma * phi(s_{t+1}) - phi(s_t)`` per step (Ng et al. 1999), ``(sum T_i, K)``.
-
-    ``potentials`` ``(sum (T_i + 1), K)``: ``phi_j`` at every feature row of the chunks laid end to end
-    (:class:`ScoredRows`); ``ends[i]``: chunk i's last step ends its episode (terminated or truncated by a
-    time limit). ``phi`` after an episode's last step counts as 0 either way, because the episode-end
-    reward already pays ``phi(s_T)``: an episode's discounted shaping sums to ``-phi(s_0)`` however it
-    ends, so shaping moves when the reward arrives and never what an episode earns. (Keeping
-    ``gamma * phi(s_T)`` at a time limit, as Ng et al.'s continuing-task form does, pays a time-limit
-    episode ``phi(s_T)`` twice and makes wandering to the time limit worth more than any landmark:
-    measured, issue 15.)
-    """
-    potentials = np.asarray(potentials, dtype=np.float64)
-    nxt = potentials[rows.reached].copy()
-    last_steps = np.cumsum(rows.lengths) - 1
-    nxt[last_steps[np.asarray(ends, dtype=bool) & (rows.lengths > 0)]] = 0.0
-    return (gamma * nxt - potentials[rows.reached - 1]).astype(np.float32)
-
-
 def pad_chunks(values: np.ndarray, lengths: Sequence[int]) -> List[np.ndarray]:
     """Splits per-step ``values`` ``(sum T_i, ...)`` into chunks of ``T_i + 1`` rows, the last row 0
     (the artificial timestep ``AddOneTsToEpisodesAndTruncate`` appended, masked out of the loss)."""
@@ -246,7 +227,6 @@ class IntrinsicRewards(ConnectorV2):
         constraint_mode: str = "lagrangian",
         delta: Optional[float] = None,
         filter_intrinsic: str = "rejected",
-        shaping_gamma: Optional[float] = None,
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
@@ -259,9 +239,7 @@ class IntrinsicRewards(ConnectorV2):
         :mod:`rllib_sipo.algorithm.archive_policies`); with ``constraint_mode="filter"`` each chunk's
         rewards are switched against ``delta`` (:func:`switch_rewards`). With PBT ``archives`` is the
         learner's :class:`~rllib_sipo.algorithm.joint_population.PeerStates`: every batch first stores each
-        member's scored states there, then scores each member against the others'. ``shaping_gamma``
-        (``intrinsic_shaping``): add :func:`shaping_rewards` with this discount to every step's reward,
-        the potential being the per-state reward itself (``D_j`` is still measured without it)."""
+        member's scored states there, then scores each member against the others'."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
         self.diversity_measure = diversity_measure
@@ -285,7 +263,6 @@ class IntrinsicRewards(ConnectorV2):
         self.constraint_mode = constraint_mode
         self.delta = delta
         self.filter_intrinsic = filter_intrinsic
-        self.shaping_gamma = shaping_gamma
         self._self_similarities: Dict[Any, tuple] = {}
 
     def archive_self_similarities(self, module_id, module) -> list:
@@ -320,33 +297,23 @@ class IntrinsicRewards(ConnectorV2):
             self._coresets[module_id] = cached
         return cached[1]
 
-    def rewards_for_states(
-        self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module, fit_states=None
-    ) -> torch.Tensor:
+    def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
         """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD). An empty
-        archive (PBT: a member without a scored state in this batch) scores 0. ``fit_states``: the
-        batch's scored states the exact WD potential is solved on (default ``states``)."""
+        archive (PBT: a member without a scored state in this batch) scores 0."""
         archives = self.archives.normalized(module_id, module)
         empty = [len(a) == 0 for a in archives]
         if any(empty):
             rewards = self._rewards_against(
-                states,
-                prev_states,
-                module_id,
-                module,
-                [states if e else a for a, e in zip(archives, empty)],
-                fit_states,
+                states, prev_states, module_id, module, [states if e else a for a, e in zip(archives, empty)]
             )
             rewards[:, torch.tensor(empty, device=rewards.device)] = 0.0
             return rewards
-        return self._rewards_against(states, prev_states, module_id, module, archives, fit_states)
+        return self._rewards_against(states, prev_states, module_id, module, archives)
 
-    def _rewards_against(self, states, prev_states, module_id, module, archives, fit_states=None) -> torch.Tensor:
+    def _rewards_against(self, states, prev_states, module_id, module, archives) -> torch.Tensor:
         with torch.no_grad():
             if self.diversity_measure == "wd" and self.wd_estimator == "exact":
-                return self._exact_wd_rewards(
-                    states, prev_states, archives, states if fit_states is None else fit_states
-                )
+                return self._exact_wd_rewards(states, prev_states, archives)
             if self.diversity_measure == "wd":
                 # All K critics at once: scores (K, N) -> rewards (N, K).
                 critics = module.wd_critics
@@ -385,12 +352,11 @@ class IntrinsicRewards(ConnectorV2):
             ]
         return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
 
-    def _exact_wd_rewards(self, states, prev_states, archives, fit_states) -> torch.Tensor:
-        """``(N, K)`` Eq. 8 rewards of ``states`` under each archive's exact potential, solved on ``fit_states``
-        (the batch's scored states)."""
+    def _exact_wd_rewards(self, states, prev_states, archives) -> torch.Tensor:
+        """``(N, K)`` Eq. 8 rewards under each archive's exact potential, fit on these scored ``states``."""
         columns = []
         for archive in archives:
-            potential = KantorovichPotential(fit_states, archive)
+            potential = KantorovichPotential(states, archive)
             columns.append(
                 wd_intrinsic_reward(
                     potential(states),
@@ -470,11 +436,6 @@ class IntrinsicRewards(ConnectorV2):
                     rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
                         states[chosen], states[chosen - 1], module_id, module
                     )
-            shaping = None
-            if self.shaping_gamma is not None and chosen is not None and len(chosen):
-                potentials = self.rewards_for_states(states, states, module_id, module, fit_states=states[chosen])
-                chunk_ends = [ends[i] for i in indices]
-                shaping = shaping_rewards(potentials.cpu().numpy(), rows, chunk_ends, self.shaping_gamma)
             per_step = rewards.cpu().numpy().astype(np.float32)
             rewards_np = per_step
             if self.aggregate == "mean":
@@ -487,8 +448,7 @@ class IntrinsicRewards(ConnectorV2):
                 self._add(batch, C.INTRINSIC_REWARDS, switched, rows, chunks)
                 self._add(batch, C.TASK_REWARD_MASK, task_mask, rows, chunks)
             else:
-                paid = rewards_np if shaping is None else (rewards_np + shaping).astype(np.float32)
-                self._add(batch, C.INTRINSIC_REWARDS, paid, rows, chunks)
+                self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
             if self.diversity_measure == "wd" and self.wd_estimator == "critic":  # only critics train on them
                 reached = states[torch.from_numpy(rows.reached).to(device)].cpu().numpy().astype(np.float32)
                 self._add(batch, C.FEATURES, reached, rows, chunks)
