@@ -17,6 +17,7 @@ Two measurements, both on Navigation2D with 4 landmarks and PPO's 4000-step batc
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings --rounds 5
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part population --steps 320000
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5   # short episodes (issue 14)
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent --rounds 5   # RLlib's vs our runner
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part versus-authors --authors-repo /path/to/sipo
 
 3. ``versus-authors``: part 2 and the authors' own script (``scripts/pbt_vs_iter.py --paradigm iter``
@@ -165,6 +166,63 @@ def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+MULTI_AGENT_EPISODE_LENGTHS = (5, 25, 100)
+
+
+def measure_multi_agent(rounds: int, lengths=MULTI_AGENT_EPISODE_LENGTHS) -> pd.DataFrame:
+    """Sampling time of one 4000-step batch of the cooperative example, RLlib's multi-agent runner vs ours.
+
+    ``tuned_examples/cooperative_landmarks_wd.yaml`` (2 agents, one shared policy, 4 envs), untrained
+    policy, ``max_episode_steps = L`` so a batch holds ~4000 / L episodes (trained policies there reach
+    their landmarks in ~5 steps). RLlib 2.61's ``MultiAgentEnvRunner`` against
+    :class:`rllib_sipo.algorithm.env_runner.SIPOMultiAgentEnvRunner` (what SIPO configs sample
+    multi-agent envs with), alternating, one batch each per round, medians.
+    """
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    from rllib_sipo.algorithm.env_runner import SIPOMultiAgentEnvRunner
+    from rllib_sipo.population.experiment import build_sipo_config, load_experiment_file
+
+    example = load_experiment_file(
+        str(Path(__file__).resolve().parents[1] / "tuned_examples/cooperative_landmarks_wd.yaml")
+    )
+    classes = {"RLlib MultiAgentEnvRunner": MultiAgentEnvRunner, "SIPOMultiAgentEnvRunner": SIPOMultiAgentEnvRunner}
+    runners = {}
+    for length in lengths:
+        env_config = {**example.config["env_config"], "max_episode_steps": length}
+        for name, cls in classes.items():
+            config = build_sipo_config(example.config).environment(env_config=env_config)
+            config.validate()
+            runners[name, length] = cls(config=config, worker_index=0, num_workers=0)
+    times = {key: [] for key in runners}
+    episodes = {key: [] for key in runners}
+    try:
+        for runner in runners.values():
+            runner.sample(num_timesteps=BATCH)  # warm-up
+        for _ in range(rounds):
+            for key, runner in runners.items():
+                start = time.perf_counter()
+                sampled = runner.sample(num_timesteps=BATCH)
+                times[key].append(time.perf_counter() - start)
+                episodes[key].append(sum(e.is_done for e in sampled))
+    finally:
+        for runner in runners.values():
+            runner.stop()
+    rows = []
+    for length in lengths:
+        theirs, ours = (statistics.median(times[name, length]) for name in classes)
+        rows.append(
+            {
+                "max_episode_steps": length,
+                "episodes_per_batch": int(statistics.median(episodes["SIPOMultiAgentEnvRunner", length])),
+                "rllib_s_per_4000_steps": round(theirs, 3),
+                "ours_s_per_4000_steps": round(ours, 3),
+                "speed-up": round(theirs / ours, 2),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
     from benchmarks.landmarks import run_population
@@ -250,7 +308,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--part",
-        choices=["settings", "population", "episodes", "both", "versus-authors"],
+        choices=["settings", "population", "episodes", "multi-agent", "both", "versus-authors"],
         default="both",
         help="both = settings and population; episodes = sampling time as episodes get short (issue 14)",
     )
@@ -298,6 +356,15 @@ def main(argv=None):
             f"Env-runner sampling of {BATCH} steps (no learning), Navigation2D (4 landmarks), 32 envs, [64, 64], "
             f"untrained policy, episodes truncated at max_episode_steps, {args.rounds} alternating rounds (medians), "
             f"OMP_NUM_THREADS={threads}\n\n" + markdown_table(list(table.columns), table.astype(str).values.tolist())
+        )
+        print(sections[-1], flush=True)
+    if args.part == "multi-agent":
+        table = measure_multi_agent(args.rounds)
+        sections.append(
+            f"Env-runner sampling of {BATCH} steps (no learning), CooperativeLandmarks (cooperative_landmarks_wd.yaml, "
+            f"4 envs), untrained policy, episodes truncated at max_episode_steps, {args.rounds} alternating rounds "
+            f"(medians), OMP_NUM_THREADS={threads}\n\n"
+            + markdown_table(list(table.columns), table.astype(str).values.tolist())
         )
         print(sections[-1], flush=True)
     if args.part in ("population", "both"):

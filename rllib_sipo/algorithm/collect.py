@@ -11,9 +11,8 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 from ray.rllib.core import COMPONENT_ENV_RUNNER, COMPONENT_LEARNER, COMPONENT_RL_MODULE
-from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
-from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 
+from rllib_sipo.algorithm.env_runner import env_runner_class
 from rllib_sipo.algorithm.joint_population import play_as_member, user_env
 from rllib_sipo.archives.format import ArchiveMetadata, write_archive
 from rllib_sipo.archives.storage import jsonable
@@ -77,8 +76,7 @@ def sampling_env_runner(config):
     # num_env_runners=0: an env runner with worker_index 0 only builds its env when the config has no
     # remote env runners (RLlib's local-runner rule), and this one must sample.
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=1)
-    runner_cls = config.env_runner_cls or (MultiAgentEnvRunner if config.is_multi_agent else SingleAgentEnvRunner)
-    return runner_cls(config=config, worker_index=0, num_workers=0)
+    return env_runner_class(config)(config=config, worker_index=0, num_workers=0)
 
 
 def collect_archive(

@@ -37,6 +37,7 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.metrics import LEARNER_RESULTS
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.algorithm.env_runner import SIPOMultiAgentEnvRunner
 from rllib_sipo.algorithm.joint_population import (
     INNER_ENV_KEY,
     EpisodeMember,
@@ -491,6 +492,10 @@ class SIPOConfig(PPOConfig):
         super().validate()
         self._validate_sipo_settings()
         self._validate_shared_policy()
+        if self.env_runner_cls is None and self.is_multi_agent:
+            # RLlib's MultiAgentEnvRunner re-validates every finished episode after every env step;
+            # ours converts each once (same episodes, faster; rllib_sipo.algorithm.env_runner).
+            self.env_runner_cls = SIPOMultiAgentEnvRunner
 
     def _validate_shared_policy(self) -> None:
         """``shared_policy`` replaces ``policies``: a ``multi_agent(policies=...)`` naming other modules
