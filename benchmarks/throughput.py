@@ -18,6 +18,7 @@ Two measurements, both on Navigation2D with 4 landmarks and PPO's 4000-step batc
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part population --steps 320000
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5   # short episodes (issue 14)
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent --rounds 5   # RLlib's vs our runner
+    OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent-training --iterations 25
     OMP_NUM_THREADS=1 python benchmarks/throughput.py --part versus-authors --authors-repo /path/to/sipo
 
 3. ``versus-authors``: part 2 and the authors' own script (``scripts/pbt_vs_iter.py --paradigm iter``
@@ -223,6 +224,48 @@ def measure_multi_agent(rounds: int, lengths=MULTI_AGENT_EPISODE_LENGTHS) -> pd.
     return pd.DataFrame(rows)
 
 
+def measure_multi_agent_training(iterations: int) -> pd.DataFrame:
+    """Wall time of the cooperative example's first policy (no archives), RLlib's runner vs ours, one after the other.
+
+    ``iterations`` PPO iterations of 4000 env steps (25 = the example's 100k budget) with each runner
+    class, same seed; also reports whether both runs logged the same episode return in every iteration
+    (they should: the runners return the same episodes).
+    """
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    from rllib_sipo.algorithm.env_runner import SIPOMultiAgentEnvRunner
+    from rllib_sipo.population.experiment import build_sipo_config, load_experiment_file
+
+    example = load_experiment_file(
+        str(Path(__file__).resolve().parents[1] / "tuned_examples/cooperative_landmarks_wd.yaml")
+    )
+    runs = {}
+    for name, cls in (
+        ("RLlib MultiAgentEnvRunner", MultiAgentEnvRunner),
+        ("SIPOMultiAgentEnvRunner", SIPOMultiAgentEnvRunner),
+    ):
+        algo = build_sipo_config(example.config).env_runners(env_runner_cls=cls).build_algo()
+        try:
+            start = time.perf_counter()
+            returns = [algo.train()["env_runners"]["episode_return_mean"] for _ in range(iterations)]
+            runs[name] = (time.perf_counter() - start, returns)
+        finally:
+            algo.stop()
+    (theirs, their_returns), (ours, our_returns) = runs.values()
+    return pd.DataFrame(
+        [
+            {
+                "iterations": iterations,
+                "rllib_wall_s": round(theirs, 1),
+                "ours_wall_s": round(ours, 1),
+                "speed-up": round(theirs / ours, 2),
+                "final_return": round(our_returns[-1], 3),
+                "same_returns_every_iteration": our_returns == their_returns,
+            }
+        ]
+    )
+
+
 def measure_population(steps: int, seed: int, out: Path) -> pd.DataFrame:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
     from benchmarks.landmarks import run_population
@@ -308,11 +351,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--part",
-        choices=["settings", "population", "episodes", "multi-agent", "both", "versus-authors"],
+        choices=["settings", "population", "episodes", "multi-agent", "multi-agent-training", "both", "versus-authors"],
         default="both",
         help="both = settings and population; episodes = sampling time as episodes get short (issue 14)",
     )
     parser.add_argument("--rounds", type=int, default=5, help="timed iterations per settings variant")
+    parser.add_argument(
+        "--iterations", type=int, default=25, help="--part multi-agent-training: PPO iterations per run"
+    )
     parser.add_argument("--steps", type=int, default=320_000, help="env steps per policy for --part population")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="run dir for the population (default: a temp dir)")
@@ -364,6 +410,14 @@ def main(argv=None):
             f"Env-runner sampling of {BATCH} steps (no learning), CooperativeLandmarks (cooperative_landmarks_wd.yaml, "
             f"4 envs), untrained policy, episodes truncated at max_episode_steps, {args.rounds} alternating rounds "
             f"(medians), OMP_NUM_THREADS={threads}\n\n"
+            + markdown_table(list(table.columns), table.astype(str).values.tolist())
+        )
+        print(sections[-1], flush=True)
+    if args.part == "multi-agent-training":
+        table = measure_multi_agent_training(args.iterations)
+        sections.append(
+            f"First policy of cooperative_landmarks_wd.yaml, {args.iterations} iterations x {BATCH} env steps, each env "
+            f"runner class in turn, OMP_NUM_THREADS={threads}\n\n"
             + markdown_table(list(table.columns), table.astype(str).values.tolist())
         )
         print(sections[-1], flush=True)
