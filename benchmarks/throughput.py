@@ -218,6 +218,7 @@ def measure_multi_agent(rounds: int, lengths=MULTI_AGENT_EPISODE_LENGTHS) -> pd.
                 "episodes_per_batch": int(statistics.median(episodes["SIPOMultiAgentEnvRunner", length])),
                 "rllib_s_per_4000_steps": round(theirs, 3),
                 "ours_s_per_4000_steps": round(ours, 3),
+                "ours_env_steps_per_s": round(BATCH / ours),
                 "speed-up": round(theirs / ours, 2),
             }
         )
@@ -258,6 +259,7 @@ def measure_multi_agent_training(iterations: int) -> pd.DataFrame:
                 "iterations": iterations,
                 "rllib_wall_s": round(theirs, 1),
                 "ours_wall_s": round(ours, 1),
+                "ours_env_steps_per_s": round(iterations * BATCH / ours),
                 "speed-up": round(theirs / ours, 2),
                 "final_return": round(our_returns[-1], 3),
                 "same_returns_every_iteration": our_returns == their_returns,

@@ -58,6 +58,7 @@ BENCHMARK_SMOKE_ARGS = {
         *("--batch", "400", "--minibatch", "200", "--epochs", "1", "--archive-states", "512"),
     ],
     "benchmarks/throughput.py": ["--rounds", "1"],
+    "benchmarks/throughput.py --part multi-agent-training": ["--iterations", "1"],
     "benchmarks/intrinsic_reward.py": ["--device", "cpu", "--rounds", "1"],
     "benchmarks/intrinsic_reward.py --part scaling": [
         *("--device", "cpu", "--rounds", "1", "--archive-sizes", "1000", "--dims", "8", "--coreset-sizes", "64")
@@ -102,6 +103,8 @@ RUN_HERE = [
     "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5",
     "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent --rounds 5",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent-training --iterations 25",
     "python benchmarks/intrinsic_reward.py --quick",
     "python benchmarks/intrinsic_reward.py --part scaling",
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf-step rbf-step-coreset --out runs/parity",
