@@ -110,6 +110,26 @@ EPISODE_LENGTHS = (6, 12, 25, 50, 100)
 EPISODE_VARIANTS = ((True, "sync"), (False, "sync"), (False, "vector_entry_point"))
 
 
+def time_batches(runners: dict, rounds: int):
+    """Samples one ``BATCH``-step batch from every env runner per round, alternating, after one warm-up batch
+    each; returns per runner key the sampling times and the finished episodes per batch, and stops the runners."""
+    times = {key: [] for key in runners}
+    episodes = {key: [] for key in runners}
+    try:
+        for runner in runners.values():
+            runner.sample(num_timesteps=BATCH)  # warm-up
+        for _ in range(rounds):
+            for key, runner in runners.items():
+                start = time.perf_counter()
+                sampled = runner.sample(num_timesteps=BATCH)
+                times[key].append(time.perf_counter() - start)
+                episodes[key].append(sum(e.is_done for e in sampled))
+    finally:
+        for runner in runners.values():
+            runner.stop()
+    return times, episodes
+
+
 def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
     """Sampling time of one 4000-step batch (env runner only, no learning) as episodes get short.
 
@@ -131,20 +151,7 @@ def measure_episodes(rounds: int, lengths=EPISODE_LENGTHS) -> pd.DataFrame:
                 .env_runners(num_env_runners=0, gym_env_vectorize_mode=mode)
             )
             runners[normalize, mode, length] = SingleAgentEnvRunner(config=config, worker_index=0, num_workers=0)
-    times = {key: [] for key in runners}
-    episodes = {key: [] for key in runners}
-    try:
-        for runner in runners.values():
-            runner.sample(num_timesteps=BATCH)  # warm-up
-        for _ in range(rounds):
-            for key, runner in runners.items():
-                start = time.perf_counter()
-                sampled = runner.sample(num_timesteps=BATCH)
-                times[key].append(time.perf_counter() - start)
-                episodes[key].append(sum(e.is_done for e in sampled))
-    finally:
-        for runner in runners.values():
-            runner.stop()
+    times, episodes = time_batches(runners, rounds)
     rows = []
     for normalize, mode in EPISODE_VARIANTS:
         keys = [(normalize, mode, length) for length in lengths]
@@ -195,20 +202,7 @@ def measure_multi_agent(rounds: int, lengths=MULTI_AGENT_EPISODE_LENGTHS) -> pd.
             config = build_sipo_config(example.config).environment(env_config=env_config)
             config.validate()
             runners[name, length] = cls(config=config, worker_index=0, num_workers=0)
-    times = {key: [] for key in runners}
-    episodes = {key: [] for key in runners}
-    try:
-        for runner in runners.values():
-            runner.sample(num_timesteps=BATCH)  # warm-up
-        for _ in range(rounds):
-            for key, runner in runners.items():
-                start = time.perf_counter()
-                sampled = runner.sample(num_timesteps=BATCH)
-                times[key].append(time.perf_counter() - start)
-                episodes[key].append(sum(e.is_done for e in sampled))
-    finally:
-        for runner in runners.values():
-            runner.stop()
+    times, episodes = time_batches(runners, rounds)
     rows = []
     for length in lengths:
         theirs, ours = (statistics.median(times[name, length]) for name in classes)
@@ -390,47 +384,44 @@ def main(argv=None):
     ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False)
     sections = []
     threads = os.environ.get("OMP_NUM_THREADS", "unset")
-    if args.part in ("settings", "both"):
-        table = measure_settings(args.rounds)
-        sections.append(
-            f"PPO iteration on Navigation2D (4 landmarks), batch {BATCH}, minibatch 500, 10 epochs, "
-            f"{args.rounds} alternating rounds (medians), OMP_NUM_THREADS={threads}\n\n"
-            + markdown_table(list(table.columns), table.astype(str).values.tolist())
-        )
+
+    def report(title: str, table: pd.DataFrame) -> pd.DataFrame:
+        sections.append(f"{title}\n\n" + markdown_table(list(table.columns), table.astype(str).values.tolist()))
         print(sections[-1], flush=True)
+        return table
+
+    if args.part in ("settings", "both"):
+        table = report(
+            f"PPO iteration on Navigation2D (4 landmarks), batch {BATCH}, minibatch 500, 10 epochs, "
+            f"{args.rounds} alternating rounds (medians), OMP_NUM_THREADS={threads}",
+            measure_settings(args.rounds),
+        )
     if args.part == "episodes":
-        table = measure_episodes(args.rounds)
-        sections.append(
+        table = report(
             f"Env-runner sampling of {BATCH} steps (no learning), Navigation2D (4 landmarks), 32 envs, [64, 64], "
             f"untrained policy, episodes truncated at max_episode_steps, {args.rounds} alternating rounds (medians), "
-            f"OMP_NUM_THREADS={threads}\n\n" + markdown_table(list(table.columns), table.astype(str).values.tolist())
+            f"OMP_NUM_THREADS={threads}",
+            measure_episodes(args.rounds),
         )
-        print(sections[-1], flush=True)
     if args.part == "multi-agent":
-        table = measure_multi_agent(args.rounds)
-        sections.append(
+        table = report(
             f"Env-runner sampling of {BATCH} steps (no learning), CooperativeLandmarks (cooperative_landmarks_wd.yaml, "
             f"4 envs), untrained policy, episodes truncated at max_episode_steps, {args.rounds} alternating rounds "
-            f"(medians), OMP_NUM_THREADS={threads}\n\n"
-            + markdown_table(list(table.columns), table.astype(str).values.tolist())
+            f"(medians), OMP_NUM_THREADS={threads}",
+            measure_multi_agent(args.rounds),
         )
-        print(sections[-1], flush=True)
     if args.part == "multi-agent-training":
-        table = measure_multi_agent_training(args.iterations)
-        sections.append(
+        table = report(
             f"First policy of cooperative_landmarks_wd.yaml, {args.iterations} iterations x {BATCH} env steps, each env "
-            f"runner class in turn, OMP_NUM_THREADS={threads}\n\n"
-            + markdown_table(list(table.columns), table.astype(str).values.tolist())
+            f"runner class in turn, OMP_NUM_THREADS={threads}",
+            measure_multi_agent_training(args.iterations),
         )
-        print(sections[-1], flush=True)
     if args.part in ("population", "both"):
         with tempfile.TemporaryDirectory() as tmp:
-            table = measure_population(args.steps, args.seed, args.out or Path(tmp))
-        sections.append(
-            f"End-to-end population (driver, Tune, checkpoints, archives included), OMP_NUM_THREADS={threads}\n\n"
-            + markdown_table(list(table.columns), table.astype(str).values.tolist())
-        )
-        print(sections[-1], flush=True)
+            table = report(
+                f"End-to-end population (driver, Tune, checkpoints, archives included), OMP_NUM_THREADS={threads}",
+                measure_population(args.steps, args.seed, args.out or Path(tmp)),
+            )
     if args.markdown:
         args.markdown.write_text("\n\n".join(sections) + "\n")
     if args.csv:
