@@ -34,6 +34,7 @@ wall times summed: training plus archive collection). Every seed is reported, no
     python benchmarks/compare.py --tasks navigation --methods sipo-wd fix-l filter --seeds 0 1 2
     python benchmarks/compare.py --steps 80000 --out runs/compare     # a smaller budget per policy
     python benchmarks/compare.py --seeds 0 --policies 2 --steps 400 --batch 200   # a smoke run (seconds per population)
+    python benchmarks/compare.py --tasks cooperative --finished-only   # score what has finished, train nothing
 
 Resumable: the driver's manifest skips finished populations (rerun the same command); changing
 ``--steps`` for a finished run directory is refused by the driver. Writes ``compare.md``,
@@ -45,6 +46,7 @@ from __future__ import annotations
 import argparse
 import copy
 import functools
+import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -278,6 +280,15 @@ def run_population(
     }
 
 
+def finished_policies(method: str, task: str, seed: int, out: Path) -> int:
+    """How many policies of the population's run directory are finished (0 if it does not exist yet)."""
+    path = out / task / method / f"seed{seed}" / M.MANIFEST_FILE
+    if not path.is_file():
+        return 0
+    manifest = json.loads(path.read_text())
+    return sum(record.get(M.STATUS) == M.STATUS_FINISHED for record in manifest.get(M.POLICIES, []))
+
+
 def summarize(rows: List[Dict[str, Any]]) -> pd.DataFrame:
     frame = pd.DataFrame(rows)
     summary = (
@@ -331,6 +342,11 @@ def main(argv=None):
         "--batch", type=int, default=None, help="smoke runs: train batch per iteration, one epoch (default: the YAML's)"
     )
     parser.add_argument("--out", type=Path, default=Path("runs/compare"))
+    parser.add_argument(
+        "--finished-only",
+        action="store_true",
+        help="score the populations that are finished and train nothing (the others are listed as not finished)",
+    )
     args = parser.parse_args(argv)
 
     import ray
@@ -338,7 +354,7 @@ def main(argv=None):
     ray.init(
         address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
     )
-    rows, pending = [], []
+    rows, pending, unfinished = [], [], []
     for task in args.tasks:
         # One budget per policy for every method on a task: the SIPO-WD example's unless --steps says otherwise.
         steps = (
@@ -351,6 +367,12 @@ def main(argv=None):
                 print(f"{task} {METHODS[method].label}: pending ({reason})", flush=True)
                 continue
             for seed in args.seeds:
+                if args.finished_only:
+                    policies = args.policies or method_spec(method, task)[1]
+                    done = finished_policies(method, task, seed, args.out)
+                    if done < policies:
+                        unfinished.append((task, METHODS[method].label, seed, f"{done} of {policies}"))
+                        continue
                 row = run_population(method, task, seed, steps, args.out, args.policies, args.batch)
                 rows.append(row)
                 print(
@@ -372,6 +394,11 @@ def main(argv=None):
         ]
     if pending:
         parts += ["Pending (not run):", markdown_table(["task", "method", "why"], [list(p) for p in pending])]
+    if unfinished:
+        parts += [
+            "Not finished (--finished-only: not scored):",
+            markdown_table(["task", "method", "seed", "policies finished"], [list(u) for u in unfinished]),
+        ]
     text = "\n\n".join(parts) + "\n"
     (args.out / "compare.md").write_text(text)
     print(text)
