@@ -351,9 +351,14 @@ def main(argv=None):
 
     import ray
 
-    ray.init(
-        address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
-    )
+    if not ray.is_initialized():  # a caller's own session (tests) is kept
+        ray.init(
+            address="local",
+            num_cpus=os.cpu_count(),
+            include_dashboard=False,
+            log_to_driver=False,
+            configure_logging=False,
+        )
     rows, pending, unfinished = [], [], []
     for task in args.tasks:
         # One budget per policy for every method on a task: the SIPO-WD example's unless --steps says otherwise.
