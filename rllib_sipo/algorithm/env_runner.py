@@ -4,9 +4,10 @@ RLlib 2.61's ``MultiAgentEnvRunner._sample`` converts every episode finished so 
 ``sample()`` call to numpy (``episode.to_numpy()``) after *every* env step, not once per episode. On an
 already converted episode the call only re-validates it, but with short episodes that is
 ``O(steps x finished episodes)`` work per batch: on CooperativeLandmarks, once the policy reaches its
-landmarks in about 5 steps, a 4000-step batch holds ~800 episodes and these re-validations took about two
-thirds of a training iteration (``benchmarks/throughput.py --part multi-agent``). The single-agent
-runner converts each episode once, when it ends.
+landmarks in about 5 steps, a 4000-step batch holds ~500-800 episodes and these re-validations took 24 of
+the 37 s of a profiled training iteration (``benchmarks/throughput.py --part multi-agent`` times the
+sampling: 3.6x faster at 5-step episodes). The single-agent runner converts each episode once, when it
+ends. Every multi-agent SIPO run samples with it, PBT's joint population included.
 
 :class:`SIPOMultiAgentEnvRunner` runs RLlib's own ``_sample`` with the conversion switched off and
 converts the returned episodes (finished ones and the ongoing chunks) once at its end. Nothing reads a
