@@ -63,6 +63,7 @@ from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import deep_merge, load_experiment_file
+from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
@@ -358,6 +359,7 @@ def main(argv=None):
             include_dashboard=False,
             log_to_driver=False,
             configure_logging=False,
+            runtime_env=with_fixed_hash_seed(),  # the cooperative rows repeat when rerun
         )
     rows, pending, unfinished = [], [], []
     for task in args.tasks:

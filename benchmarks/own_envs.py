@@ -338,9 +338,15 @@ def main(argv=None):
     import ray
 
     import rllib_sipo  # noqa: F401
+    from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 
     ray.init(
-        address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False, configure_logging=False
+        address="local",
+        num_cpus=os.cpu_count(),
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        runtime_env=with_fixed_hash_seed(),  # the multi-agent task repeats when rerun
     )
     register_tasks()
     task = TASKS[args.task]

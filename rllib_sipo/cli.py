@@ -23,6 +23,7 @@ import sys
 from typing import List, Optional
 
 from rllib_sipo.evaluation import report, rollouts
+from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals
 
 EXIT_OK = 0
@@ -382,7 +383,7 @@ def _init_ray(args) -> None:
         kwargs["address"] = "local"
         if _option(args, "num_cpus") is not None:
             kwargs["num_cpus"] = args.num_cpus
-    ray.init(**kwargs)
+    ray.init(runtime_env=with_fixed_hash_seed(), **kwargs)
 
 
 def _train(args) -> int:

@@ -4,12 +4,21 @@ import os
 
 import pytest
 
+from rllib_sipo.population.hash_seed import with_fixed_hash_seed
+
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 
 
 #: The local Ray of the test session (tests that start their own cluster restore it with these).
 #: address="local": a Ray of our own, even where `ray start` left a cluster on the machine.
-LOCAL_RAY = dict(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+LOCAL_RAY = dict(
+    address="local",
+    num_cpus=2,
+    include_dashboard=False,
+    log_to_driver=False,
+    configure_logging=False,
+    runtime_env=with_fixed_hash_seed(),  # seeded multi-agent runs repeat (rllib_sipo.population.hash_seed)
+)
 
 
 @pytest.fixture(scope="session")

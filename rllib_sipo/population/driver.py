@@ -73,6 +73,7 @@ from rllib_sipo.population.experiment import (
     has_search_space,
     validate_stop,
 )
+from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.preflight import check_population_config
 from rllib_sipo.population.signals import DriverStopped, StopSignals
 from rllib_sipo.registration import register_with_ray
@@ -982,9 +983,13 @@ def check_population(config, num_policies: int, stop: Mapping[str, Any], **popul
 
 
 def ensure_ray() -> None:
-    """Registers the "SIPO" trainable and the package's env names with Tune, then starts Ray if needed."""
+    """Registers the "SIPO" trainable and the package's env names with Tune, then starts Ray if needed.
+
+    A Ray started here gives its workers one string-hash seed, so that a seeded multi-agent run repeats
+    (:mod:`rllib_sipo.population.hash_seed`).
+    """
     import ray
 
     register_with_ray()
     if not ray.is_initialized():
-        ray.init()
+        ray.init(runtime_env=with_fixed_hash_seed())

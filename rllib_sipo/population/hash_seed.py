@@ -1,0 +1,49 @@
+"""One string-hash seed for every Ray worker, so that a seeded multi-agent run repeats in a new process.
+
+RLlib 2.61's ``MultiAgentEpisode`` hands out agent IDs as Python sets (``get_agents_to_act``,
+``get_agents_that_stepped``, ``agent_ids``), and its connectors batch the agents for the module's
+forward pass in that set's iteration order. A set of strings iterates in an order that depends on the
+process's string-hash seed, which Python draws at random at every start unless ``PYTHONHASHSEED`` is set.
+The sampled actions then meet the agents in another order, and two runs with the same ``seed`` part
+after the first step. Measured on the cooperative example (three small training iterations, one process
+each): ``PYTHONHASHSEED`` 1 twice gave the same weights bit for bit, 1 and 2 gave different ones.
+Single-agent runs do not iterate such a set.
+
+A worker's hash seed is fixed when its interpreter starts, so it cannot be set from inside a running
+process; Ray passes a job's ``runtime_env["env_vars"]`` to every worker it starts (local or on a cluster)
+before the interpreter runs. :func:`with_fixed_hash_seed` adds the variable to a runtime env, and the
+package uses it wherever it starts Ray itself (the CLI, :func:`rllib_sipo.population.driver.ensure_ray`,
+the benchmarks). The driver process keeps its own seed; training, sampling and evaluation run in workers.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Dict, Mapping, Optional
+
+#: The variable Python reads at start-up.
+HASH_SEED_VARIABLE = "PYTHONHASHSEED"
+
+#: The workers' seed when the user set none (any fixed integer would do).
+DEFAULT_HASH_SEED = "0"
+
+
+def worker_hash_seed(environ: Mapping[str, str] = os.environ) -> str:
+    """The hash seed for Ray's workers: the user's ``PYTHONHASHSEED`` if it is an integer, else 0.
+
+    A value of ``random`` (or none) asks for a new order at every start, which is what this module removes.
+    """
+    value = environ.get(HASH_SEED_VARIABLE, "").strip()
+    return value if value.isdigit() else DEFAULT_HASH_SEED
+
+
+def with_fixed_hash_seed(runtime_env: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+    """A copy of ``runtime_env`` whose ``env_vars`` fix ``PYTHONHASHSEED`` (an explicit value is kept).
+
+    Pass it to ``ray.init(runtime_env=...)`` when you start Ray yourself for a multi-agent population.
+    """
+    out = dict(runtime_env or {})
+    env_vars = dict(out.get("env_vars") or {})
+    env_vars.setdefault(HASH_SEED_VARIABLE, worker_hash_seed())
+    out["env_vars"] = env_vars
+    return out
