@@ -118,6 +118,7 @@ RUN_HERE = [
         "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --seeds 0 1 2 3 4 5 "
         "--methods fix-l filter dipg ce rspo pbt --out runs/compare"
     ),
+    "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks cooperative --seeds 0 1 --out runs/compare",
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
