@@ -63,7 +63,7 @@ from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import deep_merge, load_experiment_file
-from rllib_sipo.population.hash_seed import with_fixed_hash_seed
+from rllib_sipo.population.hash_seed import restart_with_fixed_hash_seed, with_fixed_hash_seed
 from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
@@ -412,4 +412,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    restart_with_fixed_hash_seed()  # archives are collected in this process: the same agent order every run
     main()

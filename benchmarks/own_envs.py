@@ -391,4 +391,7 @@ def summary_table(rows: List[Dict]) -> str:
 
 
 if __name__ == "__main__":
+    from rllib_sipo.population.hash_seed import restart_with_fixed_hash_seed
+
+    restart_with_fixed_hash_seed()  # archives are collected in this process: the same agent order every run
     main()

@@ -9,16 +9,23 @@ after the first step. Measured on the cooperative example (three small training 
 each): ``PYTHONHASHSEED`` 1 twice gave the same weights bit for bit, 1 and 2 gave different ones.
 Single-agent runs do not iterate such a set.
 
-A worker's hash seed is fixed when its interpreter starts, so it cannot be set from inside a running
-process; Ray passes a job's ``runtime_env["env_vars"]`` to every worker it starts (local or on a cluster)
-before the interpreter runs. :func:`with_fixed_hash_seed` adds the variable to a runtime env, and the
-package uses it wherever it starts Ray itself (the CLI, :func:`rllib_sipo.population.driver.ensure_ray`,
-the benchmarks). The driver process keeps its own seed; training, sampling and evaluation run in workers.
+A process's hash seed is fixed when its interpreter starts, so it cannot be set from inside it. Two
+places need it:
+
+- Ray's workers (training runs in a Tune trial actor): Ray passes a job's ``runtime_env["env_vars"]`` to
+  every worker it starts, local or on a cluster, before the interpreter runs. :func:`with_fixed_hash_seed`
+  adds the variable to a runtime env; the package uses it wherever it starts Ray itself (the CLI,
+  :func:`rllib_sipo.population.driver.ensure_ray`, the benchmarks).
+- The driver process, which collects every archive (stochastic rollouts of the final policy) and runs
+  ``rllib-sipo evaluate``: the ``rllib-sipo`` command and the multi-agent benchmarks restart themselves
+  once with the variable set (:func:`restart_with_fixed_hash_seed`) when the shell did not set it. A
+  Python program of your own that calls ``train_population`` needs ``PYTHONHASHSEED`` set in its shell.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from typing import Any, Dict, Mapping, Optional
 
 #: The variable Python reads at start-up.
@@ -33,8 +40,7 @@ def worker_hash_seed(environ: Mapping[str, str] = os.environ) -> str:
 
     A value of ``random`` (or none) asks for a new order at every start, which is what this module removes.
     """
-    value = environ.get(HASH_SEED_VARIABLE, "").strip()
-    return value if value.isdigit() else DEFAULT_HASH_SEED
+    return environ[HASH_SEED_VARIABLE].strip() if environ_has_fixed_seed(environ) else DEFAULT_HASH_SEED
 
 
 def with_fixed_hash_seed(runtime_env: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
@@ -47,3 +53,23 @@ def with_fixed_hash_seed(runtime_env: Optional[Mapping[str, Any]] = None) -> Dic
     env_vars.setdefault(HASH_SEED_VARIABLE, worker_hash_seed())
     out["env_vars"] = env_vars
     return out
+
+
+def restart_with_fixed_hash_seed() -> None:
+    """Replaces this process by the same command with ``PYTHONHASHSEED`` fixed, unless it is an integer already.
+
+    For command-line entry points only, before any work starts (``os.execv``: same process ID, terminal and
+    arguments; ``sys.orig_argv`` keeps ``-m rllib_sipo`` as typed). The restarted process finds the variable
+    set and goes on. On platforms without ``exec`` (Windows) it does nothing.
+    """
+    if environ_has_fixed_seed(os.environ) or os.name != "posix":
+        return
+    os.environ[HASH_SEED_VARIABLE] = worker_hash_seed()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execv(sys.executable, [sys.executable, *sys.orig_argv[1:]])
+
+
+def environ_has_fixed_seed(environ: Mapping[str, str]) -> bool:
+    """Whether ``environ`` fixes the hash seed (an integer ``PYTHONHASHSEED``)."""
+    return environ.get(HASH_SEED_VARIABLE, "").strip().isdigit()

@@ -58,3 +58,29 @@ def test_workers_hash_with_the_fixed_seed_whatever_the_driver_drew(driver_seed, 
     expected = _python(LOCAL_PROBE, worker_seed)
     assert expected != _python(LOCAL_PROBE, "1")  # the probe does tell seeds apart
     assert _python(WORKER_PROBE, driver_seed) == expected
+
+
+# The command line restarts itself with the seed fixed before it does anything (archives are collected
+# and `evaluate` rolls out in the driver process). `_main` is replaced by a probe of this process's hash.
+CLI_PROBE = """
+import sys
+from rllib_sipo import cli
+cli._main = lambda args: print(hash("agent_0")) or 0
+sys.argv = ["rllib-sipo", "summary", "RUN_DIR"]
+sys.exit(cli.main())
+"""
+
+
+@pytest.mark.parametrize("driver_seed, process_seed", [(None, "0"), ("5", "5")])
+def test_the_command_line_runs_with_the_fixed_seed(driver_seed, process_seed):
+    expected = _python('print(hash("agent_0"))', process_seed)
+    assert _python(CLI_PROBE, driver_seed) == expected
+
+
+def test_tests_calling_main_with_arguments_are_not_restarted(monkeypatch):
+    from rllib_sipo import cli
+
+    monkeypatch.delenv(HASH_SEED_VARIABLE, raising=False)
+    monkeypatch.setattr(cli, "_main", lambda args: 0)
+    monkeypatch.setattr(os, "execv", lambda *a: pytest.fail(f"restarted: {a}"))
+    assert cli.main(["summary", "RUN_DIR"]) == 0
