@@ -505,7 +505,8 @@ def evaluate_population(
         seed: seed of each evaluation env runner's env and action sampling (``seed + i - 1`` for
             policy ``i``), so a rerun gives the same episodes. (Multi-agent runs with ``explore``:
             RLlib visits agents in set order, which depends on ``PYTHONHASHSEED``, so the sampled
-            episodes repeat only within one process or with that variable fixed.)
+            episodes repeat only within one process or with that variable fixed; ``rllib-sipo evaluate``
+            fixes it, see :mod:`rllib_sipo.population.hash_seed`.)
     """
     from rllib_sipo.diversity.features import FeatureSpec
 
