@@ -2,6 +2,6 @@
 
 import sys
 
-from rllib_sipo.cli import main
+from rllib_sipo.command import main
 
 sys.exit(main())

@@ -23,7 +23,7 @@ import sys
 from typing import List, Optional
 
 from rllib_sipo.evaluation import report, rollouts
-from rllib_sipo.population.hash_seed import restart_with_fixed_hash_seed, with_fixed_hash_seed
+from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals
 
 EXIT_OK = 0
@@ -473,8 +473,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     whenever one comes, even while modules load or Ray starts or stops, the command prints the same
     "rerun to resume" line and returns 130 / 143.
     """
-    if argv is None:  # the real command line (tests pass their arguments): same agent order on every run
-        restart_with_fixed_hash_seed()
     with StopSignals():
         try:
             return _main(build_parser().parse_args(argv))

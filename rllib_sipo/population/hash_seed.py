@@ -64,7 +64,7 @@ def restart_with_fixed_hash_seed() -> None:
     """
     if environ_has_fixed_seed(os.environ) or os.name != "posix":
         return
-    os.environ[HASH_SEED_VARIABLE] = worker_hash_seed()
+    os.environ[HASH_SEED_VARIABLE] = DEFAULT_HASH_SEED
     sys.stdout.flush()
     sys.stderr.flush()
     os.execv(sys.executable, [sys.executable, *sys.orig_argv[1:]])

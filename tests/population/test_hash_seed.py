@@ -60,14 +60,15 @@ def test_workers_hash_with_the_fixed_seed_whatever_the_driver_drew(driver_seed, 
     assert _python(WORKER_PROBE, driver_seed) == expected
 
 
-# The command line restarts itself with the seed fixed before it does anything (archives are collected
-# and `evaluate` rolls out in the driver process). `_main` is replaced by a probe of this process's hash.
+# The command line (the console script's and `python -m rllib_sipo`'s entry) restarts itself with the seed
+# fixed before it does anything: archives are collected and `evaluate` rolls out in the driver process.
+# `_main` is replaced by a probe of this process's hash.
 CLI_PROBE = """
 import sys
-from rllib_sipo import cli
+from rllib_sipo import cli, command
 cli._main = lambda args: print(hash("agent_0")) or 0
 sys.argv = ["rllib-sipo", "summary", "RUN_DIR"]
-sys.exit(cli.main())
+sys.exit(command.main())
 """
 
 
