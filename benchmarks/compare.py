@@ -19,7 +19,7 @@ Tasks (:data:`TASKS`):
   (:mod:`rllib_sipo.evaluation.archive_landmarks`); success rate = the fraction of those episodes that
   end on a landmark.
 - ``cooperative``: CooperativeLandmarks (2 agents, 3 landmarks; 6 optimal assignments), M = 3 policies,
-  from ``tuned_examples/cooperative_landmarks_wd.yaml`` (untuned: Table 9/12 values, see the file), with
+  from ``tuned_examples/cooperative_landmarks_wd.yaml`` (final global state, ``delta``/``alpha`` on auto), with
   ``layout_seed = seed``. A policy's strategy is the landmark assignment its greedy evaluation episodes
   (:func:`rllib_sipo.evaluation.rollouts.evaluate_population`, 10 per policy) end in most often (none
   if in that outcome some agent covers no landmark);
@@ -99,17 +99,17 @@ TASKS = {
 
 NAV_RBF, NAV_WD, COOP_WD = "navigation_4_rbf.yaml", "navigation_4_wd.yaml", "cooperative_landmarks_wd.yaml"
 
-#: The methods, by command-line name. Overlays on the cooperative task are untuned starting points
-#: (the cooperative WD example's own values are Table 9/12's, see its header).
+#: The methods, by command-line name. Overlays on the cooperative task map each navigation variant onto the
+#: cooperative SIPO-WD example (its ``delta``/``alpha`` are on auto, see its header); nothing was tuned per method.
 METHODS: Dict[str, Method] = {
     "sipo-rbf": Method(
         "SIPO-RBF",
         "Sec. 5.2, Eq. 7",
         {
             "navigation": Source(NAV_RBF),
-            # The log-form RBF novelty on the same features; delta chosen by the driver after policy 1
-            # (App. B.6 calibration, rllib_sipo.population.calibration) rather than guessed.
-            "cooperative": Source(COOP_WD, {"diversity_measure": "rbf", "rbf_reward_form": "log", "delta": "auto"}),
+            # The log-form RBF novelty on the same final global state; delta and alpha chosen by the driver
+            # after policy 1 (App. B.6, rllib_sipo.population.calibration), as for the example's SIPO-WD.
+            "cooperative": Source(COOP_WD, {"diversity_measure": "rbf", "rbf_reward_form": "log"}),
         },
     ),
     "sipo-wd": Method("SIPO-WD", "Sec. 5.2, Eq. 8", {"navigation": Source(NAV_WD), "cooperative": Source(COOP_WD)}),
@@ -126,10 +126,8 @@ METHODS: Dict[str, Method] = {
         "Sec. 6.3, Table 5; App. D.4 (WD setting)",
         {
             "navigation": Source("navigation_4_filter.yaml"),
-            # The WD setting's multiplier bound (lambda_max 1) as the held weight, as on navigation.
-            "cooperative": Source(
-                COOP_WD, {"constraint_mode": "filter", "filter_intrinsic": "every", "lambda_init": 1.0}
-            ),
+            # The WD setting's multiplier bound (lambda_init = lambda_max 10) as the held weight, as on navigation.
+            "cooperative": Source(COOP_WD, {"constraint_mode": "filter", "filter_intrinsic": "every"}),
         },
     ),
     "dipg": Method(
@@ -151,8 +149,18 @@ METHODS: Dict[str, Method] = {
         "Sec. 6.3, Table 5; App. D.4 (threshold 3.8, intrinsic scale 1/1000 of WD's)",
         {
             "navigation": Source("navigation_4_ce.yaml"),
-            # App. D.4's threshold and 1/1000 of the cooperative WD example's alpha (1.0).
-            "cooperative": Source(COOP_WD, {"diversity_measure": "ce", "delta": 3.8, "alpha": 0.001}),
+            # As on navigation: App. D.4's threshold (3.8) and intrinsic scale (0.001), every step, the
+            # per-step mean (CE takes no "auto": its D is not a state spread).
+            "cooperative": Source(
+                COOP_WD,
+                {
+                    "diversity_measure": "ce",
+                    "intrinsic_reward_at": "every_step",
+                    "diversity_aggregate": "mean",
+                    "delta": 3.8,
+                    "alpha": 0.001,
+                },
+            ),
         },
     ),
     "rspo": Method(
@@ -169,8 +177,10 @@ METHODS: Dict[str, Method] = {
             # Table 1: PBT beside IL under one measure (SIPO-RBF's navigation settings).
             "navigation": Source("navigation_4_pbt.yaml"),
             # Table 5: the PBT ablation of SIPO-WD. Min-max bounds come from archive files, which PBT has none
-            # of; each member is one policy shared by the agents of its episodes, so no shared_policy.
-            "cooperative": Source(COOP_WD, {"pbt_members": 3, "feature_normalization": "none", "shared_policy": None}),
+            # of; each member is one policy shared by the agents of its episodes, so no shared_policy. PBT
+            # takes no "auto" (no policy 1 trains first): delta 2.0 and alpha 0.05, about what the example's
+            # auto chose on layouts 0 and 1 (2.23 / 2.12, 0.081 / 0.048).
+            "cooperative": Source(COOP_WD, {"pbt_members": 3, "shared_policy": None, "delta": 2.0, "alpha": 0.05}),
         },
     ),
 }
