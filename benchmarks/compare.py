@@ -176,8 +176,9 @@ METHODS: Dict[str, Method] = {
         {
             # Table 1: PBT beside IL under one measure (SIPO-RBF's navigation settings).
             "navigation": Source("navigation_4_pbt.yaml"),
-            # Table 5: the PBT ablation of SIPO-WD. Min-max bounds come from archive files, which PBT has none
-            # of; each member is one policy shared by the agents of its episodes, so no shared_policy. PBT
+            # Table 5: the PBT ablation of SIPO-WD (the example already normalizes no features: min-max bounds
+            # come from archive files, which PBT has none of); each member is one policy shared by the agents
+            # of its episodes, so no shared_policy. PBT
             # takes no "auto" (no policy 1 trains first): delta 2.0 and alpha 0.05, about what the example's
             # auto chose on layouts 0 and 1 (2.23 / 2.12, 0.081 / 0.048).
             "cooperative": Source(COOP_WD, {"pbt_members": 3, "shared_policy": None, "delta": 2.0, "alpha": 0.05}),
