@@ -38,6 +38,7 @@ from rllib_sipo.population.calibration import CALIBRATION
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
 from rllib_sipo.population.progress import markdown_table
+from rllib_sipo.population.restarts import RESTARTS_KEY, env_steps_with_restarts
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 #: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
@@ -68,6 +69,16 @@ METHODS = {
         {**EVERY_STEP, "rbf_estimator": "coreset", "rbf_coreset_size": PARITY_CORESET_SIZE},
     ),
 }
+#: Methods that restart a policy whose constraint is infeasible early (``sipo.restart_infeasible``, issue 15):
+#: method -> (the method whose config it runs, population settings replacing the example's).
+RESTART_METHODS = {
+    "wd-restart": ("wd", {"restart_infeasible": 3}),
+    "wd-auto-restart": ("wd-auto", {"restart_infeasible": 3}),
+    "rbf-restart": ("rbf", {"restart_infeasible": 3}),
+    "rbf-auto-restart": ("rbf-auto", {"restart_infeasible": 3}),
+}
+for _name, (_base, _settings) in RESTART_METHODS.items():
+    METHODS[_name] = (f"{METHODS[_base][0]} restarts", METHODS[_base][1], METHODS[_base][2])
 #: method -> archived episodes per policy, where it differs from the tuned example's.
 ARCHIVE_EPISODES = {"rbf-step": 2000, "rbf-step-coreset": 2000}
 
@@ -81,6 +92,11 @@ def run_population(
     config["env_config"] = {**config.get("env_config", {}), "layout_seed": seed}
     config["seed"] = 1000 * seed
     run_dir = out / f"nl{num_landmarks}" / method / f"seed{seed}"
+    settings = {
+        "restart_infeasible": spec.settings.restart_infeasible,
+        "restart_patience": spec.settings.restart_patience,
+        **RESTART_METHODS.get(method, (None, {}))[1],
+    }
     start = time.time()
     result = train_population(
         config,
@@ -90,13 +106,15 @@ def run_population(
         archive_episodes=archive_episodes or ARCHIVE_EPISODES.get(method, spec.settings.archive_episodes),
         archive_explore=spec.settings.archive_explore,
         progress_output=False,
+        **settings,
     )
     env = Navigation2D(num_landmarks=num_landmarks, layout_seed=seed)
     calibration = result.manifest.get(CALIBRATION) or {}
-    policies, env_steps, archive_states, train_time = [], [], [], 0.0
+    policies, env_steps, archive_states, train_time, restarts = [], [], [], 0.0, []
     for record in result.manifest[M.POLICIES]:
         policies.append(archive_main_landmark(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env))
-        env_steps.append(record.get(M.ENV_STEPS) or 0)
+        env_steps.append(env_steps_with_restarts(record))
+        restarts.append(len(record.get(RESTARTS_KEY) or []))
         archive_states.append(record.get(M.ARCHIVE_NUM_STATES) or 0)
         train_time += record.get(M.WALL_TIME_S) or 0.0
     distinct = len({p for p in policies if p >= 0})
@@ -106,6 +124,7 @@ def run_population(
         "seed": seed,
         "distinct_landmarks": distinct,
         "policy_landmarks": " ".join(str(p) for p in policies),
+        "restarts_per_policy": " ".join(str(r) for r in restarts),
         "env_steps_per_policy": int(np.mean(env_steps)),
         "archive_states_per_policy": int(np.mean(archive_states)),
         "delta": float(f"{calibration.get('delta', config['delta']):.4g}"),

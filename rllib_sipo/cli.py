@@ -292,7 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train the experiment of a YAML file: a top-level experiment name with run: SIPO, env, stop, "
         "config (any SIPOConfig key; grid_search values make a sweep, one population per sample), "
         "optional num_samples and checkpoint_config, and a sipo: block (num_policies, archive_episodes, "
-        "archive_explore, archive_keep_observations, max_concurrent). Options override the file.",
+        "archive_explore, archive_keep_observations, max_concurrent, restart_infeasible, restart_patience). "
+        "Options override the file.",
         epilog=_TRAIN_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -403,6 +404,8 @@ def _train(args) -> int:
         archive_keep_observations=settings.archive_keep_observations,
         checkpoint_frequency=settings.checkpoint_frequency,
         checkpoint_num_to_keep=settings.checkpoint_num_to_keep,
+        restart_infeasible=settings.restart_infeasible,
+        restart_patience=settings.restart_patience,
         progress_output=verbose >= 1,
         tune_verbose=1 if verbose >= 2 else 0,
     )

@@ -63,6 +63,7 @@ from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress, resources
+from rllib_sipo.population import restarts as R
 from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT, ConstraintTracker
 from rllib_sipo.population.experiment import (
     ExperimentSpecError,
@@ -200,15 +201,6 @@ def _describe(values: Mapping[str, Any], paths: Sequence[str]) -> str:
     return ", ".join(f"{p}={get(p)!r}" for p in paths)
 
 
-def _stop_reached(metrics: Mapping[str, Any], stop: Mapping[str, Any]) -> bool:
-    """Tune's dict stopper: the trial stops once any ``result[key] >= value``."""
-    for key, target in stop.items():
-        value = progress.as_float(progress.lookup(metrics, key))
-        if value is not None and value >= target:
-            return True
-    return False
-
-
 def _archive_summary(path: str) -> Dict[str, Any]:
     """Checksum, size, mean episode return and mean final-state features of an archive."""
     from rllib_sipo.archives.format import read_archive
@@ -267,6 +259,7 @@ class _Population:
                 "the constraint D_j >= delta. Fix: set delta (config.delta / .training(delta=...)), e.g. 1.2-1.4 x "
                 "the diversity between two unconstrained policies (paper App. B.6)."
             )
+        self._check_restarts(settings, thresholded)
         # Before Ray starts and before anything is written (the CLI exits 2 on these).
         check_population_config(self.base_config, policy_config(self.base_config, "", 1, self.base_seed))
         #: The settings whose value is "auto": chosen once after policy 1 (rllib_sipo.population.calibration).
@@ -278,6 +271,29 @@ class _Population:
         self.callbacks = list(callbacks or [])
         self.manifest: Optional[M.Manifest] = None
         self.signals = StopSignals()
+
+    def _check_restarts(self, settings: SIPOPopulationSettings, thresholded: bool) -> None:
+        """Restarts need a multiplier to read (a threshold and dual steps) and a budget they can share out."""
+        if not settings.restart_infeasible:
+            return
+        where = f"sipo.{X.RESTART_INFEASIBLE}={settings.restart_infeasible}"
+        if is_joint(self.base_config):
+            raise ExperimentSpecError(
+                f"{where}: PBT (pbt_members) trains all members in one trial, so one member cannot be restarted. "
+                f"Fix: set sipo.{X.RESTART_INFEASIBLE}: 0 for PBT."
+            )
+        if not thresholded or self.base_config.get("constraint_mode") == "filter":
+            raise ExperimentSpecError(
+                f"{where}: a restart is decided by lambda_j at lambda_max with D_j < delta, but this run has no "
+                "multiplier (diversity_measure 'mmd' has no threshold; constraint_mode 'filter' takes no dual step). "
+                f"Fix: set sipo.{X.RESTART_INFEASIBLE}: 0, or use constraint_mode: lagrangian."
+            )
+        if not R.counted_keys(self.stop):
+            raise ExperimentSpecError(
+                f"{where}: a restart trains with what the abandoned attempt left of the budget, but stop={self.stop} "
+                f"counts none of {list(R.COUNTED_STOP_KEYS)}. Fix: stop on one of them, e.g. "
+                "{num_env_steps_sampled_lifetime: 160000}."
+            )
 
     def _base_for(self, index: int, manifest: Optional[M.Manifest] = None) -> Dict[str, Any]:
         """The base config of policy ``index``: "auto" values replaced by the calibration from policy 1."""
@@ -340,6 +356,13 @@ class _Population:
         """The config policy ``index`` trains with (:func:`policy_config`; PBT's driver overrides it)."""
         return policy_config(base, run_dir, index, self.base_seed, checkpoints)
 
+    def _attempt_config(self, base, run_dir: str, index: int, checkpoints: Sequence[str], restarts: int):
+        """The config of policy ``index``'s attempt after ``restarts`` abandoned ones (another seed each)."""
+        config = self._policy_config(base, run_dir, index, checkpoints)
+        if restarts:
+            config[X.CONFIG_SEED] = R.restart_seed(config[X.CONFIG_SEED], restarts)
+        return config
+
     def _path(self, relative: Optional[str]) -> Optional[str]:
         """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
         return storage.join(self.run_dir, relative) if relative else None
@@ -382,15 +405,19 @@ class _Population:
                     f"{[record.get(M.CONFIG, {}).get(name) for name in self.auto]}, not 'auto'"
                 )
                 continue
-            wanted = jsonable(self._policy_config(base, "", index, earlier_checkpoints(manifest, index)))
+            abandoned = record.get(R.RESTARTS_KEY) or []
+            wanted = jsonable(
+                self._attempt_config(base, "", index, earlier_checkpoints(manifest, index), len(abandoned))
+            )
             paths = config_differences(record.get(M.CONFIG), wanted)
             if paths:
                 problems.append(
                     f"policy {index} config differs at {paths} (recorded: {_describe(record.get(M.CONFIG), paths)}; "
                     f"now: {_describe(wanted, paths)})"
                 )
-            if record.get(M.STOP) != jsonable(self.stop):
-                problems.append(f"policy {index} stop was {record.get(M.STOP)}, now {jsonable(self.stop)}")
+            attempt_stop = jsonable(R.remaining_stop(self.stop, abandoned))
+            if record.get(M.STOP) != attempt_stop:
+                problems.append(f"policy {index} stop was {record.get(M.STOP)}, now {attempt_stop}")
         recorded_archive = manifest.data.get(M.ARCHIVE_SETTINGS)
         if recorded_archive != self.settings.archive_settings():
             paths = config_differences(recorded_archive, self.settings.archive_settings())
@@ -496,21 +523,21 @@ class _Population:
         record = self.manifest.ensure_policy(index)
         base = self._base_for(index)
         checkpoints = earlier_checkpoints(self.manifest, index)
-        wanted = self._policy_config(base, self.run_dir, index, checkpoints)
-        recorded = jsonable(self._policy_config(base, "", index, checkpoints))
+        abandoned = record.get(R.RESTARTS_KEY) or []
+        wanted = self._attempt_config(base, self.run_dir, index, checkpoints, len(abandoned))
+        recorded = jsonable(self._attempt_config(base, "", index, checkpoints, len(abandoned)))
         config_changed = record.get(M.CONFIG) is not None and (
-            record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(self.stop)
+            record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(R.remaining_stop(self.stop, abandoned))
         )
-        record.update(
-            {
-                M.SEED: wanted[X.CONFIG_SEED],
-                M.CONFIG: recorded,
-                M.STOP: jsonable(self.stop),
-                M.ARCHIVES_USED: list(recorded[X.CONFIG_ARCHIVES]),
-                # A record keeps the experiment it already has (format-1 runs: iteration_<i>/, never moved).
-                M.TUNE_EXPERIMENT_PATH: record.get(M.TUNE_EXPERIMENT_PATH) or M.policy_dir(index),
-            }
-        )
+        if config_changed and abandoned:
+            # The abandoned attempts were made with the old settings: the policy starts again from its first seed.
+            self.manifest.add_event(
+                index, M.EVENT_RESTARTED, f"the config changed; {len(abandoned)} abandoned attempt(s) no longer count"
+            )
+            record[R.RESTARTS_KEY] = abandoned = []
+            wanted = self._attempt_config(base, self.run_dir, index, checkpoints, 0)
+            recorded = jsonable(self._attempt_config(base, "", index, checkpoints, 0))
+        self._record_attempt(index, record, wanted, recorded, abandoned)
         record[M.ATTEMPTS] = record.get(M.ATTEMPTS, 0) + 1
         record[M.ERROR] = None
         self.manifest.save()
@@ -529,7 +556,16 @@ class _Population:
                 and storage.exists(self._path(record[M.CHECKPOINT_PATH]))
             ):
                 self.signals.where = f"while training policy {index}"
-                self._train(index, record, wanted, config_changed)
+                while True:
+                    ended = self._train(index, record, wanted, config_changed, R.remaining_stop(self.stop, abandoned))
+                    if ended is None:
+                        break
+                    abandoned = self._abandon_attempt(index, record, ended)
+                    wanted = self._attempt_config(base, self.run_dir, index, checkpoints, len(abandoned))
+                    recorded = jsonable(self._attempt_config(base, "", index, checkpoints, len(abandoned)))
+                    self._record_attempt(index, record, wanted, recorded, abandoned)
+                    config_changed = False
+                    self.manifest.save()
                 # Trained and recorded: a stop from here on leaves the archive to collect on the rerun
                 # (the constraint diagnosis below is bookkeeping of the collection step).
                 self.signals.where = f"while collecting archive {index}"
@@ -546,7 +582,54 @@ class _Population:
         record[M.STATUS] = M.STATUS_FINISHED
         self.manifest.add_event(index, M.EVENT_FINISHED, f"archive {record[M.ARCHIVE_PATH]}")
 
-    def _tuner(self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool):
+    def _record_attempt(self, index, record, wanted, recorded, abandoned) -> None:
+        """Policy ``index``'s record describes the attempt about to train (its seed, config and stop)."""
+        record.update(
+            {
+                M.SEED: wanted[X.CONFIG_SEED],
+                M.CONFIG: recorded,
+                M.STOP: jsonable(R.remaining_stop(self.stop, abandoned)),
+                M.ARCHIVES_USED: list(recorded[X.CONFIG_ARCHIVES]),
+                # A record keeps the experiment it already has (format-1 runs: iteration_<i>/, never moved).
+                M.TUNE_EXPERIMENT_PATH: record.get(M.TUNE_EXPERIMENT_PATH) or M.policy_dir(index),
+            }
+        )
+
+    def _abandon_attempt(self, index: int, record: Dict[str, Any], ended: Dict[str, Any]) -> List[Dict[str, Any]]:
+        """Moves the abandoned attempt's Tune directory aside, records it, and returns every abandoned attempt."""
+        abandoned = list(record.get(R.RESTARTS_KEY) or [])
+        experiment_path = self._path(record[M.TUNE_EXPERIMENT_PATH])
+        aside = storage.free_name(f"{experiment_path}.abandoned-{len(abandoned) + 1}")
+        storage.move(experiment_path, aside)
+        _, inner_run_dir = storage.filesystem_and_path(self.run_dir)
+        _, inner_aside = storage.filesystem_and_path(aside)
+        entry = {
+            **ended,
+            R.ATTEMPT_SEED: record[M.SEED],
+            R.ATTEMPT_EXPERIMENT: os.path.relpath(inner_aside, inner_run_dir),
+        }
+        abandoned.append(jsonable(entry))
+        record[R.RESTARTS_KEY] = abandoned
+        self.manifest.add_event(
+            index,
+            R.EVENT_ABANDONED,
+            f"attempt {len(abandoned)} (seed {record[M.SEED]}) ended at iteration {ended[R.ATTEMPT_ITERATION]}: "
+            f"lambda_{ended[R.ATTEMPT_ARCHIVE]} at lambda_max with D_{ended[R.ATTEMPT_ARCHIVE]} < delta for "
+            f"{self.settings.restart_patience} iterations in a row (infeasible); its Tune directory moved to "
+            f"{entry[R.ATTEMPT_EXPERIMENT]}; the next attempt (seed "
+            f"{R.restart_seed(abandoned[0][R.ATTEMPT_SEED], len(abandoned))}) trains from scratch with what is left "
+            f"of the budget: {R.remaining_stop(self.stop, abandoned)}",
+        )
+        return abandoned
+
+    def _tuner(
+        self,
+        index: int,
+        record: Dict[str, Any],
+        wanted: Dict[str, Any],
+        config_changed: bool,
+        stop: Mapping[str, Any],
+    ):
         from ray import tune
 
         experiment_path = self._path(record[M.TUNE_EXPERIMENT_PATH])
@@ -593,7 +676,7 @@ class _Population:
                 progress.PopulationProgress(
                     index,
                     self.settings.num_policies,
-                    self.stop,
+                    stop,
                     self.label,
                     delta=config.delta,
                     lambda_max=config.lambda_max,
@@ -603,7 +686,7 @@ class _Population:
         run_config = tune.RunConfig(
             name=os.path.basename(record[M.TUNE_EXPERIMENT_PATH]),
             storage_path=self.run_dir,
-            stop=dict(self.stop),
+            stop=self._stopper(config, stop, record),
             verbose=self.tune_verbose,
             callbacks=callbacks,
             checkpoint_config=tune.CheckpointConfig(
@@ -613,6 +696,46 @@ class _Population:
             ),
         )
         return tune.Tuner(TRAINABLE, param_space=config, run_config=run_config)
+
+    def _stopper(self, config, stop: Mapping[str, Any], record: Dict[str, Any]):
+        """Tune's stop of this attempt: the dict, or with restarts left the stopper that may abandon it."""
+        if not self.settings.restart_infeasible:
+            return dict(stop)
+        return self._restart_stopper(config, stop, record)
+
+    def _restart_stopper(self, config, stop: Mapping[str, Any], record: Dict[str, Any]) -> R.InfeasibleRestartStopper:
+        abandoned = record.get(R.RESTARTS_KEY) or []
+        return R.InfeasibleRestartStopper(
+            stop,
+            self.stop,
+            {key: sum(a[R.ATTEMPT_SPENT].get(key, 0.0) for a in abandoned) for key in R.COUNTED_STOP_KEYS},
+            delta=config.delta,
+            lambda_max=config.lambda_max,
+            patience=self.settings.restart_patience,
+            restarts_left=self.settings.restart_infeasible - len(abandoned),
+        )
+
+    def _ended_early(
+        self, wanted: Dict[str, Any], stop, record: Dict[str, Any], trial_path: str
+    ) -> Optional[Dict[str, Any]]:
+        """The abandonment of a trial that ended before ``stop``, replayed from its results (None: not abandoned)."""
+        path = storage.join(trial_path, CAL.RESULT_FILE)
+        if not self.settings.restart_infeasible or not storage.exists(path):
+            return None
+        config = build_sipo_config({k: v for k, v in wanted.items() if k not in X.DRIVER_OWNED_KEYS})
+        stopper = self._restart_stopper(config, stop, record)
+        archive, last = None, None
+        for line in storage.read_text(path).splitlines():
+            if line.strip():
+                last = json.loads(line)
+                archive = stopper.abandon(last)
+        if archive is None or last is None or stopper.reached_stop(last):
+            return None
+        return {
+            R.ATTEMPT_ARCHIVE: archive,
+            R.ATTEMPT_ITERATION: last.get(progress.TRAINING_ITERATION_KEY),
+            R.ATTEMPT_SPENT: R.spent(last),
+        }
 
     @staticmethod
     def _latest_checkpoint(experiment_path: str) -> Optional[str]:
@@ -626,8 +749,12 @@ class _Population:
         ]
         return max(found, key=lambda p: os.path.basename(p)) if found else None
 
-    def _train(self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool) -> None:
-        tuner = self._tuner(index, record, wanted, config_changed)
+    def _train(
+        self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool, stop: Mapping[str, Any]
+    ) -> Optional[Dict[str, Any]]:
+        """Trains policy ``index``'s attempt to ``stop`` and records it; returns how it ended if it was abandoned
+        (:mod:`rllib_sipo.population.restarts`), else None."""
+        tuner = self._tuner(index, record, wanted, config_changed, stop)
         record[M.STATUS] = M.STATUS_RUNNING
         self.manifest.save()
         with self.signals.tune_run():
@@ -643,7 +770,12 @@ class _Population:
                 "latest checkpoint; finished policies stay as they are."
             )
         metrics = result.metrics or {}
-        if not _stop_reached(metrics, self.stop) or result.checkpoint is None:
+        _, inner_run_dir = storage.filesystem_and_path(self.run_dir)
+        trial_relative = os.path.relpath(result.path, inner_run_dir)
+        ended = None if self.signals.received else self._ended_early(wanted, stop, record, self._path(trial_relative))
+        if ended is not None:
+            return ended
+        if not progress.stop_reached(metrics, stop) or result.checkpoint is None:
             record[M.STATUS] = M.STATUS_INTERRUPTED
             if self.signals.received:  # Tune stopped the trial for a SIGINT / SIGTERM; the event follows
                 self.manifest.save()
@@ -651,15 +783,13 @@ class _Population:
             self.manifest.add_event(
                 index,
                 M.EVENT_INTERRUPTED,
-                f"Tune ended at training_iteration {metrics.get(progress.TRAINING_ITERATION_KEY)} before {self.stop}",
+                f"Tune ended at training_iteration {metrics.get(progress.TRAINING_ITERATION_KEY)} before {stop}",
             )
             raise PopulationInterrupted(
-                f"Policy {index}'s training ended before its stop criterion {self.stop} (interrupted). Rerun the same command "
+                f"Policy {index}'s training ended before its stop criterion {stop} (interrupted). Rerun the same command "
                 "to resume it from its latest checkpoint."
             )
-        _, inner_run_dir = storage.filesystem_and_path(self.run_dir)
         relative = os.path.relpath(result.checkpoint.path, inner_run_dir)
-        trial_relative = os.path.relpath(result.path, inner_run_dir)
         sipo = progress.flatten_sipo(metrics.get(C.RESULTS_KEY) or {})
         record.update(
             {
@@ -830,8 +960,10 @@ class _JointPopulation(_Population):
                 )
         super()._run_policy(index)
 
-    def _train(self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool) -> None:
-        super()._train(index, record, wanted, config_changed)
+    def _train(
+        self, index: int, record: Dict[str, Any], wanted: Dict[str, Any], config_changed: bool, stop: Mapping[str, Any]
+    ) -> None:
+        super()._train(index, record, wanted, config_changed, stop)  # PBT refuses restarts: never abandoned
         record[M.JOINT_ENV_STEPS] = record.get(M.ENV_STEPS)  # all members; env_steps becomes policy 1's share
 
     def _collect(self, index: int, record: Dict[str, Any]) -> None:
@@ -898,6 +1030,8 @@ def train_population(
     archive_keep_observations: bool = X.DEFAULT_ARCHIVE_KEEP_OBSERVATIONS,
     checkpoint_frequency: int = X.DEFAULT_CHECKPOINT_FREQUENCY,
     checkpoint_num_to_keep: Optional[int] = X.DEFAULT_CHECKPOINT_NUM_TO_KEEP,
+    restart_infeasible: int = X.DEFAULT_RESTART_INFEASIBLE,
+    restart_patience: int = X.DEFAULT_RESTART_PATIENCE,
     progress_output: bool = True,
     tune_verbose: int = 0,
     callbacks: Optional[Sequence[Any]] = None,
@@ -914,6 +1048,9 @@ def train_population(
         stop: Tune stop dict of each policy's training, e.g. ``{"num_env_steps_sampled_lifetime": 20000}``.
         archive_episodes, archive_explore, archive_keep_observations: how each archive is collected.
         checkpoint_frequency, checkpoint_num_to_keep: Tune checkpointing within a policy's training.
+        restart_infeasible, restart_patience: abandon an attempt whose constraint is infeasible for
+            ``restart_patience`` iterations and train the policy again with another seed, within its
+            budget, at most ``restart_infeasible`` times (:mod:`rllib_sipo.population.restarts`; 0: off).
         progress_output: print a line per result and the summary table.
         tune_verbose: Tune's own verbosity (0 = quiet, 1, 2).
         callbacks: extra Tune callbacks for every policy's Tune run.
@@ -932,6 +1069,8 @@ def train_population(
         archive_keep_observations=archive_keep_observations,
         checkpoint_frequency=checkpoint_frequency,
         checkpoint_num_to_keep=checkpoint_num_to_keep,
+        restart_infeasible=restart_infeasible,
+        restart_patience=restart_patience,
         progress_output=progress_output,
         tune_verbose=tune_verbose,
         callbacks=callbacks,
@@ -957,6 +1096,8 @@ def _make_population(
     archive_keep_observations: bool = X.DEFAULT_ARCHIVE_KEEP_OBSERVATIONS,
     checkpoint_frequency: int = X.DEFAULT_CHECKPOINT_FREQUENCY,
     checkpoint_num_to_keep: Optional[int] = X.DEFAULT_CHECKPOINT_NUM_TO_KEEP,
+    restart_infeasible: int = X.DEFAULT_RESTART_INFEASIBLE,
+    restart_patience: int = X.DEFAULT_RESTART_PATIENCE,
     progress_output: bool = True,
     tune_verbose: int = 0,
     callbacks: Optional[Sequence[Any]] = None,
@@ -969,6 +1110,8 @@ def _make_population(
         archive_keep_observations=archive_keep_observations,
         checkpoint_frequency=checkpoint_frequency,
         checkpoint_num_to_keep=checkpoint_num_to_keep,
+        restart_infeasible=restart_infeasible,
+        restart_patience=restart_patience,
     )
     population_class = _JointPopulation if is_joint(config) else _Population
     return population_class(

@@ -32,6 +32,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Optional
 
+from rllib_sipo.diversity.diagnostics import DEFAULT_INFEASIBLE_STEPS
+
 # --- Keys of one experiment in the YAML file. ---------------------------------------------------------
 RUN = "run"
 ENV = "env"
@@ -69,7 +71,17 @@ ARCHIVE_EPISODES = "archive_episodes"
 ARCHIVE_EXPLORE = "archive_explore"
 ARCHIVE_KEEP_OBSERVATIONS = "archive_keep_observations"
 MAX_CONCURRENT = "max_concurrent"
-SIPO_BLOCK_KEYS = (NUM_POLICIES, ARCHIVE_EPISODES, ARCHIVE_EXPLORE, ARCHIVE_KEEP_OBSERVATIONS, MAX_CONCURRENT)
+RESTART_INFEASIBLE = "restart_infeasible"
+RESTART_PATIENCE = "restart_patience"
+SIPO_BLOCK_KEYS = (
+    NUM_POLICIES,
+    ARCHIVE_EPISODES,
+    ARCHIVE_EXPLORE,
+    ARCHIVE_KEEP_OBSERVATIONS,
+    MAX_CONCURRENT,
+    RESTART_INFEASIBLE,
+    RESTART_PATIENCE,
+)
 DEFAULT_ARCHIVE_EPISODES = 20
 DEFAULT_ARCHIVE_EXPLORE = True
 DEFAULT_ARCHIVE_KEEP_OBSERVATIONS = True
@@ -77,6 +89,9 @@ DEFAULT_CHECKPOINT_FREQUENCY = 5
 DEFAULT_CHECKPOINT_NUM_TO_KEEP = 2
 DEFAULT_NUM_SAMPLES = 1
 DEFAULT_MAX_CONCURRENT = 1
+DEFAULT_RESTART_INFEASIBLE = 0
+#: The infeasible diagnosis' run length (rllib_sipo.diversity.diagnostics): the same evidence ends an attempt.
+DEFAULT_RESTART_PATIENCE = DEFAULT_INFEASIBLE_STEPS
 
 
 class ExperimentSpecError(ValueError):
@@ -101,6 +116,12 @@ class SIPOPopulationSettings:
     checkpoint_num_to_keep: Optional[int] = DEFAULT_CHECKPOINT_NUM_TO_KEEP
     #: Sweeps: how many populations (samples) train at once, each in its own Ray task (1: one after another).
     max_concurrent: int = DEFAULT_MAX_CONCURRENT
+    #: Restarts per policy at most when a constraint is infeasible early (rllib_sipo.population.restarts):
+    #: the attempt is abandoned and the policy trains again from scratch with another seed, within its
+    #: own budget. 0: never (the paper's Alg. 1).
+    restart_infeasible: int = DEFAULT_RESTART_INFEASIBLE
+    #: Iterations in a row with lambda_j at lambda_max and D_j < delta that abandon an attempt.
+    restart_patience: int = DEFAULT_RESTART_PATIENCE
 
     def validate(self) -> None:
         if self.num_policies is None:
@@ -118,6 +139,8 @@ class SIPOPopulationSettings:
         if self.checkpoint_num_to_keep is not None:
             _require_int(NUM_TO_KEEP, self.checkpoint_num_to_keep, 1, "e.g. checkpoint_config: {num_to_keep: 2}")
         _require_int(MAX_CONCURRENT, self.max_concurrent, 1, f"--max-concurrent 4 or sipo.{MAX_CONCURRENT}: 4")
+        _require_int(RESTART_INFEASIBLE, self.restart_infeasible, 0, f"sipo.{RESTART_INFEASIBLE}: 2 (0: off)")
+        _require_int(RESTART_PATIENCE, self.restart_patience, 1, f"sipo.{RESTART_PATIENCE}: 5")
 
     def archive_settings(self) -> Dict[str, Any]:
         """The settings that change what an archive holds (compared on resume)."""

@@ -51,6 +51,15 @@ def as_float(value: Any) -> Optional[float]:
     return number if math.isfinite(number) else None
 
 
+def stop_reached(result: Mapping[str, Any], stop: Mapping[str, Any]) -> bool:
+    """Tune's dict stopper: a trial stops once any ``result[key] >= value``."""
+    for key, target in stop.items():
+        value = as_float(lookup(result, key))
+        if value is not None and value >= target:
+            return True
+    return False
+
+
 def fmt(value: Any, digits: int = 3) -> str:
     """Short rendering of a number for tables: ``-`` when missing, integers as such."""
     number = as_float(value)
