@@ -38,7 +38,6 @@ from rllib_sipo.population.calibration import CALIBRATION
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
 from rllib_sipo.population.progress import markdown_table
-from rllib_sipo.population.restarts import RESTARTS_KEY, env_steps_with_restarts
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 #: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
@@ -113,8 +112,8 @@ def run_population(
     policies, env_steps, archive_states, train_time, restarts = [], [], [], 0.0, []
     for record in result.manifest[M.POLICIES]:
         policies.append(archive_main_landmark(os.path.join(str(run_dir), record[M.ARCHIVE_PATH]), env))
-        env_steps.append(env_steps_with_restarts(record))
-        restarts.append(len(record.get(RESTARTS_KEY) or []))
+        env_steps.append(M.policy_env_steps(record) or 0)
+        restarts.append(len(record.get(M.RESTARTS) or []))
         archive_states.append(record.get(M.ARCHIVE_NUM_STATES) or 0)
         train_time += record.get(M.WALL_TIME_S) or 0.0
     distinct = len({p for p in policies if p >= 0})

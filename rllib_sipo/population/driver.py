@@ -405,7 +405,7 @@ class _Population:
                     f"{[record.get(M.CONFIG, {}).get(name) for name in self.auto]}, not 'auto'"
                 )
                 continue
-            abandoned = record.get(R.RESTARTS_KEY) or []
+            abandoned = record.get(M.RESTARTS) or []
             wanted = jsonable(
                 self._attempt_config(base, "", index, earlier_checkpoints(manifest, index), len(abandoned))
             )
@@ -523,7 +523,7 @@ class _Population:
         record = self.manifest.ensure_policy(index)
         base = self._base_for(index)
         checkpoints = earlier_checkpoints(self.manifest, index)
-        abandoned = record.get(R.RESTARTS_KEY) or []
+        abandoned = record.get(M.RESTARTS) or []
         wanted = self._attempt_config(base, self.run_dir, index, checkpoints, len(abandoned))
         recorded = jsonable(self._attempt_config(base, "", index, checkpoints, len(abandoned)))
         config_changed = record.get(M.CONFIG) is not None and (
@@ -534,7 +534,7 @@ class _Population:
             self.manifest.add_event(
                 index, M.EVENT_RESTARTED, f"the config changed; {len(abandoned)} abandoned attempt(s) no longer count"
             )
-            record[R.RESTARTS_KEY] = abandoned = []
+            record[M.RESTARTS] = abandoned = []
             wanted = self._attempt_config(base, self.run_dir, index, checkpoints, 0)
             recorded = jsonable(self._attempt_config(base, "", index, checkpoints, 0))
         self._record_attempt(index, record, wanted, recorded, abandoned)
@@ -597,7 +597,7 @@ class _Population:
 
     def _abandon_attempt(self, index: int, record: Dict[str, Any], ended: Dict[str, Any]) -> List[Dict[str, Any]]:
         """Moves the abandoned attempt's Tune directory aside, records it, and returns every abandoned attempt."""
-        abandoned = list(record.get(R.RESTARTS_KEY) or [])
+        abandoned = list(record.get(M.RESTARTS) or [])
         experiment_path = self._path(record[M.TUNE_EXPERIMENT_PATH])
         aside = storage.free_name(f"{experiment_path}.abandoned-{len(abandoned) + 1}")
         storage.move(experiment_path, aside)
@@ -605,21 +605,22 @@ class _Population:
         _, inner_aside = storage.filesystem_and_path(aside)
         entry = {
             **ended,
-            R.ATTEMPT_SEED: record[M.SEED],
-            R.ATTEMPT_EXPERIMENT: os.path.relpath(inner_aside, inner_run_dir),
+            M.ATTEMPT_SEED: record[M.SEED],
+            M.ATTEMPT_EXPERIMENT: os.path.relpath(inner_aside, inner_run_dir),
         }
         abandoned.append(jsonable(entry))
-        record[R.RESTARTS_KEY] = abandoned
-        self.manifest.add_event(
-            index,
-            R.EVENT_ABANDONED,
-            f"attempt {len(abandoned)} (seed {record[M.SEED]}) ended at iteration {ended[R.ATTEMPT_ITERATION]}: "
-            f"lambda_{ended[R.ATTEMPT_ARCHIVE]} at lambda_max with D_{ended[R.ATTEMPT_ARCHIVE]} < delta for "
+        record[M.RESTARTS] = abandoned
+        message = (
+            f"attempt {len(abandoned)} (seed {record[M.SEED]}) ended at iteration {ended[M.ATTEMPT_ITERATION]}: "
+            f"lambda_{ended[M.ATTEMPT_ARCHIVE]} at lambda_max with D_{ended[M.ATTEMPT_ARCHIVE]} < delta for "
             f"{self.settings.restart_patience} iterations in a row (infeasible); its Tune directory moved to "
-            f"{entry[R.ATTEMPT_EXPERIMENT]}; the next attempt (seed "
-            f"{R.restart_seed(abandoned[0][R.ATTEMPT_SEED], len(abandoned))}) trains from scratch with what is left "
-            f"of the budget: {R.remaining_stop(self.stop, abandoned)}",
+            f"{entry[M.ATTEMPT_EXPERIMENT]}; the next attempt (seed "
+            f"{R.restart_seed(abandoned[0][M.ATTEMPT_SEED], len(abandoned))}) trains from scratch with what is left "
+            f"of the budget: {R.remaining_stop(self.stop, abandoned)}"
         )
+        self.manifest.add_event(index, M.EVENT_ABANDONED, message)
+        if self.show_progress:
+            print(f"{self.label}[policy {index}/{self.settings.num_policies}] {message}", flush=True)
         return abandoned
 
     def _tuner(
@@ -704,11 +705,11 @@ class _Population:
         return self._restart_stopper(config, stop, record)
 
     def _restart_stopper(self, config, stop: Mapping[str, Any], record: Dict[str, Any]) -> R.InfeasibleRestartStopper:
-        abandoned = record.get(R.RESTARTS_KEY) or []
+        abandoned = record.get(M.RESTARTS) or []
         return R.InfeasibleRestartStopper(
             stop,
             self.stop,
-            {key: sum(a[R.ATTEMPT_SPENT].get(key, 0.0) for a in abandoned) for key in R.COUNTED_STOP_KEYS},
+            {key: sum(a[M.ATTEMPT_SPENT].get(key, 0.0) for a in abandoned) for key in R.COUNTED_STOP_KEYS},
             delta=config.delta,
             lambda_max=config.lambda_max,
             patience=self.settings.restart_patience,
@@ -732,9 +733,9 @@ class _Population:
         if archive is None or last is None or stopper.reached_stop(last):
             return None
         return {
-            R.ATTEMPT_ARCHIVE: archive,
-            R.ATTEMPT_ITERATION: last.get(progress.TRAINING_ITERATION_KEY),
-            R.ATTEMPT_SPENT: R.spent(last),
+            M.ATTEMPT_ARCHIVE: archive,
+            M.ATTEMPT_ITERATION: last.get(progress.TRAINING_ITERATION_KEY),
+            M.ATTEMPT_SPENT: R.spent(last),
         }
 
     @staticmethod

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Mapping, Optional
 
 from rllib_sipo.archives import storage
 
@@ -102,6 +102,12 @@ ERROR = "error"
 #: policy, and the joint trial's env steps (all members; env_steps is this member's share).
 MEMBER = "member"
 JOINT_ENV_STEPS = "joint_env_steps"
+#: The policy's abandoned attempts (sipo.restart_infeasible, rllib_sipo.population.restarts), in order:
+#: each with the archive whose infeasible constraint ended it, its last iteration, what it spent of each
+#: counted stop key, its seed, and where its Tune directory was moved (run-dir relative).
+RESTARTS = "restarts"
+ATTEMPT_ARCHIVE, ATTEMPT_ITERATION, ATTEMPT_SPENT = "archive", "iteration", "spent"
+ATTEMPT_SEED, ATTEMPT_EXPERIMENT = "seed", "tune_experiment_path"
 
 #: The order of the keys in a policy record (events last: they grow).
 RECORD_KEYS = (
@@ -134,6 +140,18 @@ RECORD_KEYS = (
     EVENTS,
 )
 
+
+def policy_env_steps(record: Mapping[str, Any]) -> Optional[float]:
+    """Env steps a policy record spent in all: its final attempt's and every abandoned attempt's."""
+    final = record.get(ENV_STEPS)
+    if final is None:
+        return None
+    steps_key = "num_env_steps_sampled_lifetime"  # the counted stop key of env steps (RLlib's name)
+    return float(final) + sum(
+        float((a.get(ATTEMPT_SPENT) or {}).get(steps_key, 0.0)) for a in record.get(RESTARTS) or []
+    )
+
+
 # --- Event keys and names. ------------------------------------------------------------------------
 EVENT_TIME = "time"
 EVENT_NAME = "event"
@@ -147,6 +165,7 @@ EVENT_ARCHIVE_ADOPTED = "archive_adopted"  # archive written, then killed before
 EVENT_FINISHED = "finished"
 EVENT_INTERRUPTED = "interrupted"
 EVENT_FAILED = "failed"
+EVENT_ABANDONED = "abandoned"  # an attempt ended early for an infeasible constraint; the next one follows
 
 # --- Status values. -------------------------------------------------------------------------------
 STATUS_RUNNING = "running"  # Tune run started (or resumed); not known to have ended

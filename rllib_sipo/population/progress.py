@@ -205,6 +205,7 @@ POPULATION_HEADERS = (
     "policy",
     "status",
     "seed",
+    "restarts",
     "env steps",
     "wall s",
     "return",
@@ -229,7 +230,8 @@ def population_rows(manifest: Mapping[str, Any], relative_to: Optional[str] = No
                 str(record.get(M.POLICY)),
                 str(record.get(M.STATUS)),
                 str(record.get(M.SEED)),
-                fmt(record.get(M.ENV_STEPS)),
+                str(len(record.get(M.RESTARTS) or [])),
+                fmt(M.policy_env_steps(record)),
                 fmt(record.get(M.WALL_TIME_S)),
                 fmt(record.get(M.FINAL_RETURN)),
                 fmt(record.get(M.ARCHIVE_RETURN_MEAN)),
@@ -248,6 +250,8 @@ def population_table(manifest: Mapping[str, Any]) -> str:
     run_dir = manifest.get(M.RUN_DIR, "")
     title = f"SIPO population: {run_dir}  ({len(manifest.get(M.POLICIES, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
     legend = (
+        "restarts: attempts abandoned for an infeasible constraint (sipo.restart_infeasible; seed and return are "
+        "the final attempt's, env steps all attempts'); "
         "return: training episode_return_mean at the end; archive return: mean over the archive's episodes; "
         "lambda_j, D_j: final multiplier and diversity against archive j; constraint j: active (lambda_j moved), "
         "vacuous (D_j above delta, lambda_j 0 all along: plain PPO), infeasible (lambda_j at lambda_max with "

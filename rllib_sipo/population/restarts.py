@@ -42,14 +42,6 @@ RESTART_SEED_STRIDE = 100_003
 COUNTED_STOP_KEYS = (progress.ENV_STEPS_KEY, progress.TRAINING_ITERATION_KEY, progress.TIME_TOTAL_KEY)
 #: An attempt is abandoned only while at least this fraction of the policy's budget would be left.
 MIN_BUDGET_FRACTION_LEFT = 0.5
-#: Manifest record key: one entry per abandoned attempt of the policy, in order.
-RESTARTS_KEY = "restarts"
-#: Manifest event of an abandoned attempt.
-EVENT_ABANDONED = "abandoned"
-#: Keys of one abandoned attempt's entry: the archive whose constraint ended it, its last iteration, what
-#: it spent of each counted stop key, its seed, and where its Tune directory was moved (run-dir relative).
-ATTEMPT_ARCHIVE, ATTEMPT_ITERATION, ATTEMPT_SPENT = "archive", "iteration", "spent"
-ATTEMPT_SEED, ATTEMPT_EXPERIMENT = "seed", "tune_experiment_path"
 
 
 def restart_seed(seed: int, restarts: int) -> int:
@@ -67,7 +59,7 @@ def spent(result: Mapping[str, Any]) -> Dict[str, float]:
 
 
 def _spent_total(key: str, abandoned: Sequence[Mapping[str, Any]]) -> float:
-    return sum(float(attempt.get(ATTEMPT_SPENT, {}).get(key, 0.0)) for attempt in abandoned)
+    return sum(float(attempt.get(M.ATTEMPT_SPENT, {}).get(key, 0.0)) for attempt in abandoned)
 
 
 def remaining_stop(stop: Mapping[str, Any], abandoned: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
@@ -78,12 +70,6 @@ def remaining_stop(stop: Mapping[str, Any], abandoned: Sequence[Mapping[str, Any
             left = stop[key] - _spent_total(key, abandoned)
             out[key] = int(round(left)) if isinstance(stop[key], int) else left
     return out
-
-
-def env_steps_with_restarts(record: Mapping[str, Any]) -> float:
-    """Env steps a policy record spent in all: its final attempt's and every abandoned one's."""
-    final = progress.as_float(record.get(M.ENV_STEPS)) or 0.0
-    return final + _spent_total(progress.ENV_STEPS_KEY, record.get(RESTARTS_KEY) or [])
 
 
 def counted_keys(stop: Mapping[str, Any]) -> List[str]:

@@ -384,6 +384,7 @@ def test_population_table_has_one_row_per_policy():
         "1",
         "finished",
         "0",
+        "0",  # restarts: none
         "100",
         "3.21",
         "1",

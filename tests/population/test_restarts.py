@@ -11,7 +11,7 @@ import os
 import pytest
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.population import driver
+from rllib_sipo.population import driver, progress
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import restarts as R
 from rllib_sipo.population.experiment import ExperimentSpecError, SIPOPopulationSettings
@@ -49,13 +49,13 @@ def test_restart_due_needs_one_archive_violated_in_every_iteration_of_the_window
 
 def test_remaining_stop_and_budget_left():
     stop = {STEPS: 1000, "env_runners/episode_return_mean": 0.9}
-    abandoned = [{R.ATTEMPT_SPENT: {STEPS: 200.0}}, {R.ATTEMPT_SPENT: {STEPS: 150.0}}]
+    abandoned = [{M.ATTEMPT_SPENT: {STEPS: 200.0}}, {M.ATTEMPT_SPENT: {STEPS: 150.0}}]
     assert R.remaining_stop(stop, abandoned) == {STEPS: 650, "env_runners/episode_return_mean": 0.9}
     assert R.remaining_stop(stop, []) == stop
     assert R.budget_fraction_left(stop, {STEPS: 250.0}) == pytest.approx(0.75)
     assert R.counted_keys(stop) == [STEPS]
-    record = {M.ENV_STEPS: 650.0, R.RESTARTS_KEY: abandoned}
-    assert R.env_steps_with_restarts(record) == 1000.0
+    record = {M.ENV_STEPS: 650.0, M.RESTARTS: abandoned}
+    assert M.policy_env_steps(record) == 1000.0
     assert R.restart_seed(5, 0) == 5 and R.restart_seed(5, 2) == 5 + 2 * R.RESTART_SEED_STRIDE
 
 
@@ -132,14 +132,14 @@ def test_an_infeasible_attempt_is_abandoned_and_the_policy_retrains_within_its_b
     with open(os.path.join(run_dir, M.MANIFEST_FILE)) as handle:
         manifest = json.load(handle)
     first, second = manifest[M.POLICIES]
-    assert not first.get(R.RESTARTS_KEY)  # no archives, no constraint: never abandoned
-    (abandoned,) = second[R.RESTARTS_KEY]
-    assert abandoned[R.ATTEMPT_ARCHIVE] == 1 and abandoned[R.ATTEMPT_ITERATION] == 2
-    assert abandoned[R.ATTEMPT_SEED] == 3 + 1
-    spent = abandoned[R.ATTEMPT_SPENT][STEPS]
+    assert not first.get(M.RESTARTS)  # no archives, no constraint: never abandoned
+    (abandoned,) = second[M.RESTARTS]
+    assert abandoned[M.ATTEMPT_ARCHIVE] == 1 and abandoned[M.ATTEMPT_ITERATION] == 2
+    assert abandoned[M.ATTEMPT_SEED] == 3 + 1
+    spent = abandoned[M.ATTEMPT_SPENT][STEPS]
     assert 400 <= spent < 600
     # Its Tune directory is kept aside, with the two iterations it trained.
-    aside = os.path.join(run_dir, abandoned[R.ATTEMPT_EXPERIMENT])
+    aside = os.path.join(run_dir, abandoned[M.ATTEMPT_EXPERIMENT])
     (trial,) = [d for d in os.listdir(aside) if os.path.isdir(os.path.join(aside, d))]
     with open(os.path.join(aside, trial, "result.json")) as handle:
         assert len([line for line in handle if line.strip()]) == 2
@@ -148,8 +148,13 @@ def test_an_infeasible_attempt_is_abandoned_and_the_policy_retrains_within_its_b
     assert second[M.SEED] == second[M.CONFIG]["seed"] == 3 + 1 + R.RESTART_SEED_STRIDE
     assert second[M.STOP] == {STEPS: BUDGET[STEPS] - int(round(spent))}
     assert second[M.STATUS] == M.STATUS_FINISHED and second[M.CONSTRAINT_SATISFIED] == {"1": 0.0}
-    assert BUDGET[STEPS] <= R.env_steps_with_restarts(second) < BUDGET[STEPS] + 400
-    events = [e for e in second[M.EVENTS] if e["event"] == R.EVENT_ABANDONED]
+    assert BUDGET[STEPS] <= M.policy_env_steps(second) < BUDGET[STEPS] + 400
+    table = progress.population_markdown(manifest).splitlines()
+    header = next(line for line in table if "restarts" in line and "policy" in line)
+    row = next(line for line in table if line.split("|")[1].strip() == "2")
+    cells = dict(zip([c.strip() for c in header.split("|")], [c.strip() for c in row.split("|")]))
+    assert cells["restarts"] == "1" and float(cells["env steps"]) >= BUDGET[STEPS]
+    events = [e for e in second[M.EVENTS] if e["event"] == M.EVENT_ABANDONED]
     assert len(events) == 1 and "infeasible" in events[0]["detail"] and "iteration 2" in events[0]["detail"]
     # A rerun of the same call finds the population finished: nothing is retrained or moved.
     before = sorted(os.listdir(run_dir))
