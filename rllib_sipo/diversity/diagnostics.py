@@ -6,7 +6,8 @@ A constraint ``D_j >= delta`` (Eq. 2) can fail silently in two opposite ways:
   intrinsic reward never enters the objective (Eq. 6 with ``lambda_j = 0``): this policy is plain
   PPO, and whatever it finds, it found by chance. Usually ``delta`` is on the wrong scale (e.g. copied
   from a task with other features or episode lengths).
-* **infeasible**: ``lambda_j`` sits at ``lambda_max`` for many dual steps while ``D_j < delta``. The
+* **infeasible**: ``lambda_j`` sits at ``lambda_max`` for many dual steps while ``D_j < delta``, and
+  ``D_j < delta`` still at the last step (met by then, the constraint was active: it took a while). The
   clipped multiplier (Thm. 5.1) is at its bound, the intrinsic reward has its full weight, and the
   policy still cannot reach ``delta``: the threshold is too high for this task, features and
   budget (or ``alpha * lambda_max`` too small against the task reward).
@@ -91,7 +92,7 @@ def diagnose_constraint(
         final_lambda=float(lam[-1]),
         final_diversity=float(div[-1]),
     )
-    if run >= infeasible_steps:
+    if run >= infeasible_steps and margin[-1] < 0:
         message = (
             f"{name} is INFEASIBLE: lambda_{archive} sat at lambda_max={lambda_max:g} for {run} dual steps in a row "
             f"while D_{archive} < delta (last D_{archive}={div[-1]:.4g}). The full intrinsic weight cannot reach delta: "
@@ -113,4 +114,6 @@ def diagnose_constraint(
         f"{name} is active: lambda_{archive} moved (max {lam.max():.3g}, last {lam[-1]:.3g}); last D_{archive}="
         f"{div[-1]:.4g} ({met})."
     )
+    if run >= infeasible_steps:  # infeasible for a while, then met: the constraint did its work
+        message += f" Before that, lambda_{archive} sat at lambda_max with D_{archive} < delta for {run} dual steps in a row."
     return ConstraintDiagnosis(state=ACTIVE, message=message, **common)

@@ -34,6 +34,15 @@ def test_infeasible_when_lambda_sits_at_max_with_d_below_delta():
     assert "lower delta" in d.message
 
 
+def test_infeasible_for_a_while_then_met_is_active_and_says_so():
+    """A PBT member (or any policy) that sat at the bound early and met delta by the end is not infeasible."""
+    lambdas = [1.0] * 6 + [0.5, 0.0]
+    diversities = [250.0] * 6 + [320.0, 330.0]
+    d = diagnose_constraint(lambdas, diversities, delta=300.0, lambda_max=1.0)
+    assert d.state == ACTIVE and d.steps_at_max_violated == 6
+    assert "(met)" in d.message and "for 6 dual steps in a row" in d.message
+
+
 def test_at_the_bound_but_met_is_active_not_infeasible():
     d = diagnose_constraint([1.0] * 8, [310.0] * 8, delta=300.0, lambda_max=1.0)
     assert d.state == ACTIVE and "(met)" in d.message
