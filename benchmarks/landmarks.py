@@ -75,6 +75,9 @@ RESTART_METHODS = {
     "wd-auto-restart": ("wd-auto", {"restart_infeasible": 3}),
     "rbf-restart": ("rbf", {"restart_infeasible": 3}),
     "rbf-auto-restart": ("rbf-auto", {"restart_infeasible": 3}),
+    # Restarts alone: repeated PPO (alpha = 0, no intrinsic reward) whose attempts are still abandoned when
+    # D_j < delta at lambda_max (the multipliers move, they weigh nothing): how much is rejection sampling.
+    "ppo-restart": ("ppo", {"restart_infeasible": 3}),
 }
 for _name, (_base, _settings) in RESTART_METHODS.items():
     METHODS[_name] = (f"{METHODS[_base][0]} restarts", METHODS[_base][1], METHODS[_base][2])
