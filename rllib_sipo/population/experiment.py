@@ -17,6 +17,7 @@ Ray 2.61 removed the ``rllib`` command; ``rllib-sipo train file X.yaml`` reads t
         archive_episodes: 20
         archive_explore: true
         max_concurrent: 2           # sweeps: populations trained at once (default 1)
+        restart_infeasible: 3       # restarts per policy whose constraint is infeasible early (default 0)
 
 Config dicts are applied with ``SIPOConfig().update_from_dict(...)`` (RLlib's classic path), except
 the SIPO settings, which go through ``SIPOConfig.training(...)`` so derived settings (the episode
