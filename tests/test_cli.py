@@ -351,6 +351,15 @@ def test_bad_settings_and_envs_exit_2_before_ray_with_nothing_written(tmp_path):
         assert not storage.exists()
     result = run_cli("train", "file", path, "--storage-path", str(storage), "--stop", "{oops", timeout=60)
     assert result.returncode == cli.EXIT_BAD_INPUT
+    # The sipo: block reaches the driver's checks: restarts without a multiplier to read are refused.
+    sipo = {"num_policies": 2, "archive_episodes": 5, "restart_infeasible": 2}
+    restarts = write_experiment(tmp_path, name="restarts", sipo=sipo)
+    filtered = run_cli(
+        *("train", "file", restarts, "--storage-path", str(storage), "--config", '{"constraint_mode": "filter"}'),
+        timeout=120,
+    )
+    assert filtered.returncode == cli.EXIT_BAD_INPUT and "sipo.restart_infeasible=2" in filtered.stderr
+    assert "no multiplier" in filtered.stderr and not storage.exists()
     assert "--stop '{\"num_env_steps_sampled_lifetime\": 20000}'" in result.stderr and "lr" not in result.stderr
 
 
