@@ -115,5 +115,7 @@ def diagnose_constraint(
         f"{div[-1]:.4g} ({met})."
     )
     if run >= infeasible_steps:  # infeasible for a while, then met: the constraint did its work
-        message += f" Before that, lambda_{archive} sat at lambda_max with D_{archive} < delta for {run} dual steps in a row."
+        message += (
+            f" Before that, lambda_{archive} sat at lambda_max with D_{archive} < delta for {run} dual steps in a row."
+        )
     return ConstraintDiagnosis(state=ACTIVE, message=message, **common)
