@@ -699,8 +699,9 @@ class _Population:
         return tune.Tuner(TRAINABLE, param_space=config, run_config=run_config)
 
     def _stopper(self, config, stop: Mapping[str, Any], record: Dict[str, Any]):
-        """Tune's stop of this attempt: the dict, or with restarts left the stopper that may abandon it."""
-        if not self.settings.restart_infeasible:
+        """Tune's stop of this attempt: the dict, or (constrained policies, restarts on) the stopper that may
+        abandon it. Policy 1 has no constraint (and, with ``delta: auto``, no ``delta`` yet)."""
+        if not self.settings.restart_infeasible or not config.archives:
             return dict(stop)
         return self._restart_stopper(config, stop, record)
 
@@ -721,7 +722,7 @@ class _Population:
     ) -> Optional[Dict[str, Any]]:
         """The abandonment of a trial that ended before ``stop``, replayed from its results (None: not abandoned)."""
         path = storage.join(trial_path, CAL.RESULT_FILE)
-        if not self.settings.restart_infeasible or not storage.exists(path):
+        if not self.settings.restart_infeasible or not wanted.get(X.CONFIG_ARCHIVES) or not storage.exists(path):
             return None
         config = build_sipo_config({k: v for k, v in wanted.items() if k not in X.DRIVER_OWNED_KEYS})
         stopper = self._restart_stopper(config, stop, record)

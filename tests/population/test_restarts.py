@@ -161,3 +161,15 @@ def test_an_infeasible_attempt_is_abandoned_and_the_policy_retrains_within_its_b
     again = driver.train_population(dict(INFEASIBLE), 2, run_dir, BUDGET, **kwargs)
     assert sorted(os.listdir(run_dir)) == before
     assert [e["event"] for e in again.manifest[M.POLICIES][1][M.EVENTS]].count(M.EVENT_STARTED) == 2
+
+
+def test_restarts_with_delta_auto_train_policy_1_before_delta_is_chosen(ray_session, tmp_path):
+    """Seen failing: policy 1's stopper was built with delta='auto' (float('auto')) before calibration."""
+    run_dir = str(tmp_path / "auto")
+    config = {**TINY, "delta": "auto", "seed": 3}
+    result = driver.train_population(
+        config, 2, run_dir, {STEPS: 400}, archive_episodes=4, restart_infeasible=1, progress_output=False
+    )
+    first, second = result.manifest[M.POLICIES]
+    assert first[M.STATUS] == second[M.STATUS] == M.STATUS_FINISHED
+    assert isinstance(second[M.CONFIG]["delta"], float)  # the calibrated value
