@@ -119,6 +119,10 @@ RUN_HERE = [
         "--methods fix-l filter dipg ce rspo pbt --out runs/compare"
     ),
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks cooperative --seeds 0 1 --out runs/compare",
+    (
+        "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods wd-restart --seeds 6 7 8 9 10 11 "
+        "--out runs/landmarks"
+    ),
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
