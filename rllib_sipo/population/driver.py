@@ -363,6 +363,11 @@ class _Population:
             config[X.CONFIG_SEED] = R.restart_seed(config[X.CONFIG_SEED], restarts)
         return config
 
+    def _attempt_configs(self, base, index: int, checkpoints: Sequence[str], restarts: int):
+        """The attempt's config to train (paths in this run directory) and to record (run-dir relative)."""
+        wanted = self._attempt_config(base, self.run_dir, index, checkpoints, restarts)
+        return wanted, jsonable(self._attempt_config(base, "", index, checkpoints, restarts))
+
     def _path(self, relative: Optional[str]) -> Optional[str]:
         """Manifest paths are relative to the run directory, so a run directory can be moved or synced."""
         return storage.join(self.run_dir, relative) if relative else None
@@ -524,8 +529,7 @@ class _Population:
         base = self._base_for(index)
         checkpoints = earlier_checkpoints(self.manifest, index)
         abandoned = record.get(M.RESTARTS) or []
-        wanted = self._attempt_config(base, self.run_dir, index, checkpoints, len(abandoned))
-        recorded = jsonable(self._attempt_config(base, "", index, checkpoints, len(abandoned)))
+        wanted, recorded = self._attempt_configs(base, index, checkpoints, len(abandoned))
         config_changed = record.get(M.CONFIG) is not None and (
             record.get(M.CONFIG) != recorded or record.get(M.STOP) != jsonable(R.remaining_stop(self.stop, abandoned))
         )
@@ -535,8 +539,7 @@ class _Population:
                 index, M.EVENT_RESTARTED, f"the config changed; {len(abandoned)} abandoned attempt(s) no longer count"
             )
             record[M.RESTARTS] = abandoned = []
-            wanted = self._attempt_config(base, self.run_dir, index, checkpoints, 0)
-            recorded = jsonable(self._attempt_config(base, "", index, checkpoints, 0))
+            wanted, recorded = self._attempt_configs(base, index, checkpoints, 0)
         self._record_attempt(index, record, wanted, recorded, abandoned)
         record[M.ATTEMPTS] = record.get(M.ATTEMPTS, 0) + 1
         record[M.ERROR] = None
@@ -561,8 +564,7 @@ class _Population:
                     if ended is None:
                         break
                     abandoned = self._abandon_attempt(index, record, ended)
-                    wanted = self._attempt_config(base, self.run_dir, index, checkpoints, len(abandoned))
-                    recorded = jsonable(self._attempt_config(base, "", index, checkpoints, len(abandoned)))
+                    wanted, recorded = self._attempt_configs(base, index, checkpoints, len(abandoned))
                     self._record_attempt(index, record, wanted, recorded, abandoned)
                     config_changed = False
                     self.manifest.save()
@@ -710,7 +712,7 @@ class _Population:
         return R.InfeasibleRestartStopper(
             stop,
             self.stop,
-            {key: sum(a[M.ATTEMPT_SPENT].get(key, 0.0) for a in abandoned) for key in R.COUNTED_STOP_KEYS},
+            R.spent_by(abandoned),
             delta=config.delta,
             lambda_max=config.lambda_max,
             patience=self.settings.restart_patience,

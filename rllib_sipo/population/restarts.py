@@ -58,16 +58,20 @@ def spent(result: Mapping[str, Any]) -> Dict[str, float]:
     return out
 
 
-def _spent_total(key: str, abandoned: Sequence[Mapping[str, Any]]) -> float:
-    return sum(float(attempt.get(M.ATTEMPT_SPENT, {}).get(key, 0.0)) for attempt in abandoned)
+def spent_by(abandoned: Sequence[Mapping[str, Any]]) -> Dict[str, float]:
+    """What the ``abandoned`` attempts spent together, per counted stop key."""
+    return {
+        key: sum(float((attempt.get(M.ATTEMPT_SPENT) or {}).get(key, 0.0)) for attempt in abandoned)
+        for key in COUNTED_STOP_KEYS
+    }
 
 
 def remaining_stop(stop: Mapping[str, Any], abandoned: Sequence[Mapping[str, Any]]) -> Dict[str, Any]:
     """The stop of the next attempt: each counted key less what ``abandoned`` attempts spent, others as given."""
-    out = dict(stop)
+    out, used = dict(stop), spent_by(abandoned)
     for key in stop:
         if key in COUNTED_STOP_KEYS:
-            left = stop[key] - _spent_total(key, abandoned)
+            left = stop[key] - used[key]
             out[key] = int(round(left)) if isinstance(stop[key], int) else left
     return out
 
