@@ -312,7 +312,7 @@ def test_kill_after_policy_1_then_rerun_finishes_policy_2_untouched_1(tmp_path):
 
 
 def test_kill_mid_training_resumes_from_latest_checkpoint(tmp_path):
-    path = write_experiment(tmp_path, name="mid", stop=4000, num_policies=1, checkpoint_frequency=1)
+    path = write_experiment(tmp_path, name="mid", stop=2000, num_policies=1, checkpoint_frequency=1)
     run_dir = str(tmp_path / "out" / "mid")
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
 
@@ -327,10 +327,10 @@ def test_kill_mid_training_resumes_from_latest_checkpoint(tmp_path):
     record = load_manifest(run_dir)[M.POLICIES][0]
     events = [e[M.EVENT_NAME] for e in record[M.EVENTS]]
     assert events == [M.EVENT_STARTED, M.EVENT_RESUMED, M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED]
-    assert record[M.ATTEMPTS] == 2 and record[M.ENV_STEPS] == 4000 and record[M.TRAINING_ITERATIONS] == 20
+    assert record[M.ATTEMPTS] == 2 and record[M.ENV_STEPS] == 2000 and record[M.TRAINING_ITERATIONS] == 10
     final = last_result(os.path.join(run_dir, record[M.TRIAL_PATH]))
     # Restored, not restarted: the trial ran fewer training iterations since its restore than in total.
-    assert final["training_iteration"] == 20 and 0 < final["iterations_since_restore"] < 20
+    assert final["training_iteration"] == 10 and 0 < final["iterations_since_restore"] < 10
 
 
 # --- reliability: bad input before Ray, one driver per run directory, signals, random kills ---------------

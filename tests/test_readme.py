@@ -7,8 +7,8 @@
   fails :func:`test_every_documented_command_is_run_here_or_excused`, and so does a listed one the docs
   no longer show.
 - Commands that train for minutes or hours run here with a small budget: the same command with its
-  ``--stop`` replaced by :data:`SMOKE_STOP` and :data:`tests.tiny.TINY_TRAINING` merged into its
-  ``--config`` (``rllib-sipo train``), ``--episodes`` :data:`SMOKE_EPISODES` (``rllib-sipo evaluate``),
+  ``--stop`` replaced by :data:`SMOKE_STOP`, ``--num-policies`` by :data:`SMOKE_POLICIES` and
+  :data:`tests.tiny.TINY_TRAINING` merged into its ``--config`` (``rllib-sipo train``), ``--episodes`` :data:`SMOKE_EPISODES` (``rllib-sipo evaluate``),
   or the benchmark's own size options (:data:`BENCHMARK_SMOKE_ARGS`, appended: argparse keeps the last
   value). The benchmark smoke runs take a minute or more each on 2 cores and are marked ``slow``
   (``pytest -m slow``); every other command runs in the default suite.
@@ -45,6 +45,11 @@ TIMEOUT_S = 600
 
 SMOKE_STOP = {"num_env_steps_sampled_lifetime": 200}
 """Replaces the ``--stop`` of every documented ``rllib-sipo train``: one tiny iteration per policy."""
+SMOKE_POLICIES = "2"
+"""The ``--num-policies`` of every documented ``rllib-sipo train`` (the documented ones ask for 2 to 4)
+but PBT's, whose members train jointly in one trial and must number ``num_policies``: policy 2 trains
+against archive 1, which exercises each option's mechanism; every further policy only adds its
+start-up time (about 20 s on 2 cores)."""
 SMOKE_EPISODES = "2"
 """Replaces the ``--episodes`` of every documented ``rllib-sipo evaluate``."""
 
@@ -341,6 +346,8 @@ def smoke_version(command: str) -> list[str]:
     words = shlex.split(SYNOPSIS.get(command, command))
     if words[:2] == ["rllib-sipo", "train"]:
         words = _replace_option(words, "--stop", json.dumps(SMOKE_STOP))
+        if "pbt_members" not in _experiment_text(words):
+            words = _replace_option(words, "--num-policies", SMOKE_POLICIES)
         config = json.loads(_option(words, "--config") or "{}")
         words = _replace_option(words, "--config", json.dumps({**config, **TINY_TRAINING}))
     elif words[:2] == ["rllib-sipo", "evaluate"]:
@@ -350,6 +357,11 @@ def smoke_version(command: str) -> list[str]:
     if part in BENCHMARK_SMOKE_ARGS or script in BENCHMARK_SMOKE_ARGS:
         words = [*words, *BENCHMARK_SMOKE_ARGS.get(part, BENCHMARK_SMOKE_ARGS.get(script))]
     return words
+
+
+def _experiment_text(words: list[str]) -> str:
+    """The YAML file of ``rllib-sipo train file PATH ...`` as text ("" for ``train --env``)."""
+    return (REPO / words[3]).read_text() if words[2] == "file" else ""
 
 
 def _option(words: list[str], name: str):
