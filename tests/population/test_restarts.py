@@ -2,11 +2,14 @@
 
 The rule on constructed result histories, its refusals, and one real population in which policy 2's
 constraint cannot be met: its first attempt is abandoned after ``restart_patience`` iterations, the
-second trains with another seed and what was left of the budget, and a rerun retrains nothing.
+second trains with another seed and what was left of the budget, and a rerun retrains nothing; the
+same population through the CLI, SIGKILLed while the second attempt trains, resumes that attempt.
 """
 
+import glob
 import json
 import os
+import subprocess
 
 import pytest
 
@@ -172,3 +175,40 @@ def test_restarts_with_delta_auto_train_policy_1_before_delta_is_chosen(ray_sess
     )
     (first,) = result.manifest[M.POLICIES]
     assert first[M.STATUS] == M.STATUS_FINISHED and not first.get(M.RESTARTS)
+
+
+def test_a_kill_during_the_second_attempt_resumes_it_and_keeps_the_abandoned_one(tmp_path):
+    """SIGKILL of the CLI's process group once policy 2's second attempt has a checkpoint: the rerun resumes
+    that attempt (its seed, its share of the budget, from its checkpoint), neither abandoning it again nor
+    forgetting the first, whose Tune directory stays byte for byte as it was."""
+    from tests import test_cli as T
+
+    config = {key: value for key, value in INFEASIBLE.items() if key != "env"}
+    sipo = {"num_policies": 2, "archive_episodes": 4, "restart_infeasible": 1, "restart_patience": 2}
+    path = T.write_experiment(
+        tmp_path, name="restarted", stop=BUDGET[STEPS], checkpoint_frequency=1, config=config, sipo=sipo
+    )
+    run_dir = str(tmp_path / "out" / "restarted")
+    command = T.cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+    restarted = T.manifest_condition(run_dir, lambda m: len(m[M.POLICIES][1].get(M.RESTARTS) or []) == 1)
+
+    def second_attempt_checkpointed():
+        return restarted() and bool(glob.glob(os.path.join(run_dir, M.policy_dir(2), "SIPO_*", "checkpoint_000001")))
+
+    assert T.kill_when(command, second_attempt_checkpointed, log_path=str(tmp_path / "first.log")), "ended before"
+    before = T.load_manifest(run_dir)[M.POLICIES][1]
+    assert before[M.STATUS] == M.STATUS_RUNNING
+    (abandoned,) = before[M.RESTARTS]
+    aside = os.path.join(run_dir, abandoned[M.ATTEMPT_EXPERIMENT])
+    aside_digest = T.tree_digest(aside)
+
+    result = subprocess.run(command, cwd=T.REPO, capture_output=True, text=True, timeout=T.TIMEOUT_S)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    second = T.load_manifest(run_dir)[M.POLICIES][1]
+    assert second[M.RESTARTS] == before[M.RESTARTS] and T.tree_digest(aside) == aside_digest
+    assert second[M.SEED] == before[M.SEED] == 3 + 1 + R.RESTART_SEED_STRIDE and second[M.STOP] == before[M.STOP]
+    events = [e[M.EVENT_NAME] for e in second[M.EVENTS]]
+    assert events.count(M.EVENT_ABANDONED) == 1 and M.EVENT_RESUMED in events and events[-1] == M.EVENT_FINISHED
+    final = T.last_result(os.path.join(run_dir, second[M.TRIAL_PATH]))
+    assert 0 < final["iterations_since_restore"] < final["training_iteration"]  # restored, not trained again
+    assert BUDGET[STEPS] <= M.policy_env_steps(second) < BUDGET[STEPS] + 400
