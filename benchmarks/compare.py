@@ -98,6 +98,19 @@ TASKS = {
 }
 
 NAV_RBF, NAV_WD, COOP_WD = "navigation_4_rbf.yaml", "navigation_4_wd.yaml", "cooperative_landmarks_wd.yaml"
+#: What makes a SIPO example RSPO (navigation_4_rspo.yaml's header says where each value comes from).
+RSPO_KEYS = {
+    "diversity_measure": "ce",
+    "action_novelty_form": "rspo",
+    "constraint_mode": "filter",
+    "filter_intrinsic": "rejection_rate",
+    "intrinsic_reward_at": "every_step",
+    "diversity_aggregate": "mean",
+    "alpha": 0.01,
+    "lambda_init": 1.0,
+    "lambda_max": 1.0,
+}
+RSPO_COOPERATIVE_DELTA = 1.65  # 1.3 x D_1 = 1.27, policy 2's first iteration, 8000-step run of seed 0
 
 #: The methods, by command-line name. Overlays on the cooperative task map each navigation variant onto the
 #: cooperative SIPO-WD example (its ``delta``/``alpha`` are on auto, see its header); nothing was tuned per method.
@@ -166,9 +179,13 @@ METHODS: Dict[str, Method] = {
     "rspo": Method(
         "RSPO",
         "Zhou et al. 2022; App. D.3",
-        # No cooperative source: RSPO's thresholds are per task (not in the authors' repository) and none
-        # has been chosen for CooperativeLandmarks yet, so that task lists RSPO as pending.
-        {"navigation": Source("navigation_4_rspo.yaml")},
+        {
+            "navigation": Source("navigation_4_rspo.yaml"),
+            # navigation_4_rspo.yaml's RSPO keys on the cooperative example. Its threshold is per task (not in
+            # the authors' repository): App. B.6's 1.3 x D_1, as navigation's, with D_1 measured at policy 2's
+            # first iteration in an 8000-step run of this source (README, "Baselines and ablations compared").
+            "cooperative": Source(COOP_WD, {**RSPO_KEYS, "delta": RSPO_COOPERATIVE_DELTA}),
+        },
     ),
     "pbt": Method(
         "PBT",
