@@ -5,8 +5,8 @@ Every method trains its population through the same :func:`rllib_sipo.population
 ones), with the same env-step budget per policy on a task, the same seeds and the same scoring, so the
 rows of the table differ only by the method. Methods come from :data:`METHODS`: each names, per task, a
 tuned example and an overlay of config values on it. A method whose tuned example or config values do
-not exist on this checkout (RSPO on the cooperative task) is listed as pending and
-skipped; it runs as soon as its YAML and settings exist. PBT (``pbt_members``) goes through the same
+not exist on a checkout is listed as pending and skipped; it runs as soon as its YAML and
+settings exist. PBT (``pbt_members``) goes through the same
 driver, which trains its M policies jointly in one trial (M x the per-policy budget, so the same total
 env steps) and archives each member (``_JointPopulation`` in :mod:`rllib_sipo.population.driver`).
 
