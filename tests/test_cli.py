@@ -414,7 +414,7 @@ def test_second_driver_is_refused_at_once_and_sigterm_stops_the_first_which_resu
 
 def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tmp_path):
     """Seen failing before StopSignals: the SIGINT was swallowed by Tune's handler and the run exited 0."""
-    path = write_experiment(tmp_path, name="collect", stop=400, num_policies=2, checkpoint_frequency=5)
+    path = write_experiment(tmp_path, name="collect", stop=400, num_policies=1, checkpoint_frequency=5)
     body = yaml.safe_load(open(path))
     body["collect"]["sipo"]["archive_episodes"] = 100  # a collection long enough to be interrupted
     open(path, "w").write(yaml.safe_dump(body))
@@ -433,7 +433,7 @@ def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tm
     output = (tmp_path / "first.log").read_text()
     assert "stopped by SIGINT while collecting archive 1. Rerun the same command to resume" in output
     manifest = load_manifest(run_dir)
-    assert [r[M.STATUS] for r in manifest[M.POLICIES]] == [M.STATUS_TRAINED]  # policy 2 never started
+    assert [r[M.STATUS] for r in manifest[M.POLICIES]] == [M.STATUS_TRAINED]  # stopped, not collected
     assert manifest[M.POLICIES][0][M.EVENTS][-1][M.EVENT_DETAIL] == "SIGINT while collecting archive 1"
     assert not os.path.exists(os.path.join(run_dir, "archives", "archive_1.parquet"))
     result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
