@@ -281,6 +281,8 @@ def run_population(
         config["pbt_members"] = policies
     run_dir = out / task / method / f"seed{seed}"
     start = time.time()
+    # Every method runs the paper's Algorithm 1: the SIPO-WD examples' restart_infeasible is not passed on
+    # (restarts apply only to the Lagrangian methods and would favour them; benchmarks/landmarks.py compares them).
     result = train_population(
         config,
         policies,

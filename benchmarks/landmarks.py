@@ -5,13 +5,15 @@ examples and, as the no-diversity reference, the same driver and settings with `
 (repeated PPO). Each seed uses its own landmark layout (``env_config.layout_seed = seed``) and base
 seed. A policy's landmark is the one its archive episodes (``archive_episodes`` stochastic
 rollouts of the final policy, written by the driver) end on most often; the score of a seed is the
-number of distinct landmarks over its population. Every seed is reported, not a selection.
+number of distinct landmarks over its population. Every seed is reported, not a selection. Every
+method is the paper's Algorithm 1 (no restarts) but the ``-restart`` ones (:data:`RESTART_METHODS`).
 
     python benchmarks/landmarks.py                               # full: N_L 4 and 5, 6 seeds, 3 methods
     python benchmarks/landmarks.py --landmarks 4 --seeds 0 1 2 --methods rbf ppo
     python benchmarks/landmarks.py --steps 80000 --out runs/landmarks   # smaller budget per policy
     python benchmarks/landmarks.py --methods rbf wd --auto              # also delta/alpha "auto" rows
     python benchmarks/landmarks.py --methods rbf-step rbf-step-coreset  # exact vs coreset reward (issue 14)
+    python benchmarks/landmarks.py --methods wd-restart                 # the SIPO-WD examples as shipped (restarts)
 
 Runs are resumable (the driver's manifest): rerunning the same command skips finished populations.
 Writes ``landmarks.csv`` and ``landmarks.md`` into ``--out``. Reference: the paper's iterative
@@ -36,7 +38,7 @@ from rllib_sipo.evaluation.archive_landmarks import archive_main_landmark
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.calibration import CALIBRATION
 from rllib_sipo.population.driver import train_population
-from rllib_sipo.population.experiment import load_experiment_file
+from rllib_sipo.population.experiment import DEFAULT_RESTART_PATIENCE, load_experiment_file
 from rllib_sipo.population.progress import markdown_table
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
@@ -82,6 +84,10 @@ RESTART_METHODS = {
     # D_j < delta at lambda_max (the multipliers move, they weigh nothing): how much is rejection sampling.
     "ppo-restart": ("ppo", {"restart_infeasible": 3}),
 }
+#: Every other method runs the paper's Algorithm 1 (no restarts), whatever its example's ``sipo:`` block says,
+#: so that its rows compare measures and settings, not restart rules. The SIPO-WD examples ship with
+#: ``restart_infeasible: 3``: ``wd-restart`` (and ``wd-auto-restart``) run them as shipped.
+ALGORITHM_1 = {"restart_infeasible": 0, "restart_patience": DEFAULT_RESTART_PATIENCE}
 for _name, (_base, _settings) in RESTART_METHODS.items():
     METHODS[_name] = (f"{METHODS[_base][0]} restarts", METHODS[_base][1], METHODS[_base][2])
 #: method -> archived episodes per policy, where it differs from the tuned example's.
@@ -97,11 +103,7 @@ def run_population(
     config["env_config"] = {**config.get("env_config", {}), "layout_seed": seed}
     config["seed"] = 1000 * seed
     run_dir = out / f"nl{num_landmarks}" / method / f"seed{seed}"
-    settings = {
-        "restart_infeasible": spec.settings.restart_infeasible,
-        "restart_patience": spec.settings.restart_patience,
-        **RESTART_METHODS.get(method, (None, {}))[1],
-    }
+    settings = {**ALGORITHM_1, **RESTART_METHODS.get(method, (None, {}))[1]}
     start = time.time()
     result = train_population(
         config,

@@ -19,6 +19,12 @@
 #   gym_env_vectorize_mode vector_entry_point: speed only (issue 14): Navigation2DVector steps the 32 env
 #     copies as arrays; the same episodes as RLlib's sync vectorization, bit for bit
 #     (tests/envs/test_navigation_vector.py); sampling ~1.4x faster.
+#   restart_infeasible 3 (sipo block): ours (issue 15; README, "Restarting a policy whose constraint is
+#     infeasible"): a policy whose lambda_j sits at lambda_max below delta for 5 iterations in a row
+#     (restart_patience) trains again with another seed and what is left of its budget, at most 3 times.
+#     Measured with 6 seeds in each of three layout groups (0-5, held-out 6-11, fresh 12-17) against the
+#     paper's Algorithm 1 (restart_infeasible 0): N_L = 4 3.50 / 3.50 / 3.83 against 3.50 / 3.33 / 3.83,
+#     N_L = 5 4.33 / 4.67 / 4.67 against 4.50 / 4.33 / 4.33 landmarks; the same 160k env steps per policy.
 navigation-5-wd:
   run: SIPO
   env: Navigation2D
@@ -60,3 +66,4 @@ navigation-5-wd:
     num_policies: 5
     archive_episodes: 20
     archive_explore: true
+    restart_infeasible: 3
