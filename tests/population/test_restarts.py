@@ -192,8 +192,8 @@ def test_a_kill_during_the_second_attempt_resumes_it_and_keeps_the_abandoned_one
     command = T.cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
     restarted = T.manifest_condition(run_dir, lambda m: len(m[M.POLICIES][1].get(M.RESTARTS) or []) == 1)
 
-    def second_attempt_checkpointed():
-        return restarted() and bool(glob.glob(os.path.join(run_dir, M.policy_dir(2), "SIPO_*", "checkpoint_000001")))
+    def second_attempt_checkpointed():  # the second checkpoint: by then Tune's experiment state names the first
+        return restarted() and bool(glob.glob(os.path.join(run_dir, M.policy_dir(2), "SIPO_*", "checkpoint_000002")))
 
     assert T.kill_when(command, second_attempt_checkpointed, log_path=str(tmp_path / "first.log")), "ended before"
     before = T.load_manifest(run_dir)[M.POLICIES][1]
