@@ -128,6 +128,10 @@ RUN_HERE = [
         "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods wd-restart --seeds 6 7 8 9 10 11 "
         "--out runs/landmarks"
     ),
+    (
+        "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods wd wd-restart "
+        "--seeds 12 13 14 15 16 17 --out runs/landmarks"
+    ),
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
