@@ -123,6 +123,10 @@ RUN_HERE = [
         "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --seeds 0 1 2 3 4 5 "
         "--methods fix-l filter dipg ce rspo pbt --out runs/compare"
     ),
+    (
+        "python benchmarks/compare.py --tasks cooperative --methods rspo --seeds 0 --policies 2 --steps 8000 "
+        "--out runs/rspo-delta"
+    ),
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks cooperative --seeds 0 1 --out runs/compare",
     (
         "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods wd-restart --seeds 6 7 8 9 10 11 "
