@@ -98,18 +98,29 @@ TASKS = {
 }
 
 NAV_RBF, NAV_WD, COOP_WD = "navigation_4_rbf.yaml", "navigation_4_wd.yaml", "cooperative_landmarks_wd.yaml"
-#: What makes a SIPO example RSPO (navigation_4_rspo.yaml's header says where each value comes from).
-RSPO_KEYS = {
-    "diversity_measure": "ce",
-    "action_novelty_form": "rspo",
-    "constraint_mode": "filter",
-    "filter_intrinsic": "rejection_rate",
-    "intrinsic_reward_at": "every_step",
-    "diversity_aggregate": "mean",
-    "alpha": 0.01,
-    "lambda_init": 1.0,
-    "lambda_max": 1.0,
-}
+NAV_RSPO = "navigation_4_rspo.yaml"
+
+
+@functools.lru_cache(maxsize=None)
+def load_example(name: str):
+    """A tuned example, parsed once per process (callers copy its config before changing it)."""
+    return load_experiment_file(str(EXAMPLES / name))
+
+
+#: What makes a SIPO example RSPO: these settings, with navigation_4_rspo.yaml's values (its header says
+#: where each comes from), so the cooperative variant follows the example.
+RSPO_KEY_NAMES = (
+    "diversity_measure",
+    "action_novelty_form",
+    "constraint_mode",
+    "filter_intrinsic",
+    "intrinsic_reward_at",
+    "diversity_aggregate",
+    "alpha",
+    "lambda_init",
+    "lambda_max",
+)
+RSPO_KEYS = {name: load_example(NAV_RSPO).config[name] for name in RSPO_KEY_NAMES}
 RSPO_COOPERATIVE_DELTA = 1.65  # 1.3 x D_1 = 1.27, policy 2's first iteration, 8000-step run of seed 0
 
 #: The methods, by command-line name. Overlays on the cooperative task map each navigation variant onto the
@@ -180,7 +191,7 @@ METHODS: Dict[str, Method] = {
         "RSPO",
         "Zhou et al. 2022; App. D.3",
         {
-            "navigation": Source("navigation_4_rspo.yaml"),
+            "navigation": Source(NAV_RSPO),
             # navigation_4_rspo.yaml's RSPO keys on the cooperative example. Its threshold is per task (not in
             # the authors' repository): App. B.6's 1.3 x D_1, as navigation's, with D_1 measured at policy 2's
             # first iteration in an 8000-step run of this source (README, "Baselines and ablations compared").
@@ -222,12 +233,6 @@ def pending_reason(method: str, task: str) -> Optional[str]:
     except SIPOSettingsError as error:
         return f"its settings are not available here ({error})"
     return None
-
-
-@functools.lru_cache(maxsize=None)
-def load_example(name: str):
-    """A tuned example, parsed once per process (callers copy its config before changing it)."""
-    return load_experiment_file(str(EXAMPLES / name))
 
 
 def method_spec(method: str, task: str) -> Tuple[Dict[str, Any], int, Dict[str, Any]]:
