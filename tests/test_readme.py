@@ -8,8 +8,8 @@
   no longer show.
 - Commands that train for minutes or hours run here with a small budget: the same command with its
   ``--stop`` replaced by :data:`SMOKE_STOP`, ``--num-policies`` by :data:`SMOKE_POLICIES` and
-  :data:`tests.tiny.TINY_TRAINING` merged into its ``--config`` (``rllib-sipo train``), ``--episodes`` :data:`SMOKE_EPISODES` (``rllib-sipo evaluate``),
-  or the benchmark's own size options (:data:`BENCHMARK_SMOKE_ARGS`, appended: argparse keeps the last
+  :data:`tests.tiny.TINY_TRAINING` merged into its ``--config`` (``rllib-sipo train``), ``--episodes``
+  :data:`SMOKE_EPISODES` (``rllib-sipo evaluate``), or the benchmark's own size options (:data:`BENCHMARK_SMOKE_ARGS`, appended: argparse keeps the last
   value). The benchmark smoke runs take a minute or more each on 2 cores and are marked ``slow``
   (``pytest -m slow``); every other command runs in the default suite.
   They run in the order the docs show them, all in one scratch directory that is also ``$HOME`` (so
@@ -354,7 +354,7 @@ def smoke_version(command: str) -> list[str]:
     words = shlex.split(SYNOPSIS.get(command, command))
     if words[:2] == ["rllib-sipo", "train"]:
         words = _replace_option(words, "--stop", json.dumps(SMOKE_STOP))
-        if "pbt_members" not in _experiment_text(words):
+        if not _trains_jointly(words):
             words = _replace_option(words, "--num-policies", SMOKE_POLICIES)
         config = json.loads(_option(words, "--config") or "{}")
         words = _replace_option(words, "--config", json.dumps({**config, **TINY_TRAINING}))
@@ -367,9 +367,11 @@ def smoke_version(command: str) -> list[str]:
     return words
 
 
-def _experiment_text(words: list[str]) -> str:
-    """The YAML file of ``rllib-sipo train file PATH ...`` as text ("" for ``train --env``)."""
-    return (REPO / words[3]).read_text() if words[2] == "file" else ""
+def _trains_jointly(words: list[str]) -> bool:
+    """Whether ``rllib-sipo train file PATH ...`` names a PBT experiment (``pbt_members`` in its config)."""
+    from rllib_sipo.population.experiment import load_experiment_file
+
+    return words[2] == "file" and bool(load_experiment_file(str(REPO / words[3])).config.get("pbt_members"))
 
 
 def _option(words: list[str], name: str):
