@@ -568,9 +568,8 @@ class _Population:
                     self._record_attempt(index, record, wanted, recorded, abandoned)
                     config_changed = False
                     self.manifest.save()
-                # Trained and recorded: a stop from here on leaves the archive to collect on the rerun
-                # (the constraint diagnosis below is bookkeeping of the collection step).
-                self.signals.where = f"while collecting archive {index}"
+                # Trained and recorded (_train moved `where` on): the constraint diagnosis below is bookkeeping
+                # of the collection step.
                 self._diagnose(index, record, wanted)
             self.signals.where = f"while collecting archive {index}"
             self._collect(index, record)
@@ -810,6 +809,10 @@ class _Population:
                 M.STATUS: M.STATUS_TRAINED,
             }
         )
+        if not self.signals.received:
+            # Before the save that says "trained": from then on a stop leaves the archive to collect on the
+            # rerun, and its message must say so (a Ctrl-C just after the save was seen reported as training).
+            self.signals.where = f"while collecting archive {index}"
         self.manifest.add_event(index, M.EVENT_TRAINED, f"final checkpoint {record[M.CHECKPOINT_PATH]}")
         if self.signals.received:  # it came as the trial reached its stop: trained, archive not yet collected
             raise DriverStopped(self.signals.received, self.signals.where)

@@ -195,3 +195,29 @@ def test_populations_and_sweeps_refuse_a_directory_another_driver_holds(tmp_path
             holder.kill()
             holder.wait()
         assert sorted(os.listdir(directory)) == [".rllib-sipo.lock", ".rllib-sipo.lock.json"]  # nothing written
+
+
+def test_once_the_manifest_says_trained_a_stop_is_reported_while_collecting(ray_session, tmp_path, monkeypatch):
+    """The Ctrl-C test (tests/test_cli.py) stops the driver as soon as the manifest says "trained"; it was seen
+    once reporting "while training policy 1", because `where` moved on only after that save. Here the
+    driver's `where` is read at the moment the "trained" event is saved."""
+    from rllib_sipo.population.signals import StopSignals
+
+    drivers_signals, where_when_trained = [], []
+
+    class RecordedSignals(StopSignals):
+        def __init__(self):
+            super().__init__()
+            drivers_signals.append(self)
+
+    add_event = M.Manifest.add_event
+
+    def recording_add_event(manifest, index, event, detail=""):
+        if event == M.EVENT_TRAINED:
+            where_when_trained.append(drivers_signals[-1].where)
+        add_event(manifest, index, event, detail)
+
+    monkeypatch.setattr(driver, "StopSignals", RecordedSignals)
+    monkeypatch.setattr(M.Manifest, "add_event", recording_add_event)
+    driver.train_population(dict(TINY), 2, str(tmp_path / "run"), STOP, progress_output=False, **KWARGS)
+    assert where_when_trained == ["while collecting archive 1", "while collecting archive 2"]
