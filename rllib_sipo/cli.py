@@ -22,6 +22,7 @@ import os
 import sys
 from typing import List, Optional
 
+from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import report, rollouts
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals
@@ -147,7 +148,11 @@ EVALUATE_DESCRIPTION = (
     "(per policy: return, success rate, episode length, landmarks reached; pairwise state EMD matrices; "
     "population diversity det(K), paper App. B.2) and PNG plots (trajectories over the arena, state-visitation "
     "heatmaps, the diversity matrix, learning curves of return, lambda_j and D_j against delta). Only the "
-    "report's own files are replaced; checkpoints, archives and the manifest are only read."
+    "report's own files are replaced; checkpoints, archives and the manifest are only read.\n\n"
+    "Trust: an RLlib checkpoint is a pickle, i.e. code, and loading one runs it with your rights. evaluate "
+    "loads only checkpoints inside RUN_DIR (a manifest path that leads outside it, by '..', an absolute path or "
+    "a symlink, is refused with exit 2) and warns when RUN_DIR's files belong to another user. Evaluate only run "
+    "directories you trust as you would a script (see docs/reliability.md)."
 )
 EVALUATE_EPILOG = """\
 examples:
@@ -240,7 +245,14 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def evaluate_command(args) -> int:
-    """Runs ``rllib-sipo evaluate`` for parsed ``args``; returns the exit code (2 on bad input)."""
+    """Runs ``rllib-sipo evaluate`` for parsed ``args``; returns the exit code (2 on bad input).
+
+    An RLlib checkpoint is a pickle, i.e. code: evaluating loads every finished policy's checkpoint and so
+    runs what it holds. Only checkpoints inside the run directory are loaded (a manifest path leading
+    outside it is refused, exit 2), and a run directory whose files belong to another user gets one
+    warning first (:func:`rllib_sipo.evaluation.rollouts.files_of_other_users`).
+    """
+    _warn_if_written_by_another_user(args.run_dir, args.policies)
     try:
         result = report.write_report(
             args.run_dir,
@@ -254,7 +266,7 @@ def evaluate_command(args) -> int:
             plots=not args.no_plots,
             bins=args.bins,
         )
-    except rollouts.EvaluationError as error:
+    except (rollouts.EvaluationError, storage.OutsideRunDirectory) as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     if not args.quiet:
@@ -264,6 +276,24 @@ def evaluate_command(args) -> int:
         + ", ".join(sorted(os.path.basename(p) for p in result.files.values()))
     )
     return EXIT_OK
+
+
+def _warn_if_written_by_another_user(run_dir: str, policies) -> None:
+    """One warning (stderr) when what ``evaluate`` would load from ``run_dir`` belongs to another user."""
+    owners = rollouts.files_of_other_users(run_dir, policies)
+    if not owners:
+        return
+    described = "; ".join(
+        f"uid {uid}: {', '.join(paths[:3])}{f' and {len(paths) - 3} more' if len(paths) > 3 else ''}"
+        for uid, paths in sorted(owners.items())
+    )
+    print(
+        f"rllib-sipo: warning: {run_dir} was written by another user ({described}; you are uid {os.getuid()}). "
+        "Its checkpoints are pickles, i.e. code: evaluating loads them and runs that code with your rights. "
+        "Go on only if you trust whoever wrote it as you would a script; otherwise stop now (Ctrl-C).",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -318,7 +348,11 @@ def build_parser() -> argparse.ArgumentParser:
         "every archive's episodes against every other archive, each archive's self-spread (its episodes against "
         "the rest of it: 'the same strategy again'), the delta and alpha that delta: auto / alpha: auto would choose "
         "(paper App. B.6), and a plain-language verdict per pair. Works on finished and partial populations; "
-        "trains nothing.",
+        "trains nothing. Trust: calibrate reads the archives (checksummed parquet) and unpickles no checkpoint, but "
+        "an RLlib checkpoint is a pickle, i.e. code, and loading one runs it, so every path the manifest names must "
+        "lie inside RUN_DIR (else exit 2); it also builds the population's recorded config, whose env module "
+        "syntax and callbacks class paths import code: use it on run directories you trust as you would a script "
+        "(see docs/reliability.md).",
     )
     calibrate.add_argument("run_dir", metavar="RUN_DIR", help="a population run directory")
     calibrate.add_argument("--c1", type=float, default=None, help="threshold margin over the self-spread (default 1.3)")
@@ -370,6 +404,22 @@ def _spec_from_args(args):
     return spec
 
 
+def check_run_directory(run_dir: str, sample_names: Optional[List[str]] = None) -> None:
+    """What ``train`` refuses about the run directory before Ray starts (exit 2): a manifest that is not
+    valid or names a path outside the run directory (``ManifestError``, ``storage.OutsideRunDirectory``),
+    of the population, or of a sweep (``sweep.json``) and of each of its samples (``sample_names``)."""
+    from rllib_sipo.population import manifest as M
+
+    if sample_names is None:
+        M.Manifest.load(run_dir)
+        return
+    from rllib_sipo.population import sweep as sweep_module
+
+    sweep_module.recorded_sample_dirs(run_dir)
+    for name in sample_names:
+        M.Manifest.load(storage.inside(run_dir, name, what="sweep sample directory"))
+
+
 def _init_ray(args) -> None:
     import ray
 
@@ -418,9 +468,11 @@ def _train(args) -> int:
     # Everything that can be refused is refused before Ray starts (exit 2), and a second driver on the
     # same directory at once (exit 3); the driver takes the same lock again (it is reentrant).
     if sweep:
-        sweep_module.check_sweep(spec.config, settings.num_policies, spec.stop, spec.num_samples, **kwargs)
+        samples = sweep_module.check_sweep(spec.config, settings.num_policies, spec.stop, spec.num_samples, **kwargs)
+        check_run_directory(run_dir, [sample.name for sample in samples])
     else:
         driver.check_population(spec.config, settings.num_policies, spec.stop, **kwargs)
+        check_run_directory(run_dir)
     lock = driver.hold_run_directory(run_dir, f"`rllib-sipo train` ({'sweep' if sweep else 'population'})")
     try:
         _init_ray(args)
@@ -490,6 +542,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 def _main(args) -> int:
     from rllib_sipo.population.driver import PopulationError, PopulationInterrupted, RunDirectoryInUse
     from rllib_sipo.population.experiment import ExperimentSpecError
+    from rllib_sipo.population.manifest import ManifestError
 
     try:
         if args.command == "evaluate":
@@ -510,7 +563,7 @@ def _main(args) -> int:
             print(population_status(args.run_dir))
             return EXIT_OK
         return _train(args)
-    except ExperimentSpecError as error:
+    except (ExperimentSpecError, ManifestError, storage.OutsideRunDirectory) as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except RunDirectoryInUse as error:

@@ -43,6 +43,82 @@ def join(base: str, *parts: str) -> str:
     return os.path.join(base, *parts) if not is_uri(base) else posixpath.join(base, *parts)
 
 
+class OutsideRunDirectory(ValueError):
+    """A path named by a run directory's files (a manifest's ``checkpoint_path``, ``archive_path``, ...)
+    that does not lie inside that run directory (see :func:`inside`)."""
+
+
+#: The rule :func:`inside` enforces, quoted in its messages and in docs/reliability.md.
+INSIDE_RULE = (
+    "every path a run directory's manifest names must lie inside that run directory once resolved "
+    "(symlinks followed), because rllib-sipo opens its archives and unpickles its checkpoints, and an "
+    "RLlib checkpoint is a pickle: loading one runs the code it holds"
+)
+
+
+def inside(run_dir: str, relative: str, *, what: str = "path", source: str = "") -> str:
+    """``run_dir/relative``, refused with :class:`OutsideRunDirectory` unless it lies inside ``run_dir``.
+
+    The trust boundary of a run directory: a manifest someone sends you must not be able to aim a read
+    (an archive) or an unpickle (a checkpoint) anywhere else on disk. Local paths (and ``file://`` URIs)
+    are resolved with ``os.path.realpath`` on both sides, so ``..`` components, absolute paths and symlinks
+    that lead out are all refused; an absolute path that resolves inside is accepted. Remote stores
+    (``s3://``, ``gs://``, ...) have no symlinks: ``relative`` must be a relative path whose ``..``
+    components stay inside. ``what`` names the path in the message (e.g. "policy 2's checkpoint_path"),
+    ``source`` the file that named it.
+    """
+    named = f"{what}={relative!r}" + (f" (in {source})" if source else "")
+    if not isinstance(relative, str) or not relative:
+        raise OutsideRunDirectory(
+            f"{named} is invalid: it must be a non-empty path relative to the run directory "
+            f"{run_dir}. Fix: restore the manifest the driver wrote, or use a new run directory."
+        )
+    local_root = _local_path(run_dir)
+    if is_uri(relative):
+        resolved, ok = relative, False
+    elif local_root is not None:
+        root = os.path.realpath(local_root)
+        resolved = os.path.realpath(os.path.join(root, relative))
+        ok = os.path.commonpath([root, resolved]) == root
+    else:  # a remote store: compared as strings, so no filesystem (and no network) is needed
+        root = str(run_dir).rstrip("/")
+        resolved = posixpath.normpath(posixpath.join(root.split("://", 1)[1], relative))
+        resolved = f"{root.split('://', 1)[0]}://{resolved}"
+        ok = not posixpath.isabs(relative) and (resolved == root or resolved.startswith(root + "/"))
+    if not ok:
+        raise OutsideRunDirectory(
+            f"{named} resolves to {resolved}, outside the run directory {run_dir}: {INSIDE_RULE}. "
+            "Nothing was opened. Fix: if you trust whoever wrote this run directory, copy that file or directory "
+            "into it and record its path relative to the run directory; otherwise do not use this run directory."
+        )
+    return join(run_dir, relative)
+
+
+def _local_path(path: str):
+    """The local path of a local path or ``file://`` URI; None for remote stores."""
+    if not is_uri(path):
+        return os.path.abspath(os.path.expanduser(str(path)))
+    if str(path).startswith("file://"):
+        return filesystem_and_path(path)[1]
+    return None
+
+
+def symlinks_leaving(run_dir: str, directory: str) -> list:
+    """The entries under the local ``directory`` (walked without following links) whose symlink
+    resolves outside ``run_dir``: what a loader handed ``directory`` could reach beyond it."""
+    root, top = _local_path(run_dir), _local_path(directory)
+    if root is None or top is None:
+        return []
+    root = os.path.realpath(root)
+    leaving = []
+    for parent, names, files in os.walk(top, followlinks=False):
+        for name in names + files:
+            path = os.path.join(parent, name)
+            if os.path.islink(path) and os.path.commonpath([root, os.path.realpath(path)]) != root:
+                leaving.append(path)
+    return sorted(leaving)
+
+
 def filesystem_and_path(path: str) -> Tuple[pafs.FileSystem, str]:
     """The pyarrow filesystem of ``path`` and the path inside it."""
     if is_uri(path):

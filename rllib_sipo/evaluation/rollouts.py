@@ -301,14 +301,39 @@ def finished_records(manifest: Dict[str, Any], policies: Optional[Sequence[int]]
     return records, skipped
 
 
-def checkpoint_config(checkpoint_path: str, archives: Sequence[str]):
+def confined_checkpoint(run_dir: str, relative: str, *, what: str = "checkpoint_path") -> str:
+    """The checkpoint directory ``run_dir/relative``, refused (``storage.OutsideRunDirectory``) unless it
+    and everything a loader could reach through it lie inside ``run_dir``: the directory itself once
+    resolved (:func:`rllib_sipo.archives.storage.inside`) and every symlink under it. The only way the
+    checkpoint loaders here get a path, because an RLlib checkpoint is a pickle: loading one runs its code.
+    """
+    checkpoint = storage.inside(run_dir, relative, what=what)
+    leaving = storage.symlinks_leaving(run_dir, checkpoint) if storage.is_dir(checkpoint) else []
+    if leaving:
+        raise storage.OutsideRunDirectory(
+            f"{what}={relative!r} holds symlinks that lead outside the run directory {run_dir} "
+            f"({', '.join(leaving[:3])}{', ...' if len(leaving) > 3 else ''}): {storage.INSIDE_RULE}. Nothing was "
+            "loaded. Fix: if you trust whoever wrote this run directory, replace the links by copies of their "
+            "targets; otherwise do not use this run directory."
+        )
+    return checkpoint
+
+
+def checkpoint_config(checkpoint_path: str, archives: Sequence[str], *, run_dir: Optional[str] = None):
     """The AlgorithmConfig a checkpoint was trained with, with ``archives`` replacing its archive paths.
 
     Reads RLlib's ``class_and_ctor_args.pkl``, as ``Algorithm.from_checkpoint`` does, and rebuilds the
-    config the way ``Algorithm.__init__`` does from a dict.
+    config the way ``Algorithm.__init__`` does from a dict. That file is a pickle: unpickling it runs
+    whatever code it names, with your rights, so pass only checkpoints you trust as you would a script.
+    With ``run_dir`` (what ``rllib-sipo evaluate`` passes), ``checkpoint_path`` is a path a run
+    directory's manifest names, relative to it or absolute, and is refused
+    (``storage.OutsideRunDirectory``) unless it lies inside ``run_dir`` (:func:`confined_checkpoint`):
+    a run directory can aim a load only within itself.
     """
     from ray.rllib.utils.checkpoints import Checkpointable
 
+    if run_dir is not None:
+        checkpoint_path = confined_checkpoint(run_dir, checkpoint_path)
     filesystem, inner = storage.filesystem_and_path(checkpoint_path)
     ctor_file = posixpath.join(inner, Checkpointable.CLASS_AND_CTOR_ARGS_FILE_NAME)
     try:
@@ -332,6 +357,37 @@ def checkpoint_config(checkpoint_path: str, archives: Sequence[str]):
     return config
 
 
+def files_of_other_users(run_dir: str, policies: Optional[Sequence[int]] = None) -> Dict[int, List[str]]:
+    """``{uid: [run-dir relative paths]}`` of what ``rllib-sipo evaluate`` would load from a local
+    ``run_dir`` (the directory, its manifest, every file under the finished policies' checkpoints) that
+    belongs to another user than this process's. Empty for remote storage, and where the run directory
+    cannot be read (evaluation then says why). A checkpoint is a pickle: loading one written by someone
+    else runs their code with your rights, which is why ``evaluate`` says so when this is not empty.
+    """
+    run_dir = storage.normalize(run_dir)
+    if storage.is_uri(run_dir) or not hasattr(os, "getuid"):
+        return {}
+    try:
+        records, _ = finished_records(load_manifest(run_dir), policies)
+        checkpoints = [confined_checkpoint(run_dir, r[M.CHECKPOINT_PATH]) for r in records]
+    except (EvaluationError, ValueError):
+        return {}
+    paths = [run_dir, M.Manifest.path_in(run_dir)]
+    for checkpoint in checkpoints:
+        paths.append(checkpoint)
+        for parent, names, files in os.walk(checkpoint):
+            paths += [os.path.join(parent, name) for name in names + files]
+    me, found = os.getuid(), {}
+    for path in paths:
+        try:
+            owner = os.lstat(path).st_uid
+        except OSError:
+            continue
+        if owner != me:
+            found.setdefault(owner, []).append(os.path.relpath(path, run_dir))
+    return found
+
+
 def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = None):
     """A local env runner holding the trained policy of ``record`` (see the module docstring, step 1).
 
@@ -343,24 +399,33 @@ def _load_runner(run_dir: str, record: Dict[str, Any], seed: Optional[int] = Non
 
     from rllib_sipo.algorithm.collect import sampling_env_runner
 
-    checkpoint = storage.join(run_dir, record[M.CHECKPOINT_PATH])
+    what = f"policy {record[M.POLICY]}'s checkpoint_path"
+    checkpoint = confined_checkpoint(run_dir, record[M.CHECKPOINT_PATH], what=what)
     if not storage.exists(checkpoint):
         raise EvaluationError(
             f"Policy {record[M.POLICY]}'s checkpoint {checkpoint} (population.json: {record[M.CHECKPOINT_PATH]!r}, "
             "relative to the run directory) does not exist. Fix: restore it, or evaluate the other policies with "
             "--policies."
         )
-    archives = [storage.join(run_dir, a) for a in (record.get(M.ARCHIVES_USED) or [])]
-    config = checkpoint_config(checkpoint, archives)
+    archives = [
+        storage.inside(run_dir, a, what=f"policy {record[M.POLICY]}'s {M.ARCHIVES_USED}")
+        for a in (record.get(M.ARCHIVES_USED) or [])
+    ]
+    config = checkpoint_config(record[M.CHECKPOINT_PATH], archives, run_dir=run_dir)
     if seed is not None:
         config.debugging(seed=seed)
     if record.get(M.MEMBER):  # PBT: every policy is a member module of one joint checkpoint; roll out this one
         play_as_member(config, member_index(record[M.MEMBER]))
+    relative = record[M.CHECKPOINT_PATH]
     runner = sampling_env_runner(config)
     try:
-        runner.restore_from_path(storage.join(checkpoint, COMPONENT_ENV_RUNNER))
+        runner.restore_from_path(confined_checkpoint(run_dir, storage.join(relative, COMPONENT_ENV_RUNNER), what=what))
         module = MultiRLModule.from_checkpoint(
-            storage.join(checkpoint, COMPONENT_LEARNER_GROUP, COMPONENT_LEARNER, COMPONENT_RL_MODULE)
+            confined_checkpoint(
+                run_dir,
+                storage.join(relative, COMPONENT_LEARNER_GROUP, COMPONENT_LEARNER, COMPONENT_RL_MODULE),
+                what=what,
+            )
         )
         runner.set_state({COMPONENT_RL_MODULE: module.get_state(inference_only=True)})
     except BaseException:
@@ -565,7 +630,7 @@ def read_learning_curves(run_dir: str, manifest: Dict[str, Any]) -> List[Learnin
         trial = record.get(M.TRIAL_PATH)
         if not trial:
             continue
-        path = storage.join(run_dir, trial, RESULT_FILE)
+        path = storage.inside(run_dir, storage.join(trial, RESULT_FILE), what=f"policy {record[M.POLICY]}'s trial_path")
         if not storage.exists(path):
             continue
         steps, returns = [], []

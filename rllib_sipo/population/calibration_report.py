@@ -11,6 +11,7 @@ from rllib_sipo.diversity.calibration import DEFAULT_C1, DEFAULT_C2, RULE_TEXT, 
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.calibration import CALIBRATION, CLOSE, DIFFERENT, SAME, diversity_report, trial_returns
 from rllib_sipo.population.experiment import build_sipo_config
+from rllib_sipo.population.feature_scale import scaled
 from rllib_sipo.population.progress import fmt, markdown_table
 
 
@@ -27,11 +28,12 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DE
             f"{run_dir} has no {M.MANIFEST_FILE}; pass a run directory printed by `rllib-sipo train`."
         )
     records = [r for r in manifest.data.get(M.POLICIES, []) if r.get(M.ARCHIVE_PATH)]
-    paths = [storage.join(run_dir, r[M.ARCHIVE_PATH]) for r in records]
+    paths = [storage.inside(run_dir, r[M.ARCHIVE_PATH], what=f"policy {r[M.POLICY]}'s archive_path") for r in records]
     paths = [p for p in paths if storage.exists(p)]
     if not paths:
         raise FileNotFoundError(f"{run_dir} holds no archive yet; calibration needs at least policy 1's archive.")
-    base = dict(manifest.data.get(M.CONFIG) or {})
+    # The population's recorded feature scale (policies 2..M trained with it), not the archives' extent.
+    base = scaled(dict(manifest.data.get(M.CONFIG) or {}), manifest.data)
     config = build_sipo_config({**base, "delta": 1.0, "alpha": 1.0, "archives": []})
     report = diversity_report(config, paths, c1=c1)
     names = [f"archive {r[M.POLICY]}" for r in records[: len(paths)]]
@@ -61,7 +63,9 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DE
     first = records[0]
     if first.get(M.TRIAL_PATH):
         try:
-            returns = trial_returns(storage.join(run_dir, first[M.TRIAL_PATH]))
+            returns = trial_returns(
+                storage.inside(run_dir, first[M.TRIAL_PATH], what=f"policy {first[M.POLICY]}'s trial_path")
+            )
             alpha = alpha_from_balance(task_return_range(returns), report["delta"][0], config.lambda_max, c2=c2)
             suggestion += f", alpha={fmt(alpha, 4)} (policy 1's return range, c2={c2}, lambda_max={config.lambda_max})"
         except (FileNotFoundError, ValueError) as error:

@@ -185,6 +185,55 @@ def policy_dir(index: int) -> str:
     return f"{POLICY_DIR_PREFIX}{index}"
 
 
+class ManifestError(ValueError):
+    """A ``population.json`` that cannot be used as it is (not JSON, another kind or format version,
+    a path outside its run directory): a rerun cannot fix it, so the CLI exits 2."""
+
+
+#: The per-policy keys that hold one path relative to the run directory, and those that hold a list of them.
+PATH_KEYS = (ARCHIVE_PATH, CHECKPOINT_PATH, TRIAL_PATH, TUNE_EXPERIMENT_PATH)
+PATH_LIST_KEYS = (ARCHIVES_USED,)
+#: Keys of a policy record's ``config`` that hold paths (the driver records them run-dir relative).
+CONFIG_PATH_LIST_KEYS = ("archives", "archive_policy_checkpoints")
+
+
+def check_paths(data: Mapping[str, Any], run_dir: str) -> None:
+    """Refuses (:class:`~rllib_sipo.archives.storage.OutsideRunDirectory`, a ``ValueError``) a manifest
+    naming any path that does not lie inside ``run_dir`` once resolved: every per-policy path
+    (:data:`PATH_KEYS`, :data:`PATH_LIST_KEYS`), every abandoned attempt's Tune directory and the
+    archive and checkpoint paths of each policy's recorded config. Nothing is opened first."""
+    for record in data.get(POLICIES) or []:
+        if not isinstance(record, Mapping):
+            raise ManifestError(
+                f"The manifest of {run_dir} holds a policy record {record!r} that is not a JSON object. It is "
+                "written atomically, so it was edited by hand; restore it or use a new run directory."
+            )
+        who = f"policy {record.get(POLICY)!r}'s"
+        named = [(key, record.get(key)) for key in PATH_KEYS if record.get(key) is not None]
+        for key in PATH_LIST_KEYS:
+            named += [(f"{key}[{n}]", p) for n, p in enumerate(_as_list(record.get(key), key, run_dir))]
+        for n, attempt in enumerate(record.get(RESTARTS) or []):
+            if isinstance(attempt, Mapping) and attempt.get(ATTEMPT_EXPERIMENT) is not None:
+                named.append((f"{RESTARTS}[{n}].{ATTEMPT_EXPERIMENT}", attempt[ATTEMPT_EXPERIMENT]))
+        config = record.get(CONFIG)
+        if isinstance(config, Mapping):
+            for key in CONFIG_PATH_LIST_KEYS:
+                named += [(f"config.{key}[{n}]", p) for n, p in enumerate(_as_list(config.get(key), key, run_dir))]
+        for key, path in named:
+            storage.inside(run_dir, path, what=f"{who} {key}", source=storage.join(run_dir, MANIFEST_FILE))
+
+
+def _as_list(value: Any, key: str, run_dir: str) -> list:
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise ManifestError(
+            f"{key}={value!r} in the manifest of {run_dir} is invalid: it must be a list of paths relative to "
+            "the run directory. It is written atomically, so it was edited by hand; restore it."
+        )
+    return value
+
+
 def migrate(data: Dict[str, Any]) -> Dict[str, Any]:
     """A manifest dict in the current format: version 1's ``iterations``/``iteration`` keys renamed.
 
@@ -195,7 +244,7 @@ def migrate(data: Dict[str, Any]) -> Dict[str, Any]:
     if version == FORMAT_VERSION:
         return data
     if version != LEGACY_FORMAT_VERSION:
-        raise ValueError(
+        raise ManifestError(
             f"population manifest format_version={version!r} is unknown: this rllib-sipo reads versions "
             f"{LEGACY_FORMAT_VERSION} and {FORMAT_VERSION}. Fix: use the rllib-sipo version that wrote it."
         )
@@ -234,28 +283,34 @@ class Manifest:
             return None
         try:
             data = json.loads(storage.read_text(path))
-        except json.JSONDecodeError as error:
-            raise ValueError(
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise ManifestError(
                 f"The population manifest {path!r} is not valid JSON ({error}). It is written atomically, "
                 "so it was edited by hand; restore it or use a new run directory."
             ) from None
+        if not isinstance(data, dict):
+            raise ManifestError(
+                f"The population manifest {path!r} holds a JSON {type(data).__name__}, not an object. It is written "
+                "atomically, so it was edited by hand; restore it or use a new run directory."
+            )
         if data.get(KIND_KEY) != KIND:
-            raise ValueError(
+            raise ManifestError(
                 f"{path!r} is not an rllib-sipo population manifest (kind={data.get(KIND_KEY)!r}, "
                 f"expected {KIND!r}); pass another run directory."
             )
         version = data.get(FORMAT_VERSION_KEY)
         if not isinstance(version, int) or isinstance(version, bool) or version < LEGACY_FORMAT_VERSION:
-            raise ValueError(
+            raise ManifestError(
                 f"The manifest {path!r} has format_version={version!r}: it must be an integer >= "
                 f"{LEGACY_FORMAT_VERSION}. It is written atomically, so it was edited by hand; restore it."
             )
         if version > FORMAT_VERSION:
-            raise ValueError(
+            raise ManifestError(
                 f"The manifest {path!r} has format version {version}, newer than this "
                 f"rllib-sipo writes ({FORMAT_VERSION}); upgrade rllib-sipo."
             )
         data = migrate(data)
+        check_paths(data, run_dir)
         # Paths inside are relative to the directory holding the manifest; a copied or synced run
         # directory is where it was loaded from now, whatever it recorded when it was written.
         data[RUN_DIR] = run_dir

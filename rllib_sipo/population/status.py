@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
-
 from rllib_sipo.archives import storage
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress
 from rllib_sipo.population.experiment import ExperimentSpecError
-from rllib_sipo.population.sweep import SAMPLE_DIR, SAMPLES, SWEEP_MANIFEST_FILE, SWEEP_TABLE_MD
+from rllib_sipo.population.sweep import SAMPLE_DIR, SAMPLES, SWEEP_MANIFEST_FILE, SWEEP_TABLE_MD, read_sweep_manifest
 
 
 def population_status(run_dir: str) -> str:
@@ -20,10 +18,11 @@ def population_status(run_dir: str) -> str:
     sweep_path = storage.join(run_dir, SWEEP_MANIFEST_FILE)
     if storage.exists(sweep_path):
         table = storage.join(run_dir, SWEEP_TABLE_MD)
-        recorded = json.loads(storage.read_text(sweep_path))
+        recorded = read_sweep_manifest(run_dir)
         parts = [f"SIPO sweep: {run_dir} ({len(recorded[SAMPLES])} samples)"]
         for sample in recorded[SAMPLES]:
-            sample_manifest = M.Manifest.load(storage.join(run_dir, sample[SAMPLE_DIR]))
+            sample_dir = storage.inside(run_dir, sample[SAMPLE_DIR], what=f"{SWEEP_MANIFEST_FILE}'s {SAMPLE_DIR}")
+            sample_manifest = M.Manifest.load(sample_dir)
             parts.append(
                 progress.population_table(sample_manifest.data)
                 if sample_manifest

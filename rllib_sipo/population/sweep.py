@@ -194,6 +194,41 @@ def _write_sweep_tables(sweep_dir: str, headers, rows) -> None:
     storage.write_text_atomic(storage.join(sweep_dir, SWEEP_TABLE_MD), progress.markdown_table(headers, rows) + "\n")
 
 
+def read_sweep_manifest(sweep_dir: str) -> Optional[Dict[str, Any]]:
+    """The recorded ``sweep.json`` of ``sweep_dir`` (None if there is none), refused with
+    ``ManifestError`` when it is not a JSON object and with ``storage.OutsideRunDirectory`` when a
+    sample directory it names does not lie inside ``sweep_dir``."""
+    import json
+
+    path = storage.join(sweep_dir, SWEEP_MANIFEST_FILE)
+    if not storage.exists(path):
+        return None
+    try:
+        recorded = json.loads(storage.read_text(path))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise M.ManifestError(
+            f"The sweep manifest {path!r} is not valid JSON ({error}). It is written atomically, so it was edited "
+            "by hand; restore it or use a new run directory."
+        ) from None
+    samples = recorded.get(SAMPLES) if isinstance(recorded, dict) else None
+    if not isinstance(samples, list) or not all(isinstance(s, dict) for s in samples):
+        raise M.ManifestError(
+            f"The sweep manifest {path!r} has no list of sample objects under {SAMPLES!r}. It is written "
+            "atomically, so it was edited by hand; restore it or use a new run directory."
+        )
+    for sample in samples:
+        storage.inside(sweep_dir, sample.get(SAMPLE_DIR), what=f"{SWEEP_MANIFEST_FILE}'s {SAMPLE_DIR}")
+    return recorded
+
+
+def recorded_sample_dirs(sweep_dir: str) -> List[str]:
+    """The sample directories ``sweep.json`` names (each checked to lie inside ``sweep_dir``)."""
+    recorded = read_sweep_manifest(sweep_dir)
+    if recorded is None:
+        return []
+    return [storage.join(sweep_dir, sample[SAMPLE_DIR]) for sample in recorded[SAMPLES]]
+
+
 def _open_sweep_manifest(
     sweep_dir: str, search_space: Dict[str, Any], samples: List[SweepSample], num_samples: int
 ) -> None:
@@ -206,8 +241,8 @@ def _open_sweep_manifest(
         NUM_SAMPLES: num_samples,
         SAMPLES: [{SAMPLE_INDEX: s.index, SAMPLE_DIR: s.name, SAMPLE_RESOLVED: jsonable(s.resolved)} for s in samples],
     }
-    if storage.exists(path):
-        recorded = json.loads(storage.read_text(path))
+    recorded = read_sweep_manifest(sweep_dir)
+    if recorded is not None:
         paths = config_differences({k: recorded.get(k) for k in wanted}, wanted)
         if paths:
             raise PopulationConfigMismatch(
