@@ -39,6 +39,11 @@ NUM_NOVEL_TRAJECTORIES = "sipo_num_novel_trajectories"  # per archive: judged ch
 # learner batches), and how many batches chose archive j as the closest one.
 MMD2_BATCH = "sipo_mmd2"  # per archive
 CLOSEST_ARCHIVE_COUNT = "sipo_closest_archive_count"  # per archive
+# Policy 1 of a population without feature_bounds (FeatureRange): per stacked feature dim d, the smallest
+# and largest value over the batch's states (reduce="min" / "max"), logged under FEATURE_RANGE_MODULE.
+FEATURE_RANGE_LOW = "sipo_visited_low"
+FEATURE_RANGE_HIGH = "sipo_visited_high"
+FEATURE_RANGE_MODULE = "sipo_visited_states"
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"

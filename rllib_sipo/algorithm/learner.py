@@ -31,7 +31,7 @@ from ray.rllib.utils.annotations import override
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_policies import ArchivePolicies
 from rllib_sipo.algorithm.archive_states import ArchiveStates
-from rllib_sipo.algorithm.connectors import DiversityFeatures, IntrinsicRewards, MultiHeadGAE
+from rllib_sipo.algorithm.connectors import DiversityFeatures, FeatureRange, IntrinsicRewards, MultiHeadGAE
 from rllib_sipo.algorithm.joint_population import PeerStates, empty_bounds
 from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
 from rllib_sipo.diversity.lagrange import dual_ascent_step
@@ -76,6 +76,11 @@ class SIPOTorchLearner(PPOTorchLearner):
                 value_norm_decay=config.value_norm_decay,
             )
         )
+        if config.records_feature_range:
+            # Policy 1 of a population: the range of the states it trains on becomes the population's
+            # feature scale where the observation space gives none (rllib_sipo.diversity.feature_scale).
+            pipeline.prepend(FeatureRange())
+            pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))
         if self._sipo_archives is not None:
             sigma2 = (
                 config.rbf_sigma2

@@ -24,6 +24,7 @@ Config and algorithm share this module, as RLlib's ``ppo.py`` does: each refers 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -49,6 +50,7 @@ from rllib_sipo.algorithm.learner import SIPOTorchLearner
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettings, check_settings
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
+from rllib_sipo.diversity.feature_scale import FEATURE_HIGH, FEATURE_LOW, range_key
 from rllib_sipo.diversity.features import FeatureSpec
 
 
@@ -403,6 +405,23 @@ class SIPOConfig(PPOConfig):
         members = _pbt_members(self)
         return members - 1 if members else len(self.archives)
 
+    @property
+    def records_feature_range(self) -> bool:
+        """Whether the learner logs the range of the features it trains on (policy 1 of a population).
+
+        True without archives when ``feature_normalization="minmax"`` has no ``feature_bounds``: the
+        driver then takes the population's scale from this range where the observation space gives
+        none (:mod:`rllib_sipo.diversity.feature_scale`). Not for PBT (its members need the bounds
+        from the start) nor for "ce", which scores actions.
+        """
+        return (
+            not self.archives
+            and not _pbt_members(self)
+            and self.feature_normalization == "minmax"
+            and self.feature_bounds is None
+            and self.diversity_measure != "ce"
+        )
+
     def archive_metadata(self):
         """Metadata of every archive: read once per list of paths (the Parquet footers) and cached.
 
@@ -616,6 +635,8 @@ class SIPO(PPO):
     def _sipo_dual_step(self) -> None:
         config: SIPOConfig = self.config
         self.metrics.log_value((C.RESULTS_KEY, C.NUM_ARCHIVES), config.num_archives, window=1)
+        if config.records_feature_range:
+            self._log_feature_range()
         if not config.num_archives:
             return
         current = _every_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
@@ -659,6 +680,19 @@ class SIPO(PPO):
                 }
                 for name, value in values.items():
                     self.metrics.log_value(prefix + (C.per_archive_key(name, j + 1),), value, window=1)
+
+    def _log_feature_range(self) -> None:
+        """``sipo/feature_low_d`` / ``sipo/feature_high_d``: this iteration's range of the visited features
+        (from the learners' ``FeatureRange`` piece; absent in an iteration whose batch had no state)."""
+        for d in itertools.count():
+            low_key = range_key(C.FEATURE_RANGE_LOW, d)
+            if (LEARNER_RESULTS, C.FEATURE_RANGE_MODULE, low_key) not in self.metrics:
+                return
+            low = self.metrics.peek((LEARNER_RESULTS, C.FEATURE_RANGE_MODULE, low_key))
+            high_key = range_key(C.FEATURE_RANGE_HIGH, d)
+            high = self.metrics.peek((LEARNER_RESULTS, C.FEATURE_RANGE_MODULE, high_key), default=math.nan)
+            self.metrics.log_value((C.RESULTS_KEY, range_key(FEATURE_LOW, d)), float(low), window=1)
+            self.metrics.log_value((C.RESULTS_KEY, range_key(FEATURE_HIGH, d)), float(high), window=1)
 
     def _option_metrics(self, module_id: str, j: int) -> Dict[str, float]:
         """Per-archive metrics of DIPG, from the learners' summed counts."""

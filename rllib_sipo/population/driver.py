@@ -61,6 +61,7 @@ from rllib_sipo.archives.storage import jsonable
 from rllib_sipo.diversity.calibration import AUTO
 from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import experiment as X
+from rllib_sipo.population import feature_scale as FS
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population import progress, resources
 from rllib_sipo.population import restarts as R
@@ -296,16 +297,42 @@ class _Population:
             )
 
     def _base_for(self, index: int, manifest: Optional[M.Manifest] = None) -> Dict[str, Any]:
-        """The base config of policy ``index``: "auto" values replaced by the calibration from policy 1."""
-        if index < 2 or not self.auto:
+        """The base config of policy ``index``: from policy 2 on, with the population's feature scale
+        (chosen after policy 1) as ``feature_bounds`` and "auto" values replaced by the calibration."""
+        if index < 2:
             return self.base_config
         manifest = manifest or self.manifest
+        base = FS.scaled(self.base_config, manifest.data if manifest is not None else {})
+        if not self.auto:
+            return base
         calibration = manifest.data.get(CAL.CALIBRATION) if manifest is not None else None
         if not calibration:
             raise PopulationError(
                 f"policy {index} needs the calibrated {self.auto} (chosen after policy 1), but the manifest has none."
             )
-        return {**self.base_config, **{name: calibration[name] for name in self.auto}}
+        return {**base, **{name: calibration[name] for name in self.auto}}
+
+    def _ensure_feature_scale(self) -> None:
+        """After policy 1: choose the population's feature scale once and record it (fixed for resumes).
+
+        Only where min-max normalization has no ``feature_bounds``, and not for a run directory whose
+        policy 2 started before feature scales were recorded (it keeps the archives' bounds it had).
+        """
+        data = self.manifest.data
+        if self.settings.num_policies < 2 or data.get(FS.FEATURE_SCALE) or not FS.needs_feature_scale(self.base_config):
+            return
+        if any(r.get(M.CONFIG) is not None for r in data.get(M.POLICIES, []) if r[M.POLICY] >= 2):
+            return
+        record = self.manifest.policy(1)
+        scale = FS.population_feature_scale(
+            self.base_config, self._path(record.get(M.TRIAL_PATH)), self._path(record[M.ARCHIVE_PATH])
+        )
+        if scale is None:
+            return
+        data[FS.FEATURE_SCALE] = scale.to_dict()
+        self.manifest.add_event(1, FS.EVENT_FEATURE_SCALE, scale.describe())
+        if self.show_progress:
+            print(f"{self.label}[feature scale] {scale.describe()}", flush=True)
 
     def _ensure_calibration(self) -> None:
         """After policy 1: choose every "auto" setting once, record it in the manifest (fixed for resumes)."""
@@ -313,8 +340,9 @@ class _Population:
             return
         record = self.manifest.policy(1)
         archive = self._path(record[M.ARCHIVE_PATH])
+        scaled = FS.scaled(self.base_config, self.manifest.data)
         probe = build_sipo_config(
-            {**self.base_config, AUTO_DELTA: 1.0, AUTO_ALPHA: 1.0, "seed": self.base_seed, "archives": [archive]}
+            {**scaled, AUTO_DELTA: 1.0, AUTO_ALPHA: 1.0, "seed": self.base_seed, "archives": [archive]}
         )
         returns = CAL.trial_returns(self._path(record[M.TRIAL_PATH])) if AUTO_ALPHA in self.auto else None
         fixed_delta = None if AUTO_DELTA in self.auto else self.base_config[AUTO_DELTA]
@@ -494,10 +522,12 @@ class _Population:
                         flush=True,
                     )
                 if index == 1:
+                    self._ensure_feature_scale()
                     self._ensure_calibration()
                 continue
             self._run_policy(index)
             if index == 1:
+                self._ensure_feature_scale()
                 self._ensure_calibration()
         summary = progress.population_table(self.manifest.data)
         self._write_summary()
