@@ -49,6 +49,15 @@ num_env_runners 0 samples in the trainer process: PPO's default of 2 remote env 
 The run directory is <storage-path>/<experiment name>. Rerunning the same command on it resumes:
 finished policies are skipped (never retrained or overwritten), an interrupted one continues
 from its latest checkpoint. See <run dir>/population.json for what happened.
+
+trust: a YAML file is code; trust it as you would a script. These fields import Python modules (so run
+them) while the config is checked, before Ray starts: env in gymnasium's module syntax
+('env: "my_pkg.envs:Maze-v0"' imports my_pkg.envs), config.callbacks / callbacks_class class paths
+('callbacks: "my_pkg.cb.LogStates"' imports my_pkg.cb) and RLlib's other class paths (sample_collector,
+exploration_config.type, replay_buffer_config.type, model.custom_model); modules are found on sys.path
+(the current directory, PYTHONPATH). This command has no option of its own that imports a module.
+Resuming a run directory loads its checkpoints, which are pickles (code) too: every path its manifest
+names must lie inside it. See docs/reliability.md.
 """
 
 

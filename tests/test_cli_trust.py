@@ -11,6 +11,7 @@ process. Seen failing before the trust boundary: ``evaluate`` unpickled the outs
 import json
 import os
 import pickle
+import sys
 
 import pytest
 
@@ -146,3 +147,54 @@ def test_evaluate_warns_once_when_the_run_directory_belongs_to_another_user(tmp_
     assert code == cli.EXIT_BAD_INPUT  # the empty checkpoints are refused after the warning
     assert err.count("was written by another user") == 1, err
     assert "population.json" in err and "checkpoints are pickles, i.e. code" in err and "not an RLlib checkpoint" in err
+
+
+# --- A YAML is code (issue 27, item 3) ------------------------------------------------------------
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_train_help_and_the_reliability_page_say_which_yaml_fields_import_code():
+    """Seen failing before: neither the help nor any docs page said a YAML file runs code."""
+    parser = cli.build_parser()
+    train = parser._subparsers._group_actions[0].choices["train"]
+    train_file = train._subparsers._group_actions[0].choices["file"]
+    for sub in (train, train_file):
+        text = " ".join(sub.format_help().split())
+        assert "a YAML file is code; trust it as you would a script" in text
+        for field in ("gymnasium's module syntax", "callbacks / callbacks_class", "sample_collector"):
+            assert field in text
+    with open(os.path.join(REPO, "docs", "reliability.md")) as handle:
+        page = handle.read()
+    assert page.startswith("# Reliability and trust\n")
+    for section in ("## A YAML file is code", "## What a run directory may contain", "## What the package trusts"):
+        assert section in page
+    from rllib_sipo.archives.lock import LOCK_FILE, OWNER_FILE
+    from rllib_sipo.evaluation.report import REPORT_DIR
+    from rllib_sipo.population.driver import ARCHIVE_DIR, SUMMARY_FILE
+    from rllib_sipo.population.sweep import SWEEP_MANIFEST_FILE, SWEEP_TABLE_CSV, SWEEP_TABLE_MD
+
+    for name in (M.MANIFEST_FILE, SUMMARY_FILE, ARCHIVE_DIR, LOCK_FILE, OWNER_FILE, REPORT_DIR):
+        assert f"`{name}" in page, name
+    for name in (SWEEP_MANIFEST_FILE, SWEEP_TABLE_CSV, SWEEP_TABLE_MD, "class_and_ctor_args.pkl", "storage.inside"):
+        assert name in page, name
+
+
+def test_the_yaml_fields_the_docs_name_import_their_modules_while_train_checks_the_config(tmp_path, monkeypatch):
+    """What the page above says, shown: both modules run before the env is found missing (exit 2)."""
+    import uuid
+
+    tag = uuid.uuid4().hex[:8]
+    env_module, callbacks_module = f"sipo_env_{tag}", f"sipo_callbacks_{tag}"
+    (tmp_path / f"{env_module}.py").write_text(f"open({str(tmp_path / 'env_ran')!r}, 'w').write('ran')\n")
+    (tmp_path / f"{callbacks_module}.py").write_text(
+        f"open({str(tmp_path / 'callbacks_ran')!r}, 'w').write('ran')\n"
+        "from ray.rllib.callbacks.callbacks import RLlibCallback\n\n\nclass Callbacks(RLlibCallback):\n    pass\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = write_experiment(tmp_path, env=f"{env_module}:NoSuchEnv-v0")
+    config = json.dumps({"callbacks": f"{callbacks_module}.Callbacks"})
+    args = ["train", "file", path, "--storage-path", str(tmp_path / "out"), "--config", config]
+    assert cli.main(args) == cli.EXIT_BAD_INPUT
+    assert (tmp_path / "env_ran").exists() and (tmp_path / "callbacks_ran").exists()
+    for name in (env_module, callbacks_module):
+        monkeypatch.delitem(sys.modules, name, raising=False)
