@@ -413,12 +413,31 @@ def _spec_from_args(args):
     return spec
 
 
+def file_in_the_way(path: str) -> Optional[str]:
+    """The file (not a directory) at ``path`` or at its nearest existing parent, or None: what keeps
+    ``path`` from being a run directory. Remote stores have no parents to walk: ``path`` itself only."""
+    if storage.is_uri(path):
+        return path if storage.exists(path) and not storage.is_dir(path) else None
+    current = os.path.abspath(os.path.expanduser(path))
+    while not os.path.lexists(current) and os.path.dirname(current) != current:
+        current = os.path.dirname(current)
+    return None if os.path.isdir(current) else current
+
+
 def check_run_directory(run_dir: str, sample_names: Optional[List[str]] = None) -> None:
     """What ``train`` refuses about the run directory before Ray starts (exit 2): a manifest that is not
     valid or names a path outside the run directory (``ManifestError``, ``storage.OutsideRunDirectory``),
     of the population, or of a sweep (``sweep.json``) and of each of its samples (``sample_names``)."""
     from rllib_sipo.population import manifest as M
+    from rllib_sipo.population.experiment import ExperimentSpecError
 
+    blocking = file_in_the_way(run_dir)
+    if blocking:
+        raise ExperimentSpecError(
+            f"The run directory {run_dir} cannot be made: {blocking} is a file, not a directory. A run directory "
+            "is <storage-path>/<experiment name>, a directory that holds the population. Fix: pass another "
+            "--storage-path or --name, or move that file away."
+        )
     if sample_names is None:
         M.Manifest.load(run_dir)
         return
@@ -554,6 +573,14 @@ def _main(args) -> int:
     from rllib_sipo.population.manifest import ManifestError
 
     try:
+        if args.command in ("evaluate", "calibrate", "summary"):
+            blocking = file_in_the_way(args.run_dir)
+            if blocking:
+                raise ExperimentSpecError(
+                    f"RUN_DIR {args.run_dir} is not a run directory: {blocking} is a file. Fix: pass the run directory "
+                    "printed by `rllib-sipo train` (<storage-path>/<experiment name>, the directory holding "
+                    "population.json or sweep.json)."
+                )
         if args.command == "evaluate":
             return evaluate_command(args)
         if args.command == "calibrate":

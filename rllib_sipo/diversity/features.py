@@ -40,6 +40,11 @@ def register_feature_fn(name: str, fn: FeatureFn) -> None:
     _FEATURE_FNS[name] = fn
 
 
+def registered_feature_fns() -> list:
+    """The names registered with :func:`register_feature_fn` in this process, sorted."""
+    return sorted(_FEATURE_FNS)
+
+
 class FeatureSpec:
     """Parsed, validated form of a ``diversity_features`` value (see the module docstring)."""
 

@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import difflib
 import json
+import traceback
 from typing import Any, Dict, Mapping, Tuple
 
 import numpy as np
 
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettingsError, check_settings
-from rllib_sipo.diversity.features import FeatureSpec
+from rllib_sipo.diversity.features import FeatureSpec, registered_feature_fns
 from rllib_sipo.population import experiment as X
 
 
@@ -60,14 +61,21 @@ _ENV_CACHE: Dict[Tuple[str, str], Tuple[Dict[Any, np.ndarray], Dict[Any, dict]]]
 
 
 def check_env_and_features(env: Any, env_config: Mapping[str, Any], diversity_features: Any) -> None:
-    """Builds the env once (cached per env and env config), checks the feature spec against it."""
+    """Builds the env once (cached per env and env config), checks the feature spec against it.
+
+    The env comes first: a module it imports (gymnasium's ``module:EnvId``) may register the feature
+    function that ``fn:NAME`` names."""
     if env is None:
+        if FeatureSpec(diversity_features).kind == "function":
+            check_feature_fn_registered(FeatureSpec(diversity_features).arg)
         return
     key = (repr(env), json.dumps(env_config, sort_keys=True, default=repr))
     if key not in _ENV_CACHE:
         _ENV_CACHE[key] = _reset_once(env, env_config)
     observations, infos = _ENV_CACHE[key]
     spec = FeatureSpec(diversity_features)
+    if spec.kind == "function":
+        check_feature_fn_registered(spec.arg)
     for agent, observation in observations.items():
         who = f" (agent {agent!r})" if agent is not None else ""
         if spec.kind in ("indices", "slice"):
@@ -84,6 +92,42 @@ def check_env_and_features(env: Any, env_config: Mapping[str, Any], diversity_fe
                 f"reset() has no key {spec.arg!r} (keys: {sorted(infos.get(agent, {}))}). Fix: use one of those "
                 "keys, or make the env put it into every info dict, including reset()'s."
             )
+
+
+def check_feature_fn_registered(name: str) -> None:
+    """``diversity_features="fn:NAME"`` needs NAME registered (``register_feature_fn``) in this process,
+    where the archives are collected; without it policy 1 would train and then fail at its archive."""
+    registered = registered_feature_fns()
+    if name in registered:
+        return
+    close = difflib.get_close_matches(name, registered, n=3, cutoff=0.5)
+    hint = f" Did you mean {' or '.join(repr(f'fn:{c}') for c in close)}?" if close else ""
+    raise X.ExperimentSpecError(
+        f"diversity_features='fn:{name}' is invalid: no feature function is registered under {name!r} "
+        f"(registered: {registered}).{hint} Fix: call rllib_sipo.diversity.features.register_feature_fn({name!r}, fn) "
+        "before training, in every process (e.g. when the module defining your env is imported, named with "
+        "env: 'my_module:MyEnv-v0'), or use another diversity_features spec such as [0, 1]."
+    )
+
+
+def describe_exception(error: BaseException) -> str:
+    """``Type: message (raised at file:line in function)``: the type, the message if there is one, and the
+    last frame of its traceback, so that an empty ``AssertionError`` still says where to look. For an
+    exception raised while handling another (gymnasium re-raises the constructor's ``TypeError``), the
+    frame is the original's: where the env itself failed."""
+    message = str(error).strip()
+    text = f"{type(error).__name__}: {message}" if message else type(error).__name__
+    original, seen = error, {id(error)}
+    while (original.__cause__ or original.__context__) is not None and len(seen) < 20:
+        original = original.__cause__ or original.__context__
+        if id(original) in seen:
+            break
+        seen.add(id(original))
+    frames = traceback.extract_tb(original.__traceback__)
+    if frames:
+        last = frames[-1]
+        text += f" (raised at {last.filename}:{last.lineno} in {last.name})"
+    return text
 
 
 def _known_env_names() -> list:
@@ -135,11 +179,16 @@ def _reset_once(env: Any, env_config: Mapping[str, Any]):
         raise
     except Exception as error:  # noqa: BLE001  (whatever the env's constructor raises: it would fail in training)
         raise X.ExperimentSpecError(
-            f"env={env!r} with env_config {dict(env_config)} cannot be built: {type(error).__name__}: {error}. "
+            f"env={env!r} with env_config {dict(env_config)} cannot be built: {describe_exception(error)}. "
             "Fix: check env and env_config (the env runners would fail the same way)."
         ) from None
     try:
         observation, info = instance.reset(seed=0)
+    except Exception as error:  # noqa: BLE001  (the env runners would fail the same way at their first reset)
+        raise X.ExperimentSpecError(
+            f"env={env!r} with env_config {dict(env_config)} was built but its reset(seed=0) fails: "
+            f"{describe_exception(error)}. Fix: check env and env_config (the env runners would fail the same way)."
+        ) from None
     finally:
         close = getattr(instance, "close", None)
         if callable(close):
