@@ -121,6 +121,84 @@ def distshift_row(cells: np.ndarray) -> str:
     return f"row{int(values[np.argmax(counts)])}"
 
 
+#: A 7 x 5 PointMaze map of our own (gymnasium-robotics, 1 m cells): start "r" and goal "g" on the middle row,
+#: joined by a straight corridor (2 m) and by two detours of 6 m, one through the top row, one through the bottom.
+THREE_ROUTE_MAZE = [
+    [1, 1, 1, 1, 1],
+    [1, 0, 0, 0, 1],
+    [1, 0, 1, 0, 1],
+    [1, "r", 0, "g", 1],
+    [1, 0, 1, 0, 1],
+    [1, 0, 0, 0, 1],
+    [1, 1, 1, 1, 1],
+]
+#: PointMaze's y of the middle row is 0 and of the top / bottom rows +2 / -2; an episode that went beyond this
+#: |y| took a detour (the walls between the corridors stand between |y| = 0.5 and 1.5).
+MAZE_DETOUR_Y = 1.0
+STRAIGHT, TOP, BOTTOM = "straight", "top", "bottom"
+MAZE_EPISODE_STEPS = 200
+#: Reward per metre of progress towards the goal (potential-based shaping, so no route is favoured by it).
+MAZE_PROGRESS_REWARD = 0.1
+
+
+class PointMazePosition(gym.Wrapper):
+    """PointMaze with the flat observation ``[x, y, vx, vy]`` (the goal never moves), a goal reward and shaping.
+
+    What a user would write to train PPO on a Dict-observation goal env: the ``observation`` entry only
+    (``Box(-inf, inf)``, as gymnasium-robotics declares it); reward 1 on reaching the goal (which ends the
+    episode: ``continuing_task=False``) plus :data:`MAZE_PROGRESS_REWARD` per metre the straight-line
+    distance to the goal shrank (without it PPO never reached the goal of a 4 m maze in 100k steps). The
+    shaping is potential-based: its sum over an episode depends only on where it started and ended, so
+    the straight corridor is better only by being shorter. The diversity features are indices ``[0, 1]``.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+        self._distance = 0.0
+
+    def _goal_distance(self, observation) -> float:
+        return float(np.linalg.norm(observation["desired_goal"] - observation["achieved_goal"]))
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        self._distance = self._goal_distance(observation)
+        return np.asarray(observation["observation"], np.float32), info
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        distance = self._goal_distance(observation)
+        reward = float(reward) + MAZE_PROGRESS_REWARD * (self._distance - distance)
+        self._distance = distance
+        return np.asarray(observation["observation"], np.float32), reward, terminated, truncated, info
+
+
+def make_pointmaze_three_routes(env_config: Optional[Mapping[str, Any]] = None) -> gym.Env:
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    return PointMazePosition(
+        gym.make(
+            "PointMaze_UMaze-v3",
+            maze_map=THREE_ROUTE_MAZE,
+            continuing_task=False,
+            reward_type="sparse",
+            max_episode_steps=MAZE_EPISODE_STEPS,
+        )
+    )
+
+
+def maze_route(positions: np.ndarray) -> str:
+    """The route of one goal-reaching episode from its visited ``(x, y)`` ``(n, 2)``: straight / top / bottom.
+
+    A detour is the side where the episode went furthest beyond :data:`MAZE_DETOUR_Y`; else straight.
+    """
+    highest, lowest = float(np.max(positions[:, 1])), float(np.min(positions[:, 1]))
+    if max(highest, -lowest) <= MAZE_DETOUR_Y:
+        return STRAIGHT
+    return TOP if highest >= -lowest else BOTTOM
+
+
 class Task:
     """One benchmark task: env creator, base config, and the strategy of an archive episode."""
 
@@ -158,6 +236,12 @@ def _distshift_episode_strategy(episode) -> str:
     return distshift_row(cells_from_observations(np.stack(episode["observation"].to_numpy()), width=9, height=7))
 
 
+def _maze_episode_strategy(episode) -> str:
+    if not bool(episode["terminated"].any()):  # terminated = reached the goal (the shaping can be > 0 without)
+        return NONE
+    return maze_route(np.stack(episode["observation"].to_numpy())[:, :2])
+
+
 #: PPO settings a user would pick for a small discrete task (not SIPO tuning): the same for every method.
 PPO_DEFAULTS = {
     "num_env_runners": 0,
@@ -187,6 +271,14 @@ TASKS = {
         {**PPO_DEFAULTS, "diversity_features": [0, 1]},
         _distshift_episode_strategy,
         steps_per_policy=60000,
+        num_policies=3,
+    ),
+    "pointmaze-3routes": Task(
+        "pointmaze-3routes",
+        make_pointmaze_three_routes,
+        {**PPO_DEFAULTS, "diversity_features": [0, 1]},
+        _maze_episode_strategy,
+        steps_per_policy=100000,
         num_policies=3,
     ),
 }

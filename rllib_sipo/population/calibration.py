@@ -23,6 +23,7 @@ import torch
 
 from rllib_sipo.archives.format import read_archive
 from rllib_sipo.diversity.calibration import (
+    AUTO,
     DEFAULT_C1,
     DEFAULT_C2,
     DEFAULT_WD_CRITIC_STEPS,
@@ -41,6 +42,19 @@ from rllib_sipo.diversity.calibration import (
 from rllib_sipo.diversity.episode_diversity import aggregate_episode, episode_start_mask
 from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
 from rllib_sipo.diversity.rbf import rbf_intrinsic_reward, rbf_sigma2
+
+#: What ``delta: auto`` sets for every one of these settings the config leaves out (a value the user writes
+#: wins): the settings with which SIPO found other strategies on tasks nobody tuned (README "Your own
+#: environment", benchmarks/own_envs.py). ``alpha`` is chosen with ``delta`` after policy 1 (App. B.6's
+#: balance); ``D_j`` is the mean intrinsic reward per step, so a policy cannot meet the threshold by
+#: wandering longer; the dual step is a share of ``delta`` (a deficit of one ``delta`` moves ``lambda_j``
+#: by ``lambda_lr``), so its speed does not depend on the measure's units.
+AUTO_DEFAULTS = {
+    "alpha": AUTO,
+    "diversity_aggregate": "mean",
+    "lambda_lr_scale": "delta",
+    "lambda_lr": 0.5,
+}
 
 SAME, CLOSE, DIFFERENT = "same strategy", "close", "different"
 #: Manifest key of the chosen values (written once after policy 1, read on every resume).
@@ -204,6 +218,19 @@ def cross_diversity(
             scores = [critic(torch.from_numpy(e)).numpy() for e in current]
         per_episode = [(s - ref_mean) / horizon if settings.wd_reward_form == "paper" else np.diff(s) for s in scores]
     return np.asarray([aggregate_episode(r, settings.diversity_aggregate) for r in per_episode])
+
+
+def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
+    """``config`` with :data:`AUTO_DEFAULTS` for the settings it leaves out, where ``delta`` is ``"auto"``.
+
+    Only for the measures ``auto`` calibrates (SIPO-RBF, SIPO-WD) under the Lagrangian; every other
+    config is returned unchanged (as a copy).
+    """
+    config = dict(config)
+    calibrated = config.get("diversity_measure", "rbf") in ("rbf", "wd")
+    if config.get("delta") != AUTO or not calibrated or config.get("constraint_mode", "lagrangian") != "lagrangian":
+        return config
+    return {**AUTO_DEFAULTS, **config}
 
 
 def auto_calibration(

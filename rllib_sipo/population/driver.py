@@ -235,7 +235,8 @@ class _Population:
         label: str,
         callbacks,
     ):
-        self.base_config = config_to_dict(config)
+        # What the user wrote, plus what `delta: auto` chooses for the settings they left out.
+        self.base_config = CAL.with_auto_defaults(config_to_dict(config))
         if has_search_space(self.base_config):
             raise ExperimentSpecError(
                 "train_population: the config holds Tune search spaces (grid_search / tune.choice ...). "

@@ -14,7 +14,14 @@ import pytest
 from rllib_sipo.diversity.diagnostics import CONSTRAINT_STATES
 from rllib_sipo.population import driver, progress
 from rllib_sipo.population import manifest as M
-from rllib_sipo.population.calibration import CALIBRATION, EVENT_CALIBRATED, auto_calibration, trial_returns
+from rllib_sipo.population.calibration import (
+    AUTO_DEFAULTS,
+    CALIBRATION,
+    EVENT_CALIBRATED,
+    auto_calibration,
+    trial_returns,
+    with_auto_defaults,
+)
 from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT
 from rllib_sipo.population.experiment import build_sipo_config
 from tests.tiny import TINY
@@ -46,9 +53,13 @@ def test_chosen_once_after_policy_1_and_used_by_policy_2(auto_run):
     assert second[M.CONFIG]["alpha"] == calibration["alpha"] > 0
     # The recorded values are the rule applied to archive 1 and policy 1's returns, recomputed here.
     archive = os.path.join(run_dir, first[M.ARCHIVE_PATH])
-    probe = build_sipo_config({**TINY, "delta": 1.0, "alpha": 1.0, "archives": [archive]})
+    probe = build_sipo_config({**with_auto_defaults(TINY), "delta": 1.0, "alpha": 1.0, "archives": [archive]})
     again = auto_calibration(probe, archive, policy_returns=trial_returns(os.path.join(run_dir, first[M.TRIAL_PATH])))
     assert again.delta == pytest.approx(calibration["delta"]) and again.alpha == pytest.approx(calibration["alpha"])
+    # What delta: auto chose for the settings TINY leaves out (a test below: a value the user writes wins).
+    for name, value in AUTO_DEFAULTS.items():
+        if name != "alpha":
+            assert first[M.CONFIG][name] == second[M.CONFIG][name] == value
     events = [e for e in first[M.EVENTS] if e[M.EVENT_NAME] == EVENT_CALIBRATED]
     assert len(events) == 1 and "delta=" in events[0][M.EVENT_DETAIL] and "rule" in events[0][M.EVENT_DETAIL].lower()
 
@@ -94,3 +105,18 @@ def test_calibrate_command_prints_matrix_spreads_suggestion_and_verdicts(auto_ru
     assert f"alpha={progress.fmt(calibration['alpha'], 4)}" in out
     assert main(["calibrate", str(tmp_path / "nothing")]) == 2
     assert "has no population.json" in capsys.readouterr().err
+
+
+def test_auto_defaults_fill_only_what_the_user_left_out():
+    user = {"delta": "auto", "lambda_lr": 2.0, "diversity_aggregate": "sum"}
+    filled = with_auto_defaults(user)
+    assert filled == {**AUTO_DEFAULTS, **user} and filled["alpha"] == "auto" and filled["lambda_lr"] == 2.0
+    assert user == {"delta": "auto", "lambda_lr": 2.0, "diversity_aggregate": "sum"}  # not modified
+    for config in (
+        {"delta": 1.0},
+        {"delta": "auto", "diversity_measure": "ce"},
+        {"delta": "auto", "constraint_mode": "filter"},
+    ):
+        assert with_auto_defaults(config) == config
+    # A hand-set alpha stays; the other defaults still apply.
+    assert with_auto_defaults({"delta": "auto", "alpha": 0.3})["alpha"] == 0.3

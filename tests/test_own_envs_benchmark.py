@@ -1,0 +1,48 @@
+"""benchmarks/own_envs.py: the rules in code that name an episode's strategy, and the maze wrapper."""
+
+import numpy as np
+import pytest
+
+from benchmarks import own_envs
+
+
+def _path(*points, steps=20):
+    """Positions along straight segments through ``points``."""
+    segments = [np.linspace(a, b, steps) for a, b in zip(points[:-1], points[1:])]
+    return np.concatenate(segments)
+
+
+START, GOAL = (-1.0, 0.0), (1.0, 0.0)
+
+
+def test_maze_route_names_the_three_corridors():
+    straight = _path(START, (0.0, 0.3), GOAL)  # a drift within the 1 m wide middle corridor
+    top = _path(START, (-1.0, 2.0), (1.0, 2.0), GOAL)
+    bottom = _path(START, (-1.0, -2.0), (1.0, -2.0), GOAL)
+    assert own_envs.maze_route(straight) == own_envs.STRAIGHT
+    assert own_envs.maze_route(top) == own_envs.TOP
+    assert own_envs.maze_route(bottom) == own_envs.BOTTOM
+    # Peeking into the bottom corridor's entrance, then taking the top one: the furthest excursion decides.
+    assert own_envs.maze_route(np.concatenate([_path(START, (-1.0, -1.2)), top])) == own_envs.TOP
+    # Just short of the detour threshold is still the straight corridor.
+    assert own_envs.maze_route(_path(START, (-1.0, own_envs.MAZE_DETOUR_Y), GOAL)) == own_envs.STRAIGHT
+
+
+def test_maze_wrapper_observation_and_potential_shaping():
+    pytest.importorskip("gymnasium_robotics")
+    env = own_envs.make_pointmaze_three_routes()
+    observation, _ = env.reset(seed=0)
+    assert observation.shape == (4,) and env.observation_space.shape == (4,)
+    assert not np.isfinite(env.observation_space.high).any()  # as gymnasium-robotics declares it
+    start = env.unwrapped.maze.cell_rowcol_to_xy(np.array([3, 1]))
+    assert np.linalg.norm(observation[:2] - start) < 0.5
+    rng = np.random.default_rng(0)
+    distance0 = env._distance
+    total, terminated, truncated = 0.0, False, False
+    while not (terminated or truncated):
+        observation, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2))
+        total += reward
+    # Potential-based shaping telescopes: the episode's reward is the goal reward plus 0.1 x the distance gained.
+    expected = float(terminated) + own_envs.MAZE_PROGRESS_REWARD * (distance0 - env._distance)
+    assert total == pytest.approx(expected, abs=1e-6)
+    env.close()
