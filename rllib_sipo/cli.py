@@ -99,7 +99,8 @@ def _add_train_options(parser: argparse.ArgumentParser) -> None:
         default=s,
         metavar="JSON",
         help="stop criterion of each policy's training as a JSON object, replacing the file's stop, e.g. "
-        "'{\"num_env_steps_sampled_lifetime\": 20000}' (stops when any key reaches its value).",
+        "'{\"num_env_steps_sampled_lifetime\": 20000}' (stops when any key reaches its value). Each key must be "
+        "one a training result reports (rllib_sipo.population.stops.KNOWN_STOP_KEYS) and each budget > 0.",
     )
     parser.add_argument(
         "--config",

@@ -16,6 +16,7 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
+import yaml
 
 from rllib_sipo import cli
 from rllib_sipo.diversity.features import _FEATURE_FNS, register_feature_fn
@@ -141,3 +142,28 @@ def test_an_unregistered_feature_function_is_refused_before_ray_starts(tmp_path,
     assert not (tmp_path / "out").exists()
     # The registered name passes the same check.
     preflight.check_env_and_features("Navigation2D", {"num_landmarks": 3}, "fn:agent_xy")
+
+
+# --- stops that can never be met, or are met at once (item 6) ---------------------------------------
+@pytest.mark.parametrize(
+    "yaml_stop, option, expected",
+    [
+        ({"no_such_metric": 10}, None, "key 'no_such_metric' is reported by no training result"),
+        (None, '{"num_env_steps_sampled_lifetime": -5}', "num_env_steps_sampled_lifetime=-5 is invalid"),
+        ({"num_env_steps_sampled_lifetime": 0}, None, "num_env_steps_sampled_lifetime=0 is invalid"),
+        (None, '{"training_iterations": 5}', "Did you mean 'training_iteration'"),
+    ],
+)
+def test_bad_stops_exit_2_before_ray_starts(tmp_path, capsys, yaml_stop, option, expected):
+    """Seen failing before: each of these started Ray and trained (forever, or one iteration)."""
+    path = write_experiment(tmp_path)
+    if yaml_stop:
+        with open(path) as handle:
+            ((name, body),) = yaml.safe_load(handle).items()
+        body["stop"] = yaml_stop
+        with open(path, "w") as handle:
+            yaml.safe_dump({name: body}, handle)
+    options = ["--stop", option] if option else []
+    code, err = run(capsys, "train", "file", path, "--storage-path", str(tmp_path / "out"), *options)
+    assert code == cli.EXIT_BAD_INPUT and expected in err and "Fix:" in err, err
+    assert not (tmp_path / "out").exists()

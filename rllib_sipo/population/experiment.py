@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Optional
 
 from rllib_sipo.diversity.diagnostics import DEFAULT_INFEASIBLE_STEPS
+from rllib_sipo.population.stops import check_stop
 
 # --- Keys of one experiment in the YAML file. ---------------------------------------------------------
 RUN = "run"
@@ -55,6 +56,8 @@ CHECKPOINT_KEYS = (CHECKPOINT_FREQUENCY, NUM_TO_KEEP, CHECKPOINT_AT_END)
 
 # --- SIPOConfig keys the population layer reads or sets. ------------------------------------------
 CONFIG_SEED = "seed"  # the base seed: policy i trains with seed + i - 1
+#: Config keys naming RLlib callbacks, which may log metrics of their own (accepted as stop keys).
+CALLBACK_KEYS = ("callbacks", "callbacks_class")
 CONFIG_ARCHIVES = "archives"  # set by the driver: policy i uses archives 1..i-1
 #: set by the driver for the action-based measures (diversity_measure="ce"): the checkpoints of policies 1..i-1
 CONFIG_ARCHIVE_POLICY_CHECKPOINTS = "archive_policy_checkpoints"
@@ -184,8 +187,10 @@ def _unknown_key_error(where: str, key: str, allowed, fix: str, list_allowed: bo
     return ExperimentSpecError(f"{where}: unknown key {key!r}.{hint}{listing} Fix: {fix}.")
 
 
-def validate_stop(stop: Any, where: str = "stop") -> Dict[str, Any]:
-    """A stop criterion is a non-empty dict ``{result key: threshold}`` (Tune stops at ``>=``)."""
+def validate_stop(stop: Any, where: str = "stop", *, custom_metrics: bool = False) -> Dict[str, Any]:
+    """A stop criterion is a non-empty dict ``{result key: threshold}`` (Tune stops at ``>=``) whose keys
+    some result reports and whose budgets are > 0 (:func:`rllib_sipo.population.stops.check_stop`;
+    ``custom_metrics``: the config names callbacks, whose own metrics are accepted as keys)."""
     ok = (
         isinstance(stop, Mapping)
         and stop
@@ -197,6 +202,10 @@ def validate_stop(stop: Any, where: str = "stop") -> Dict[str, Any]:
             "(each policy's training stops when any key reaches its value). Fix: e.g. "
             "--stop '{\"num_env_steps_sampled_lifetime\": 20000}'."
         )
+    try:
+        check_stop(stop, where, custom_metrics=custom_metrics)
+    except ValueError as error:
+        raise ExperimentSpecError(str(error)) from None
     return dict(stop)
 
 
@@ -377,7 +386,8 @@ def validate_spec(spec: ExperimentSpec) -> None:
             f"{spec.source}: no environment: set env: in the experiment (or config.env), or pass --env NAME "
             "(e.g. Navigation2D, GridWorld, CooperativeLandmarks, or any registered RLlib/gymnasium env)."
         )
-    spec.stop = validate_stop(spec.stop, where=f"{spec.source}: stop")
+    callbacks = any(spec.config.get(key) for key in CALLBACK_KEYS)
+    spec.stop = validate_stop(spec.stop, where=f"{spec.source}: stop", custom_metrics=callbacks)
     spec.settings.validate()
     _require_int(NUM_SAMPLES, spec.num_samples, 1, "--num-samples 1")
     check_config_keys(spec.config, where=f"{spec.source}: config")
