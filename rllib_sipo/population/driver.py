@@ -252,7 +252,7 @@ class _Population:
         settings = dataclasses.replace(settings, num_policies=num_policies)
         settings.validate()
         self.settings = settings
-        self.stop = validate_stop(stop)
+        self.stop = validate_stop(stop, custom_metrics=any(self.base_config.get(k) for k in X.CALLBACK_KEYS))
         # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive: it has no threshold.
         thresholded = self.base_config.get("diversity_measure") != "mmd"
         if num_policies >= 2 and thresholded and self.base_config.get(X.CONFIG_DELTA) is None:
