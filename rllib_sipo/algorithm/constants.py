@@ -29,6 +29,7 @@ DIVERSITY_SUM = "sipo_episode_diversity_sum"  # sum over complete episodes of su
 NUM_COMPLETE_EPISODES = "sipo_num_complete_episodes"
 INTRINSIC_REWARD_SUM = "sipo_intrinsic_reward_sum"  # sum of r_int_j over scored states (per archive)
 NUM_SCORED_STATES = "sipo_num_scored_states"
+DIVERSITY_QUANTILE = "sipo_episode_diversity_quantile"  # diversity_quantile q: q-quantile of episode D (per archive)
 WD_CRITIC_LOSS = "sipo_wd_critic_loss"  # per archive
 VALUE_LOSS_PER_HEAD = "sipo_vf_loss_head"  # per head: head 0 = env, head j = archive j
 # constraint_mode="filter" only (reward switching), reduce="sum":

@@ -100,6 +100,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 horizon=config.intrinsic_reward_horizon,
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
                 aggregate=config.diversity_aggregate,
+                quantile=config.diversity_quantile,
                 archive_policies=(
                     ArchivePolicies(config.archive_policy_checkpoints, self._device, form=config.action_novelty_form)
                     if config.diversity_measure == "ce"
@@ -206,6 +207,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                     delta=config.delta,
                     lr=lr,
                     lambda_max=config.lambda_max,
+                    decrease_scale=config.lambda_decrease_scale,
                 )
             )
         return self.get_lambdas()

@@ -75,6 +75,7 @@ class SIPOSettings:
     lambda_max: float = 1.0
     lambda_lr: float = 0.1
     lambda_lr_scale: str = "absolute"
+    lambda_decrease_scale: float = 1.0
     lambda_init: float = 0.0
     fixed_lambda: bool = False
     lambda_warmup_iters: int = 0
@@ -92,6 +93,7 @@ class SIPOSettings:
     intrinsic_reward_horizon: float = 1.0
     value_norm_decay: float = 0.99
     diversity_aggregate: str = "sum"
+    diversity_quantile: Optional[float] = None
     archive_start_fraction: float = 0.0
     intrinsic_reward_at: str = "every_step"
     diversity_features: Any = None
@@ -320,6 +322,26 @@ def _check_lambda_lr_scale(name: str, value: Any, values: Mapping[str, Any]) -> 
         )
 
 
+def _check_diversity_quantile(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if value is not None and (not _is_number(value) or not 0 < value < 1):
+        raise _error(
+            name,
+            value,
+            "it must be None (D_j is the mean over episodes, Eq. 2) or a number in (0, 1)",
+            "pass e.g. 0.5 (D_j is the median episode's: a mixture of mostly archived episodes does not meet delta)",
+        )
+
+
+def _check_lambda_decrease_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if not _is_number(value) or not 0 < value <= 1:
+        raise _error(
+            name,
+            value,
+            "it must be a finite number in (0, 1]",
+            "pass 1 (Eq. 6's symmetric step) or a fraction such as 0.1 (a met constraint's multiplier falls 10x slower)",
+        )
+
+
 def _check_lambda_init(name: str, value: Any, values: Mapping[str, Any]) -> None:
     lambda_max = values.get("lambda_max")
     if not _is_number(value) or value < 0 or (_is_number(lambda_max) and value > lambda_max):
@@ -485,7 +507,9 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
         _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")
     ),
     "lambda_lr_scale": _check_lambda_lr_scale,
+    "lambda_decrease_scale": _check_lambda_decrease_scale,
     "diversity_aggregate": _choice(EPISODE_AGGREGATES),
+    "diversity_quantile": _check_diversity_quantile,
     "archive_start_fraction": _number(
         0, strict=False, maximum=1, fix="pass e.g. 0.05 (the authors' code) or 0 (keep every archive state)"
     ),

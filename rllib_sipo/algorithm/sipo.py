@@ -208,6 +208,7 @@ class SIPOConfig(PPOConfig):
         lambda_max: float = NotProvided,
         lambda_lr: float = NotProvided,
         lambda_lr_scale: str = NotProvided,
+        lambda_decrease_scale: float = NotProvided,
         lambda_init: float = NotProvided,
         fixed_lambda: bool = NotProvided,
         lambda_warmup_iters: int = NotProvided,
@@ -225,6 +226,7 @@ class SIPOConfig(PPOConfig):
         intrinsic_reward_horizon: float = NotProvided,
         value_norm_decay: float = NotProvided,
         diversity_aggregate: str = NotProvided,
+        diversity_quantile: Optional[float] = NotProvided,
         archive_start_fraction: float = NotProvided,
         intrinsic_reward_at: str = NotProvided,
         diversity_features: Any = NotProvided,
@@ -280,6 +282,11 @@ class SIPOConfig(PPOConfig):
             lambda_lr_scale: "absolute": the dual step is lambda_lr * (delta - D_j) (Eq. 6, Alg. 1
                 line 23); "delta": lambda_lr * (delta - D_j) / |delta|, so a deficit of one delta
                 moves lambda_j by lambda_lr whatever the scale of D (for delta="auto").
+            lambda_decrease_scale: Factor in (0, 1] on the dual step of a met constraint (D_j > delta),
+                which lowers lambda_j; 1 is Eq. 6. Below 1 the multiplier of a policy that just met
+                the constraint by a detour falls slowly, so the policy is not pulled back to the
+                archived strategy before it settles (issue 26: with 1, policy 2 took the maze's detour
+                and returned to the straight corridor as lambda_1 fell to 0).
             lambda_init: Initial multiplier (Alg. 1 line 6: 0; App. D.4 fix-L ablation: 0.2 with
                 fixed_lambda=True).
             fixed_lambda: Keep the multipliers at lambda_init (the paper's fix-L ablation, Sec. 6.3).
@@ -322,6 +329,10 @@ class SIPOConfig(PPOConfig):
                 summed over the actual length) or "mean" (each reward divided by its episode's length:
                 Eq. 7/8 with H = the episode's own length; D_j = the batch's mean reward per scored
                 state, the authors' per-step quantity; length-independent).
+            diversity_quantile: None: D_j is the mean over episodes (Eq. 2). A number q in (0, 1):
+                D_j is the q-quantile of the batch's complete episodes' intrinsic returns, so the
+                constraint asks a share 1 - q of the episodes to differ (issue 26: with the mean, a
+                policy that mostly repeats the archived route and sometimes explores meets delta).
             archive_start_fraction: Drop archive states with timestep <= this fraction of the mean
                 archive episode length (every policy starts there; the authors' code: 0.05).
                 0 keeps every state.
@@ -605,7 +616,7 @@ class SIPO(PPO):
         """This iteration's ``D_j`` and mean intrinsic reward per archive, from the learners' sums.
 
         ``diversity_aggregate="sum"``: ``D_j`` is the mean intrinsic return of the batch's complete
-        episodes (NaN without one). ``"mean"``: the mean reward per scored state of the whole batch
+        episodes (NaN without one); with ``diversity_quantile`` q, their q-quantile (either aggregate). ``"mean"``: the mean reward per scored state of the whole batch
         (the authors' per-step quantity), measured even when no episode fits in one batch.
         """
         num_episodes = self._peek_learner(module_id, C.NUM_COMPLETE_EPISODES)
@@ -615,7 +626,10 @@ class SIPO(PPO):
             total = self._peek_learner(module_id, C.per_archive_key(C.DIVERSITY_SUM, j))
             reward_sum = self._peek_learner(module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j))
             rewards.append(reward_sum / num_states if num_states else math.nan)
-            if self.config.diversity_aggregate == "mean":
+            if self.config.diversity_quantile is not None:
+                key = (LEARNER_RESULTS, module_id, C.per_archive_key(C.DIVERSITY_QUANTILE, j))
+                diversities.append(float(self.metrics.peek(key)) if num_episodes and key in self.metrics else math.nan)
+            elif self.config.diversity_aggregate == "mean":
                 diversities.append(rewards[-1])
             else:
                 diversities.append(total / num_episodes if num_episodes else math.nan)

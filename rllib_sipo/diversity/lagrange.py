@@ -17,10 +17,12 @@ def dual_ascent_step(
     delta: float,
     lr: float,
     lambda_max: float,
+    decrease_scale: float = 1.0,
 ) -> np.ndarray:
     """``clip(lambda_j + lr * (delta - D_j), 0, lambda_max)`` for every archive j.
 
     A ``D_j`` that is NaN (no complete episode measured it this iteration) leaves ``lambda_j`` as is.
+    ``decrease_scale`` multiplies the step of a met constraint (``D_j > delta``, a step down): 1 is Eq. 6.
     """
     lambdas = np.asarray(lambdas, dtype=np.float64)
     diversities = np.asarray(diversities, dtype=np.float64)
@@ -29,5 +31,7 @@ def dual_ascent_step(
             f"dual_ascent_step: {lambdas.shape[0] if lambdas.ndim else lambdas} multipliers but "
             f"{diversities.shape} diversity values; pass one D_j per archive."
         )
-    stepped = np.clip(lambdas + lr * (delta - diversities), 0.0, lambda_max)
+    gradient = delta - diversities
+    gradient = np.where(gradient < 0, decrease_scale * gradient, gradient)
+    stepped = np.clip(lambdas + lr * gradient, 0.0, lambda_max)
     return np.where(np.isnan(diversities), lambdas, stepped)

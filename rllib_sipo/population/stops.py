@@ -21,6 +21,7 @@ import re
 from typing import Any, Dict, Mapping, Optional
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.diversity.feature_scale import FEATURE_HIGH, FEATURE_LOW
 
 COUNT = "count"
 METRIC = "metric"
@@ -58,6 +59,9 @@ _LEARNER_KEYS = (
     "module_train_batch_size_mean",
     "num_module_steps_trained",
     f"{C.DIVERSITY_SUM}_<j>",
+    f"{C.DIVERSITY_QUANTILE}_<j>",
+    f"{C.FEATURE_RANGE_LOW}_<j>",
+    f"{C.FEATURE_RANGE_HIGH}_<j>",
     C.NUM_COMPLETE_EPISODES,
     f"{C.INTRINSIC_REWARD_SUM}_<j>",
     C.NUM_SCORED_STATES,
@@ -82,6 +86,8 @@ _SIPO_KEYS = (
     C.DUAL_UPDATE_SKIPPED,
     f"{C.MMD2}_<j>",
     f"{C.CLOSEST_FRACTION}_<j>",
+    f"{FEATURE_LOW}_<j>",
+    f"{FEATURE_HIGH}_<j>",
 )
 
 #: Every result key a stop may name (see the module docstring): ``{key pattern: COUNT or METRIC}``.

@@ -112,6 +112,9 @@ BAD_SETTINGS = [
     ({"archives": "a.parquet"}, "archives='a.parquet'", "list of archive paths", "or [] for the first"),
     ({"archives": ["a.parquet"]}, "delta=None", r"with 1 archive\(s\) .* needs a number", "App. B.6"),
     ({"archive_max_states": 0}, "archive_max_states=0", "an int >= 1 or None", "20000"),
+    ({"diversity_quantile": 1.0}, "diversity_quantile=1.0", r"in \(0, 1\)", "median episode"),
+    ({"lambda_decrease_scale": 0}, "lambda_decrease_scale=0", r"in \(0, 1\]", "Eq. 6's symmetric step"),
+    ({"lambda_decrease_scale": 1.5}, "lambda_decrease_scale=1.5", r"in \(0, 1\]", "10x slower"),
     ({"shared_policy": ""}, "shared_policy=''", "None or a non-empty module id", "shared_policy='shared'"),
     ({"shared_policy": 3}, "shared_policy=3", "None or a non-empty module id", "or None"),
     ({"delta": "1.5"}, "delta='1.5'", "finite number", "pass e.g. 1.5"),
@@ -337,7 +340,13 @@ VALUES = {
     ),
     "fixed_lambda": st.booleans().map(lambda v: ({"fixed_lambda": v}, {})),
     "lambda_lr_scale": st.sampled_from(["absolute", "delta"]).map(lambda v: ({"lambda_lr_scale": v}, {})),
+    "lambda_decrease_scale": st.one_of(st.just(1), st.just(1.0), st.floats(1e-9, 1.0)).map(
+        lambda v: ({"lambda_decrease_scale": v}, {})
+    ),
     "diversity_aggregate": st.sampled_from(["sum", "mean"]).map(lambda v: ({"diversity_aggregate": v}, {})),
+    "diversity_quantile": st.one_of(st.none(), st.floats(1e-9, 0.999999)).map(
+        lambda v: ({"diversity_quantile": v}, {})
+    ),
     "archive_start_fraction": st.one_of(st.just(0), st.just(0.0), st.floats(0, 0.999999)).map(
         lambda v: ({"archive_start_fraction": v}, {})
     ),

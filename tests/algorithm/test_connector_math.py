@@ -160,3 +160,17 @@ def test_archive_states_without_normalization_use_raw_states():
     torch.testing.assert_close(archives.normalize(torch.tensor([[7.0, 7.0]]), module), torch.tensor([[7.0, 7.0]]))
     with pytest.raises(ValueError, match="at least one archive"):
         ArchiveStates([], low=np.zeros(2), high=np.ones(2), normalize=True)
+
+
+def test_diversity_quantile_is_over_complete_episodes_only():
+    """Three complete chunks with intrinsic returns [1, 5, 9] (archive 1) and a cut one (100): the median is 5,
+    the 0.25-quantile 3 (numpy's linear interpolation); without a complete chunk it is NaN."""
+    rewards = np.array([[1.0], [2.0], [3.0], [4.0], [5.0], [100.0]], np.float32)
+    rows = scored_rows([1, 2, 2, 1], [True, True, True, True], episode_end_only=False)
+    median = diversity_sums(rewards, rows, [True, True, True, False], quantile=0.5)
+    np.testing.assert_allclose(median.episode_diversity_quantile, [5.0])
+    quarter = diversity_sums(rewards, rows, [True, True, True, False], quantile=0.25)
+    np.testing.assert_allclose(quarter.episode_diversity_quantile, [3.0])
+    none = diversity_sums(rewards, rows, [False, False, False, False], quantile=0.5)
+    assert np.isnan(none.episode_diversity_quantile).all()
+    assert diversity_sums(rewards, rows, [True] * 4).episode_diversity_quantile is None

@@ -22,3 +22,11 @@ def test_nan_diversity_keeps_multiplier():
 def test_shape_mismatch_is_a_clear_error():
     with pytest.raises(ValueError, match="one D_j per archive"):
         dual_ascent_step([0.1, 0.2], [1.0], delta=1.0, lr=0.1, lambda_max=1.0)
+
+
+def test_decrease_scale_slows_only_the_steps_down():
+    # 0.5 + 0.1 * (2 - 1)        = 0.6    (violated: full step up)
+    # 0.5 + 0.1 * 0.25 * (2 - 6) = 0.4    (met: a quarter of the step down)
+    # 0.05 + 0.1 * 0.25 * (2 - 6) = -0.05 -> 0.0 (still clipped at 0)
+    new = dual_ascent_step([0.5, 0.5, 0.05], [1.0, 6.0, 6.0], delta=2.0, lr=0.1, lambda_max=1.0, decrease_scale=0.25)
+    np.testing.assert_allclose(new, [0.6, 0.4, 0.0], atol=1e-12)

@@ -126,10 +126,16 @@ class DiversitySums:
     episode_diversity_sum: np.ndarray  # (K,): sum over complete episodes of sum_t r_int_j
     num_scored_states: int
     intrinsic_reward_sum: np.ndarray  # (K,): sum of r_int_j over the scored steps
+    #: (K,) with ``diversity_quantile`` q: the q-quantile over complete episodes of their intrinsic return
+    #: (NaN without a complete episode); None otherwise.
+    episode_diversity_quantile: Optional[np.ndarray] = None
 
 
-def diversity_sums(rewards: np.ndarray, rows: ScoredRows, is_complete: Sequence[bool]) -> DiversitySums:
-    """The sums of per-step ``rewards`` ``(sum T_i, K)``, in float64.
+def diversity_sums(
+    rewards: np.ndarray, rows: ScoredRows, is_complete: Sequence[bool], quantile: Optional[float] = None
+) -> DiversitySums:
+    """The sums of per-step ``rewards`` ``(sum T_i, K)``, in float64 (and, given ``quantile``, that quantile
+    of the complete episodes' intrinsic returns).
 
     ``D_j`` (Sec. 5.2: ``E[sum_h r_int_j(s_h)]``) is an expectation over whole episodes, so only
     chunks that are complete episodes (``is_complete``: started at t = 0 and ended) count.
@@ -139,11 +145,17 @@ def diversity_sums(rewards: np.ndarray, rows: ScoredRows, is_complete: Sequence[
     np.add.at(per_episode, np.repeat(np.arange(len(rows.lengths)), rows.lengths), rewards)
     complete = np.asarray(is_complete, dtype=bool)
     archives = range(rewards.shape[1])  # column by column: numpy's pairwise sum of a 1-D array
+    quantiles = None
+    if quantile is not None:
+        quantiles = np.array(
+            [np.quantile(per_episode[complete, j], quantile) if complete.any() else np.nan for j in archives]
+        )
     return DiversitySums(
         num_complete_episodes=int(complete.sum()),
         episode_diversity_sum=np.array([per_episode[complete, j].sum() for j in archives]),
         num_scored_states=int(rows.scored.sum()),
         intrinsic_reward_sum=np.array([rewards[rows.scored, j].sum() for j in archives]),
+        episode_diversity_quantile=quantiles,
     )
 
 
@@ -168,6 +180,11 @@ def log_diversity_sums(metrics, module_id, sums: DiversitySums) -> None:
     for j, (diversity, reward) in enumerate(zip(sums.episode_diversity_sum, sums.intrinsic_reward_sum), start=1):
         metrics.log_value((module_id, C.per_archive_key(C.DIVERSITY_SUM, j)), float(diversity), reduce="sum")
         metrics.log_value((module_id, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j)), float(reward), reduce="sum")
+    if sums.episode_diversity_quantile is not None:
+        # One value per learner batch, averaged over learners (exact with one learner, the default).
+        for j, value in enumerate(sums.episode_diversity_quantile, start=1):
+            if np.isfinite(value):
+                metrics.log_value((module_id, C.per_archive_key(C.DIVERSITY_QUANTILE, j)), float(value), reduce="mean")
 
 
 def mmd2_over_learners(rl_module, batch_mmd2: Dict[str, Any]) -> Dict[str, torch.Tensor]:
@@ -221,6 +238,7 @@ class IntrinsicRewards(ConnectorV2):
         wd_estimator: str = "critic",
         episode_end_only: bool,
         aggregate: str = "sum",
+        quantile: Optional[float] = None,
         rbf_estimator: str = RBF_ESTIMATOR_EXACT,
         rbf_coreset_size: int = RBF_CORESET_SIZE,
         archive_policies: Optional[ArchivePolicies] = None,
@@ -231,7 +249,8 @@ class IntrinsicRewards(ConnectorV2):
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
         ``episode_end_only``); ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by
-        its episode's length, :func:`episode_divisors`); the other arguments are the SIPO settings of
+        its episode's length, :func:`episode_divisors`); ``quantile``: ``diversity_quantile`` (also log that
+        quantile of the complete episodes' intrinsic returns); the other arguments are the SIPO settings of
         the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
         ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
         built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
@@ -252,6 +271,7 @@ class IntrinsicRewards(ConnectorV2):
         self.episode_end_only = episode_end_only
         check_aggregate(aggregate)
         self.aggregate = aggregate
+        self.quantile = quantile
         self.rbf_estimator = rbf_estimator
         self.rbf_coreset_size = rbf_coreset_size
         self._coresets: Dict[Any, tuple] = {}
@@ -455,7 +475,7 @@ class IntrinsicRewards(ConnectorV2):
                 self._add(batch, C.SCORED_MASK, rows.scored, rows, chunks)
             if metrics is not None:
                 complete = [is_complete[i] for i in indices]
-                sums = diversity_sums(rewards_np, rows, complete)
+                sums = diversity_sums(rewards_np, rows, complete, self.quantile)
                 if rewards_np is not per_step:  # intrinsic_reward_mean_j stays the mean reward before division
                     raw = diversity_sums(per_step, rows, complete)
                     sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
