@@ -101,6 +101,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
                 aggregate=config.diversity_aggregate,
                 quantile=config.diversity_quantile,
+                novelty_cap=config.intrinsic_reward_cap,
                 archive_policies=(
                     ArchivePolicies(config.archive_policy_checkpoints, self._device, form=config.action_novelty_form)
                     if config.diversity_measure == "ce"

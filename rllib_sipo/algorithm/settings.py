@@ -94,6 +94,7 @@ class SIPOSettings:
     value_norm_decay: float = 0.99
     diversity_aggregate: str = "sum"
     diversity_quantile: Optional[float] = None
+    intrinsic_reward_cap: Optional[float] = None
     archive_start_fraction: float = 0.0
     intrinsic_reward_at: str = "every_step"
     diversity_features: Any = None
@@ -332,6 +333,26 @@ def _check_diversity_quantile(name: str, value: Any, values: Mapping[str, Any]) 
         )
 
 
+def _check_intrinsic_reward_cap(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if value is None:
+        return
+    if not _is_number(value) or value < 1:
+        raise _error(
+            name,
+            value,
+            "it must be None (no cap) or a number >= 1 (the cap is that many |delta| per state, and a cap below "
+            "delta could never let D_j reach it)",
+            "pass e.g. 2 (novelty beyond two thresholds is not paid), or None",
+        )
+    if values.get("diversity_measure", "rbf") not in ("rbf", "wd") or values.get("rbf_reward_form") == "paper":
+        raise _error(
+            name,
+            value,
+            "a cap in units of delta needs a novelty that grows from 0 (log-form SIPO-RBF, SIPO-WD)",
+            "drop intrinsic_reward_cap, or use diversity_measure 'rbf' with rbf_reward_form 'log', or 'wd'",
+        )
+
+
 def _check_lambda_decrease_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if not _is_number(value) or not 0 < value <= 1:
         raise _error(
@@ -510,6 +531,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "lambda_decrease_scale": _check_lambda_decrease_scale,
     "diversity_aggregate": _choice(EPISODE_AGGREGATES),
     "diversity_quantile": _check_diversity_quantile,
+    "intrinsic_reward_cap": _check_intrinsic_reward_cap,
     "archive_start_fraction": _number(
         0, strict=False, maximum=1, fix="pass e.g. 0.05 (the authors' code) or 0 (keep every archive state)"
     ),

@@ -227,6 +227,7 @@ class SIPOConfig(PPOConfig):
         value_norm_decay: float = NotProvided,
         diversity_aggregate: str = NotProvided,
         diversity_quantile: Optional[float] = NotProvided,
+        intrinsic_reward_cap: Optional[float] = NotProvided,
         archive_start_fraction: float = NotProvided,
         intrinsic_reward_at: str = NotProvided,
         diversity_features: Any = NotProvided,
@@ -333,6 +334,10 @@ class SIPOConfig(PPOConfig):
                 D_j is the q-quantile of the batch's complete episodes' intrinsic returns, so the
                 constraint asks a share 1 - q of the episodes to differ (issue 26: with the mean, a
                 policy that mostly repeats the archived route and sometimes explores meets delta).
+            intrinsic_reward_cap: None, or c >= 1: each state's intrinsic reward is at most c x |delta|
+                (log-form SIPO-RBF, SIPO-WD), so novelty beyond the threshold is not paid without
+                bound (issue 26: log-form RBF novelty grows with the squared distance, and a policy
+                wandering far from the maze's goal outbid every route that reached it).
             archive_start_fraction: Drop archive states with timestep <= this fraction of the mean
                 archive episode length (every policy starts there; the authors' code: 0.05).
                 0 keeps every state.

@@ -113,6 +113,13 @@ BAD_SETTINGS = [
     ({"archives": ["a.parquet"]}, "delta=None", r"with 1 archive\(s\) .* needs a number", "App. B.6"),
     ({"archive_max_states": 0}, "archive_max_states=0", "an int >= 1 or None", "20000"),
     ({"diversity_quantile": 1.0}, "diversity_quantile=1.0", r"in \(0, 1\)", "median episode"),
+    ({"intrinsic_reward_cap": 0.5}, "intrinsic_reward_cap=0.5", "a number >= 1", "not paid"),
+    (
+        {"intrinsic_reward_cap": 2, "rbf_reward_form": "paper", "delta": -0.1},
+        "intrinsic_reward_cap=2",
+        "grows from 0",
+        "rbf_reward_form 'log'",
+    ),
     ({"lambda_decrease_scale": 0}, "lambda_decrease_scale=0", r"in \(0, 1\]", "Eq. 6's symmetric step"),
     ({"lambda_decrease_scale": 1.5}, "lambda_decrease_scale=1.5", r"in \(0, 1\]", "10x slower"),
     ({"shared_policy": ""}, "shared_policy=''", "None or a non-empty module id", "shared_policy='shared'"),
@@ -344,6 +351,9 @@ VALUES = {
         lambda v: ({"lambda_decrease_scale": v}, {})
     ),
     "diversity_aggregate": st.sampled_from(["sum", "mean"]).map(lambda v: ({"diversity_aggregate": v}, {})),
+    "intrinsic_reward_cap": st.one_of(st.none(), st.just(1), st.floats(1.0, 1e12)).map(
+        lambda v: ({"intrinsic_reward_cap": v}, {})
+    ),
     "diversity_quantile": st.one_of(st.none(), st.floats(1e-9, 0.999999)).map(
         lambda v: ({"diversity_quantile": v}, {})
     ),

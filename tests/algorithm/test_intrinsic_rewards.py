@@ -32,13 +32,22 @@ def _through_learner_pipeline(algo):
 
 
 @pytest.mark.parametrize(
-    "reward_at, form, horizon", [("every_step", "log", 1.0), ("episode_end", "log", 1.0), ("every_step", "paper", 40.0)]
+    "reward_at, form, horizon, cap",
+    [
+        ("every_step", "log", 1.0, None),
+        ("episode_end", "log", 1.0, None),
+        ("every_step", "paper", 40.0, None),
+        ("every_step", "log", 1.0, 1.5),
+    ],
 )
-def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at, form, horizon):
-    """Both RBF forms (the paper form with H = 40: dropping 1/H fails it) against a brute force."""
+def test_rewards_score_the_reached_state_against_each_archive(two_archives, reward_at, form, horizon, cap):
+    """Both RBF forms (the paper form with H = 40: dropping 1/H fails it) against a brute force; with
+    ``intrinsic_reward_cap`` 1.5 and delta 0.8 no state is paid more than 1.2."""
+    delta = (0.8 if cap else 1.0) if form == "log" else -0.01
     config = tiny_config(
         diversity_measure="rbf",
-        delta=1.0 if form == "log" else -0.01,
+        delta=delta,
+        intrinsic_reward_cap=cap,
         archives=two_archives,
         intrinsic_reward_at=reward_at,
         archive_max_states=None,
@@ -70,6 +79,9 @@ def test_rewards_score_the_reached_state_against_each_archive(two_archives, rewa
                 per_archive.append(r)
             expected_rows.append(np.stack(per_archive, axis=1))
         expected = np.concatenate(expected_rows)
+        if cap is not None:
+            assert (expected > cap * delta).any(), "the cap must bind somewhere for this case to test it"
+            expected = np.minimum(expected, cap * delta)
         assert rewards.shape == (mask.size, 2)
         np.testing.assert_allclose(rewards[mask], expected, rtol=1e-4, atol=1e-4)
         assert np.all(rewards[~mask] == 0.0)  # the artificial extra timestep gets nothing

@@ -239,6 +239,7 @@ class IntrinsicRewards(ConnectorV2):
         episode_end_only: bool,
         aggregate: str = "sum",
         quantile: Optional[float] = None,
+        novelty_cap: Optional[float] = None,
         rbf_estimator: str = RBF_ESTIMATOR_EXACT,
         rbf_coreset_size: int = RBF_CORESET_SIZE,
         archive_policies: Optional[ArchivePolicies] = None,
@@ -250,7 +251,8 @@ class IntrinsicRewards(ConnectorV2):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
         ``episode_end_only``); ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by
         its episode's length, :func:`episode_divisors`); ``quantile``: ``diversity_quantile`` (also log that
-        quantile of the complete episodes' intrinsic returns); the other arguments are the SIPO settings of
+        quantile of the complete episodes' intrinsic returns); ``novelty_cap``: ``intrinsic_reward_cap`` (each
+        state's reward is at most that many ``|delta|``); the other arguments are the SIPO settings of
         the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
         ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
         built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
@@ -272,6 +274,7 @@ class IntrinsicRewards(ConnectorV2):
         check_aggregate(aggregate)
         self.aggregate = aggregate
         self.quantile = quantile
+        self.novelty_cap = None if novelty_cap is None else float(novelty_cap) * abs(float(delta))
         self.rbf_estimator = rbf_estimator
         self.rbf_coreset_size = rbf_coreset_size
         self._coresets: Dict[Any, tuple] = {}
@@ -457,6 +460,8 @@ class IntrinsicRewards(ConnectorV2):
                         states[chosen], states[chosen - 1], module_id, module
                     )
             per_step = rewards.cpu().numpy().astype(np.float32)
+            if self.novelty_cap is not None:
+                per_step = np.minimum(per_step, np.float32(self.novelty_cap))
             rewards_np = per_step
             if self.aggregate == "mean":
                 divisors = episode_divisors(
