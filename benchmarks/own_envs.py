@@ -132,9 +132,11 @@ THREE_ROUTE_MAZE = [
     [1, 0, 0, 0, 1],
     [1, 1, 1, 1, 1],
 ]
-#: PointMaze's y of the middle row is 0 and of the top / bottom rows +2 / -2; an episode that went beyond this
-#: |y| took a detour (the walls between the corridors stand between |y| = 0.5 and 1.5).
+#: PointMaze's y of the middle row is 0 and of the top / bottom rows +2 / -2 (the walls between the corridors
+#: stand between |y| = 0.5 and 1.5), and the x of the middle column 0: a route is named by the y at which it
+#: passes the middle column (|x| < half a cell), where the three corridors are 2 m apart.
 MAZE_DETOUR_Y = 1.0
+MAZE_MIDDLE_HALF_WIDTH = 0.5
 STRAIGHT, TOP, BOTTOM = "straight", "top", "bottom"
 MAZE_EPISODE_STEPS = 200
 #: Reward per metre of progress towards the goal (potential-based shaping, so no route is favoured by it).
@@ -191,12 +193,20 @@ def make_pointmaze_three_routes(env_config: Optional[Mapping[str, Any]] = None) 
 def maze_route(positions: np.ndarray) -> str:
     """The route of one goal-reaching episode from its visited ``(x, y)`` ``(n, 2)``: straight / top / bottom.
 
-    A detour is the side where the episode went furthest beyond :data:`MAZE_DETOUR_Y`; else straight.
+    The median ``y`` of its states in the middle column (``|x| <`` :data:`MAZE_MIDDLE_HALF_WIDTH`): above
+    :data:`MAZE_DETOUR_Y` the top corridor, below ``-MAZE_DETOUR_Y`` the bottom one, else the straight one. A
+    peek into a detour's first leg that turns back does not pass the middle column up there, so it stays
+    straight. ``"none"`` for an episode that never passed the middle column.
     """
-    highest, lowest = float(np.max(positions[:, 1])), float(np.min(positions[:, 1]))
-    if max(highest, -lowest) <= MAZE_DETOUR_Y:
-        return STRAIGHT
-    return TOP if highest >= -lowest else BOTTOM
+    middle = positions[np.abs(positions[:, 0]) < MAZE_MIDDLE_HALF_WIDTH, 1]
+    if len(middle) == 0:
+        return NONE
+    y = float(np.median(middle))
+    if y > MAZE_DETOUR_Y:
+        return TOP
+    if y < -MAZE_DETOUR_Y:
+        return BOTTOM
+    return STRAIGHT
 
 
 class Task:

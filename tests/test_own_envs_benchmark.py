@@ -22,10 +22,12 @@ def test_maze_route_names_the_three_corridors():
     assert own_envs.maze_route(straight) == own_envs.STRAIGHT
     assert own_envs.maze_route(top) == own_envs.TOP
     assert own_envs.maze_route(bottom) == own_envs.BOTTOM
-    # Peeking into the bottom corridor's entrance, then taking the top one: the furthest excursion decides.
-    assert own_envs.maze_route(np.concatenate([_path(START, (-1.0, -1.2)), top])) == own_envs.TOP
-    # Just short of the detour threshold is still the straight corridor.
-    assert own_envs.maze_route(_path(START, (-1.0, own_envs.MAZE_DETOUR_Y), GOAL)) == own_envs.STRAIGHT
+    # Peeking up the top detour's first leg and turning back is still the straight corridor ...
+    peek = _path(START, (-1.0, 1.6), START, GOAL)
+    assert peek[:, 1].max() > own_envs.MAZE_DETOUR_Y and own_envs.maze_route(peek) == own_envs.STRAIGHT
+    # ... and peeking into the bottom one before taking the top one is the top corridor.
+    assert own_envs.maze_route(np.concatenate([_path(START, (-1.0, -1.2), START), top])) == own_envs.TOP
+    assert own_envs.maze_route(_path(START, (-1.0, 2.0))) == own_envs.NONE  # never passed the middle
 
 
 def test_maze_wrapper_observation_and_potential_shaping():

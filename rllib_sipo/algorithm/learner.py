@@ -102,6 +102,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 aggregate=config.diversity_aggregate,
                 quantile=config.diversity_quantile,
                 novelty_cap=config.intrinsic_reward_cap,
+                min_return=config.intrinsic_min_return,
                 archive_policies=(
                     ArchivePolicies(config.archive_policy_checkpoints, self._device, form=config.action_novelty_form)
                     if config.diversity_measure == "ce"

@@ -95,6 +95,7 @@ class SIPOSettings:
     diversity_aggregate: str = "sum"
     diversity_quantile: Optional[float] = None
     intrinsic_reward_cap: Optional[float] = None
+    intrinsic_min_return: Optional[float] = None
     archive_start_fraction: float = 0.0
     intrinsic_reward_at: str = "every_step"
     diversity_features: Any = None
@@ -353,6 +354,17 @@ def _check_intrinsic_reward_cap(name: str, value: Any, values: Mapping[str, Any]
         )
 
 
+def _check_intrinsic_min_return(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if value is not None and not _is_number(value):
+        raise _error(
+            name,
+            value,
+            "it must be None (every episode is paid), a finite number (an episode's task return) or 'auto'",
+            "pass the smallest task return that solves the task, e.g. half way from a random policy's return to "
+            "a trained one's, or 'auto' (the population driver chooses it so after policy 1)",
+        )
+
+
 def _check_lambda_decrease_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if not _is_number(value) or not 0 < value <= 1:
         raise _error(
@@ -515,6 +527,23 @@ def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None
             )
 
 
+def _check_alpha(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """A number >= 0 whose largest advantage weight ``alpha * lambda_max`` is a float32: beyond that the
+    combined advantage overflows once a constraint binds and the policy loss is 0 from then on."""
+    _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")(
+        name, value, values
+    )
+    weight = float(value) * float(values.get("lambda_max", 1.0))
+    if not math.isfinite(weight) or weight > float(np.finfo(np.float32).max):
+        raise _error(
+            name,
+            value,
+            f"alpha x lambda_max = {weight:g} (lambda_max={values.get('lambda_max')!r}) is beyond float32's "
+            f"{float(np.finfo(np.float32).max):g}, so the weighted advantages overflow once a constraint binds",
+            "pass an alpha of the scale of the task reward per unit of diversity, e.g. 0.1-10 (Tables 9-12)",
+        )
+
+
 #: One rule per setting: ``rule(name, value, all_values)`` raises :class:`SIPOSettingsError`.
 #: Zeros: alpha = 0 is the repeated-PPO baseline (kept); lambda_max = 0 would clip every multiplier
 #: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
@@ -524,14 +553,13 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "filter_intrinsic": _only_with(_choice(FILTER_INTRINSIC), "constraint_mode", "filter"),
     "action_novelty_form": _only_with(_choice(ACTION_NOVELTY_FORMS), "diversity_measure", "ce"),
     "delta": _auto_or(_check_delta),
-    "alpha": _auto_or(
-        _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")
-    ),
+    "alpha": _auto_or(_check_alpha),
     "lambda_lr_scale": _check_lambda_lr_scale,
     "lambda_decrease_scale": _check_lambda_decrease_scale,
     "diversity_aggregate": _choice(EPISODE_AGGREGATES),
     "diversity_quantile": _check_diversity_quantile,
     "intrinsic_reward_cap": _check_intrinsic_reward_cap,
+    "intrinsic_min_return": _auto_or(_check_intrinsic_min_return),
     "archive_start_fraction": _number(
         0, strict=False, maximum=1, fix="pass e.g. 0.05 (the authors' code) or 0 (keep every archive state)"
     ),

@@ -47,6 +47,7 @@ from rllib_sipo.algorithm.joint_population import (
     probe_feature_dim,
 )
 from rllib_sipo.algorithm.learner import SIPOTorchLearner
+from rllib_sipo.algorithm.ppo_settings import check_ppo_settings, ppo_settings_of
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettings, check_settings
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
@@ -228,6 +229,7 @@ class SIPOConfig(PPOConfig):
         diversity_aggregate: str = NotProvided,
         diversity_quantile: Optional[float] = NotProvided,
         intrinsic_reward_cap: Optional[float] = NotProvided,
+        intrinsic_min_return: Optional[float] = NotProvided,
         archive_start_fraction: float = NotProvided,
         intrinsic_reward_at: str = NotProvided,
         diversity_features: Any = NotProvided,
@@ -338,6 +340,10 @@ class SIPOConfig(PPOConfig):
                 (log-form SIPO-RBF, SIPO-WD), so novelty beyond the threshold is not paid without
                 bound (issue 26: log-form RBF novelty grows with the squared distance, and a policy
                 wandering far from the maze's goal outbid every route that reached it).
+            intrinsic_min_return: None, a number or "auto" (population driver only: chosen after
+                policy 1, half way from its first mean return to its best): intrinsic rewards are paid
+                only to episodes whose task return reaches it, and only once they end (SMERL's gate,
+                Kumar et al. 2020, App. D.3), so novelty never pays for failing the task.
             archive_start_fraction: Drop archive states with timestep <= this fraction of the mean
                 archive episode length (every policy starts there; the authors' code: 0.05).
                 0 keeps every state.
@@ -524,6 +530,8 @@ class SIPOConfig(PPOConfig):
 
     @override(PPOConfig)
     def validate(self) -> None:
+        if self._validate_config:  # PPO's ranges first: RLlib's own checks assume them (issue 27)
+            check_ppo_settings(ppo_settings_of(self))
         super().validate()
         self._validate_sipo_settings()
         self._validate_shared_policy()

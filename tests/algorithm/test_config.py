@@ -120,6 +120,7 @@ BAD_SETTINGS = [
         "grows from 0",
         "rbf_reward_form 'log'",
     ),
+    ({"intrinsic_min_return": "high"}, "intrinsic_min_return='high'", "a finite number", "half way"),
     ({"lambda_decrease_scale": 0}, "lambda_decrease_scale=0", r"in \(0, 1\]", "Eq. 6's symmetric step"),
     ({"lambda_decrease_scale": 1.5}, "lambda_decrease_scale=1.5", r"in \(0, 1\]", "10x slower"),
     ({"shared_policy": ""}, "shared_policy=''", "None or a non-empty module id", "shared_policy='shared'"),
@@ -353,6 +354,9 @@ VALUES = {
     "diversity_aggregate": st.sampled_from(["sum", "mean"]).map(lambda v: ({"diversity_aggregate": v}, {})),
     "intrinsic_reward_cap": st.one_of(st.none(), st.just(1), st.floats(1.0, 1e12)).map(
         lambda v: ({"intrinsic_reward_cap": v}, {})
+    ),
+    "intrinsic_min_return": st.one_of(st.none(), st.floats(-1e12, 1e12), st.just("auto")).map(
+        lambda v: ({"intrinsic_min_return": v}, {})
     ),
     "diversity_quantile": st.one_of(st.none(), st.floats(1e-9, 0.999999)).map(
         lambda v: ({"diversity_quantile": v}, {})

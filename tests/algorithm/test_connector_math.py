@@ -12,7 +12,12 @@ import torch
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
-from rllib_sipo.algorithm.connectors.intrinsic_rewards import diversity_sums, pad_chunks, scored_rows
+from rllib_sipo.algorithm.connectors.intrinsic_rewards import (
+    diversity_sums,
+    pad_chunks,
+    scored_rows,
+    successful_steps,
+)
 from rllib_sipo.algorithm.connectors.multi_head_gae import multi_head_gae, pad, unpad
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 
@@ -174,3 +179,15 @@ def test_diversity_quantile_is_over_complete_episodes_only():
     none = diversity_sums(rewards, rows, [False, False, False, False], quantile=0.5)
     assert np.isnan(none.episode_diversity_quantile).all()
     assert diversity_sums(rewards, rows, [True] * 4).episode_diversity_quantile is None
+
+
+def test_successful_steps_pay_only_episodes_that_end_with_the_task_solved():
+    """SMERL's gate by hand: episode a (return 0.2 + 0.4 over two batches) reaches 0.5 only in its second
+    chunk, which is paid; b (1.0) is paid; c (0.1) is not; a running chunk is never paid and is remembered."""
+    running = {}
+    first = successful_steps(["a", "b", "c"], [0.2, 1.0, 0.1], [False, True, True], [2, 3, 1], running, 0.5)
+    np.testing.assert_array_equal(first, [False, False, True, True, True, False])
+    assert running == {"a": 0.2}
+    second = successful_steps(["a", "d"], [0.4, 0.45], [True, True], [2, 1], running, 0.5)
+    np.testing.assert_array_equal(second, [True, True, False])  # a: 0.2 + 0.4 >= 0.5; d: 0.45 < 0.5
+    assert running == {}

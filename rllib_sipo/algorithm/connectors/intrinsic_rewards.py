@@ -173,6 +173,30 @@ def episode_divisors(lengths: Sequence[int], t_started: Sequence[int], *, episod
     return np.repeat(totals, lengths).astype(np.float64)
 
 
+def successful_steps(
+    episode_ids: Sequence[Any],
+    chunk_returns: Sequence[float],
+    done: Sequence[bool],
+    lengths: Sequence[int],
+    running: Dict[Any, float],
+    min_return: float,
+) -> np.ndarray:
+    """Per step, whether its chunk's intrinsic rewards are paid under ``intrinsic_min_return`` (SMERL's gate).
+
+    A chunk is paid when it ends its episode and the episode's whole task return (this chunk's plus the
+    earlier chunks' that ``running`` kept by episode id) is at least ``min_return``: an episode that fails
+    the task is no other strategy *for* it, however novel its states. A chunk whose episode goes on is
+    not paid (its outcome is not known yet) and adds its return to ``running``.
+    """
+    paid = []
+    for episode_id, chunk_return, ended, length in zip(episode_ids, chunk_returns, done, lengths):
+        total = running.pop(episode_id, 0.0) + float(chunk_return)
+        if not ended:
+            running[episode_id] = total
+        paid.append(np.full(int(length), bool(ended) and total >= min_return))
+    return np.concatenate(paid) if paid else np.zeros(0, dtype=bool)
+
+
 def log_diversity_sums(metrics, module_id, sums: DiversitySums) -> None:
     """Logs the sums with ``reduce="sum"``, so they add up over minibatches and learners."""
     metrics.log_value((module_id, C.NUM_COMPLETE_EPISODES), sums.num_complete_episodes, reduce="sum")
@@ -240,6 +264,7 @@ class IntrinsicRewards(ConnectorV2):
         aggregate: str = "sum",
         quantile: Optional[float] = None,
         novelty_cap: Optional[float] = None,
+        min_return: Optional[float] = None,
         rbf_estimator: str = RBF_ESTIMATOR_EXACT,
         rbf_coreset_size: int = RBF_CORESET_SIZE,
         archive_policies: Optional[ArchivePolicies] = None,
@@ -252,7 +277,8 @@ class IntrinsicRewards(ConnectorV2):
         ``episode_end_only``); ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by
         its episode's length, :func:`episode_divisors`); ``quantile``: ``diversity_quantile`` (also log that
         quantile of the complete episodes' intrinsic returns); ``novelty_cap``: ``intrinsic_reward_cap`` (each
-        state's reward is at most that many ``|delta|``); the other arguments are the SIPO settings of
+        state's reward is at most that many ``|delta|``); ``min_return``: ``intrinsic_min_return``
+        (:func:`successful_steps`); the other arguments are the SIPO settings of
         the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
         ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
         built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
@@ -274,6 +300,9 @@ class IntrinsicRewards(ConnectorV2):
         check_aggregate(aggregate)
         self.aggregate = aggregate
         self.quantile = quantile
+        self.min_return = min_return
+        #: intrinsic_min_return: task return so far of the episodes whose chunks did not end yet, by episode id.
+        self._running_returns: Dict[Any, float] = {}
         self.novelty_cap = None if novelty_cap is None else float(novelty_cap) * abs(float(delta))
         self.rbf_estimator = rbf_estimator
         self.rbf_coreset_size = rbf_coreset_size
@@ -462,6 +491,16 @@ class IntrinsicRewards(ConnectorV2):
             per_step = rewards.cpu().numpy().astype(np.float32)
             if self.novelty_cap is not None:
                 per_step = np.minimum(per_step, np.float32(self.novelty_cap))
+            if self.min_return is not None:
+                paid = successful_steps(
+                    [e.id_ for e in chunks],
+                    [e.get_return() for e in chunks],
+                    [ends[i] for i in indices],
+                    rows.lengths,
+                    self._running_returns,
+                    self.min_return,
+                )
+                per_step = per_step * paid[:, None].astype(np.float32)
             rewards_np = per_step
             if self.aggregate == "mean":
                 divisors = episode_divisors(
