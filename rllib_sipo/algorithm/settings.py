@@ -359,9 +359,9 @@ def _check_intrinsic_min_return(name: str, value: Any, values: Mapping[str, Any]
         raise _error(
             name,
             value,
-            "it must be None (every episode is paid), a finite number (an episode's task return) or 'auto'",
+            "it must be None (every episode is paid) or a finite number (an episode's task return)",
             "pass the smallest task return that solves the task, e.g. half way from a random policy's return to "
-            "a trained one's, or 'auto' (the population driver chooses it so after policy 1)",
+            "a trained one's",
         )
 
 
@@ -559,7 +559,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "diversity_aggregate": _choice(EPISODE_AGGREGATES),
     "diversity_quantile": _check_diversity_quantile,
     "intrinsic_reward_cap": _check_intrinsic_reward_cap,
-    "intrinsic_min_return": _auto_or(_check_intrinsic_min_return),
+    "intrinsic_min_return": _check_intrinsic_min_return,
     "archive_start_fraction": _number(
         0, strict=False, maximum=1, fix="pass e.g. 0.05 (the authors' code) or 0 (keep every archive state)"
     ),

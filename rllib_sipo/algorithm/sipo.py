@@ -340,10 +340,9 @@ class SIPOConfig(PPOConfig):
                 (log-form SIPO-RBF, SIPO-WD), so novelty beyond the threshold is not paid without
                 bound (issue 26: log-form RBF novelty grows with the squared distance, and a policy
                 wandering far from the maze's goal outbid every route that reached it).
-            intrinsic_min_return: None, a number or "auto" (population driver only: chosen after
-                policy 1, half way from its first mean return to its best): intrinsic rewards are paid
-                only to episodes whose task return reaches it, and only once they end (SMERL's gate,
-                Kumar et al. 2020, App. D.3), so novelty never pays for failing the task.
+            intrinsic_min_return: None or a task return: intrinsic rewards are paid only to episodes
+                whose task return reaches it, and only once they end (SMERL's gate, Kumar et al.
+                2020, App. D.3), so novelty never pays for failing the task.
             archive_start_fraction: Drop archive states with timestep <= this fraction of the mean
                 archive episode length (every policy starts there; the authors' code: 0.05).
                 0 keeps every state.

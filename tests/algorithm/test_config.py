@@ -355,7 +355,7 @@ VALUES = {
     "intrinsic_reward_cap": st.one_of(st.none(), st.just(1), st.floats(1.0, 1e12)).map(
         lambda v: ({"intrinsic_reward_cap": v}, {})
     ),
-    "intrinsic_min_return": st.one_of(st.none(), st.floats(-1e12, 1e12), st.just("auto")).map(
+    "intrinsic_min_return": st.one_of(st.none(), st.floats(-1e12, 1e12)).map(
         lambda v: ({"intrinsic_min_return": v}, {})
     ),
     "diversity_quantile": st.one_of(st.none(), st.floats(1e-9, 0.999999)).map(
