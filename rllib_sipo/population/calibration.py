@@ -220,17 +220,28 @@ def cross_diversity(
     return np.asarray([aggregate_episode(r, settings.diversity_aggregate) for r in per_episode])
 
 
+#: Settings that mean something only together: ``lambda_lr`` is a step in D's units under ``lambda_lr_scale:
+#: absolute`` and a share of delta under ``delta``, so a ``lambda_lr`` the user wrote keeps its own scale.
+AUTO_DEFAULT_PAIRS = (("lambda_lr", "lambda_lr_scale"),)
+
+
 def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
     """``config`` with :data:`AUTO_DEFAULTS` for the settings it leaves out, where ``delta`` is ``"auto"``.
 
     Only for the measures ``auto`` calibrates (SIPO-RBF, SIPO-WD) under the Lagrangian; every other
-    config is returned unchanged (as a copy).
+    config is returned unchanged (as a copy). A pair of :data:`AUTO_DEFAULT_PAIRS` is filled only where
+    the config sets neither of its settings.
     """
     config = dict(config)
     calibrated = config.get("diversity_measure", "rbf") in ("rbf", "wd")
     if config.get("delta") != AUTO or not calibrated or config.get("constraint_mode", "lagrangian") != "lagrangian":
         return config
-    return {**AUTO_DEFAULTS, **config}
+    defaults = dict(AUTO_DEFAULTS)
+    for pair in AUTO_DEFAULT_PAIRS:
+        if any(name in config for name in pair):
+            for name in pair:
+                defaults.pop(name, None)
+    return {**defaults, **config}
 
 
 def auto_calibration(

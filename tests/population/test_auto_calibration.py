@@ -108,10 +108,13 @@ def test_calibrate_command_prints_matrix_spreads_suggestion_and_verdicts(auto_ru
 
 
 def test_auto_defaults_fill_only_what_the_user_left_out():
-    user = {"delta": "auto", "lambda_lr": 2.0, "diversity_aggregate": "sum"}
+    user = {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "sum"}
     filled = with_auto_defaults(user)
     assert filled == {**AUTO_DEFAULTS, **user} and filled["alpha"] == "auto" and filled["lambda_lr"] == 2.0
-    assert user == {"delta": "auto", "lambda_lr": 2.0, "diversity_aggregate": "sum"}  # not modified
+    assert user == {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "sum"}
+    # A lambda_lr written alone keeps its absolute scale (the navigation examples' 0.5 and 2.0 with delta: auto).
+    alone = with_auto_defaults({"delta": "auto", "lambda_lr": 2.0})
+    assert "lambda_lr_scale" not in alone and alone["lambda_lr"] == 2.0 and alone["diversity_aggregate"] == "mean"
     for config in (
         {"delta": 1.0},
         {"delta": "auto", "diversity_measure": "ce"},
