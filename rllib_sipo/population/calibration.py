@@ -230,7 +230,8 @@ def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
 
     Only for the measures ``auto`` calibrates (SIPO-RBF, SIPO-WD) under the Lagrangian; every other
     config is returned unchanged (as a copy). A pair of :data:`AUTO_DEFAULT_PAIRS` is filled only where
-    the config sets neither of its settings.
+    the config sets neither of its settings; with ``intrinsic_reward_at: episode_end`` (one scored state
+    per episode, whose mean and sum agree) the aggregate is left as it is.
     """
     config = dict(config)
     calibrated = config.get("diversity_measure", "rbf") in ("rbf", "wd")
@@ -241,6 +242,8 @@ def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
         if any(name in config for name in pair):
             for name in pair:
                 defaults.pop(name, None)
+    if config.get("intrinsic_reward_at") == "episode_end":
+        defaults.pop("diversity_aggregate")
     return {**defaults, **config}
 
 

@@ -57,9 +57,10 @@ def test_chosen_once_after_policy_1_and_used_by_policy_2(auto_run):
     again = auto_calibration(probe, archive, policy_returns=trial_returns(os.path.join(run_dir, first[M.TRIAL_PATH])))
     assert again.delta == pytest.approx(calibration["delta"]) and again.alpha == pytest.approx(calibration["alpha"])
     # What delta: auto chose for the settings TINY leaves out (a test below: a value the user writes wins).
-    for name, value in AUTO_DEFAULTS.items():
-        if name != "alpha":
-            assert first[M.CONFIG][name] == second[M.CONFIG][name] == value
+    # (TINY scores episode ends: one state per episode, so the aggregate is left to the default.)
+    for name in ("lambda_lr", "lambda_lr_scale"):
+        assert first[M.CONFIG][name] == second[M.CONFIG][name] == AUTO_DEFAULTS[name]
+    assert "diversity_aggregate" not in second[M.CONFIG]
     events = [e for e in first[M.EVENTS] if e[M.EVENT_NAME] == EVENT_CALIBRATED]
     assert len(events) == 1 and "delta=" in events[0][M.EVENT_DETAIL] and "rule" in events[0][M.EVENT_DETAIL].lower()
 
@@ -115,6 +116,9 @@ def test_auto_defaults_fill_only_what_the_user_left_out():
     # A lambda_lr written alone keeps its absolute scale (the navigation examples' 0.5 and 2.0 with delta: auto).
     alone = with_auto_defaults({"delta": "auto", "lambda_lr": 2.0})
     assert "lambda_lr_scale" not in alone and alone["lambda_lr"] == 2.0 and alone["diversity_aggregate"] == "mean"
+    # The navigation examples' --auto rows: episode-end scoring and their own lambda_lr: only alpha is filled.
+    navigation = {"delta": "auto", "lambda_lr": 0.5, "intrinsic_reward_at": "episode_end"}
+    assert with_auto_defaults(navigation) == {**navigation, "alpha": "auto"}
     for config in (
         {"delta": 1.0},
         {"delta": "auto", "diversity_measure": "ce"},
