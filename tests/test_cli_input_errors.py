@@ -167,3 +167,29 @@ def test_bad_stops_exit_2_before_ray_starts(tmp_path, capsys, yaml_stop, option,
     code, err = run(capsys, "train", "file", path, "--storage-path", str(tmp_path / "out"), *options)
     assert code == cli.EXIT_BAD_INPUT and expected in err and "Fix:" in err, err
     assert not (tmp_path / "out").exists()
+
+
+# --- PPO/RLlib settings RLlib would accept and train with (item 7) ---------------------------------
+@pytest.mark.parametrize(
+    "in_yaml, option, expected",
+    [
+        ({"lr": -1}, None, "lr=-1 is invalid: it must be a finite number > 0"),
+        ({"train_batch_size_per_learner": 0}, None, "train_batch_size_per_learner=0 is invalid: it must be an int"),
+        (None, '{"alpha": 1e308}', "alpha=1e+308 is invalid: alpha x lambda_max = 1e+308"),
+        (None, '{"gamma": 1.01}', "gamma=1.01 is invalid: it must be a finite number >= 0 and <= 1"),
+    ],
+)
+def test_ppo_settings_out_of_range_exit_2_before_ray_starts(tmp_path, capsys, in_yaml, option, expected):
+    """Seen failing before: lr -1 and alpha 1e308 trained (the first ascending its loss, the second with a
+    policy loss of 0 once the constraint bound), a batch of 0 ran one env step per iteration."""
+    path = write_experiment(tmp_path)
+    if in_yaml:
+        with open(path) as handle:
+            ((name, body),) = yaml.safe_load(handle).items()
+        body["config"].update(in_yaml)
+        with open(path, "w") as handle:
+            yaml.safe_dump({name: body}, handle)
+    options = ["--config", option] if option else []
+    code, err = run(capsys, "train", "file", path, "--storage-path", str(tmp_path / "out"), *options)
+    assert code == cli.EXIT_BAD_INPUT and expected in err and "Fix:" in err, err
+    assert not (tmp_path / "out").exists()
