@@ -293,15 +293,10 @@ TASKS = {
     ),
 }
 
-#: What a user sets for an env nobody tuned (README "Your own environment"): delta and alpha chosen
-#: after policy 1, a length-independent D_j, a dual step on the scale of delta. Everything else default.
-AUTO_SETTINGS = {
-    "delta": "auto",
-    "alpha": "auto",
-    "diversity_aggregate": "mean",
-    "lambda_lr_scale": "delta",
-    "lambda_lr": 0.5,
-}
+#: What a user sets for an env nobody tuned (README "Your own environment"): delta: auto, which also
+#: chooses alpha, the aggregate and the dual step (rllib_sipo.population.calibration.AUTO_DEFAULTS) and,
+#: like every minmax population, the feature scale. Everything else default.
+AUTO_SETTINGS = {"delta": "auto"}
 METHODS = {
     "rbf": {"diversity_measure": "rbf", **AUTO_SETTINGS},
     "wd": {"diversity_measure": "wd", **AUTO_SETTINGS},
