@@ -324,16 +324,6 @@ def _check_lambda_lr_scale(name: str, value: Any, values: Mapping[str, Any]) -> 
         )
 
 
-def _check_diversity_quantile(name: str, value: Any, values: Mapping[str, Any]) -> None:
-    if value is not None and (not _is_number(value) or not 0 < value < 1):
-        raise _error(
-            name,
-            value,
-            "it must be None (D_j is the mean over episodes, Eq. 2) or a number in (0, 1)",
-            "pass e.g. 0.5 (D_j is the median episode's: a mixture of mostly archived episodes does not meet delta)",
-        )
-
-
 def _check_intrinsic_reward_cap(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if value is None:
         return
@@ -557,7 +547,13 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "lambda_lr_scale": _check_lambda_lr_scale,
     "lambda_decrease_scale": _check_lambda_decrease_scale,
     "diversity_aggregate": _choice(EPISODE_AGGREGATES),
-    "diversity_quantile": _check_diversity_quantile,
+    "diversity_quantile": _number(
+        0,
+        strict=True,
+        maximum=1,
+        none_means="D_j is the mean over episodes, Eq. 2",
+        fix="pass e.g. 0.5 (D_j is the median episode's: a mixture of mostly archived episodes does not meet delta)",
+    ),
     "intrinsic_reward_cap": _check_intrinsic_reward_cap,
     "intrinsic_min_return": _check_intrinsic_min_return,
     "archive_start_fraction": _number(

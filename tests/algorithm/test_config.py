@@ -112,7 +112,7 @@ BAD_SETTINGS = [
     ({"archives": "a.parquet"}, "archives='a.parquet'", "list of archive paths", "or [] for the first"),
     ({"archives": ["a.parquet"]}, "delta=None", r"with 1 archive\(s\) .* needs a number", "App. B.6"),
     ({"archive_max_states": 0}, "archive_max_states=0", "an int >= 1 or None", "20000"),
-    ({"diversity_quantile": 1.0}, "diversity_quantile=1.0", r"in \(0, 1\)", "median episode"),
+    ({"diversity_quantile": 1.0}, "diversity_quantile=1.0", "> 0 and < 1 or None", "median episode"),
     ({"intrinsic_reward_cap": 0.5}, "intrinsic_reward_cap=0.5", "a number >= 1", "not paid"),
     (
         {"intrinsic_reward_cap": 2, "rbf_reward_form": "paper", "delta": -0.1},
