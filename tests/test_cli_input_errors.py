@@ -193,3 +193,31 @@ def test_ppo_settings_out_of_range_exit_2_before_ray_starts(tmp_path, capsys, in
     code, err = run(capsys, "train", "file", path, "--storage-path", str(tmp_path / "out"), *options)
     assert code == cli.EXIT_BAD_INPUT and expected in err and "Fix:" in err, err
     assert not (tmp_path / "out").exists()
+
+
+# --- an observation space SIPO's model cannot take (item 8) ------------------------------------------
+def test_a_tuple_observation_space_is_refused_before_ray_starts_and_its_flattened_env_passes(tmp_path, capsys):
+    """Seen failing before: Blackjack's Tuple observations (which numpy turns into 3 numbers, so the
+    feature check passed) were accepted, and RLlib's catalog refused them in the env runners after Ray
+    had started."""
+    path = write_experiment(tmp_path, env="Blackjack-v1")
+    with open(path) as handle:
+        ((name, body),) = yaml.safe_load(handle).items()
+    body["config"].update(env_config={}, diversity_features=[0, 1])
+    with open(path, "w") as handle:
+        yaml.safe_dump({name: body}, handle)
+    code, err = run(capsys, "train", "file", path, "--storage-path", str(tmp_path / "out"))
+    assert code == cli.EXIT_BAD_INPUT, err
+    assert "env='Blackjack-v1' has the observation space Tuple(Discrete(32), Discrete(11), Discrete(2))" in err
+    assert "a 1-D Box (an MLP) or a 3-D Box (a CNN) only" in err
+    assert "Fix: flatten the observations" in err and "FlattenObservation" in err
+    assert not (tmp_path / "out").exists()
+    # The fix the message gives: the same env, flattened, passes (3 one-hot parts: 32 + 11 + 2 dims).
+    if "SipoTestFlatBlackjack-v0" not in gym.registry:
+        gym.register(
+            id="SipoTestFlatBlackjack-v0",
+            entry_point=lambda **kw: gym.wrappers.FlattenObservation(gym.make("Blackjack-v1", **kw)),
+        )
+    preflight.check_env_and_features("SipoTestFlatBlackjack-v0", {}, [0, 1])
+    with pytest.raises(Exception, match="returns observations of 45 dims"):
+        preflight.check_env_and_features("SipoTestFlatBlackjack-v0", {}, [45])

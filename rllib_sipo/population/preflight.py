@@ -48,7 +48,14 @@ def check_population_config(config: Mapping[str, Any], first_policy_config: Mapp
             f"RLlib refuses the config policy 1 would train with: {_first_line(error)} Fix: change the setting "
             "it names in config: (or --config)."
         ) from None
-    check_env_and_features(config.get(X.ENV), config.get("env_config") or {}, config.get("diversity_features"))
+    check_env_and_features(
+        config.get(X.ENV),
+        config.get("env_config") or {},
+        config.get("diversity_features"),
+        own_env_to_module=any(
+            config.get(k) is not None for k in ("env_to_module_connector", "_env_to_module_connector")
+        ),
+    )
 
 
 def _first_line(error: Exception) -> str:
@@ -57,11 +64,15 @@ def _first_line(error: Exception) -> str:
     return text.split("\nTo suppress all validation errors", 1)[0]
 
 
-_ENV_CACHE: Dict[Tuple[str, str], Tuple[Dict[Any, np.ndarray], Dict[Any, dict]]] = {}
+_ENV_CACHE: Dict[Tuple[str, str], Tuple[Dict[Any, np.ndarray], Dict[Any, dict], Dict[Any, Any]]] = {}
 
 
-def check_env_and_features(env: Any, env_config: Mapping[str, Any], diversity_features: Any) -> None:
-    """Builds the env once (cached per env and env config), checks the feature spec against it.
+def check_env_and_features(
+    env: Any, env_config: Mapping[str, Any], diversity_features: Any, *, own_env_to_module: bool = False
+) -> None:
+    """Builds the env once (cached per env and env config), checks its observation spaces (unless
+    ``own_env_to_module``: the user's env-to-module connector decides what the model sees) and the
+    feature spec against it.
 
     The env comes first: a module it imports (gymnasium's ``module:EnvId``) may register the feature
     function that ``fn:NAME`` names."""
@@ -72,7 +83,9 @@ def check_env_and_features(env: Any, env_config: Mapping[str, Any], diversity_fe
     key = (repr(env), json.dumps(env_config, sort_keys=True, default=repr))
     if key not in _ENV_CACHE:
         _ENV_CACHE[key] = _reset_once(env, env_config)
-    observations, infos = _ENV_CACHE[key]
+    observations, infos, spaces = _ENV_CACHE[key]
+    if not own_env_to_module:
+        check_observation_spaces(env, spaces)
     spec = FeatureSpec(diversity_features)
     if spec.kind == "function":
         check_feature_fn_registered(spec.arg)
@@ -92,6 +105,29 @@ def check_env_and_features(env: Any, env_config: Mapping[str, Any], diversity_fe
                 f"reset() has no key {spec.arg!r} (keys: {sorted(infos.get(agent, {}))}). Fix: use one of those "
                 "keys, or make the env put it into every info dict, including reset()'s."
             )
+
+
+def check_observation_spaces(env: Any, spaces: Mapping[Any, Any]) -> None:
+    """Every agent's observation space must be one RLlib's default encoders build a model for, which
+    SIPO's multi-head critic shares: a 1-D Box (an MLP) or a 3-D Box (a CNN). Any other (a ``Tuple``
+    such as Blackjack's, a ``Dict``, ``Discrete``, a 2-D Box) would be refused by RLlib's catalog only
+    after Ray starts, in its env runners."""
+    import gymnasium as gym
+
+    for agent, space in spaces.items():
+        if isinstance(space, gym.spaces.Box) and len(space.shape) in (1, 3):
+            continue
+        who = f" (agent {agent!r})" if agent is not None else ""
+        raise X.ExperimentSpecError(
+            f"env={env!r}{who} has the observation space {space}, which SIPO's model cannot take: RLlib's default "
+            "encoders, which SIPO's policy and multi-head critic are built from, take a 1-D Box (an MLP) or a 3-D "
+            "Box (a CNN) only, and RLlib would refuse this space after Ray starts. Fix: flatten the observations, "
+            "e.g. register the env wrapped in gymnasium.wrappers.FlattenObservation in a module of yours "
+            "(gymnasium.register(id='Flat-v0', entry_point=lambda **kw: FlattenObservation(gymnasium.make("
+            f"{env!r}, **kw)))) and name it with env: 'my_module:Flat-v0' (a Discrete part becomes one-hot dims); "
+            "then name diversity_features by the dims of the flattened Box (e.g. [0, 1]) or with a feature "
+            "function (fn:NAME)."
+        )
 
 
 def check_feature_fn_registered(name: str) -> None:
@@ -170,7 +206,8 @@ def _make(env: Any, env_config: Mapping[str, Any]):
 
 
 def _reset_once(env: Any, env_config: Mapping[str, Any]):
-    """``({agent: flat observation}, {agent: info})`` of one reset (agent ``None`` for single-agent envs)."""
+    """``({agent: flat observation}, {agent: info}, {agent: observation space})`` of one reset (agent
+    ``None`` for single-agent envs)."""
     from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
     try:
@@ -194,8 +231,10 @@ def _reset_once(env: Any, env_config: Mapping[str, Any]):
         if callable(close):
             close()
     if isinstance(instance, MultiAgentEnv):
+        spaces = {agent: instance.get_observation_space(agent) for agent in observation}
         pairs = [(agent, obs, (info or {}).get(agent)) for agent, obs in observation.items()]
     else:
+        spaces = {None: instance.observation_space}
         pairs = [(None, observation, info)]
     observations, infos = {}, {}
     for agent, obs, agent_info in pairs:
@@ -204,4 +243,4 @@ def _reset_once(env: Any, env_config: Mapping[str, Any]):
         except (TypeError, ValueError):
             continue  # a structured (Dict/Tuple) observation: indices are checked when features are extracted
         infos[agent] = dict(agent_info or {})
-    return observations, infos
+    return observations, infos, spaces
