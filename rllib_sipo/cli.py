@@ -11,7 +11,7 @@ Ray 2.61 ships no ``rllib`` command; ``rllib-sipo train file X.yaml`` takes the 
   (see :mod:`rllib_sipo.evaluation.report`).
 
 Exit codes: 0 done, 1 training failed (rerun resumes), 2 bad input (found before Ray starts; nothing
-written), 3 the run directory is in use by another driver (nothing changed), 130 stopped by SIGINT
+written) or a run directory no rerun can fix (a finished policy's archive missing or changed), 3 the run directory is in use by another driver (nothing changed), 130 stopped by SIGINT
 (Ctrl-C) and 143 by SIGTERM, at any moment (rerun resumes).
 """
 
@@ -58,6 +58,11 @@ exploration_config.type, replay_buffer_config.type, model.custom_model); modules
 (the current directory, PYTHONPATH). This command has no option of its own that imports a module.
 Resuming a run directory loads its checkpoints, which are pickles (code) too: every path its manifest
 names must lie inside it. See docs/reliability.md.
+
+exit codes: 0 done; 1 training failed (rerun resumes); 2 bad input (refused before Ray starts, nothing
+written) or a damaged run directory that no rerun can fix (a finished policy's archive missing or
+changed); 3 the run directory is in use by another driver; 130 / 143 stopped by SIGINT / SIGTERM
+(rerun resumes).
 """
 
 
@@ -569,7 +574,12 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 def _main(args) -> int:
-    from rllib_sipo.population.driver import PopulationError, PopulationInterrupted, RunDirectoryInUse
+    from rllib_sipo.population.driver import (
+        PopulationError,
+        PopulationInterrupted,
+        RunDirectoryDamaged,
+        RunDirectoryInUse,
+    )
     from rllib_sipo.population.experiment import ExperimentSpecError
     from rllib_sipo.population.manifest import ManifestError
 
@@ -606,6 +616,9 @@ def _main(args) -> int:
     except RunDirectoryInUse as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_RUN_DIR_IN_USE
+    except RunDirectoryDamaged as error:  # a rerun cannot fix it: not exit 1, which says "rerun resumes"
+        print(f"rllib-sipo: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except PopulationInterrupted as error:
         print(f"rllib-sipo: interrupted: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -43,6 +43,7 @@ import dataclasses
 import json
 import os
 import re
+import sys
 import time
 import uuid
 from dataclasses import dataclass
@@ -99,6 +100,10 @@ class PopulationInterrupted(PopulationError):
 
 class PopulationConfigMismatch(ExperimentSpecError):
     """The run directory holds finished policies made with another config or stop criterion."""
+
+
+class RunDirectoryDamaged(PopulationError):
+    """A finished policy's archive is missing or changed: no rerun can fix it (the CLI exits 2)."""
 
 
 class RunDirectoryInUse(PopulationError):
@@ -469,7 +474,7 @@ class _Population:
         index = record[M.POLICY]
         path = self._path(record.get(M.ARCHIVE_PATH))
         if not path or not storage.exists(path):
-            raise PopulationError(
+            raise RunDirectoryDamaged(
                 f"Policy {index} is finished in {self.manifest.path}, but its archive {path!r} is missing. "
                 "Later policies depend on it, so it is not re-collected silently. Fix: restore the file, or start "
                 "the population in a new run directory."
@@ -477,15 +482,33 @@ class _Population:
         try:
             summary = _archive_summary(path)
         except ArchiveError as error:
-            raise PopulationError(
+            raise RunDirectoryDamaged(
                 f"Policy {index} is finished in {self.manifest.path}, but its archive cannot be used, and the "
                 f"policies after it train against it, so it is never re-collected silently. {error}"
             ) from None
         if summary[M.ARCHIVE_CHECKSUM] != record.get(M.ARCHIVE_CHECKSUM):
-            raise PopulationError(
+            raise RunDirectoryDamaged(
                 f"Policy {index}'s archive {path} has checksum {summary[M.ARCHIVE_CHECKSUM][:12]}..., but the "
                 f"manifest recorded {str(record.get(M.ARCHIVE_CHECKSUM))[:12]}...: it was replaced after policy "
                 f"{index} finished. Fix: restore the original file, or start a new run directory."
+            )
+        problem = _checkpoint_problem(self._path(record.get(M.CHECKPOINT_PATH)))
+        if problem:
+            later = index < self.settings.num_policies
+            if later and self.base_config.get(X.CONFIG_DIVERSITY_MEASURE) in ACTION_MEASURES:
+                raise RunDirectoryDamaged(
+                    f"Policy {index} is finished in {self.manifest.path}, but its final checkpoint {problem}, and "
+                    f"the policies after it score actions with it (diversity_measure="
+                    f"{self.base_config.get(X.CONFIG_DIVERSITY_MEASURE)!r}). Fix: restore the checkpoint directory, "
+                    "or start the population in a new run directory."
+                )
+            print(
+                f"rllib-sipo: warning: policy {index} is finished in {self.manifest.path}, but its final checkpoint "
+                f"{problem}. Its archive is intact, so the policies after it still train against it; only "
+                f"`rllib-sipo evaluate` needs the checkpoint. Fix: restore the checkpoint directory, evaluate the "
+                f"other policies with --policies, or retrain policy {index} in a new run directory.",
+                file=sys.stderr,
+                flush=True,
             )
 
     def run(self) -> PopulationResult:
@@ -1051,6 +1074,26 @@ class _JointPopulation(_Population):
             return None
         returns = (json.loads(lines[-1]).get(ENV_RUNNER_RESULTS) or {}).get(EPISODE_MODULE_RETURN_MEAN) or {}
         return progress.as_float(returns.get(member_id(index)))
+
+
+def _checkpoint_problem(path: Optional[str]) -> Optional[str]:
+    """What keeps ``path`` from being a loadable RLlib checkpoint, read without unpickling anything
+    (``rllib_checkpoint.json`` and the constructor file it names), or None."""
+    if not path:
+        return "is not recorded in the manifest (no checkpoint_path)"
+    if not storage.exists(path):
+        return f"{path} does not exist"
+    metadata = storage.join(path, "rllib_checkpoint.json")
+    try:
+        names = json.loads(storage.read_text(metadata))
+    except (FileNotFoundError, OSError):
+        return f"{path} has no rllib_checkpoint.json (RLlib's checkpoint metadata)"
+    except ValueError:
+        return f"{path} has an rllib_checkpoint.json that is not valid JSON"
+    ctor = names.get("class_and_ctor_args_file") if isinstance(names, dict) else None
+    if not ctor or not storage.exists(storage.join(path, ctor)):
+        return f"{path} lacks the file its rllib_checkpoint.json names ({ctor!r})"
+    return None
 
 
 def _partial_prefix(index: int) -> str:

@@ -44,7 +44,11 @@ BAD_INPUTS = [
     ({"env": "NoSuchEnv-v0"}, "env='NoSuchEnv-v0' does not exist"),
     ({"env": "Navigation2d"}, "Did you mean 'Navigation2D'"),
     ({"env_config": {"num_landmarks": 3, "no_such_option": 1}}, "cannot be built: TypeError"),
-    ({"minibatch_size": 1000}, "`minibatch_size` (1000) must be <= `train_batch_size_per_learner` (200)"),
+    (
+        {"minibatch_size": 1000},
+        "minibatch_size=1000 is invalid: PPO cuts each train batch (train_batch_size_per_learner=200)",
+    ),
+    ({"lr": -1.0}, "lr=-1.0 is invalid: it must be a finite number > 0"),
 ]
 
 CHECK_ALL = """
