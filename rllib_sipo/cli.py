@@ -25,7 +25,7 @@ from typing import List, Optional
 from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import report, rollouts
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
-from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals
+from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, ray_in_its_own_group
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
@@ -468,7 +468,8 @@ def _init_ray(args) -> None:
         kwargs["address"] = "local"
         if _option(args, "num_cpus") is not None:
             kwargs["num_cpus"] = args.num_cpus
-    ray.init(runtime_env=with_fixed_hash_seed(), **kwargs)
+    with ray_in_its_own_group():  # a SIGTERM to the driver's process group stops the driver, not Ray's GCS
+        ray.init(runtime_env=with_fixed_hash_seed(), **kwargs)
 
 
 def _train(args) -> int:

@@ -3,14 +3,26 @@
 :func:`rllib_sipo.population.hash_seed.restart_with_fixed_hash_seed` replaces the process when the shell set
 no ``PYTHONHASHSEED``; doing it here, before :mod:`rllib_sipo.cli` imports RLlib and pandas (about 3 s),
 keeps that restart from doubling every command's start-up.
+
+SIGINT and SIGTERM are the driver's from right after that restart on (an ``exec`` resets handlers): a
+signal while the CLI's modules load, the command's first seconds, prints the same one line as later and
+returns 130 / 143, instead of a ``KeyboardInterrupt`` traceback (SIGINT) or a silent death (SIGTERM).
 """
 
+import sys
+
 from rllib_sipo.population.hash_seed import restart_with_fixed_hash_seed
+from rllib_sipo.population.signals import DriverStopped, StopSignals
 
 
 def main() -> int:
     """Runs the command line of this process (see :func:`rllib_sipo.cli.main`); returns its exit code."""
     restart_with_fixed_hash_seed()  # archives are collected in this process: the same agent order every run
-    from rllib_sipo.cli import main as cli_main
-
-    return cli_main()
+    with StopSignals() as signals:
+        signals.where = "while starting"
+        try:
+            from rllib_sipo.cli import main as cli_main
+        except DriverStopped as stop:
+            print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
+            return stop.exit_code
+        return cli_main()

@@ -78,7 +78,7 @@ from rllib_sipo.population.experiment import (
 )
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.preflight import check_population_config
-from rllib_sipo.population.signals import DriverStopped, StopSignals
+from rllib_sipo.population.signals import DriverStopped, StopSignals, ray_in_its_own_group
 from rllib_sipo.registration import register_with_ray
 
 ARCHIVE_DIR = "archives"
@@ -1216,4 +1216,5 @@ def ensure_ray() -> None:
 
     register_with_ray()
     if not ray.is_initialized():
-        ray.init(runtime_env=with_fixed_hash_seed())
+        with ray_in_its_own_group():  # a SIGTERM to the driver's process group stops the driver, not Ray
+            ray.init(runtime_env=with_fixed_hash_seed())

@@ -13,15 +13,25 @@ collected) only set Tune's flag of a finished run and was lost: the driver train
   came, the driver records what the trial reached and then raises :class:`DriverStopped`.
 
 ``DriverStopped`` is a ``KeyboardInterrupt``, so no ``except Exception`` on the way swallows it.
+
+A signal sent to the driver's whole process group (``timeout``, ``kill -TERM -PGID``, systemd, batch
+schedulers) reaches every process in it. Ray starts its own processes (GCS, raylet, and through the
+raylet every worker) in the driver's group and blocks only SIGINT in them, so a group SIGTERM killed
+the GCS under the driver, which then waited 60 s for it and failed. :func:`ray_in_its_own_group` starts
+a local Ray's processes in a session of their own, as Ray itself does on Windows when the kernel ties
+their lives to the driver's: they still die with the driver (``PR_SET_PDEATHSIG``, also after a
+SIGKILL), but a signal to the driver's group reaches the driver only, which stops as for a signal of
+its own and shuts Ray down.
 """
 
 from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 from contextlib import contextmanager
-from typing import Optional
+from typing import Iterator, Optional
 
 #: Exit status of a driver stopped by each signal (128 + the signal number, as shells report it).
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -102,3 +112,30 @@ class StopSignals:
                 sigint_came = tune_catches_sigint and signal.getsignal(signal.SIGINT) == self._handle
                 signal.signal(signal.SIGINT, self._handle)
                 self.received = self._pending or (signal.SIGINT if sigint_came else None)
+
+
+@contextmanager
+def ray_in_its_own_group() -> Iterator[None]:
+    """Around ``ray.init``: the processes of a Ray it starts here lead a session of their own (see the
+    module docstring); joining a running cluster starts none, so nothing changes then.
+
+    Only where the kernel kills Ray's processes with their parent (Linux ``PR_SET_PDEATHSIG``, Ray's
+    "kernel fate-sharing"): elsewhere Ray's reaper cleans up by process group, which must stay the driver's.
+    """
+    from ray._private import services, utils
+
+    if not sys.platform.startswith("linux") or not utils.detect_fate_sharing_support():
+        yield
+        return
+    original = services.ConsolePopen
+
+    class _OwnSessionPopen(original):  # Ray looks this name up for every process it starts
+        def __init__(self, *args, **kwargs):
+            kwargs.setdefault("start_new_session", True)
+            super().__init__(*args, **kwargs)
+
+    services.ConsolePopen = _OwnSessionPopen
+    try:
+        yield
+    finally:
+        services.ConsolePopen = original
