@@ -23,7 +23,7 @@ import sys
 from typing import List, Optional
 
 from rllib_sipo.archives import storage
-from rllib_sipo.evaluation import report, rollouts
+from rllib_sipo.evaluation import defaults as evaluation_defaults
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, ray_in_its_own_group
 
@@ -196,9 +196,9 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--episodes",
         type=int,
-        default=rollouts.DEFAULT_EPISODES,
+        default=evaluation_defaults.DEFAULT_EPISODES,
         metavar="N",
-        help=f"whole episodes rolled out per policy (default {rollouts.DEFAULT_EPISODES})",
+        help=f"whole episodes rolled out per policy (default {evaluation_defaults.DEFAULT_EPISODES})",
     )
     parser.add_argument(
         "--explore",
@@ -216,26 +216,26 @@ def add_evaluate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--sigma-hat",
         type=float,
-        default=rollouts.DEFAULT_SIGMA_HAT,
+        default=evaluation_defaults.DEFAULT_SIGMA_HAT,
         metavar="S",
-        help=f"sigma_hat of the population diversity kernel, Eq. 9 (default {rollouts.DEFAULT_SIGMA_HAT}; the "
+        help=f"sigma_hat of the population diversity kernel, Eq. 9 (default {evaluation_defaults.DEFAULT_SIGMA_HAT}; the "
         "paper uses 1, 0.4, 0.15)",
     )
     parser.add_argument(
         "--max-states",
         type=int,
-        default=rollouts.DEFAULT_MAX_STATES,
+        default=evaluation_defaults.DEFAULT_MAX_STATES,
         metavar="N",
         help=f"reached states per policy kept (uniform subsample) for the exact state EMD "
-        f"(default {rollouts.DEFAULT_MAX_STATES})",
+        f"(default {evaluation_defaults.DEFAULT_MAX_STATES})",
     )
     parser.add_argument(
         "--seed",
         type=int,
-        default=rollouts.DEFAULT_SEED,
+        default=evaluation_defaults.DEFAULT_SEED,
         metavar="N",
         help="evaluation seed (policy i uses seed + i - 1 for its env and action sampling); "
-        f"default {rollouts.DEFAULT_SEED}",
+        f"default {evaluation_defaults.DEFAULT_SEED}",
     )
     parser.add_argument(
         "--bins",
@@ -267,6 +267,8 @@ def evaluate_command(args) -> int:
     outside it is refused, exit 2), and a run directory whose files belong to another user gets one
     warning first (:func:`rllib_sipo.evaluation.rollouts.files_of_other_users`).
     """
+    from rllib_sipo.evaluation import report, rollouts  # Ray, RLlib and torch: only for this command
+
     _warn_if_written_by_another_user(args.run_dir, args.policies)
     try:
         result = report.write_report(
@@ -295,6 +297,8 @@ def evaluate_command(args) -> int:
 
 def _warn_if_written_by_another_user(run_dir: str, policies) -> None:
     """One warning (stderr) when what ``evaluate`` would load from ``run_dir`` belongs to another user."""
+    from rllib_sipo.evaluation import rollouts
+
     owners = rollouts.files_of_other_users(run_dir, policies)
     if not owners:
         return
@@ -387,7 +391,9 @@ def _option(args, name, default=None):
     return getattr(args, name, default)
 
 
-def _spec_from_args(args):
+def _read_spec(args):
+    """The experiment file and options as a spec, not yet checked against RLlib: this much needs no Ray,
+    RLlib or torch, and names the run directory."""
     from rllib_sipo.population import experiment as X
 
     if args.train_mode == "file":
@@ -410,6 +416,13 @@ def _spec_from_args(args):
         name=_option(args, "name"),
         max_concurrent=_option(args, "max_concurrent"),
     )
+    return spec
+
+
+def _check_spec(spec):
+    """Everything about the spec that can be checked before Ray starts (imports RLlib for its config keys)."""
+    from rllib_sipo.population import experiment as X
+
     if spec.stop is None:
         raise X.ExperimentSpecError(
             "No stop criterion: each policy's training needs one. Fix: set stop: in the file or pass "
@@ -472,16 +485,18 @@ def _init_ray(args) -> None:
         ray.init(runtime_env=with_fixed_hash_seed(), **kwargs)
 
 
-def _train(args) -> int:
-    from rllib_sipo.archives import storage
+def _run_dir_of(spec) -> str:
+    """The run directory of an experiment spec: ``<storage-path>/<experiment name>``."""
+    return storage.join(storage.normalize(spec.storage_path or DEFAULT_STORAGE_PATH), spec.name)
+
+
+def _train(args, spec) -> int:
     from rllib_sipo.population import driver
     from rllib_sipo.population import sweep as sweep_module
     from rllib_sipo.population.experiment import has_search_space
 
-    spec = _spec_from_args(args)
     verbose = _option(args, "verbose", 1)
-    parent = spec.storage_path or DEFAULT_STORAGE_PATH
-    run_dir = storage.join(storage.normalize(parent), spec.name)
+    run_dir = _run_dir_of(spec)
     settings = spec.settings
     kwargs = dict(
         archive_episodes=settings.archive_episodes,
@@ -575,6 +590,28 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 def _main(args) -> int:
+    """Runs a parsed command line. For ``train`` the experiment spec is read and the run directory's lock
+    asked about first, before Ray, RLlib and torch are imported (seconds, more under load): a second
+    driver on a run directory in use exits 3 at once (:func:`rllib_sipo.archives.lock.refuse_if_held`)."""
+    from rllib_sipo.archives.lock import RunDirectoryLocked, refuse_if_held
+    from rllib_sipo.population.experiment import ExperimentSpecError
+
+    spec = None
+    if args.command == "train":
+        try:
+            spec = _read_spec(args)
+            refuse_if_held(_run_dir_of(spec))
+            spec = _check_spec(spec)
+        except ExperimentSpecError as error:
+            print(f"rllib-sipo: error: {error}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except RunDirectoryLocked as error:
+            print(f"rllib-sipo: error: {error}", file=sys.stderr)
+            return EXIT_RUN_DIR_IN_USE
+    return _run_command(args, spec)
+
+
+def _run_command(args, spec) -> int:
     from rllib_sipo.population.driver import (
         PopulationError,
         PopulationInterrupted,
@@ -610,7 +647,7 @@ def _main(args) -> int:
 
             print(population_status(args.run_dir))
             return EXIT_OK
-        return _train(args)
+        return _train(args, spec)
     except (ExperimentSpecError, ManifestError, storage.OutsideRunDirectory) as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -19,11 +19,14 @@ trials aside and train the same policy twice, so the population driver and the s
 Either way ``<dir>/.rllib-sipo.lock.json`` says who holds the directory (host, pid, start time,
 command), which is what a refused driver prints. Within one process the lock is reentrant: the CLI
 takes it before Ray starts (so a second driver is refused at once) and the driver it calls takes
-it again.
+it again. :func:`refuse_if_held` asks the same question read-only, creating nothing: the CLI asks it
+as soon as it knows the run directory, before it imports Ray, RLlib and torch (seconds, more under load).
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
 import socket
@@ -259,3 +262,38 @@ class RunDirectoryLock:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def refuse_if_held(directory: str, *, filesystem: Optional[pafs.FileSystem] = None) -> None:
+    """Raises :class:`RunDirectoryLocked` (naming the holder) when another driver holds ``directory`` now;
+    creates, changes and takes nothing. A cheap early answer only: :meth:`RunDirectoryLock.acquire` still
+    decides (a driver may take the lock after this returns), and whatever cannot be read here is left to it.
+
+    Local disks: a non-blocking flock on the existing lock file, dropped at once (no lock file: no holder).
+    Other filesystems: a live lease (:func:`holder_is_alive`).
+    """
+    try:
+        probe = RunDirectoryLock(directory, filesystem=filesystem)
+    except (OSError, ValueError):  # a storage URI that cannot be resolved here: acquire() reports it
+        return
+    if probe._key in _HELD:  # this process holds it
+        return
+    if not probe._local:
+        holder = probe._read_owner()
+        if holder is not None and holder_is_alive(holder, lease_s=probe.lease_s):
+            raise probe._locked_error(holder)
+        return
+    try:
+        descriptor = os.open(os.path.join(probe._inner, LOCK_FILE), os.O_RDWR)  # no O_CREAT: creates nothing
+    except OSError:  # no lock file (no driver ever held it), or one we may not open: acquire() decides
+        return
+    try:
+        try:
+            fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as error:
+            if error.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise probe._locked_error(probe._read_owner()) from None
+            return
+        fcntl.flock(descriptor, fcntl.LOCK_UN)
+    finally:
+        os.close(descriptor)

@@ -15,38 +15,57 @@ The bottom layer of the package (``diversity <- archives <- algorithm <- populat
   min-max normalization).
 
 The public functions are re-exported here, so ``from rllib_sipo.diversity import rbf_intrinsic_reward``
-works as it did when this was one module.
+works as it did when this was one module. They load on first use (PEP 562): the torch-free modules
+(``features``, ``feature_scale``, ``diagnostics``), which the YAML checks and the CLI's start use, do not
+import torch (about 3 s) through this package.
 """
 
-from rllib_sipo.diversity.coreset import (
-    RBF_CORESET_SIZE,
-    RBF_ESTIMATOR_CORESET,
-    RBF_ESTIMATOR_EXACT,
-    RBF_ESTIMATORS,
-    RBFCoreset,
-    build_rbf_coreset,
-    rbf_coreset_intrinsic_reward,
-    rbf_coreset_log_mean_kernel,
-)
-from rllib_sipo.diversity.lagrange import dual_ascent_step
-from rllib_sipo.diversity.rbf import (
-    RBF_LOG_EPS,
-    RBF_REWARD_FORMS,
-    RBF_SIGMA2_PER_DIM,
-    rbf_intrinsic_reward,
-    rbf_log_mean_kernel,
-    rbf_sigma2,
-)
-from rllib_sipo.diversity.wasserstein import (
-    WD_CRITIC_HIDDEN,
-    WD_REWARD_FORMS,
-    WD_WEIGHT_CLIP,
-    WassersteinCritic,
-    WassersteinCritics,
-    clip_critic_weights_,
-    wasserstein_critic_loss,
-    wd_intrinsic_reward,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+#: Public name -> the submodule that defines it.
+_PUBLIC = {
+    **dict.fromkeys(
+        (
+            "RBF_CORESET_SIZE",
+            "RBF_ESTIMATORS",
+            "RBF_ESTIMATOR_CORESET",
+            "RBF_ESTIMATOR_EXACT",
+            "RBFCoreset",
+            "build_rbf_coreset",
+            "rbf_coreset_intrinsic_reward",
+            "rbf_coreset_log_mean_kernel",
+        ),
+        "rllib_sipo.diversity.coreset",
+    ),
+    "dual_ascent_step": "rllib_sipo.diversity.lagrange",
+    **dict.fromkeys(
+        (
+            "RBF_LOG_EPS",
+            "RBF_REWARD_FORMS",
+            "RBF_SIGMA2_PER_DIM",
+            "rbf_intrinsic_reward",
+            "rbf_log_mean_kernel",
+            "rbf_sigma2",
+        ),
+        "rllib_sipo.diversity.rbf",
+    ),
+    **dict.fromkeys(
+        (
+            "WD_CRITIC_HIDDEN",
+            "WD_REWARD_FORMS",
+            "WD_WEIGHT_CLIP",
+            "WassersteinCritic",
+            "WassersteinCritics",
+            "clip_critic_weights_",
+            "wasserstein_critic_loss",
+            "wd_intrinsic_reward",
+        ),
+        "rllib_sipo.diversity.wasserstein",
+    ),
+}
 
 __all__ = [
     "RBF_CORESET_SIZE",
@@ -73,3 +92,46 @@ __all__ = [
     "wasserstein_critic_loss",
     "wd_intrinsic_reward",
 ]
+
+if TYPE_CHECKING:  # what IDEs and type checkers see
+    from rllib_sipo.diversity.coreset import (
+        RBF_CORESET_SIZE,
+        RBF_ESTIMATOR_CORESET,
+        RBF_ESTIMATOR_EXACT,
+        RBF_ESTIMATORS,
+        RBFCoreset,
+        build_rbf_coreset,
+        rbf_coreset_intrinsic_reward,
+        rbf_coreset_log_mean_kernel,
+    )
+    from rllib_sipo.diversity.lagrange import dual_ascent_step
+    from rllib_sipo.diversity.rbf import (
+        RBF_LOG_EPS,
+        RBF_REWARD_FORMS,
+        RBF_SIGMA2_PER_DIM,
+        rbf_intrinsic_reward,
+        rbf_log_mean_kernel,
+        rbf_sigma2,
+    )
+    from rllib_sipo.diversity.wasserstein import (
+        WD_CRITIC_HIDDEN,
+        WD_REWARD_FORMS,
+        WD_WEIGHT_CLIP,
+        WassersteinCritic,
+        WassersteinCritics,
+        clip_critic_weights_,
+        wasserstein_critic_loss,
+        wd_intrinsic_reward,
+    )
+
+
+def __getattr__(name: str):
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'rllib_sipo.diversity' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

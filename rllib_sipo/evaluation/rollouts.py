@@ -52,21 +52,15 @@ import numpy as np
 
 from rllib_sipo.algorithm.joint_population import member_index, play_as_member, user_env
 from rllib_sipo.archives import storage
+from rllib_sipo.evaluation.defaults import (  # in a module without Ray or torch: the CLI's help needs neither
+    DEFAULT_EPISODES,
+    DEFAULT_MAX_STATES,
+    DEFAULT_SEED,
+    DEFAULT_SIGMA_HAT,
+)
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.experiment import CONFIG_DELTA
 
-DEFAULT_EPISODES = 10
-DEFAULT_MAX_STATES = 2000
-"""Visited states per policy kept (uniform subsample) for the all-states EMD. Every reached state of the
-default 10 evaluation episodes of the navigation and multi-agent envs (up to 200 steps each) fits under it;
-an exact transport between two 2000-state sets takes about a second with POT's network simplex (issue 14,
-``benchmarks/state_emd.py``). ``None`` keeps every state (the transport's cost grows ~quadratically)."""
-DEFAULT_SIGMA_HAT = 0.4
-"""``sigma_hat`` of Eq. 9. The paper uses 1 (SMAC, Table 3), 0.4 (GRF, Table 6) and 0.15 (GRF 3v1 with
-M = 10, Table 7). 0.4 is the GRF value, whose pitch coordinates live in ``[-1, 1]`` like the
-navigation arena: two policies 0.4 apart at a timestep score ``exp(-1/2) = 0.61``, two that end at
-different landmarks (>= 0.6 apart) score < 0.33 there."""
-DEFAULT_SEED = 0
 SUCCESS_DEFINITION = (
     "an episode succeeds when it terminates (rather than being truncated at the step limit): in "
     "Navigation2D the agent touched a landmark, in GridWorld it reached the goal, in CooperativeLandmarks "

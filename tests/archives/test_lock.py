@@ -134,3 +134,36 @@ def test_the_holder_refreshes_its_lease_and_notices_a_replaced_one(tmp_path):
     finally:
         lock.release()
     assert json.loads((tmp_path / "run" / L.OWNER_FILE).read_text())[L.TOKEN] == "other"  # not deleted
+
+
+def _listing(root):
+    return sorted(os.path.relpath(os.path.join(d, n), root) for d, dirs, names in os.walk(root) for n in dirs + names)
+
+
+@pytest.mark.parametrize("mode", ["flock", "lease"])
+def test_refuse_if_held_names_a_live_holder_and_creates_nothing(tmp_path, mode):
+    """The CLI's early question (before Ray, RLlib and torch load): read-only, and only a live holder refuses."""
+    directory = tmp_path / "run"
+
+    def probe():
+        if mode == "flock":
+            return L.refuse_if_held(str(directory))
+        return L.refuse_if_held("run", filesystem=pafs.SubTreeFileSystem(str(tmp_path), pafs.LocalFileSystem()))
+
+    probe()  # no run directory yet: nobody holds it, and none is made
+    assert _listing(tmp_path) == []
+    holder = start_holder(directory, mode)
+    try:
+        before = _listing(tmp_path)
+        with pytest.raises(L.RunDirectoryLocked) as error:
+            probe()
+        assert error.value.holder[L.PID] == holder.pid and "test holder" in str(error.value)
+        assert _listing(tmp_path) == before
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    before = _listing(tmp_path)
+    probe()  # a killed holder's lock file (or lease) is left: not held
+    assert _listing(tmp_path) == before
+    with lease_lock(tmp_path) if mode == "lease" else L.RunDirectoryLock(str(directory)):
+        probe()  # this process holds it (the CLI around its driver)
