@@ -2,10 +2,11 @@
 
 Each trial trains a fresh 2-policy Navigation2D population with ``rllib-sipo train`` (a real
 process, Ray and Tune included), sends it SIGKILL (to its whole process group, like a crash or an
-OOM kill) or SIGINT (to its process group, as Ctrl-C in a terminal does) at a moment drawn uniformly
-over an uninterrupted run's duration, then reruns the same command until it exits 0. It checks:
+OOM kill), SIGINT (to its process group, as Ctrl-C in a terminal does) or SIGTERM (to its process
+group, as ``timeout``, ``kill -TERM -PGID``, systemd and batch schedulers do) at a moment drawn
+uniformly over an uninterrupted run's duration, then reruns the same command until it exits 0. It checks:
 
-* the killed run's exit status (SIGINT: 130 with "rerun ... to resume"; SIGKILL: -9);
+* the killed run's exit status (SIGINT: 130 and SIGTERM: 143, with "rerun ... to resume"; SIGKILL: -9);
 * the rerun finishes every policy (exit 0, every manifest record ``finished``);
 * no finished policy was retrained: every record that was ``finished`` when the signal came is
   unchanged after the rerun, and so is its archive file (same bytes);
@@ -15,7 +16,7 @@ It prints one row per trial (signal, moment, what the driver was doing then, exi
 the rerun did) and a summary line, and exits 1 if any trial failed::
 
     python benchmarks/chaos.py                    # 20 trials (about 25 minutes on 2 cores)
-    python benchmarks/chaos.py --trials 3 --seed 1 --signals KILL,INT,TERM
+    python benchmarks/chaos.py --trials 3 --seed 2 --signals KILL,INT
 """
 
 from __future__ import annotations
@@ -195,7 +196,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=int, default=20, help="number of interrupted runs (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the signal and moment draws")
-    parser.add_argument("--signals", default="KILL,INT", help="signals to draw from, e.g. KILL,INT,TERM")
+    parser.add_argument(
+        "--signals", default="KILL,INT,TERM", help="signals to draw from (default KILL,INT,TERM), e.g. KILL,INT"
+    )
     parser.add_argument("--num-cpus", type=int, default=2, help="CPUs of each run's local Ray")
     parser.add_argument("--workdir", default=None, help="keep the run directories here (default: a temp dir)")
     parser.add_argument("--markdown", default=None, help="also write the table to this markdown file")
