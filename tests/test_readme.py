@@ -217,6 +217,10 @@ EXCUSED = {
         "trains 8 populations (about 80 minutes on 2 cores); tests/population/test_auto_calibration.py runs the "
         "same delta: auto / alpha: auto path through the driver on a tiny population"
     ),
+    "python benchmarks/own_envs.py --task pointmaze-3routes --methods ppo rbf --seeds 0": (
+        "trains 2 PointMaze populations (about 25 minutes on 2 cores); tests/test_own_envs_benchmark.py checks the "
+        "task's route rule and its wrapper, tests/population/test_feature_scale.py the feature scale it needs"
+    ),
     (
         "python benchmarks/own_envs.py --task minigrid-distshift --methods ppo rbf --seeds 0 1 2 3 --policies 2 "
         "--steps 200000"
