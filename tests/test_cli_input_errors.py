@@ -26,12 +26,14 @@ from tests.test_cli import write_experiment
 
 
 def run(capsys, *args):
-    """``rllib-sipo ARGS`` in this process: (exit code, stderr); Ray must not have started."""
+    """``rllib-sipo ARGS`` in this process: (exit code, stderr); the call must not have started Ray (in the
+    full suite an earlier test's session-wide Ray may already run in this process)."""
     import ray
 
+    before = ray.is_initialized()
     code = cli.main(list(args))
     err = capsys.readouterr().err
-    assert not ray.is_initialized(), err
+    assert ray.is_initialized() == before, err
     assert "Traceback" not in err
     return code, err
 

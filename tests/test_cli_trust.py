@@ -114,10 +114,10 @@ def test_train_refuses_an_outside_archive_before_ray_starts(tmp_path, capsys, ar
     storage_path = tmp_path / "out"
     run_dir = str(storage_path / "tiny")
     crafted_run(run_dir, {M.ARCHIVE_PATH: archive, M.ARCHIVE_CHECKSUM: "0" * 64})
-    before = sorted(os.listdir(run_dir))
+    before, ray_before = sorted(os.listdir(run_dir)), ray.is_initialized()  # an earlier test's Ray may run here
     code = cli.main(["train", "file", write_experiment(tmp_path), "--storage-path", str(storage_path)])
     err = assert_refused(capsys, code, f"policy 1's archive_path={archive!r}", run_dir)
-    assert not ray.is_initialized() and sorted(os.listdir(run_dir)) == before
+    assert ray.is_initialized() == ray_before and sorted(os.listdir(run_dir)) == before
     if os.path.isfile("/etc/hostname"):
         with open("/etc/hostname") as handle:
             assert handle.read().strip() not in err.replace(run_dir, "")
