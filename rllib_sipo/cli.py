@@ -578,6 +578,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     whenever one comes, even while modules load or Ray starts or stops, the command prints the same
     "rerun to resume" line and returns 130 / 143.
     """
+    _working_directory_on_path()
     with StopSignals():
         try:
             return _main(build_parser().parse_args(argv))
@@ -587,6 +588,19 @@ def main(argv: Optional[List[str]] = None) -> int:
         except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
             print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
             return EXIT_INTERRUPTED
+
+
+def _working_directory_on_path() -> None:
+    """Puts the working directory first on ``sys.path`` and on ``PYTHONPATH``, as ``python -m rllib_sipo``
+    has it: the user's modules (an env named ``my_module:MyEnv-v0``, a callbacks class path) are found in
+    the directory the command runs in, by this process and by the Ray workers it starts. The console
+    script's own ``sys.path`` starts at its ``bin`` folder instead."""
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)
+    paths = [path for path in os.environ.get("PYTHONPATH", "").split(os.pathsep) if path]
+    if cwd not in paths:
+        os.environ["PYTHONPATH"] = os.pathsep.join([cwd, *paths])
 
 
 def _main(args) -> int:
