@@ -59,10 +59,10 @@ exploration_config.type, replay_buffer_config.type, model.custom_model); modules
 Resuming a run directory loads its checkpoints, which are pickles (code) too: every path its manifest
 names must lie inside it. See docs/reliability.md.
 
-exit codes: 0 done; 1 training failed (rerun resumes); 2 bad input (refused before Ray starts, nothing
-written) or a damaged run directory that no rerun can fix (a finished policy's archive missing or
-changed); 3 the run directory is in use by another driver; 130 / 143 stopped by SIGINT / SIGTERM
-(rerun resumes).
+exit codes: 0 done; 1 training failed (rerun resumes) or the disk is full (free space, then rerun);
+2 bad input (refused before Ray starts, nothing written) or a damaged run directory that no rerun can
+fix (a finished policy's archive missing or changed); 3 the run directory is in use by another
+driver; 130 / 143 stopped by SIGINT / SIGTERM (rerun resumes).
 """
 
 
@@ -627,6 +627,7 @@ def _main(args) -> int:
 
 def _run_command(args, spec) -> int:
     from rllib_sipo.population.driver import (
+        DiskFull,
         PopulationError,
         PopulationInterrupted,
         RunDirectoryDamaged,
@@ -674,6 +675,9 @@ def _run_command(args, spec) -> int:
     except PopulationInterrupted as error:
         print(f"rllib-sipo: interrupted: {error}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except DiskFull as error:  # nothing is lost: with space freed, a rerun resumes (exit 1)
+        print(f"rllib-sipo: disk full: {error}", file=sys.stderr)
+        return EXIT_TRAINING_FAILED
     except PopulationError as error:
         print(f"rllib-sipo: training failed: {error}", file=sys.stderr)
         return EXIT_TRAINING_FAILED

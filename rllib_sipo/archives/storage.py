@@ -15,6 +15,7 @@ itself; other pyarrow filesystems get a temp name and a ``move``.
 
 from __future__ import annotations
 
+import errno
 import os
 import posixpath
 import re
@@ -183,10 +184,15 @@ def _write_local_atomic(path: str, data: bytes, overwrite: bool) -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = temp_name(path)
     try:
-        with open(tmp, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
+        try:
+            with open(tmp, "wb") as handle:
+                handle.write(data)
+                handle.flush()
+                os.fsync(handle.fileno())
+        except OSError as error:
+            if error.errno == errno.ENOSPC:  # a full disk: say which file (a failed write() names none)
+                raise OSError(error.errno, error.strerror, path) from error
+            raise
         if overwrite:
             os.replace(tmp, path)
         else:

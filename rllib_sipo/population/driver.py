@@ -64,9 +64,10 @@ from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import experiment as X
 from rllib_sipo.population import feature_scale as FS
 from rllib_sipo.population import manifest as M
-from rllib_sipo.population import progress, resources
+from rllib_sipo.population import progress, resources, tune_state
 from rllib_sipo.population import restarts as R
 from rllib_sipo.population.constraints import CONSTRAINT_KEY, EVENT_CONSTRAINT, ConstraintTracker
+from rllib_sipo.population.disk_full import disk_full_cause, disk_full_message
 from rllib_sipo.population.experiment import (
     ExperimentSpecError,
     SIPOPopulationSettings,
@@ -108,6 +109,12 @@ class RunDirectoryDamaged(PopulationError):
 
 class RunDirectoryInUse(PopulationError):
     """Another driver holds the run directory (:mod:`rllib_sipo.archives.lock`); nothing was changed."""
+
+
+class DiskFull(PopulationError):
+    """A write of the run hit a full disk (ENOSPC); nothing computed is lost and, with space freed, a rerun
+    resumes (the CLI exits 1). The message (:func:`rllib_sipo.population.disk_full.disk_full_message`)
+    names the path, the free space on its filesystem and roughly how much is needed."""
 
 
 def hold_run_directory(directory: str, purpose: str) -> RunDirectoryLock:
@@ -519,6 +526,11 @@ class _Population:
         try:
             with self.signals:
                 return self._run(lock)
+        except Exception as error:
+            cause = disk_full_cause(error)
+            if cause is None:
+                raise
+            raise DiskFull(disk_full_message(cause, self.run_dir)) from error
         finally:
             lock.release()
 
@@ -689,7 +701,11 @@ class _Population:
         from ray import tune
 
         experiment_path = self._path(record[M.TUNE_EXPERIMENT_PATH])
+        restore_from = None
         if storage.exists(experiment_path):
+            # Read without running code before Tune sees it: a damaged state makes Tuner.restore wait forever.
+            problem = None if config_changed else tune_state.experiment_state_problem(experiment_path)
+            checkpoint = None if config_changed else self._latest_checkpoint(experiment_path)
             if config_changed:
                 aside = storage.free_name(f"{experiment_path}.superseded")
                 storage.move(experiment_path, aside)
@@ -699,16 +715,17 @@ class _Population:
                     f"the config or stop criterion changed since the interrupted run; its Tune "
                     f"directory was moved to {aside}",
                 )
-            elif tune.Tuner.can_restore(experiment_path) and self._latest_checkpoint(experiment_path):
+            elif problem is None and checkpoint:
                 self.manifest.add_event(
                     index,
                     M.EVENT_RESUMED,
-                    f"Tuner.restore({experiment_path}); the trial continues from its latest "
-                    f"checkpoint {self._latest_checkpoint(experiment_path)}",
+                    f"Tuner.restore({experiment_path}); the trial continues from its latest checkpoint {checkpoint}",
                 )
                 return tune.Tuner.restore(
                     experiment_path, trainable=TRAINABLE, resume_unfinished=True, resume_errored=True
                 )
+            elif problem is not None and (checkpoint or tune_state.newest_experiment_state(experiment_path)):
+                restore_from = self._set_damaged_aside(index, experiment_path, problem)
             else:
                 # Without a checkpoint there is nothing to resume; Tune would also restore a trial that
                 # never started with its default resources (Ray 2.61), so start again from scratch.
@@ -751,7 +768,37 @@ class _Population:
                 num_to_keep=self.settings.checkpoint_num_to_keep,
             ),
         )
-        return tune.Tuner(TRAINABLE, param_space=config, run_config=run_config)
+        # Tune's `tune.run(restore=...)`, reached through the Tuner's pass-through: the new trial starts from
+        # that checkpoint (RLlib's state holds the iteration and the lifetime step counters).
+        tuner_kwargs = {"restore": restore_from} if restore_from else None
+        return tune.Tuner(TRAINABLE, param_space=config, run_config=run_config, _tuner_kwargs=tuner_kwargs)
+
+    def _set_damaged_aside(self, index: int, experiment_path: str, problem: str) -> Optional[str]:
+        """Moves a Tune experiment that cannot be restored aside (``policy_<i>.damaged``, never deleted),
+        records and prints why, and returns the checkpoint its policy restarts from (None: from scratch).
+
+        ``Tuner.restore`` on a damaged experiment state waits forever (:mod:`rllib_sipo.population.tune_state`),
+        so the policy's training starts a new Tune experiment, from the newest checkpoint under the old one
+        that is whole. Only local run directories restart from a checkpoint (Tune restores from a local path).
+        """
+        aside = storage.free_name(f"{experiment_path}.damaged")
+        storage.move(experiment_path, aside)
+        found = tune_state.latest_intact_checkpoint(aside, self.run_dir)
+        passed = "".join(f" (passed over {path}: {why})" for path, why in found.skipped[:3])
+        restore_from = found.path if found.path and not storage.is_uri(self.run_dir) else None
+        if restore_from:
+            then = f"training restarts from its latest intact checkpoint {restore_from}{passed}"
+        elif found.path:
+            then = "training restarts from scratch (a checkpoint on remote storage is not restored into a new trial)"
+        else:
+            then = f"it holds no intact checkpoint{passed}, so training restarts from scratch"
+        message = (
+            f"Tune's experiment state of policy {index} cannot be restored: {problem}. Its Tune directory was "
+            f"moved to {aside} (kept, not deleted); {then}."
+        )
+        self.manifest.add_event(index, M.EVENT_RESTARTED, message[:1500])
+        print(f"{self.label}rllib-sipo: warning: {message}", file=sys.stderr, flush=True)
+        return restore_from
 
     def _stopper(self, config, stop: Mapping[str, Any], record: Dict[str, Any]):
         """Tune's stop of this attempt: the dict, or (constrained policies, restarts on) the stopper that may
