@@ -38,7 +38,8 @@ from tests.tiny import TINY_TRAINING
 
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
-DOCS = [README, *sorted((REPO / "docs").rglob("*.md"))]
+GETTING_STARTED = REPO / "docs" / "getting-started.md"
+DOCS = [README, *sorted(p for p in (REPO / "docs").rglob("*.md") if "_build" not in p.relative_to(REPO).parts)]
 #: What a command in an inline code span starts with (prose names commands in code spans too).
 COMMAND_WORDS = ("python", "rllib-sipo", "pip", "pytest", "apt-get", "jupyter", "tensorboard")
 TIMEOUT_S = 600
@@ -52,6 +53,17 @@ against archive 1, which exercises each option's mechanism; every further policy
 start-up time (about 20 s on 2 cores)."""
 SMOKE_EPISODES = "2"
 """Replaces the ``--episodes`` of every documented ``rllib-sipo evaluate``."""
+
+OWN_ENV_COMMAND = (
+    "rllib-sipo train --env my_envs:MyCartPole-v0 --num-policies 3 --storage-path runs "
+    "--stop '{\"num_env_steps_sampled_lifetime\": 50000}' "
+    '--config \'{"num_env_runners": 0, "diversity_features": [0], "delta": "auto"}\''
+)
+"""The README's own-environment command: an env of the user's module (``my_envs.py``, written into the
+scratch directory from the README's block) in gymnasium's ``module:EnvId`` form, with ``delta: auto``."""
+SMOKE_STOP_FOR = {OWN_ENV_COMMAND: {"num_env_steps_sampled_lifetime": 1000}}
+"""A larger smoke ``--stop`` where one iteration is not enough: ``alpha: auto`` (filled in by ``delta:
+auto``) balances against policy 1's return gain, which one iteration does not show."""
 
 BENCHMARK_SMOKE_ARGS = {
     "benchmarks/landmarks.py": [
@@ -81,6 +93,7 @@ BENCHMARK_SMOKE_ARGS = {
 
 RUN_HERE = [
     "rllib-sipo train file tuned_examples/navigation_quick.yaml",
+    "rllib-sipo evaluate ~/ray_results/navigation-quick",
     "python -m rllib_sipo",
     (
         "rllib-sipo train file tuned_examples/navigation_4_rbf.yaml --num-policies 2 --storage-path runs "
@@ -93,31 +106,11 @@ RUN_HERE = [
     ),
     "rllib-sipo summary runs/navigation-4-rbf",
     "rllib-sipo evaluate runs/sipo-Navigation2D --episodes 20",
-    "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
-    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
-    "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
-    "rllib-sipo evaluate ~/ray_results/navigation-quick",
+    OWN_ENV_COMMAND,
     "rllib-sipo train file tuned_examples/navigation_4_ce.yaml",
     "rllib-sipo train file tuned_examples/navigation_4_rspo.yaml",
     "rllib-sipo train file tuned_examples/navigation_4_pbt.yaml",
-    "python benchmarks/gridworld_measures.py",
-    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
-    "python benchmarks/landmarks.py --out runs/landmarks",
-    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf --auto --out runs/landmarks",
-    "OMP_NUM_THREADS=1 python benchmarks/landmark_probe.py runs/landmarks/nl4/rbf/seed0 --policy 4",
-    "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
-    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5",
-    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
-    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent --rounds 5",
-    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent-training --iterations 25",
-    "python benchmarks/intrinsic_reward.py --quick",
-    "python benchmarks/intrinsic_reward.py --part scaling",
-    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf-step rbf-step-coreset --out runs/parity",
-    (
-        "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 5 --methods rbf-step rbf-step-coreset "
-        "--archive-episodes 500 --out runs/parity5"
-    ),
-    "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
+    "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --out runs/compare",
     (
         "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --seeds 0 1 2 3 4 5 "
@@ -128,6 +121,16 @@ RUN_HERE = [
         "--out runs/rspo-delta"
     ),
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks cooperative --seeds 0 1 --out runs/compare",
+    "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
+    "python benchmarks/intrinsic_reward.py --part scaling",
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf-step rbf-step-coreset --out runs/parity",
+    (
+        "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 5 --methods rbf-step rbf-step-coreset "
+        "--archive-episodes 500 --out runs/parity5"
+    ),
+    "python benchmarks/gridworld_measures.py",
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --out runs/landmarks",
+    "python benchmarks/landmarks.py --out runs/landmarks",
     (
         "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods wd-restart --seeds 6 7 8 9 10 11 "
         "--out runs/landmarks"
@@ -136,6 +139,16 @@ RUN_HERE = [
         "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods wd wd-restart "
         "--seeds 12 13 14 15 16 17 --out runs/landmarks"
     ),
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf --auto --out runs/landmarks",
+    "OMP_NUM_THREADS=1 python benchmarks/landmark_probe.py runs/landmarks/nl4/rbf/seed0 --policy 4",
+    "OMP_NUM_THREADS=1 python benchmarks/overhead.py --rounds 5",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part episodes --rounds 5",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part settings",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent --rounds 5",
+    "OMP_NUM_THREADS=1 python benchmarks/throughput.py --part multi-agent-training --iterations 25",
+    "python benchmarks/intrinsic_reward.py --quick",
+    "OMP_NUM_THREADS=1 python benchmarks/state_emd.py",
+    "OMP_NUM_THREADS=1 python benchmarks/scaling.py",
 ]
 """Documented commands this module runs, in the order the docs show them (later ones read what
 earlier ones wrote: ``evaluate`` a trained run directory)."""
@@ -237,6 +250,15 @@ EXCUSED = {
         "needs a checkout of the authors' repository (github.com/garrett4wade/sipo), which CI does not have; "
         "tests/test_authors_navigation.py checks how the benchmark reads their log"
     ),
+    'pip install -e ".[docs]"': "installs the docs extra; the test extra (.ci/run) installs the same packages",
+    "sphinx-build -E -W --keep-going -b html docs docs/_build/html": (
+        "tests/test_docs_build.py runs this build with these options"
+    ),
+    "apt-get install -y chromium": "a system package (root, network); for the screenshots of docs/README.md",
+    (
+        "chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1280,1600 "
+        "--screenshot=/tmp/index.png docs/_build/html/index.html"
+    ): "a screenshot of the built manual, looked at by a person; needs Chromium, which CI does not install",
     "rllib-sipo calibrate RUN_DIR": (
         "needs a trained population; tests/population/test_auto_calibration.py runs it on one and checks the "
         "matrix, self-spreads, suggestion and verdicts it prints"
@@ -357,7 +379,7 @@ def smoke_version(command: str) -> list[str]:
     """The shell words to run for a documented command (see the module docstring)."""
     words = shlex.split(SYNOPSIS.get(command, command))
     if words[:2] == ["rllib-sipo", "train"]:
-        words = _replace_option(words, "--stop", json.dumps(SMOKE_STOP))
+        words = _replace_option(words, "--stop", json.dumps(SMOKE_STOP_FOR.get(command, SMOKE_STOP)))
         if not _trains_jointly(words):
             words = _replace_option(words, "--num-policies", SMOKE_POLICIES)
         config = json.loads(_option(words, "--config") or "{}")
@@ -412,6 +434,7 @@ def home(tmp_path_factory):
     directory = tmp_path_factory.mktemp("readme_home")
     for name in ("tuned_examples", "benchmarks"):
         (directory / name).symlink_to(REPO / name)
+    (directory / "my_envs.py").write_text(own_env_module())  # the README's own-env module, as a user saves it
     return directory
 
 
@@ -433,6 +456,7 @@ EXPECTED_OUTPUT = {
     "rllib-sipo summary": "SIPO population:",
     "rllib-sipo evaluate": "report.md",
     "python -m rllib_sipo": "usage:",
+    "my_envs:MyCartPole-v0": "calibrated",  # delta: auto chose its values after policy 1
     "benchmarks/gridworld_measures.py": "state-based measures rate pi_3 farther from pi_1 than pi_2 is: True",
     "benchmarks/landmarks.py": "distinct",
     "benchmarks/overhead.py": "SIPO-RBF K=1",
@@ -492,3 +516,99 @@ def test_readme_python_example_runs(ray_session, tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "lambda_1" in out and "D_1" in out  # policy 2 was constrained by archive 1
     assert (tmp_path / "archive_1.parquet").exists() and (tmp_path / "archive_2.parquet").exists()
+
+
+# --- every Python block of the README and the Getting-started page --------------------------------------
+
+
+def python_blocks(path: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), re.S)
+
+
+def own_env_module() -> str:
+    """The README's ``my_envs.py`` block (the env module of its own-environment command); the own-env
+    guide shows the same file."""
+    blocks = [b for b in python_blocks(README) if b.startswith("# my_envs.py")]
+    assert len(blocks) == 1, "the README shows one my_envs.py block"
+    guide = [b for b in python_blocks(REPO / "docs" / "guide" / "own-env.md") if b.startswith("# my_envs.py")]
+    assert guide == blocks, "docs/guide/own-env.md shows the README's my_envs.py as it is"
+    return blocks[0]
+
+
+def test_the_own_env_command_names_the_module_of_the_block():
+    words = shlex.split(OWN_ENV_COMMAND)
+    module, env_id = words[words.index("--env") + 1].split(":")
+    assert module == "my_envs" and f'gym.register("{env_id}"' in own_env_module()
+    assert json.loads(_option(words, "--config"))["delta"] == "auto"
+
+
+def test_every_python_block_of_the_readme_and_getting_started_is_run_here():
+    """The README's Python usage block runs in :func:`test_readme_python_example_runs`; every other block
+    of the README and of docs/getting-started.md runs in :func:`test_python_block_runs`."""
+    blocks = [*python_blocks(README), *python_blocks(GETTING_STARTED)]
+    assert _python_usage_block() in blocks and len(blocks) == 1 + len(OTHER_PYTHON_BLOCKS)
+
+
+OTHER_PYTHON_BLOCKS = [
+    pytest.param(path, index, id=f"{path.name}-{index}")
+    for path in (README, GETTING_STARTED)
+    for index, block in enumerate(python_blocks(path))
+    if block != _python_usage_block()
+]
+
+
+@pytest.mark.parametrize("path, index", OTHER_PYTHON_BLOCKS)
+def test_python_block_runs(path, index, ray_session, tmp_path, monkeypatch, capsys):
+    """Each block as a user pastes it, in a fresh directory (its ``runs/`` lands there)."""
+    monkeypatch.chdir(tmp_path)
+    block = python_blocks(path)[index]
+    namespace = {"__name__": f"__{path.stem}__"}
+    exec(compile(block, f"{path.name} (python block {index})", "exec"), namespace)
+    if "train_population(" in block:  # the Getting-started population: two policies, the second constrained
+        result = namespace["result"]
+        assert [r["status"] for r in result.policies] == ["finished", "finished"]
+        assert "lambda_j" in capsys.readouterr().out
+
+
+# --- the README's results summary against the results files -----------------------------------------
+
+#: A number of the results summary: a decimal (``3.83``, ``1.12``) or a count (``20 of 20``).
+RESULT_NUMBER = re.compile(r"(?<![\w.])(\d+\.\d+|\d+ of \d+)(?![\d])")
+
+
+def results_summary(text: str) -> list[tuple[str, str, list[str]]]:
+    """``(bullet, linked file, numbers)`` of every bullet of the README's Results section."""
+    section = text.split("\n## Results\n", 1)[1].split("\n## ", 1)[0]
+    bullets = []
+    for bullet in re.findall(r"^- (.*?)(?=^- |^\S|\Z)", section, re.S | re.M):
+        link = re.search(r"\]\((docs/results/[^)]+\.md)\)", bullet)
+        assert link, f"a results summary line links to its results page: {bullet!r}"
+        bullets.append((bullet, link.group(1), RESULT_NUMBER.findall(bullet)))
+    return bullets
+
+
+def numbers_missing(numbers: list[str], source: str) -> list[str]:
+    return [n for n in numbers if not re.search(rf"(?<![\w.]){re.escape(n)}(?![\d])", source)]
+
+
+def test_every_readme_result_number_is_in_the_results_file_it_links():
+    summary = results_summary(README.read_text())
+    assert len(summary) >= 5 and sum(len(numbers) for _, _, numbers in summary) >= 15, summary
+    wrong = []
+    for bullet, file, numbers in summary:
+        missing = numbers_missing(numbers, (REPO / file).read_text())
+        if missing:
+            wrong.append(f"{file}: {missing} (README: {bullet.strip()[:120]}...)")
+    assert not wrong, "README results summary numbers not in the results file they link:\n" + "\n".join(wrong)
+
+
+def test_the_results_check_fails_on_a_changed_number():
+    """The check above fails when a summary number is changed by one digit, or a count altered."""
+    text = README.read_text()
+    bullet, file, numbers = results_summary(text)[0]
+    source = (REPO / file).read_text()
+    assert not numbers_missing(numbers, source)
+    changed = numbers[0][:-1] + str((int(numbers[0][-1]) + 1) % 10)
+    assert numbers_missing([changed], source) == [changed] or changed in numbers
+    assert numbers_missing(["19 of 20"], "20 of 20 trials") == ["19 of 20"]
+    assert numbers_missing(["3.5"], "3.50 (0.50)") == ["3.5"]  # a rounded number is not the same number
