@@ -235,6 +235,15 @@ def render(setting: Setting) -> List[str]:
     return lines
 
 
+def summary_table(settings: List[Setting]) -> List[str]:
+    """A table of every setting (linked to its entry) with its type and default, above the entries."""
+    lines = [".. list-table::", "   :header-rows: 1", "", "   * - setting", "     - type", "     - default"]
+    for setting in settings:
+        default = "(required)" if setting.default is NOT_SET else _literal(setting.default)
+        lines += [f"   * - :confval:`{setting.name}`", f"     - ``{setting.type}``", f"     - {default}"]
+    return [*lines, ""]
+
+
 class SIPOSettingsDirective(SphinxDirective):
     """``sipo-settings``: every SIPO setting, in declaration order (use it in reST, or in a MyST page
     inside an ``eval-rst`` block: its content is reST)."""
@@ -247,8 +256,10 @@ class SIPOSettingsDirective(SphinxDirective):
             filename = getattr(importlib.import_module(module), "__file__", None)
             if filename:
                 self.env.note_dependency(filename)
-        text: List[str] = []
-        for setting in load_settings():
+        self.env.note_dependency(__file__)  # this generator too: an incremental build rereads the page
+        settings = load_settings()
+        text = summary_table(settings)
+        for setting in settings:
             text += render(setting)
         container = nodes.container(classes=["sipo-settings"])
         self.state.nested_parse(StringList(text, source="sipo-settings"), self.content_offset, container)
