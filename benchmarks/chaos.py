@@ -1,22 +1,32 @@
 """Chaos: stop a tiny population's driver at random moments and check that the rerun finishes it intact.
 
 Each trial trains a fresh 2-policy Navigation2D population with ``rllib-sipo train`` (a real
-process, Ray and Tune included), sends it SIGKILL (to its whole process group, like a crash or an
-OOM kill), SIGINT (to its process group, as Ctrl-C in a terminal does) or SIGTERM (to its process
-group, as ``timeout``, ``kill -TERM -PGID``, systemd and batch schedulers do) at a moment drawn
-uniformly over an uninterrupted run's duration, then reruns the same command until it exits 0. It checks:
+process, Ray and Tune included) and stops it one of four ways, drawn at random:
 
-* the killed run's exit status (SIGINT: 130 and SIGTERM: 143, with "rerun ... to resume"; SIGKILL: -9);
+* SIGKILL to its whole process group (a crash, an OOM kill), SIGINT to its process group (Ctrl-C in a
+  terminal) or SIGTERM to its process group (``timeout``, ``kill -TERM -PGID``, systemd and batch
+  schedulers), at a moment drawn uniformly over an uninterrupted run's duration;
+* FULL, a disk that fills up: the run directory lies on a real tmpfs of a size drawn uniformly between
+  2% and 95% of what the uninterrupted run wrote, so some write (a Tune checkpoint, Tune's experiment
+  state, a result line, the manifest, an archive) fails with ENOSPC part-way through, wherever the size
+  puts it. The tmpfs is mounted in a private mount namespace of the run (``unshare --user
+  --map-root-user --mount``: no root needed where the kernel allows user namespaces); when the run has
+  exited, its run directory is copied to the same path on the real disk, as if space had been freed.
+
+Then it reruns the same command until it exits 0. It checks:
+
+* the stopped run's exit status (SIGINT: 130 and SIGTERM: 143, with "rerun ... to resume"; SIGKILL: -9;
+  FULL: 1 with the one-paragraph "rllib-sipo: disk full:" message as the command's last word);
 * the rerun finishes every policy (exit 0, every manifest record ``finished``);
 * no finished policy was retrained: every record that was ``finished`` when the signal came is
   unchanged after the rerun, and so is its archive file (same bytes);
 * every archive verifies whole (``read_archive``) and has the checksum its record holds.
 
-It prints one row per trial (signal, moment, what the driver was doing then, exit statuses, what
-the rerun did) and a summary line, and exits 1 if any trial failed::
+It prints one row per trial (kind, moment or disk size, what the driver was doing then, exit
+statuses, what the rerun did) and a summary line, and exits 1 if any trial failed::
 
-    python benchmarks/chaos.py                    # 20 trials (about 25 minutes on 2 cores)
-    python benchmarks/chaos.py --trials 3 --seed 2 --signals KILL,INT
+    python benchmarks/chaos.py                    # 20 trials (about 45 minutes on 2 cores)
+    python benchmarks/chaos.py --trials 3 --seed 2 --signals KILL,INT,FULL
 """
 
 from __future__ import annotations
@@ -65,6 +75,22 @@ EXPERIMENT = {
     "sipo": {"num_policies": 2, "archive_episodes": 40},
 }
 SIGNALS = {"KILL": signal.SIGKILL, "INT": signal.SIGINT, "TERM": signal.SIGTERM}
+FULL = "FULL"
+KINDS = (*SIGNALS, FULL)
+#: The range of a FULL trial's disk size, as fractions of what the uninterrupted run wrote.
+FULL_SIZE_RANGE = (0.02, 0.95)
+PAGE = 4096
+#: Runs the command on a tmpfs of $3 bytes mounted at the storage path $1, in the private mount namespace
+#: of `unshare`; when it exits, copies the run directory out through $2 to the same path on the real disk.
+FULL_DISK_SCRIPT = r"""
+storage=$1; stage=$2; size=$3; log=$4; shift 4
+mount -t tmpfs -o "size=$size,mode=0755" sipo-chaos-full "$storage" || exit 90
+"$@" > "$log" 2>&1; code=$?
+mkdir -p "$stage" && cp -a "$storage/." "$stage/" && umount -l "$storage" && cp -a "$stage/." "$storage/" \
+  && rm -rf "$stage" || exit 91
+exit $code
+"""
+UNSHARE = ["unshare", "--user", "--map-root-user", "--mount"]
 
 
 def command(experiment_file: str, storage: str, num_cpus: int) -> List[str]:
@@ -147,6 +173,76 @@ def interrupted_run(cmd: List[str], run_dir: str, signal_number: int, at_s: floa
     return process.returncode, doing, snapshot
 
 
+def disk_footprint(directory: str) -> int:
+    """Bytes the files under ``directory`` take on disk (allocated blocks, as tmpfs counts them)."""
+    total = 0
+    for parent, _, names in os.walk(directory):
+        for name in names:
+            total += os.lstat(os.path.join(parent, name)).st_blocks * 512
+    return total
+
+
+def full_disk_unavailable() -> Optional[str]:
+    """Why a FULL trial cannot run here (no ``unshare``, or no tmpfs in a user namespace), or None."""
+    probe = tempfile.mkdtemp(prefix="sipo-chaos-probe-")
+    try:
+        result = subprocess.run(
+            [*UNSHARE, "sh", "-c", 'mount -t tmpfs -o size=64k probe "$1" && umount "$1"', "sh", probe],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+    except (OSError, subprocess.TimeoutExpired) as error:
+        return f"{' '.join(UNSHARE)} cannot run ({error})"
+    finally:
+        os.rmdir(probe)
+    if result.returncode != 0:
+        return f"{' '.join(UNSHARE)} cannot mount a tmpfs here ({result.stderr.strip() or result.returncode})"
+    return None
+
+
+def full_disk_run(cmd: List[str], storage: str, run_dir: str, size: int, log_path: str):
+    """Runs ``cmd`` with ``storage`` on a tmpfs of ``size`` bytes (see :data:`FULL_DISK_SCRIPT`); returns
+    its exit status, what the driver was doing when it stopped, and the policies finished by then."""
+    os.makedirs(storage, exist_ok=True)
+    script = [*UNSHARE, "sh", "-c", FULL_DISK_SCRIPT, "sh", storage, storage + ".stage", str(size), log_path, *cmd]
+    process = subprocess.Popen(script, cwd=REPO, start_new_session=True)
+    try:
+        process.wait(timeout=RUN_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+        return "hung", phase(run_dir), finished_snapshot(run_dir)
+    return process.returncode, phase(run_dir), finished_snapshot(run_dir)
+
+
+def last_word(log_path: str) -> str:
+    """The command's own last line (``rllib-sipo: ...``) in a run's log."""
+    with open(log_path, errors="replace") as handle:
+        lines = [line for line in handle.read().splitlines() if line.startswith("rllib-sipo: ")]
+    return lines[-1] if lines else ""
+
+
+def check_stopped(name: str, code: Any, log_path: str) -> List[str]:
+    """What is wrong with how the stopped run ended (its exit status and its last message)."""
+    problems = []
+    if name == "INT" and code not in (130, 0):
+        problems.append(f"SIGINT gave exit {code}, not 130")
+    if name == "TERM" and code not in (143, 0):
+        problems.append(f"SIGTERM gave exit {code}, not 143")
+    if name in ("INT", "TERM") and code in (130, 143):
+        with open(log_path) as handle:
+            if "rerun the same command to resume" not in handle.read().lower():
+                problems.append("no 'rerun to resume' message")
+    if name == FULL and code != 0:
+        word = last_word(log_path)
+        if code != 1:
+            problems.append(f"a full disk gave exit {code}, not 1")
+        if not word.startswith("rllib-sipo: disk full: No space left on device while writing") or "free" not in word:
+            problems.append(f"the last message is not the disk-full one: {word[:120]!r}")
+    return problems
+
+
 def check_final(run_dir: str, before: Dict[int, Dict[str, Any]]) -> List[str]:
     problems = []
     manifest = load_manifest(run_dir)
@@ -197,14 +293,26 @@ def main(argv=None) -> int:
     parser.add_argument("--trials", type=int, default=20, help="number of interrupted runs (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the signal and moment draws")
     parser.add_argument(
-        "--signals", default="KILL,INT,TERM", help="signals to draw from (default KILL,INT,TERM), e.g. KILL,INT"
+        "--signals",
+        default=None,
+        help=f"trial kinds to draw from: signals and FULL, a disk that fills up (default {','.join(KINDS)}, without "
+        "FULL where no tmpfs can be mounted in a user namespace), e.g. KILL,INT",
     )
     parser.add_argument("--num-cpus", type=int, default=2, help="CPUs of each run's local Ray")
     parser.add_argument("--workdir", default=None, help="keep the run directories here (default: a temp dir)")
     parser.add_argument("--markdown", default=None, help="also write the table to this markdown file")
     args = parser.parse_args(argv)
     rng = random.Random(args.seed)
-    names = [s.strip().upper() for s in args.signals.split(",") if s.strip()]
+    names = [s.strip().upper() for s in (args.signals or ",".join(KINDS)).split(",") if s.strip()]
+    unknown = [n for n in names if n not in KINDS]
+    if unknown or not names:
+        parser.error(f"--signals={args.signals!r}: {unknown or 'nothing'} is not a trial kind; pick from {KINDS}")
+    unavailable = full_disk_unavailable() if FULL in names else None
+    if unavailable and args.signals:
+        parser.error(f"--signals names {FULL}, but {unavailable}. Fix: drop {FULL}, or run where user namespaces work")
+    if unavailable:
+        names.remove(FULL)
+        print(f"no {FULL} trials: {unavailable}", flush=True)
     workdir = args.workdir or tempfile.mkdtemp(prefix="sipo-chaos-")
     os.makedirs(workdir, exist_ok=True)
     experiment_file = os.path.join(workdir, "chaos.yaml")
@@ -221,9 +329,14 @@ def main(argv=None) -> int:
     if baseline.returncode != 0:
         print(f"the uninterrupted run failed (exit {baseline.returncode}); see {workdir}/baseline.log")
         return 1
-    print(f"uninterrupted run: {duration:.1f} s; trials draw the signal moment uniformly in [0, {duration:.1f}) s")
+    footprint = disk_footprint(os.path.join(workdir, "baseline", NAME))
+    low, high = (int(f * footprint) for f in FULL_SIZE_RANGE)
+    print(
+        f"uninterrupted run: {duration:.1f} s, {footprint / 2**20:.2f} MiB on disk; signals come uniformly in "
+        f"[0, {duration:.1f}) s, a full disk has a size drawn uniformly in [{low >> 10}, {high >> 10}] KiB"
+    )
 
-    headers = ["trial", "signal", "at (s)", "driver was", "signalled run", "rerun", "rerun did", "result"]
+    headers = ["trial", "kind", "at", "driver was", "stopped run", "rerun", "rerun did", "result"]
     rows, failures = [], 0
     for trial in range(1, args.trials + 1):
         name = rng.choice(names)
@@ -232,16 +345,14 @@ def main(argv=None) -> int:
         run_dir = os.path.join(storage, NAME)
         cmd = command(experiment_file, storage, args.num_cpus)
         log = os.path.join(workdir, f"trial_{trial}")
-        code, doing, before = interrupted_run(cmd, run_dir, SIGNALS[name], at_s, log + ".signalled.log")
-        problems = []
-        if name == "INT" and code not in (130, 0):
-            problems.append(f"SIGINT gave exit {code}, not 130")
-        if name == "TERM" and code not in (143, 0):
-            problems.append(f"SIGTERM gave exit {code}, not 143")
-        if name in ("INT", "TERM") and code in (130, 143):
-            with open(log + ".signalled.log") as handle:
-                if "rerun the same command to resume" not in handle.read().lower():
-                    problems.append("no 'rerun to resume' message")
+        if name == FULL:
+            size = max(PAGE, int(rng.uniform(*FULL_SIZE_RANGE) * footprint) // PAGE * PAGE)
+            at = f"disk {size >> 10} KiB"
+            code, doing, before = full_disk_run(cmd, storage, run_dir, size, log + ".stopped.log")
+        else:
+            at = f"{at_s:.1f} s"
+            code, doing, before = interrupted_run(cmd, run_dir, SIGNALS[name], at_s, log + ".stopped.log")
+        problems = check_stopped(name, code, log + ".stopped.log")
         sessions_before = len((load_manifest(run_dir) or {}).get(M.SESSIONS, []))
         rerun_codes = []
         for attempt in range(3):
@@ -256,8 +367,8 @@ def main(argv=None) -> int:
         rows.append(
             [
                 str(trial),
-                f"SIG{name}",
-                f"{at_s:.1f}",
+                name if name == FULL else f"SIG{name}",
+                at,
                 doing,
                 str(code),
                 ",".join(map(str, rerun_codes)),

@@ -129,8 +129,8 @@ def space_needed(run_dir: str) -> Tuple[int, str]:
             checkpoint = _tree_size(newest[1])
     needed = 2 * checkpoint + archive + MARGIN_BYTES
     reckoning = (
-        f"two checkpoints of {human_size(checkpoint)} (the newest one's size), an archive of "
-        f"{human_size(archive)} and {human_size(MARGIN_BYTES)} for Tune's state, results and the manifest"
+        f"two checkpoints the size of the newest one, {human_size(checkpoint)} each; an archive the size of the "
+        f"largest one, {human_size(archive)}; {human_size(MARGIN_BYTES)} for Tune's state, results and the manifest"
     )
     return needed, reckoning
 

@@ -105,7 +105,7 @@ def test_the_disk_full_message_names_the_path_the_free_space_and_what_is_needed(
     assert "the filesystem holding it has" in message and "free of" in message
     assert free.split()[-1] in message  # the unit of the free space, as shutil.disk_usage reports it
     # Two checkpoints of ~293 KiB, no archive, and the margin: 16.6 MiB.
-    assert "Resuming needs roughly 16.6 MiB free (two checkpoints of 293.0 KiB" in message
+    assert "Resuming needs roughly 16.6 MiB free (two checkpoints the size of the newest one, 293.0 KiB each" in message
     assert "Fix: free at least 16.6 MiB on that filesystem" in message and "rerun the same command" in message
     assert "\n" not in message
 
