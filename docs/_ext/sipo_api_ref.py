@@ -177,9 +177,18 @@ def resolve_reference(app, env, node, contnode):
     return None
 
 
+def short_signature(app, what, name, obj, options, signature, return_annotation):
+    """``SIPOConfig.training`` takes every setting as a keyword defaulting to RLlib's ``NotProvided``
+    sentinel; its 40-odd keywords are the configuration reference's entries, so the signature says so."""
+    if signature and "NotProvided" in signature:
+        return "(*, **settings)", return_annotation
+    return None
+
+
 def setup(app: Sphinx) -> Dict[str, Any]:
     app.connect("builder-inited", check_public_names)
     app.connect("autodoc-process-docstring", process_docstring)
     app.connect("missing-reference", resolve_reference)
+    app.connect("autodoc-process-signature", short_signature)
     app.add_directive("sipo-modules", SIPOModulesDirective)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}
