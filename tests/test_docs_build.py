@@ -90,7 +90,10 @@ def test_settings_extension_reads_names_types_defaults_and_rules():
     assert settings["archives"].default == []
     assert settings["delta"].accepts_auto and settings["alpha"].accepts_auto
     assert settings["filter_intrinsic"].only_with == ("constraint_mode", "filter")
-    assert set(settings["rbf_reward_form"].choices) == {"paper", "log"}
+    assert set(settings["rbf_reward_form"].choices) == {"paper", "log"}  # a _choice rule
+    from rllib_sipo.algorithm.settings import DIVERSITY_MEASURES
+
+    assert settings["diversity_measure"].choices == DIVERSITY_MEASURES  # a hand-written rule's constant
     assert all(s.description for s in settings.values())
 
 

@@ -102,11 +102,12 @@ def _type_name(annotation: Any) -> str:
     return re.sub(r"\btyping\.", "", text)
 
 
-def _rule_facts(rule: Callable) -> Dict[str, Any]:
+def _rule_facts(name: str, rule: Callable) -> Dict[str, Any]:
     """What a rule built by the settings module's rule factories says: choices, ``auto``, a needed setting.
 
     Read from the closures the factories return (``_choice(allowed)``, ``_auto_or(rule)``,
-    ``_only_with(rule, setting, needed)``), recursively; a hand-written rule says nothing here.
+    ``_only_with(rule, setting, needed)``), recursively, and from the constant of allowed names a
+    hand-written rule reads (``DIVERSITY_MEASURES`` for ``diversity_measure``).
     """
     facts: Dict[str, Any] = {}
     seen = set()
@@ -117,9 +118,15 @@ def _rule_facts(rule: Callable) -> Dict[str, Any]:
         seen.add(id(function))
         qualname = getattr(function, "__qualname__", "")
         try:
-            closure = inspect.getclosurevars(function).nonlocals
+            variables = inspect.getclosurevars(function)
         except TypeError:
             return
+        closure = variables.nonlocals
+        # A hand-written rule that checks a choice names the allowed values' constant, e.g.
+        # DIVERSITY_MEASURES for diversity_measure.
+        for constant, value in variables.globals.items():
+            if constant == f"{name.upper()}S" and isinstance(value, tuple) and all(isinstance(v, str) for v in value):
+                facts.setdefault("choices", value)
         if qualname.startswith("_auto_or."):
             facts["accepts_auto"] = True
         if qualname.startswith("_only_with.") and "setting" in closure:
@@ -166,7 +173,7 @@ def load_settings() -> List[Setting]:
             default = field.default_factory()  # type: ignore[misc]
         else:
             default = NOT_SET
-        facts = _rule_facts(rules[field.name])
+        facts = _rule_facts(field.name, rules[field.name])
         settings.append(
             Setting(
                 name=field.name,
