@@ -19,11 +19,13 @@ misleads when those runs happen to find different strategies (then ``D(pi_0, pi_
   of "more diverse": ``delta = c1 * m`` for measures with ``D >= 0`` (log-form RBF, WD) and
   ``delta = m / c1`` for the paper's RBF form (``D <= 0``: ``-D`` is a mean kernel similarity, and the
   threshold asks for ``c1`` times less of it).
-* **Scale** (:func:`alpha_from_balance`): App. B.6's balance ``max J = alpha * c2 * lambda_max * delta``
-  (``c2`` 0.8-1.0), with the task side estimated from policy 1's training. ``D`` is an episode's
-  intrinsic return in both aggregates (the ``"mean"`` aggregate divides each reward by the episode's
-  length), so ``alpha * lambda_max * delta`` is the intrinsic part of the episode objective at the
-  threshold, the quantity App. B.6 balances against the task return.
+* **Scale** (:func:`alpha_from_balance`): App. B.6's balance ``max J = alpha * c2 * lambda_max * gap``
+  (``c2`` 0.8-1.0), with the task side estimated from policy 1's training. App. B.6 balances the
+  largest intrinsic term, ``gap = |delta|``; ``auto`` balances what a policy gains by leaving the
+  strategy it repeats for one at the threshold, ``gap = |delta - level|``, since that gain is what
+  pays a new strategy's task cost. ``D`` is an episode's intrinsic return in both aggregates (the
+  ``"mean"`` aggregate divides each reward by the episode's length), so ``alpha * lambda_max * gap``
+  is in the units of the episode objective.
 
 Pure torch/numpy, no Ray; features must already be normalized the way training normalizes them.
 """
@@ -71,6 +73,8 @@ RBF_LOG_DELTA_FLOOR = 2.0
 #: no length scale of its own (weight clipping fixes its units), so the distance that the RBF floor calls
 #: "different" is converted into the critic's units by training the critic on it.
 FLOOR_KERNEL_WIDTHS = 2.0
+#: alpha="auto" refuses a threshold closer than this share of |delta| to the same-strategy level (alpha_from_balance).
+MIN_GAP_FRACTION = 0.05
 #: Orientation of D per measure and form: +1 when D >= 0 (more diverse = larger), -1 when D <= 0.
 ORIENTATION_POSITIVE, ORIENTATION_NEGATIVE = 1, -1
 
@@ -78,7 +82,7 @@ RULE_TEXT = (
     "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths; WD: "
     "at least D (under wd_estimator's critic or exact potential) between archive 1 and its copy displaced by two kernel widths), "
     "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
-    "episodes); alpha = J_range / (c2 x lambda_max x |delta|), "
+    "episodes); alpha = J_range / (c2 x lambda_max x |delta - level|), level = the mean self-spread, "
     "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
 )
 
@@ -350,17 +354,35 @@ def task_return_range(returns: Sequence[float]) -> float:
     )
 
 
-def alpha_from_balance(task_return: float, delta: float, lambda_max: float, *, c2: float = DEFAULT_C2) -> float:
-    """App. B.6: the ``alpha`` with ``task_return = alpha * c2 * lambda_max * |delta|``.
+def alpha_from_balance(
+    task_return: float,
+    delta: float,
+    lambda_max: float,
+    *,
+    c2: float = DEFAULT_C2,
+    level: Optional[float] = None,
+) -> float:
+    """App. B.6's balance, ``task_return = alpha * c2 * lambda_max * gap``: the ``alpha`` that solves it.
 
-    ``alpha * lambda_max * |delta|`` is the largest intrinsic term of the episode objective at the
-    threshold (``lambda_j <= lambda_max``, ``D_j`` = the episode's intrinsic return).
+    ``level=None``: App. B.6 literally, ``gap = |delta|``, the largest intrinsic term at the threshold.
+    With ``level`` (the same-strategy ``D``, the self-spread mean): ``gap = |delta - level|``, the intrinsic
+    term a policy *gains* by leaving the strategy it repeats for one at the threshold. That gain is what
+    has to pay a new strategy's task cost; ``|delta|`` overstates it by ``|delta| / gap`` (about 4x for
+    ``c1 = 1.3``), and on a maze whose routes share start and goal the literal rule left the constraint
+    active and the policy on the archived route (docs/results/own_envs.md).
     """
     check_positive(task_return, "task_return", "pass max J - J(first iteration) of policy 1 (> 0).")
     check_positive(abs(delta) if isinstance(delta, (int, float)) else delta, "|delta|", "pass a non-zero delta.")
     check_positive(lambda_max, "lambda_max", "pass the multiplier bound (> 0).")
     check_positive(c2, "c2", "pass App. B.6's c2, e.g. 0.9 (0.8-1.0).")
-    return float(task_return / (c2 * lambda_max * abs(delta)))
+    gap = abs(delta) if level is None else abs(float(delta) - float(level))
+    if gap <= MIN_GAP_FRACTION * abs(delta):
+        raise ValueError(
+            f"delta={delta:.4g} is within {MIN_GAP_FRACTION:.0%} of the same-strategy level {level:.4g}: repeating "
+            "policy 1's strategy already (nearly) meets it, so no alpha balances a new strategy's cost. Fix: set "
+            "delta further from that level (or delta: auto), or set alpha by hand."
+        )
+    return float(task_return / (c2 * lambda_max * gap))
 
 
 @dataclass
@@ -396,7 +418,7 @@ class Calibration:
         if self.alpha is not None:
             text += (
                 f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "
-                f"lambda_max={self.lambda_max}"
+                f"lambda_max={self.lambda_max}, |delta - level|={abs(self.delta - self.level):.4g}"
             )
         return text
 
@@ -433,6 +455,6 @@ def calibrate(
         if lambda_max is None:
             raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
-        result.alpha = alpha_from_balance(result.task_return, delta, lambda_max, c2=c2)
+        result.alpha = alpha_from_balance(result.task_return, delta, lambda_max, c2=c2, level=spread.mean)
         result.c2, result.lambda_max = c2, lambda_max
     return result

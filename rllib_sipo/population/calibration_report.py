@@ -66,7 +66,13 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DE
             returns = trial_returns(
                 storage.inside(run_dir, first[M.TRIAL_PATH], what=f"policy {first[M.POLICY]}'s trial_path")
             )
-            alpha = alpha_from_balance(task_return_range(returns), report["delta"][0], config.lambda_max, c2=c2)
+            alpha = alpha_from_balance(
+                task_return_range(returns),
+                report["delta"][0],
+                config.lambda_max,
+                c2=c2,
+                level=report["self_spread"][0]["mean"],
+            )
             suggestion += f", alpha={fmt(alpha, 4)} (policy 1's return range, c2={c2}, lambda_max={config.lambda_max})"
         except (FileNotFoundError, ValueError) as error:
             suggestion += f"; alpha: not suggested ({error})"

@@ -154,9 +154,13 @@ def test_alpha_from_balance():
     assert task_return_range([1.0, 1.0, 0.98]) == pytest.approx(1.0)
     assert alpha_from_balance(0.8, 2.0, 1.0, c2=0.9) == pytest.approx(0.8 / 1.8)
     assert alpha_from_balance(0.8, -0.5, 10.0, c2=0.8) == pytest.approx(0.2)
+    # With the same-strategy level: the gap to delta, on either side of zero (log form D >= 0, paper form D <= 0).
+    assert alpha_from_balance(0.8, 2.0, 1.0, c2=0.9, level=1.5) == pytest.approx(0.8 / (0.9 * 0.5))
+    assert alpha_from_balance(1.08, -10.6, 1.0, c2=0.9, level=-13.8) == pytest.approx(1.08 / (0.9 * 3.2))
     spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
     result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], lambda_max=2.0, c2=0.9)
-    assert result.alpha == pytest.approx(0.8 / (0.9 * 2.0 * result.delta))
+    # auto balances the gain from the same-strategy level to the threshold, not |delta| (App. B.6 literal).
+    assert result.alpha == pytest.approx(0.8 / (0.9 * 2.0 * (result.delta - spread.mean)))
     assert "delta=" in result.describe() and "alpha=" in result.describe()
 
 
@@ -170,6 +174,7 @@ def test_alpha_from_balance():
         (lambda: threshold_from_level(1.0, ORIENTATION_POSITIVE, c1=0.9), "c1=0.9"),
         (lambda: task_return_range([0.0, -0.5]), "never rose"),
         (lambda: alpha_from_balance(1.0, 0.0, 1.0), "delta"),
+        (lambda: alpha_from_balance(1.0, 2.0, 1.0, level=1.99), "same-strategy level"),
     ],
 )
 def test_bad_input_names_the_value_and_the_fix(call, match):
