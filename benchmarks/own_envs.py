@@ -138,7 +138,9 @@ THREE_ROUTE_MAZE = [
 MAZE_DETOUR_Y = 1.0
 MAZE_MIDDLE_HALF_WIDTH = 0.5
 STRAIGHT, TOP, BOTTOM = "straight", "top", "bottom"
-MAZE_EPISODE_STEPS = 200
+#: The time limit: a scripted waypoint controller needs 180-220 steps for a detour (and 50-70 for the
+#: straight corridor), so at 200 steps a detour that reaches the goal took near-perfect control.
+MAZE_EPISODE_STEPS = 400
 #: Reward per metre of progress towards the goal (potential-based shaping, so no route is favoured by it).
 MAZE_PROGRESS_REWARD = 0.1
 
@@ -293,9 +295,9 @@ TASKS = {
     ),
 }
 
-#: What a user sets for an env nobody tuned (README "Your own environment"): delta: auto, which also
-#: chooses alpha, the aggregate and the dual step (rllib_sipo.population.calibration.AUTO_DEFAULTS) and,
-#: like every minmax population, the feature scale. Everything else default.
+#: What a user sets for an env nobody tuned (the guide's "Your own environment"): delta: auto, which also
+#: chooses alpha, the measure's form and aggregate and the dual step (rllib_sipo.population.calibration:
+#: AUTO_DEFAULTS, AUTO_MEASURE_DEFAULTS) and, like every minmax population, the feature scale.
 AUTO_SETTINGS = {"delta": "auto"}
 METHODS = {
     "rbf": {"diversity_measure": "rbf", **AUTO_SETTINGS},

@@ -44,16 +44,28 @@ from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
 from rllib_sipo.diversity.rbf import rbf_intrinsic_reward, rbf_sigma2
 
 #: What ``delta: auto`` sets for every one of these settings the config leaves out (a value the user writes
-#: wins): the settings with which SIPO found other strategies on tasks nobody tuned (README "Your own
-#: environment", benchmarks/own_envs.py). ``alpha`` is chosen with ``delta`` after policy 1 (App. B.6's
-#: balance); ``D_j`` is the mean intrinsic reward per step, so a policy cannot meet the threshold by
-#: wandering longer; the dual step is a share of ``delta`` (a deficit of one ``delta`` moves ``lambda_j``
-#: by ``lambda_lr``), so its speed does not depend on the measure's units.
+#: wins): the settings with which SIPO found other strategies on tasks nobody tuned (the guide's "What
+#: ``delta: auto`` decides", benchmarks/own_envs.py). ``alpha`` is chosen with ``delta`` after policy 1 (App.
+#: B.6's balance); the dual step is a share of ``delta`` (a deficit of one ``delta`` moves ``lambda_j`` by
+#: ``lambda_lr``), so its speed does not depend on the measure's units.
 AUTO_DEFAULTS = {
     "alpha": AUTO,
-    "diversity_aggregate": "mean",
     "lambda_lr_scale": "delta",
     "lambda_lr": 0.5,
+}
+#: Per measure, what ``auto`` adds for every-step scoring (not with ``intrinsic_reward_at: episode_end``, one
+#: scored state per episode):
+#:
+#: - SIPO-RBF: the paper's form (Eq. 7, ``r = -mean K(s, x) <= 0``) summed over the episode. Only the steps a
+#:   policy spends near archived states cost, so a route that shares start and goal with the archived one
+#:   but leaves it in between gains, wandering or parking far away gains nothing more than that, and
+#:   reaching the goal sooner never costs diversity. The log form's novelty (``>= 0``, growing with the
+#:   squared distance) pays a policy for staying away from the goal instead (docs/results/own_envs.md).
+#: - SIPO-WD: ``D_j`` is the mean intrinsic reward per step, so a policy cannot meet the threshold by
+#:   wandering longer (the WD reward is a positive novelty too).
+AUTO_MEASURE_DEFAULTS = {
+    "rbf": {"rbf_reward_form": "paper", "diversity_aggregate": "sum"},
+    "wd": {"diversity_aggregate": "mean"},
 }
 
 SAME, CLOSE, DIFFERENT = "same strategy", "close", "different"
@@ -226,24 +238,27 @@ AUTO_DEFAULT_PAIRS = (("lambda_lr", "lambda_lr_scale"),)
 
 
 def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
-    """``config`` with :data:`AUTO_DEFAULTS` for the settings it leaves out, where ``delta`` is ``"auto"``.
+    """``config`` with :data:`AUTO_DEFAULTS` (and its measure's :data:`AUTO_MEASURE_DEFAULTS`) for the
+    settings it leaves out, where ``delta`` is ``"auto"``.
 
     Only for the measures ``auto`` calibrates (SIPO-RBF, SIPO-WD) under the Lagrangian; every other
     config is returned unchanged (as a copy). A pair of :data:`AUTO_DEFAULT_PAIRS` is filled only where
     the config sets neither of its settings; with ``intrinsic_reward_at: episode_end`` (one scored state
-    per episode, whose mean and sum agree) the aggregate is left as it is.
+    per episode, whose mean and sum agree) the measure's form and aggregate are left as they are.
     """
     config = dict(config)
-    calibrated = config.get("diversity_measure", "rbf") in ("rbf", "wd")
-    if config.get("delta") != AUTO or not calibrated or config.get("constraint_mode", "lagrangian") != "lagrangian":
+    measure = config.get("diversity_measure", "rbf")
+    if config.get("delta") != AUTO or measure not in AUTO_MEASURE_DEFAULTS:
+        return config
+    if config.get("constraint_mode", "lagrangian") != "lagrangian":
         return config
     defaults = dict(AUTO_DEFAULTS)
     for pair in AUTO_DEFAULT_PAIRS:
         if any(name in config for name in pair):
             for name in pair:
                 defaults.pop(name, None)
-    if config.get("intrinsic_reward_at") == "episode_end":
-        defaults.pop("diversity_aggregate")
+    if config.get("intrinsic_reward_at") != "episode_end":
+        defaults.update(AUTO_MEASURE_DEFAULTS[measure])
     return {**defaults, **config}
 
 

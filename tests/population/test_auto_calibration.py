@@ -16,6 +16,7 @@ from rllib_sipo.population import driver, progress
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.calibration import (
     AUTO_DEFAULTS,
+    AUTO_MEASURE_DEFAULTS,
     CALIBRATION,
     EVENT_CALIBRATED,
     auto_calibration,
@@ -109,13 +110,19 @@ def test_calibrate_command_prints_matrix_spreads_suggestion_and_verdicts(auto_ru
 
 
 def test_auto_defaults_fill_only_what_the_user_left_out():
-    user = {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "sum"}
+    user = {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "mean"}
     filled = with_auto_defaults(user)
-    assert filled == {**AUTO_DEFAULTS, **user} and filled["alpha"] == "auto" and filled["lambda_lr"] == 2.0
-    assert user == {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "sum"}
+    assert filled == {**AUTO_DEFAULTS, **AUTO_MEASURE_DEFAULTS["rbf"], **user}
+    assert filled["alpha"] == "auto" and filled["lambda_lr"] == 2.0 and filled["diversity_aggregate"] == "mean"
+    assert filled["rbf_reward_form"] == "paper"
+    assert user == {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "mean"}
     # A lambda_lr written alone keeps its absolute scale (the navigation examples' 0.5 and 2.0 with delta: auto).
     alone = with_auto_defaults({"delta": "auto", "lambda_lr": 2.0})
-    assert "lambda_lr_scale" not in alone and alone["lambda_lr"] == 2.0 and alone["diversity_aggregate"] == "mean"
+    assert "lambda_lr_scale" not in alone and alone["lambda_lr"] == 2.0
+    # Per measure: SIPO-RBF the paper form summed over the episode, SIPO-WD the mean reward per step.
+    assert alone["rbf_reward_form"] == "paper" and alone["diversity_aggregate"] == "sum"
+    wd = with_auto_defaults({"delta": "auto", "diversity_measure": "wd"})
+    assert wd["diversity_aggregate"] == "mean" and "rbf_reward_form" not in wd
     # The navigation examples' --auto rows: episode-end scoring and their own lambda_lr: only alpha is filled.
     navigation = {"delta": "auto", "lambda_lr": 0.5, "intrinsic_reward_at": "episode_end"}
     assert with_auto_defaults(navigation) == {**navigation, "alpha": "auto"}
