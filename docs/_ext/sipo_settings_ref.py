@@ -38,8 +38,9 @@ SOURCE = {
     "rules": "rllib_sipo.algorithm.settings:SETTING_RULES",
     # The docstring whose Google-style ``Args:`` block describes every setting.
     "descriptions": "rllib_sipo.algorithm.sipo:SIPOConfig.training",
-    # What ``delta: auto`` fills in for the settings a config leaves out (name -> value).
-    "auto_defaults": "rllib_sipo.population.calibration:AUTO_DEFAULTS",
+    # What ``delta: auto`` fills in for the settings a config leaves out (name -> value, or -> {measure: value}
+    # where it depends on the diversity measure); a callable is called.
+    "auto_defaults": "rllib_sipo.population.calibration:auto_default_values",
 }
 
 
@@ -147,6 +148,7 @@ def load_settings() -> List[Setting]:
     rules = _resolve(SOURCE["rules"])
     descriptions = parse_args_block(_resolve(SOURCE["descriptions"]).__doc__ or "")
     auto_defaults = _resolve(SOURCE["auto_defaults"])
+    auto_defaults = auto_defaults() if callable(auto_defaults) else auto_defaults
     names = [field.name for field in dataclasses.fields(fields_cls)]
 
     missing = [name for name in names if not descriptions.get(name)]
@@ -207,6 +209,18 @@ def _literal(value: Any) -> str:
     return f"``{text}``"
 
 
+#: How the reference names a diversity measure whose ``auto`` default differs.
+MEASURE_NAMES = {"rbf": "SIPO-RBF", "wd": "SIPO-WD"}
+
+
+def _auto_default_text(value: Any) -> str:
+    """One value, or per measure (``{"rbf": "sum", "wd": "mean"}``) with every-step scoring."""
+    if not isinstance(value, dict):
+        return _literal(value)
+    parts = [f"{MEASURE_NAMES.get(measure, measure)} {_literal(v)}" for measure, v in value.items()]
+    return ", ".join(parts) + " (every-step scoring)"
+
+
 def render(setting: Setting) -> List[str]:
     """The reST of one setting (a ``confval`` entry)."""
     default = "(required)" if setting.default is NOT_SET else _literal(setting.default)
@@ -228,8 +242,8 @@ def render(setting: Setting) -> List[str]:
         )
     if setting.auto_default is not NOT_SET:
         facts.append(
-            f"**With** ``delta: auto``: {_literal(setting.auto_default)} when the config leaves it out "
-            "(a value you write wins)."
+            f"**With** ``delta: auto``: {_auto_default_text(setting.auto_default)} when the config leaves it "
+            "out (a value you write wins)."
         )
     if setting.only_with:
         other, value = setting.only_with

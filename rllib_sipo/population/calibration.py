@@ -68,6 +68,17 @@ AUTO_MEASURE_DEFAULTS = {
     "wd": {"diversity_aggregate": "mean"},
 }
 
+
+def auto_default_values() -> Dict[str, Any]:
+    """Every setting ``delta: auto`` may fill in: its value, or ``{measure: value}`` where it depends on the
+    measure (:data:`AUTO_MEASURE_DEFAULTS`, every-step scoring only). Read by the configuration reference."""
+    values: Dict[str, Any] = dict(AUTO_DEFAULTS)
+    for measure, defaults in AUTO_MEASURE_DEFAULTS.items():
+        for name, value in defaults.items():
+            values.setdefault(name, {})[measure] = value
+    return values
+
+
 SAME, CLOSE, DIFFERENT = "same strategy", "close", "different"
 #: Manifest key of the chosen values (written once after policy 1, read on every resume).
 CALIBRATION = "calibration"
