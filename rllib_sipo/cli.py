@@ -627,6 +627,7 @@ def _main(args) -> int:
 
 def _run_command(args, spec) -> int:
     from rllib_sipo.population.driver import (
+        CalibrationFailed,
         DiskFull,
         PopulationError,
         PopulationInterrupted,
@@ -669,7 +670,7 @@ def _run_command(args, spec) -> int:
     except RunDirectoryInUse as error:
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_RUN_DIR_IN_USE
-    except RunDirectoryDamaged as error:  # a rerun cannot fix it: not exit 1, which says "rerun resumes"
+    except (RunDirectoryDamaged, CalibrationFailed) as error:  # a rerun cannot fix it: not exit 1 ("rerun resumes")
         print(f"rllib-sipo: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except PopulationInterrupted as error:
@@ -680,6 +681,15 @@ def _run_command(args, spec) -> int:
         return EXIT_TRAINING_FAILED
     except PopulationError as error:
         print(f"rllib-sipo: training failed: {error}", file=sys.stderr)
+        return EXIT_TRAINING_FAILED
+    except OSError as error:  # a full disk outside one population's driver (a sweep's own tables and manifest)
+        from rllib_sipo.population.disk_full import disk_full_cause, disk_full_message
+
+        cause = disk_full_cause(error)
+        if cause is None:
+            raise
+        run_dir = _run_dir_of(spec) if spec is not None else storage.normalize(getattr(args, "run_dir", "."))
+        print(f"rllib-sipo: disk full: {disk_full_message(cause, run_dir)}", file=sys.stderr)
         return EXIT_TRAINING_FAILED
 
 
