@@ -107,6 +107,11 @@ class RunDirectoryDamaged(PopulationError):
     """A finished policy's archive is missing or changed: no rerun can fix it (the CLI exits 2)."""
 
 
+class CalibrationFailed(PopulationError):
+    """``delta`` / ``alpha: auto`` found nothing to calibrate from after policy 1 (e.g. a return that never
+    rose): a rerun of the same config cannot fix it (the CLI exits 2); policy 1 is kept."""
+
+
 class RunDirectoryInUse(PopulationError):
     """Another driver holds the run directory (:mod:`rllib_sipo.archives.lock`); nothing was changed."""
 
@@ -359,7 +364,15 @@ class _Population:
         )
         returns = CAL.trial_returns(self._path(record[M.TRIAL_PATH])) if AUTO_ALPHA in self.auto else None
         fixed_delta = None if AUTO_DELTA in self.auto else self.base_config[AUTO_DELTA]
-        calibration = CAL.auto_calibration(probe, archive, policy_returns=returns, delta=fixed_delta)
+        try:
+            calibration = CAL.auto_calibration(probe, archive, policy_returns=returns, delta=fixed_delta)
+        except ValueError as error:
+            raise CalibrationFailed(
+                f"{', '.join(self.auto)} 'auto' cannot be chosen from policy 1 of {self.run_dir}: {error} Policy 1 "
+                "is kept; the later policies were not started. Fix: set the value(s) by hand and run the population "
+                "in another run directory (--storage-path or experiment name): policy 1's recorded config says "
+                "'auto', so this directory resumes only with 'auto'."
+            ) from None
         chosen = calibration.to_dict()
         chosen.update({CAL.CALIBRATION_AUTO: list(self.auto), CAL.CALIBRATION_ARCHIVE: record[M.ARCHIVE_PATH]})
         self.manifest.data[CAL.CALIBRATION] = jsonable(chosen)

@@ -112,13 +112,16 @@ def test_calibrate_command_prints_matrix_spreads_suggestion_and_verdicts(auto_ru
 def test_auto_defaults_fill_only_what_the_user_left_out():
     user = {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "mean"}
     filled = with_auto_defaults(user)
-    assert filled == {**AUTO_DEFAULTS, **AUTO_MEASURE_DEFAULTS["rbf"], **user}
+    # The user wrote part of the dual step, so auto leaves the rest of it (lambda_decrease_scale) alone.
+    dual_step_left_alone = {k: v for k, v in AUTO_DEFAULTS.items() if k != "lambda_decrease_scale"}
+    assert filled == {**dual_step_left_alone, **AUTO_MEASURE_DEFAULTS["rbf"], **user}
     assert filled["alpha"] == "auto" and filled["lambda_lr"] == 2.0 and filled["diversity_aggregate"] == "mean"
     assert filled["rbf_reward_form"] == "paper"
     assert user == {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "mean"}
     # A lambda_lr written alone keeps its absolute scale (the navigation examples' 0.5 and 2.0 with delta: auto).
     alone = with_auto_defaults({"delta": "auto", "lambda_lr": 2.0})
-    assert "lambda_lr_scale" not in alone and alone["lambda_lr"] == 2.0
+    assert "lambda_lr_scale" not in alone and "lambda_decrease_scale" not in alone and alone["lambda_lr"] == 2.0
+    assert with_auto_defaults({"delta": "auto"})["lambda_decrease_scale"] == AUTO_DEFAULTS["lambda_decrease_scale"]
     # Per measure: SIPO-RBF the paper form summed over the episode, SIPO-WD the mean reward per step.
     assert alone["rbf_reward_form"] == "paper" and alone["diversity_aggregate"] == "sum"
     wd = with_auto_defaults({"delta": "auto", "diversity_measure": "wd"})
@@ -134,3 +137,25 @@ def test_auto_defaults_fill_only_what_the_user_left_out():
         assert with_auto_defaults(config) == config
     # A hand-set alpha stays; the other defaults still apply.
     assert with_auto_defaults({"delta": "auto", "alpha": 0.3})["alpha"] == 0.3
+
+
+def _zero_reward_navigation(env_config):
+    """Navigation2D whose reward is always 0: a policy 1 whose return never rises, nothing for alpha to balance."""
+    import gymnasium as gym
+
+    from rllib_sipo.envs import Navigation2D
+
+    return gym.wrappers.TransformReward(Navigation2D(**env_config), lambda reward: 0.0)
+
+
+def test_nothing_to_calibrate_from_stops_with_the_fix_and_keeps_policy_1(ray_session, tmp_path):
+    from ray.tune.registry import register_env
+
+    register_env("ZeroRewardNavigation", _zero_reward_navigation)
+    run_dir = str(tmp_path / "run")
+    config = dict(TINY, env="ZeroRewardNavigation", delta="auto", alpha="auto")
+    with pytest.raises(driver.CalibrationFailed, match="(?s)never rose.*Policy 1 is kept.*another run directory"):
+        driver.train_population(config, 2, run_dir, STOP, **KWARGS)
+    first, *later = manifest_of(run_dir)[M.POLICIES]
+    assert first[M.STATUS] == M.STATUS_FINISHED and all(r[M.STATUS] != M.STATUS_FINISHED for r in later)
+    assert not manifest_of(run_dir).get(CALIBRATION)
