@@ -38,6 +38,7 @@ import argparse
 import copy
 import json
 import os
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -46,6 +47,10 @@ from typing import Any, Callable, Dict, List, Mapping, Optional
 import gymnasium as gym
 import numpy as np
 import yaml
+
+if __package__ in (None, ""):  # run as a script: make the repository's `tests` package importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests import two_route_grid as TWO_ROUTE_GRID  # noqa: E402 (after the path fix above)
 
 #: Result keys read from each Tune trial's result.json (driver-side SIPO results, see docs/metrics.md).
 SIPO_RESULTS = "sipo"
@@ -254,6 +259,21 @@ def _maze_episode_strategy(episode) -> str:
     return maze_route(np.stack(episode["observation"].to_numpy())[:, :2])
 
 
+def make_two_route_grid(env_config: Optional[Mapping[str, Any]] = None) -> gym.Env:
+    from tests.two_route_grid import TwoRouteGrid
+
+    return TwoRouteGrid(env_config)
+
+
+def _grid_episode_strategy(episode) -> str:
+    """Route of one archive episode of ``two-route-grid`` (``tests/two_route_grid.py``: the slow test's task)."""
+    from tests.two_route_grid import route
+
+    if not bool(episode["terminated"].any()):
+        return NONE
+    return route(np.stack(episode["observation"].to_numpy()))
+
+
 #: PPO settings a user would pick for a small discrete task (not SIPO tuning): the same for every method.
 PPO_DEFAULTS = {
     "num_env_runners": 0,
@@ -290,8 +310,17 @@ TASKS = {
         make_pointmaze_three_routes,
         {**PPO_DEFAULTS, "diversity_features": [0, 1]},
         _maze_episode_strategy,
-        steps_per_policy=100000,
+        steps_per_policy=200000,  # policy 2 crossed a majority of detour episodes after ~100k (own_envs.md)
         num_policies=3,
+    ),
+    # The slow learning test's small task (not from PyPI, so not one nobody tuned): its own PPO settings.
+    "two-route-grid": Task(
+        "two-route-grid",
+        make_two_route_grid,
+        dict(TWO_ROUTE_GRID.PPO_SETTINGS),
+        _grid_episode_strategy,
+        steps_per_policy=TWO_ROUTE_GRID.STEPS_PER_POLICY,
+        num_policies=TWO_ROUTE_GRID.NUM_POLICIES,
     ),
 }
 

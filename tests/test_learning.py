@@ -1,6 +1,7 @@
 """Slow learning tests: real populations must find different strategies. Run with `pytest -m slow`."""
 
 import os
+from collections import Counter
 
 import pytest
 
@@ -9,6 +10,7 @@ from rllib_sipo.evaluation.archive_landmarks import archive_main_landmark
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import load_experiment_file
+from tests import two_route_grid as TWO_ROUTE_GRID
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -42,3 +44,46 @@ def test_sipo_beats_repeated_ppo_on_four_landmarks(ray_session, tmp_path):
         found[alpha] = len({_landmarks(run_dir, r, env) for r in result.manifest[M.POLICIES]} - {-1})
     assert found[spec.config["alpha"]] >= 3
     assert found[spec.config["alpha"]] >= found[0.0]
+
+
+GRID_STOP = {"num_env_steps_sampled_lifetime": TWO_ROUTE_GRID.STEPS_PER_POLICY}
+
+
+def _grid_routes(run_dir, manifest):
+    """Each policy's most common route among its archive episodes that reached the goal."""
+    import numpy as np
+
+    from rllib_sipo.archives.format import read_archive
+    from tests.two_route_grid import NONE, route
+
+    routes = []
+    for record in manifest[M.POLICIES]:
+        table = read_archive(os.path.join(run_dir, record[M.ARCHIVE_PATH])).table.to_pandas()
+        counts = Counter(
+            route(np.stack(episode["observation"].to_numpy())) if bool(episode["terminated"].any()) else NONE
+            for _, episode in table.groupby("episode_id")
+        )
+        counts.pop(NONE, None)
+        routes.append(max(sorted(counts), key=counts.get) if counts else NONE)
+    return routes
+
+
+@pytest.mark.slow
+def test_defaults_take_another_route_where_repeated_ppo_repeats(ray_session, tmp_path):
+    """On a grid whose three routes share start and goal, SIPO-RBF with only ``diversity_features`` and
+    ``delta: auto`` sends policy 2 along another route than policy 1; with ``alpha = 0`` it repeats it."""
+    from ray.tune.registry import register_env
+
+    from tests.two_route_grid import TwoRouteGrid
+
+    register_env("TwoRouteGrid", TwoRouteGrid)
+    routes = {}
+    for name, settings in (("sipo", {"delta": "auto"}), ("ppo", {"delta": 1.0, "alpha": 0.0})):
+        run_dir = str(tmp_path / name)
+        config = {"env": "TwoRouteGrid", **TWO_ROUTE_GRID.PPO_SETTINGS, **settings, "seed": 0}
+        result = train_population(
+            config, TWO_ROUTE_GRID.NUM_POLICIES, run_dir, GRID_STOP, archive_episodes=20, progress_output=False
+        )
+        routes[name] = _grid_routes(run_dir, result.manifest)
+    assert routes["ppo"][0] == routes["ppo"][1] != "none", routes
+    assert routes["sipo"][0] != routes["sipo"][1] and "none" not in routes["sipo"], routes

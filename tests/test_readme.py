@@ -234,6 +234,21 @@ EXCUSED = {
         "trains 2 PointMaze populations (about 25 minutes on 2 cores); tests/test_own_envs_benchmark.py checks the "
         "task's route rule and its wrapper, tests/population/test_feature_scale.py the feature scale it needs"
     ),
+    "python benchmarks/own_envs.py --task pointmaze-3routes --methods ppo --seeds 0": (
+        "trains one PointMaze population (3 policies, about 40 minutes on 2 cores); the same code path as the "
+        "line above"
+    ),
+    "python -m benchmarks.calib_research --task pointmaze-3routes --summarize --out runs/calib400": (
+        "tabulates the experiments that the page's calib_research commands wrote under runs/calib400 (each trains "
+        "a PointMaze policy for 10 to 20 minutes); tests/test_own_envs_benchmark.py checks the maze's route rule"
+    ),
+    "pytest -m slow tests/test_learning.py -k another_route": (
+        "the slow learning test on the two-route grid (about 20 minutes on 2 cores); the marker is checked below"
+    ),
+    "python benchmarks/own_envs.py --task two-route-grid --methods rbf --seeds 0 1 2": (
+        "trains 3 two-policy grid populations (about 5 minutes each on 2 cores); the slow learning test runs "
+        "the same population on seed 0"
+    ),
     (
         "python benchmarks/own_envs.py --task minigrid-distshift --methods ppo rbf --seeds 0 1 2 3 --policies 2 "
         "--steps 200000"

@@ -52,6 +52,10 @@ AUTO_DEFAULTS = {
     "alpha": AUTO,
     "lambda_lr_scale": "delta",
     "lambda_lr": 0.5,
+    # A met constraint's multiplier falls 10x slower than an unmet one's rises: with Eq. 6's symmetric step,
+    # policy 2 of the two-route grid (tests/two_route_grid.py) took a detour, met delta, lost its multiplier
+    # within a few iterations and went back to the archived route (docs/results/own_envs.md).
+    "lambda_decrease_scale": 0.1,
 }
 #: Per measure, what ``auto`` adds for every-step scoring (not with ``intrinsic_reward_at: episode_end``, one
 #: scored state per episode):
@@ -243,9 +247,11 @@ def cross_diversity(
     return np.asarray([aggregate_episode(r, settings.diversity_aggregate) for r in per_episode])
 
 
-#: Settings that mean something only together: ``lambda_lr`` is a step in D's units under ``lambda_lr_scale:
-#: absolute`` and a share of delta under ``delta``, so a ``lambda_lr`` the user wrote keeps its own scale.
-AUTO_DEFAULT_PAIRS = (("lambda_lr", "lambda_lr_scale"),)
+#: Settings that mean something only together, filled only where the config sets none of them: the dual step.
+#: ``lambda_lr`` is a step in D's units under ``lambda_lr_scale: absolute`` and a share of delta under
+#: ``delta``, so a ``lambda_lr`` the user wrote keeps its own scale, and a user who tuned the step up keeps
+#: Eq. 6's symmetric one.
+AUTO_DEFAULT_PAIRS = (("lambda_lr", "lambda_lr_scale", "lambda_decrease_scale"),)
 
 
 def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
