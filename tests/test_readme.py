@@ -111,6 +111,7 @@ RUN_HERE = [
     "rllib-sipo train file tuned_examples/navigation_4_rspo.yaml",
     "rllib-sipo train file tuned_examples/navigation_4_pbt.yaml",
     "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
+    "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --out runs/compare",
     (
         "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --seeds 0 1 2 3 4 5 "
@@ -121,7 +122,6 @@ RUN_HERE = [
         "--out runs/rspo-delta"
     ),
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks cooperative --seeds 0 1 --out runs/compare",
-    "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
     "python benchmarks/intrinsic_reward.py --part scaling",
     "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --methods rbf-step rbf-step-coreset --out runs/parity",
     (
