@@ -234,10 +234,6 @@ EXCUSED = {
         "trains 2 PointMaze populations (about 25 minutes on 2 cores); tests/test_own_envs_benchmark.py checks the "
         "task's route rule and its wrapper, tests/population/test_feature_scale.py the feature scale it needs"
     ),
-    "python benchmarks/own_envs.py --task pointmaze-3routes --methods ppo --seeds 0": (
-        "trains one PointMaze population (3 policies, about 40 minutes on 2 cores); the same code path as the "
-        "line above"
-    ),
     "python -m benchmarks.calib_research --task pointmaze-3routes --summarize --out runs/calib400": (
         "tabulates the experiments that the page's calib_research commands wrote under runs/calib400 (each trains "
         "a PointMaze policy for 10 to 20 minutes); tests/test_own_envs_benchmark.py checks the maze's route rule"
