@@ -259,19 +259,11 @@ def _maze_episode_strategy(episode) -> str:
     return maze_route(np.stack(episode["observation"].to_numpy())[:, :2])
 
 
-def make_two_route_grid(env_config: Optional[Mapping[str, Any]] = None) -> gym.Env:
-    from tests.two_route_grid import TwoRouteGrid
-
-    return TwoRouteGrid(env_config)
-
-
 def _grid_episode_strategy(episode) -> str:
     """Route of one archive episode of ``two-route-grid`` (``tests/two_route_grid.py``: the slow test's task)."""
-    from tests.two_route_grid import route
-
     if not bool(episode["terminated"].any()):
         return NONE
-    return route(np.stack(episode["observation"].to_numpy()))
+    return TWO_ROUTE_GRID.route(np.stack(episode["observation"].to_numpy()))
 
 
 #: PPO settings a user would pick for a small discrete task (not SIPO tuning): the same for every method.
@@ -316,7 +308,7 @@ TASKS = {
     # The slow learning test's small task (not from PyPI, so not one nobody tuned): its own PPO settings.
     "two-route-grid": Task(
         "two-route-grid",
-        make_two_route_grid,
+        TWO_ROUTE_GRID.TwoRouteGrid,
         dict(TWO_ROUTE_GRID.PPO_SETTINGS),
         _grid_episode_strategy,
         steps_per_policy=TWO_ROUTE_GRID.STEPS_PER_POLICY,

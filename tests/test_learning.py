@@ -1,7 +1,6 @@
 """Slow learning tests: real populations must find different strategies. Run with `pytest -m slow`."""
 
 import os
-from collections import Counter
 
 import pytest
 
@@ -50,22 +49,14 @@ GRID_STOP = {"num_env_steps_sampled_lifetime": TWO_ROUTE_GRID.STEPS_PER_POLICY}
 
 
 def _grid_routes(run_dir, manifest):
-    """Each policy's most common route among its archive episodes that reached the goal."""
-    import numpy as np
+    """Each policy's most common route among its archive episodes that reached the goal (own_envs' rule)."""
+    from benchmarks.own_envs import TASKS, policy_strategies, policy_strategy
 
-    from rllib_sipo.archives.format import read_archive
-    from tests.two_route_grid import NONE, route
-
-    routes = []
-    for record in manifest[M.POLICIES]:
-        table = read_archive(os.path.join(run_dir, record[M.ARCHIVE_PATH])).table.to_pandas()
-        counts = Counter(
-            route(np.stack(episode["observation"].to_numpy())) if bool(episode["terminated"].any()) else NONE
-            for _, episode in table.groupby("episode_id")
-        )
-        counts.pop(NONE, None)
-        routes.append(max(sorted(counts), key=counts.get) if counts else NONE)
-    return routes
+    task = TASKS["two-route-grid"]
+    return [
+        policy_strategy(policy_strategies(task, os.path.join(run_dir, record[M.ARCHIVE_PATH])))
+        for record in manifest[M.POLICIES]
+    ]
 
 
 @pytest.mark.slow
