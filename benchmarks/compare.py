@@ -8,7 +8,7 @@ tuned example and an overlay of config values on it. A method whose tuned exampl
 not exist on a checkout is listed as pending and skipped; it runs as soon as its YAML and
 settings exist. PBT (``pbt_members``) goes through the same
 driver, which trains its M policies jointly in one trial (M x the per-policy budget, so the same total
-env steps) and archives each member (``_JointPopulation`` in :mod:`rllib_sipo.population.driver`).
+env steps) and archives each member (:class:`~rllib_sipo.population.joint_training.JointTraining`).
 
 Tasks (:data:`TASKS`):
 

@@ -498,17 +498,7 @@ def _train(args, spec) -> int:
     verbose = _option(args, "verbose", 1)
     run_dir = _run_dir_of(spec)
     settings = spec.settings
-    kwargs = dict(
-        archive_episodes=settings.archive_episodes,
-        archive_explore=settings.archive_explore,
-        archive_keep_observations=settings.archive_keep_observations,
-        checkpoint_frequency=settings.checkpoint_frequency,
-        checkpoint_num_to_keep=settings.checkpoint_num_to_keep,
-        restart_infeasible=settings.restart_infeasible,
-        restart_patience=settings.restart_patience,
-        progress_output=verbose >= 1,
-        tune_verbose=1 if verbose >= 2 else 0,
-    )
+    kwargs = dict(settings=settings, progress_output=verbose >= 1, tune_verbose=1 if verbose >= 2 else 0)
     sweep = has_search_space(spec.config) or spec.num_samples > 1
     print(
         f"rllib-sipo: {'sweep' if sweep else 'population'} {spec.name!r} from {spec.source}: "

@@ -1,9 +1,10 @@
 """What the driver refuses before Ray starts, and what it does with archives it cannot read.
 
-Seen failing: without ``check_population_config`` in ``_Population.__init__`` the bad-input cases
-start Ray (``ray.is_initialized()`` True) and ``diversity_features: [0, 99]`` passes; with
-``_verify_finished`` catching only ``ArchiveMismatchError`` the damaged-column cases escape as raw
-``ArchiveError``; without the set-aside in ``_collect`` the unreadable unrecorded archive stops the rerun.
+Seen failing: without ``check_population_config`` in ``population_plan.plan_population`` the bad-input
+cases start Ray (``ray.is_initialized()`` True) and ``diversity_features: [0, 99]`` passes; with
+``resume.verify_finished`` catching only ``ArchiveMismatchError`` the damaged-column cases escape as raw
+``ArchiveError``; without the set-aside in ``archive_collection.collect_policy_archive`` the unreadable
+unrecorded archive stops the rerun.
 """
 
 import json
