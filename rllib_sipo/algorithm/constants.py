@@ -19,8 +19,6 @@ TASK_REWARD_MASK = "sipo_task_reward_mask"
 # --- Keys of the connector pipeline's `shared_data` dict. --------------------------------------------
 #: list of per-episode stacked feature arrays, in `single_agent_episode_iterator` order.
 SHARED_EPISODE_FEATURES = "sipo_episode_features"
-#: list of bools: whether the episode chunk is a whole, finished episode (counts towards D_j).
-SHARED_EPISODE_IS_COMPLETE = "sipo_episode_is_complete"
 #: list of bools: whether the chunk's last step ends the episode (terminated or env-truncated).
 SHARED_EPISODE_ENDS = "sipo_episode_ends"
 

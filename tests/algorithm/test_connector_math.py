@@ -14,9 +14,11 @@ from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.connectors.intrinsic_rewards import (
     diversity_sums,
+    episode_key,
     pad_chunks,
     scored_rows,
     successful_steps,
+    whole_episode_diversity,
 )
 from rllib_sipo.algorithm.connectors.multi_head_gae import multi_head_gae, pad, unpad
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
@@ -165,6 +167,38 @@ def test_archive_states_without_normalization_use_raw_states():
     torch.testing.assert_close(archives.normalize(torch.tensor([[7.0, 7.0]]), module), torch.tensor([[7.0, 7.0]]))
     with pytest.raises(ValueError, match="at least one archive"):
         ArchiveStates([], low=np.zeros(2), high=np.ones(2), normalize=True)
+
+
+def test_whole_episode_diversity_carries_an_episode_across_batches():
+    """Batch 1: a (from t = 0, goes on, rewards 1, 2), b (whole: 3), c (a tail of an episode begun before: 4),
+    d (goes on: 7). Batch 2: a ends (5), e (whole: 6); d sends nothing (another learner's now) and is dropped.
+    By hand: batch 1 completes b = 3; batch 2 completes a = 1 + 2 + 5 = 8 (mean 8 / 3) and e = 6."""
+    running = {}
+    rows = scored_rows([2, 1, 1, 1], [False, True, True, False], episode_end_only=False)
+    rewards = np.array([[1.0], [2.0], [3.0], [4.0], [7.0]])
+    totals, complete = whole_episode_diversity(
+        ["a", "b", "c", "d"], [0, 0, 5, 0], [False, True, True, False], rewards, rows, running, "sum"
+    )
+    np.testing.assert_array_equal(complete, [False, True, False, False])
+    assert totals[1, 0] == 3.0 and np.isnan(totals[[0, 2, 3], 0]).all()
+    assert set(running) == {"a", "d"}
+    for aggregate, want_a in (("sum", 8.0), ("mean", 8.0 / 3)):
+        carried = {key: (value[0].copy(), value[1]) for key, value in running.items()}
+        rows2 = scored_rows([1, 1], [True, True], episode_end_only=False)
+        totals2, complete2 = whole_episode_diversity(
+            ["a", "e"], [2, 0], [True, True], np.array([[5.0], [6.0]]), rows2, carried, aggregate
+        )
+        np.testing.assert_array_equal(complete2, [True, True])
+        np.testing.assert_allclose(totals2[:, 0], [want_a, 6.0])
+        assert carried == {}  # a ended, d sent no chunk
+    sums = diversity_sums(rewards, rows, complete, episode_totals=totals)
+    assert sums.num_complete_episodes == 1 and sums.episode_diversity_sum[0] == 3.0
+
+
+def test_episode_key_drops_the_learner_pipelines_index_suffix():
+    """RLlib's AddObservationsFromEpisodesToBatch renames a learner batch's episode `<uuid>` to `<uuid>_<i>`."""
+    assert episode_key("381faf77cbd549c783abe4030f2d4ef2_3") == "381faf77cbd549c783abe4030f2d4ef2"
+    assert episode_key("381faf77cbd549c783abe4030f2d4ef2") == "381faf77cbd549c783abe4030f2d4ef2"
 
 
 def test_diversity_quantile_is_over_complete_episodes_only():

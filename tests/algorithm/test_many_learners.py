@@ -23,8 +23,9 @@ from tests.tiny import tiny_config
 BATCH_PER_LEARNER = 100
 NUM_LEARNERS = 2
 ITERATIONS = 3
-#: Env-runner metric of the test's callback: chunks sampled that are whole episodes.
+#: Env-runner metrics of the test's callback: chunks sampled that are whole episodes, and that end one.
 COMPLETE_CHUNKS = "test_complete_chunks"
+ENDING_CHUNKS = "test_ending_chunks"
 
 
 @pytest.fixture(scope="module")
@@ -43,11 +44,15 @@ def ray_with_six_cpus(ray_session):
 
 def _complete_chunk_counter():
     """An ``on_sample_end`` callback counting, on each env runner, the sampled chunks that are whole
-    episodes (defined here, so cloudpickle ships it by value to the env-runner processes)."""
+    episodes and those that end one (defined here, so cloudpickle ships it by value to the env-runner
+    processes)."""
 
     def on_sample_end(*, metrics_logger=None, samples=None, **kwargs):
         complete = sum(1 for e in samples if e.t_started == 0 and e.is_done)
         metrics_logger.log_value(COMPLETE_CHUNKS, complete, reduce="sum", clear_on_reduce=True)
+        metrics_logger.log_value(
+            ENDING_CHUNKS, sum(1 for e in samples if e.is_done), reduce="sum", clear_on_reduce=True
+        )
 
     return on_sample_end
 
@@ -93,14 +98,15 @@ def many_learner_run(three_archives, ray_with_six_cpus):
 
 def test_diversity_is_aggregated_over_every_learners_shard(many_learner_run):
     """The learners' sums cover the whole batch (both shards: 2 x 100 scored states, not 100), D_j is
-    their ratio, and the complete-episode count matches what the env runners sampled, less at most
-    one episode that RLlib's sharding split between the two learners."""
+    their ratio, and the complete-episode count is at least the whole episodes the env runners sampled
+    (less at most one that RLlib's sharding split between the two learners) and at most the episodes
+    that ended (an episode begun in an earlier batch counts where its learner saw every chunk)."""
     results, _, _ = many_learner_run
     for result in results:
         learner = result["learners"][DEFAULT_MODULE_ID]
         assert learner["sipo_num_scored_states"] == NUM_LEARNERS * BATCH_PER_LEARNER
-        sampled_complete = result["env_runners"][COMPLETE_CHUNKS]
-        assert sampled_complete - (NUM_LEARNERS - 1) <= learner["sipo_num_complete_episodes"] <= sampled_complete
+        sampled_complete, sampled_ending = (result["env_runners"][key] for key in (COMPLETE_CHUNKS, ENDING_CHUNKS))
+        assert sampled_complete - (NUM_LEARNERS - 1) <= learner["sipo_num_complete_episodes"] <= sampled_ending
         assert learner["sipo_num_complete_episodes"] > 0
         for j in (1, 2):
             d = result["sipo"][f"D_{j}"]

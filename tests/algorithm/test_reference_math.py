@@ -252,22 +252,29 @@ def _log_rbf(states: np.ndarray, archive: np.ndarray, sigma2: float, eps: float 
 
 
 def test_diversity_sums_are_the_intrinsic_returns_of_complete_episodes_only(run):
-    """The learner's D_j numerator sums the brute-force intrinsic return of the chunks that are whole
-    episodes (started at t = 0 and ended); the sampled tails and heads of episodes are left out
-    (counting them changes the sum: they earn rewards too)."""
+    """The learner's D_j numerator sums the brute-force intrinsic return of the whole episodes (started at
+    t = 0 and ended; the two sample calls cut some episodes into a head and a tail, which count as one
+    episode with both chunks' rewards); the head of an episode still running and the tail of one begun
+    before are left out (counting them changes the sum: they earn rewards too)."""
     archives = [read_archive(p).features.astype(np.float64) for p in run.archives]
     low, high = minmax_bounds(archives)
     sigma2 = 0.02 * archives[0].shape[1]
     normalized = [minmax_normalize(a, low, high) for a in archives]
-    returns, complete = [], []
-    for episode in run.episodes:
+    episodes = {}  # episode id -> [its chunks' intrinsic returns, started at t = 0, ended]
+    for chunk in run.episodes:
         states = minmax_normalize(
-            episode_state_features(episode, FeatureSpec([0, 1]), 4)[1:].astype(np.float64), low, high
+            episode_state_features(chunk, FeatureSpec([0, 1]), 4)[1:].astype(np.float64), low, high
         )
-        returns.append([_log_rbf(states, archive, sigma2).sum() for archive in normalized])
-        complete.append(episode.t_started == 0 and (episode.is_terminated or episode.is_truncated))
-    returns, complete = np.asarray(returns), np.asarray(complete)
+        chunk_return = np.array([_log_rbf(states, archive, sigma2).sum() for archive in normalized])
+        entry = episodes.setdefault(chunk.id_, [np.zeros(len(normalized)), chunk.t_started == 0, False])
+        entry[0] += chunk_return
+        entry[2] = chunk.is_terminated or chunk.is_truncated
+    returns = np.array([entry[0] for entry in episodes.values()])
+    complete = np.array([entry[1] and entry[2] for entry in episodes.values()])
     assert complete.any() and (~complete).any() and np.all(returns[~complete].sum(0) > 0)
+    assert len(episodes) < len(run.episodes) and complete.sum() > sum(  # some episode was cut in two
+        1 for chunk in run.episodes if chunk.t_started == 0 and chunk.is_done
+    )
 
     def peek(key):
         return float(run.metrics.peek((DEFAULT_MODULE_ID, key)))

@@ -148,3 +148,34 @@ def test_wd_critic_weights_are_clipped_after_every_learner_step(three_archives):
         assert all(p.abs().max() <= bound for p in after)
     finally:
         algo.stop()
+
+
+def test_episodes_longer_than_a_batch_still_measure_the_constraint(ray_session, tmp_path):
+    """Pendulum's episodes are always 200 steps and each iteration samples 150, so no episode ever lies in
+    one batch whole. ``D_j`` counts an episode in the batch of its last chunk, with its earlier chunks'
+    intrinsic rewards carried over: finite from iteration 2 on, so the multiplier moves (counting only
+    single-chunk episodes left ``D_j`` NaN and ``lambda_j`` frozen for good)."""
+    from rllib_sipo.algorithm.collect import collect_archive
+
+    def config(**training):
+        return tiny_config(env="Pendulum-v1", env_config={}, diversity_features=[0, 1], **training).training(
+            train_batch_size_per_learner=150, minibatch_size=75
+        )
+
+    first = config().build_algo()
+    try:
+        first.train()
+        path = str(tmp_path / "pendulum_archive.parquet")
+        collect_archive(first, path, num_episodes=2, policy_index=1, explore=True)
+    finally:
+        first.stop()
+    algo = config(delta=UNREACHABLE, archives=[path], lambda_init=0.1, lambda_lr=1e-7).build_algo()
+    try:
+        results = [algo.train() for _ in range(4)]
+    finally:
+        algo.stop()
+    complete = [r["learners"][DEFAULT_MODULE_ID]["sipo_num_complete_episodes"] for r in results]
+    assert complete[0] == 0 and sum(complete[1:]) >= 2  # episodes end at env steps 200, 400 (iterations 2, 3)
+    measured = [r["sipo"] for r in results if r["learners"][DEFAULT_MODULE_ID]["sipo_num_complete_episodes"] > 0]
+    assert all(math.isfinite(s["D_1"]) for s in measured)
+    assert measured[-1]["lambda_1"] > 0.1  # violated (delta unreachable) -> raised once D_1 was measured

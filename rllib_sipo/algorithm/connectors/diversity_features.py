@@ -5,9 +5,7 @@ there can it still tell whether an episode chunk really ended (that piece marks 
 truncated).
 Reads: the episodes (observations or infos, with their lookback buffers).
 Writes: ``shared_data[SHARED_EPISODE_FEATURES]`` (one ``(T + 1, D)`` array per single-agent
-episode chunk, states ``s_0..s_T``), ``shared_data[SHARED_EPISODE_IS_COMPLETE]`` (the chunk is a
-whole finished episode, so its intrinsic return is one sample of D_j), and
-``shared_data[SHARED_EPISODE_ENDS]`` (the chunk's last step ends the episode), all in
+episode chunk, states ``s_0..s_T``) and ``shared_data[SHARED_EPISODE_ENDS]`` (the chunk's last step ends the episode), all in
 ``single_agent_episode_iterator`` order, which later pieces share.
 """
 
@@ -47,12 +45,10 @@ class DiversityFeatures(ConnectorV2):
         **kwargs,
     ) -> Any:
         assert shared_data is not None, "DiversityFeatures needs the pipeline's shared_data dict."
-        features, is_complete, ends = [], [], []
+        features, ends = [], []
         for episode in self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False):
             features.append(episode_state_features(episode, self.feature_spec, self.state_stack))
             ends.append(bool(episode.is_done))
-            is_complete.append(bool(episode.is_done) and episode.t_started == 0)
         shared_data[C.SHARED_EPISODE_FEATURES] = features
-        shared_data[C.SHARED_EPISODE_IS_COMPLETE] = is_complete
         shared_data[C.SHARED_EPISODE_ENDS] = ends
         return batch

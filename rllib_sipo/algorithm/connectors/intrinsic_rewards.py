@@ -43,9 +43,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections import defaultdict
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -131,18 +132,86 @@ class DiversitySums:
     episode_diversity_quantile: Optional[np.ndarray] = None
 
 
+#: RLlib's learner pipeline appends ``"_<index in the batch>"`` to an episode id without ``"_"``
+#: (``AddObservationsFromEpisodesToBatch``, "TODO (sven): resolve this hack"), so a chunk of the same episode
+#: in the next batch can carry another suffix. Episode ids are uuid4 hex strings, which have no ``"_"``.
+_LEARNER_ID_SUFFIX = re.compile(r"_\d+$")
+
+
+def episode_key(episode_id: str) -> str:
+    """The id an episode's chunks share across batches: its id without the learner pipeline's index suffix."""
+    return _LEARNER_ID_SUFFIX.sub("", str(episode_id))
+
+
+def chunk_sums(values: np.ndarray, lengths: Sequence[int]) -> np.ndarray:
+    """Per chunk, the float64 sum of its rows of per-step ``values`` ``(sum T_i, K)``: ``(num_chunks, K)``."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[:, None] if values.ndim == 1 else values
+    sums = np.zeros((len(lengths), values.shape[1]))
+    np.add.at(sums, np.repeat(np.arange(len(lengths)), lengths), values)
+    return sums
+
+
+def whole_episode_diversity(
+    episode_ids: Sequence[Any],
+    t_started: Sequence[int],
+    ends: Sequence[bool],
+    rewards: np.ndarray,
+    rows: ScoredRows,
+    running: Dict[Any, Tuple[np.ndarray, int]],
+    aggregate: str,
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Per chunk, the ``D`` of its whole episode (Sec. 5.2: ``sum_h r_int(s_h)``, or its mean per scored step
+    with ``aggregate="mean"``) where the chunk ends an episode this learner saw from ``t = 0``, and whether it did.
+
+    An episode longer than one batch's rollout fragment (MiniGrid's 256 steps against 250 steps per env
+    per batch) never lies in one batch whole; counting only single-chunk episodes then leaves ``D_j``
+    NaN and ``lambda_j`` frozen, and otherwise biases ``D_j`` towards short episodes. ``running`` carries,
+    by episode id, the per-step reward sum ``(K,)`` and scored-step count of the episodes whose chunks
+    did not end yet; the episode's last chunk completes it. ``rewards`` are the undivided per-step rewards
+    ``(sum T_i, K)``. An entry whose episode sent no chunk this batch is dropped (every running episode
+    sends one per batch, unless another learner got it), so ``running`` stays as large as the envs.
+    Returns ``totals`` ``(num_chunks, K)`` (NaN where not complete) and ``complete`` ``(num_chunks,)``.
+    """
+    check_aggregate(aggregate)
+    sums = chunk_sums(rewards, rows.lengths)
+    counts = chunk_sums(rows.scored, rows.lengths)[:, 0]
+    totals = np.full(sums.shape, np.nan)
+    complete = np.zeros(len(sums), dtype=bool)
+    seen = set()
+    for i, (episode_id, start, ended) in enumerate(zip(episode_ids, t_started, ends)):
+        seen.add(episode_id)
+        earlier = (np.zeros(sums.shape[1]), 0) if start == 0 else running.pop(episode_id, None)
+        if earlier is None:  # began before this learner saw it: not a whole episode
+            continue
+        total, count = earlier[0] + sums[i], earlier[1] + int(counts[i])
+        if not ended:
+            running[episode_id] = (total, count)
+            continue
+        totals[i] = total if aggregate == "sum" else total / max(count, 1)
+        complete[i] = True
+    for stale in set(running) - seen:
+        del running[stale]
+    return totals, complete
+
+
 def diversity_sums(
-    rewards: np.ndarray, rows: ScoredRows, is_complete: Sequence[bool], quantile: Optional[float] = None
+    rewards: np.ndarray,
+    rows: ScoredRows,
+    is_complete: Sequence[bool],
+    quantile: Optional[float] = None,
+    episode_totals: Optional[np.ndarray] = None,
 ) -> DiversitySums:
     """The sums of per-step ``rewards`` ``(sum T_i, K)``, in float64 (and, given ``quantile``, that quantile
     of the complete episodes' intrinsic returns).
 
     ``D_j`` (Sec. 5.2: ``E[sum_h r_int_j(s_h)]``) is an expectation over whole episodes, so only
-    chunks that are complete episodes (``is_complete``: started at t = 0 and ended) count.
+    chunks that complete an episode (``is_complete``) count: with their own rewards' sum, or with
+    ``episode_totals`` ``(num_chunks, K)``, their whole episode's ``D`` across batches
+    (:func:`whole_episode_diversity`).
     """
     rewards = np.asarray(rewards, dtype=np.float64)
-    per_episode = np.zeros((len(rows.lengths), rewards.shape[1]))
-    np.add.at(per_episode, np.repeat(np.arange(len(rows.lengths)), rows.lengths), rewards)
+    per_episode = chunk_sums(rewards, rows.lengths) if episode_totals is None else np.asarray(episode_totals)
     complete = np.asarray(is_complete, dtype=bool)
     archives = range(rewards.shape[1])  # column by column: numpy's pairwise sum of a 1-D array
     quantiles = None
@@ -303,6 +372,8 @@ class IntrinsicRewards(ConnectorV2):
         self.min_return = min_return
         #: intrinsic_min_return: task return so far of the episodes whose chunks did not end yet, by episode id.
         self._running_returns: Dict[Any, float] = {}
+        #: D_j across batches: per module, the intrinsic sums of the episodes whose chunks did not end yet.
+        self._running_diversity: Dict[Any, Dict[Any, Tuple[np.ndarray, int]]] = {}
         self.novelty_cap = None if novelty_cap is None else float(novelty_cap) * abs(float(delta))
         self.rbf_estimator = rbf_estimator
         self.rbf_coreset_size = rbf_coreset_size
@@ -435,7 +506,6 @@ class IntrinsicRewards(ConnectorV2):
             "IntrinsicRewards needs DiversityFeatures earlier in the learner pipeline."
         )
         features = shared_data.pop(C.SHARED_EPISODE_FEATURES)
-        is_complete = shared_data.pop(C.SHARED_EPISODE_IS_COMPLETE)
         ends = shared_data.pop(C.SHARED_EPISODE_ENDS)
         sa_episodes = list(self.single_agent_episode_iterator(episodes, agents_that_stepped_only=False))
         assert len(sa_episodes) == len(features), "Episode order changed between SIPO's connector pieces."
@@ -493,7 +563,7 @@ class IntrinsicRewards(ConnectorV2):
                 per_step = np.minimum(per_step, np.float32(self.novelty_cap))
             if self.min_return is not None:
                 paid = successful_steps(
-                    [e.id_ for e in chunks],
+                    [episode_key(e.id_) for e in chunks],
                     [e.get_return() for e in chunks],
                     [ends[i] for i in indices],
                     rows.lengths,
@@ -518,8 +588,16 @@ class IntrinsicRewards(ConnectorV2):
                 self._add(batch, C.FEATURES, reached, rows, chunks)
                 self._add(batch, C.SCORED_MASK, rows.scored, rows, chunks)
             if metrics is not None:
-                complete = [is_complete[i] for i in indices]
-                sums = diversity_sums(rewards_np, rows, complete, self.quantile)
+                totals, complete = whole_episode_diversity(
+                    [episode_key(e.id_) for e in chunks],
+                    [e.t_started for e in chunks],
+                    [ends[i] for i in indices],
+                    per_step,
+                    rows,
+                    self._running_diversity.setdefault(module_id, {}),
+                    self.aggregate,
+                )
+                sums = diversity_sums(rewards_np, rows, complete, self.quantile, episode_totals=totals)
                 if rewards_np is not per_step:  # intrinsic_reward_mean_j stays the mean reward before division
                     raw = diversity_sums(per_step, rows, complete)
                     sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
