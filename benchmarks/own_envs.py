@@ -21,6 +21,14 @@ an episode, so "distinct strategies per population" can be counted without looki
     (``"row3"`` hugs the lava and is shortest, ``"row4"`` / ``"row5"`` take 2 / 4 more steps), the most
     common row if it crosses several times.
 
+``cartpole-hold`` (``gymnasium``, ``CartPole-v1``, unwrapped)
+    Gymnasium's classic-control CartPole: reward 1 per step while the pole stays up and the cart within
+    2.4 m of the centre, at most 500 steps. Every balancing policy earns the same return wherever it keeps
+    the cart, so the strategy of an episode that balanced to the end (return at least 475, the env's
+    ``reward_threshold``) is where it held the cart: the median cart position over its second half,
+    ``"left"`` below ``-0.6`` m, ``"right"`` above ``0.6`` m, else ``"centre"``. The diversity feature is
+    the cart position (observation index 0; the observation space bounds it to +-4.8 m).
+
 A policy's strategy is the most common strategy of its archive episodes that reached the goal
 ("none" if none did); a population's score is the number of distinct strategies among its policies.
 
@@ -216,6 +224,28 @@ def maze_route(positions: np.ndarray) -> str:
     return STRAIGHT
 
 
+#: CartPole: how far from the centre (m) the cart must be held, over an episode's second half, to count as
+#: held to one side (the env ends an episode at 2.4 m; the cart starts within 0.05 m of the centre).
+CARTPOLE_SIDE_X = 0.6
+#: CartPole-v1's ``reward_threshold``: an episode with at least this return balanced (nearly) to the end.
+CARTPOLE_SOLVED_RETURN = 475.0
+LEFT, CENTRE, RIGHT = "left", "centre", "right"
+
+
+def make_cartpole(env_config: Optional[Mapping[str, Any]] = None) -> gym.Env:
+    return gym.make("CartPole-v1")
+
+
+def cartpole_side(cart_x: np.ndarray) -> str:
+    """Where one balancing episode held the cart, from its cart positions ``(n,)``: left / centre / right."""
+    held = float(np.median(cart_x[len(cart_x) // 2 :]))
+    if held < -CARTPOLE_SIDE_X:
+        return LEFT
+    if held > CARTPOLE_SIDE_X:
+        return RIGHT
+    return CENTRE
+
+
 class Task:
     """One benchmark task: env creator, base config, and the strategy of an archive episode."""
 
@@ -257,6 +287,12 @@ def _maze_episode_strategy(episode) -> str:
     if not bool(episode["terminated"].any()):  # terminated = reached the goal (the shaping can be > 0 without)
         return NONE
     return maze_route(np.stack(episode["observation"].to_numpy())[:, :2])
+
+
+def _cartpole_episode_strategy(episode) -> str:
+    if float(episode["episode_return"].iloc[0]) < CARTPOLE_SOLVED_RETURN:
+        return NONE
+    return cartpole_side(np.stack(episode["observation"].to_numpy())[:, 0])
 
 
 def _grid_episode_strategy(episode) -> str:
@@ -303,6 +339,14 @@ TASKS = {
         {**PPO_DEFAULTS, "diversity_features": [0, 1]},
         _maze_episode_strategy,
         steps_per_policy=200000,  # policy 2 crossed a majority of detour episodes after ~100k (own_envs.md)
+        num_policies=3,
+    ),
+    "cartpole-hold": Task(
+        "cartpole-hold",
+        make_cartpole,
+        {**PPO_DEFAULTS, "diversity_features": [0]},
+        _cartpole_episode_strategy,
+        steps_per_policy=150000,
         num_policies=3,
     ),
     # The slow learning test's small task (not from PyPI, so not one nobody tuned): its own PPO settings.

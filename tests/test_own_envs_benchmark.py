@@ -48,3 +48,12 @@ def test_maze_wrapper_observation_and_potential_shaping():
     expected = float(terminated) + own_envs.MAZE_PROGRESS_REWARD * (distance0 - env._distance)
     assert total == pytest.approx(expected, abs=1e-6)
     env.close()
+
+
+def test_cartpole_side_is_where_the_second_half_held_the_cart():
+    """The start of an episode (near the centre) does not count; a drift out and back is the centre."""
+    start = np.linspace(0.0, -1.0, 250)  # first half: leaving the centre
+    assert own_envs.cartpole_side(np.concatenate([start, np.full(250, -1.0)])) == own_envs.LEFT
+    assert own_envs.cartpole_side(np.concatenate([-start, np.full(250, 0.9)])) == own_envs.RIGHT
+    assert own_envs.cartpole_side(np.concatenate([start, np.linspace(-1.0, 0.0, 250)])) == own_envs.CENTRE
+    assert own_envs.cartpole_side(np.full(500, own_envs.CARTPOLE_SIDE_X - 0.01)) == own_envs.CENTRE
