@@ -39,9 +39,14 @@ _PUBLIC = {
     "state_l2": "rllib_sipo.evaluation.metrics",
     "state_emd": "rllib_sipo.evaluation.metrics",
     "population_diversity": "rllib_sipo.evaluation.metrics",
+    # Your own environment: named feature functions, a PettingZoo env's global state, repeatable multi-agent runs.
+    "register_feature_fn": "rllib_sipo.diversity.features",
+    "GlobalStateInfo": "rllib_sipo.envs.global_state",
+    "with_fixed_hash_seed": "rllib_sipo.population.hash_seed",
 }
 
 __all__ = [
+    "GlobalStateInfo",
     "SIPO",
     "SIPOConfig",
     "__version__",
@@ -50,22 +55,27 @@ __all__ = [
     "population_diversity",
     "rbf_intrinsic_reward",
     "read_archive",
+    "register_feature_fn",
     "state_emd",
     "state_l2",
     "train_population",
     "train_sweep",
     "wd_intrinsic_reward",
+    "with_fixed_hash_seed",
 ]
 
 if TYPE_CHECKING:  # what IDEs and type checkers see
     from rllib_sipo.algorithm.collect import collect_archive
     from rllib_sipo.algorithm.sipo import SIPO, SIPOConfig
     from rllib_sipo.archives.format import read_archive
+    from rllib_sipo.diversity.features import register_feature_fn
     from rllib_sipo.diversity.lagrange import dual_ascent_step
     from rllib_sipo.diversity.rbf import rbf_intrinsic_reward
     from rllib_sipo.diversity.wasserstein import wd_intrinsic_reward
+    from rllib_sipo.envs.global_state import GlobalStateInfo
     from rllib_sipo.evaluation.metrics import population_diversity, state_emd, state_l2
     from rllib_sipo.population.driver import train_population
+    from rllib_sipo.population.hash_seed import with_fixed_hash_seed
     from rllib_sipo.population.sweep import train_sweep
 
 
