@@ -5,7 +5,10 @@ process, Ray and Tune included) and stops it one of four ways, drawn at random:
 
 * SIGKILL to its whole process group (a crash, an OOM kill), SIGINT to its process group (Ctrl-C in a
   terminal) or SIGTERM to its process group (``timeout``, ``kill -TERM -PGID``, systemd and batch
-  schedulers), at a moment drawn uniformly over an uninterrupted run's duration;
+  schedulers), at a moment drawn uniformly over an uninterrupted run's duration. Where the run finished
+  before that moment (the machine got faster than the estimate), the finished run's duration becomes the
+  estimate and the trial starts over in a fresh directory with a new moment, up to
+  ``MAX_SIGNAL_DRAWS`` times, so every signal trial stops a run that was still going;
 * FULL, a disk that fills up: the run directory lies on a real tmpfs of a size drawn uniformly between
   2% and 95% of what the uninterrupted run wrote, so some write (a Tune checkpoint, Tune's experiment
   state, a result line, the manifest, an archive) fails with ENOSPC part-way through, wherever the size
@@ -36,6 +39,7 @@ import hashlib
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -52,6 +56,9 @@ from rllib_sipo.population.progress import markdown_table
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NAME = "chaos"
 RUN_TIMEOUT_S = 600
+#: Fresh runs a signal trial may start before one is still going at its drawn moment.
+MAX_SIGNAL_DRAWS = 4
+ENDED_BEFORE_SIGNAL = "ended before the signal"
 #: A tiny population: ~200-step iterations, 30-step episodes, small networks (seconds per policy).
 EXPERIMENT = {
     "run": "SIPO",
@@ -160,7 +167,7 @@ def interrupted_run(cmd: List[str], run_dir: str, signal_number: int, at_s: floa
         while process.poll() is None and time.time() < deadline:
             time.sleep(0.05)
         if process.poll() is not None:
-            return process.returncode, "ended before the signal", {}
+            return process.returncode, ENDED_BEFORE_SIGNAL, {}
         doing = phase(run_dir)
         snapshot = finished_snapshot(run_dir)
         os.killpg(process.pid, signal_number)
@@ -350,8 +357,17 @@ def main(argv=None) -> int:
             at = f"disk {size >> 10} KiB"
             code, doing, before = full_disk_run(cmd, storage, run_dir, size, log + ".stopped.log")
         else:
-            at = f"{at_s:.1f} s"
-            code, doing, before = interrupted_run(cmd, run_dir, SIGNALS[name], at_s, log + ".stopped.log")
+            moments = []
+            for _ in range(MAX_SIGNAL_DRAWS):
+                moments.append(f"{at_s:.1f} s")
+                started = time.time()
+                code, doing, before = interrupted_run(cmd, run_dir, SIGNALS[name], at_s, log + ".stopped.log")
+                if doing != ENDED_BEFORE_SIGNAL:
+                    break
+                duration = time.time() - started  # the machine's speed now: the range of the next moment
+                shutil.rmtree(storage, ignore_errors=True)
+                at_s = rng.uniform(0.0, duration)
+            at = " then ".join(moments)
         problems = check_stopped(name, code, log + ".stopped.log")
         sessions_before = len((load_manifest(run_dir) or {}).get(M.SESSIONS, []))
         rerun_codes = []
