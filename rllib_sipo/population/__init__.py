@@ -1,6 +1,13 @@
 """M SIPO runs chained by archives (paper Alg. 1, "iterative learning"), resumable.
 
 - :mod:`~rllib_sipo.population.driver`: ``train_population``, one Tune trial per policy.
+  The concerns its loop hands off (docs/architecture.md): :mod:`~rllib_sipo.population.population_plan`
+  (checks before Ray starts), :mod:`~rllib_sipo.population.training_strategy` and
+  :mod:`~rllib_sipo.population.joint_training` (IL or PBT), :mod:`~rllib_sipo.population.run_layout`,
+  :mod:`~rllib_sipo.population.resume`, :mod:`~rllib_sipo.population.tune_trial`,
+  :mod:`~rllib_sipo.population.restart_attempts`, :mod:`~rllib_sipo.population.auto_calibration`,
+  :mod:`~rllib_sipo.population.diagnosis`, :mod:`~rllib_sipo.population.archive_collection`,
+  :mod:`~rllib_sipo.population.errors`.
 - :mod:`~rllib_sipo.population.sweep`: ``train_sweep``, one population per search-space sample.
 - :mod:`~rllib_sipo.population.parallel`: a sweep's populations at once, one Ray task each.
 - :mod:`~rllib_sipo.population.resources`: can the cluster place a trial? Checked before any starts.
