@@ -17,6 +17,7 @@ from rllib_sipo.population import manifest as M
 from rllib_sipo.population import tune_state
 from rllib_sipo.population.disk_full import disk_full_cause, disk_full_message, human_size
 from tests.test_cli import REPO, TIMEOUT_S, cli_command, kill_when, last_result, load_manifest, write_experiment
+from tests.tiny import TINY_CONFIG
 
 HOOK_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "enospc_hook")
 
@@ -132,6 +133,31 @@ def test_enospc_in_a_manifest_save_exits_1_with_the_message_and_keeps_the_last_m
     assert rerun.returncode == 0, rerun.stdout[-2000:] + rerun.stderr[-3000:]
     record = load_manifest(run_dir)[M.POLICIES][0]
     assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] == 400
+
+
+def test_enospc_in_a_sweeps_own_manifest_exits_1_with_the_message_and_the_rerun_trains(tmp_path):
+    """A full disk outside any population's driver: the sweep's own ``sweep.json`` (the CLI's last branch)."""
+    config = {**TINY_CONFIG, "delta": {"grid_search": [-0.1, -0.2]}}
+    path = write_experiment(tmp_path, name="sweep", stop=200, num_policies=1, config=config)
+    sweep_dir = str(tmp_path / "out" / "sweep")
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([HOOK_DIR, REPO]),
+        "SIPO_TEST_MANIFEST_ENOSPC_AT": "1",
+        "SIPO_TEST_ENOSPC_FILE": "sweep.json",
+    }
+    full = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S, env=env)
+    assert full.returncode == cli.EXIT_TRAINING_FAILED, full.stdout[-2000:] + full.stderr[-3000:]
+    sweep_manifest = os.path.join(sweep_dir, "sweep.json")
+    assert f"rllib-sipo: disk full: No space left on device while writing {sweep_manifest}" in full.stderr
+    assert "Traceback" not in full.stderr, full.stderr[-3000:]
+    assert not os.path.exists(sweep_manifest) and [n for n in os.listdir(sweep_dir) if ".tmp-" in n] == []
+
+    rerun = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert rerun.returncode == 0, rerun.stdout[-2000:] + rerun.stderr[-3000:]
+    with open(sweep_manifest) as handle:
+        assert json.load(handle)
 
 
 def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_its_checkpoint(tmp_path):

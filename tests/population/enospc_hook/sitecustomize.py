@@ -1,9 +1,10 @@
-"""A full disk for one write of ``population.json``, in a child process of the disk-full tests.
+"""A full disk for one write of ``population.json`` (or another file), in a child process of the disk-full tests.
 
 Python imports ``sitecustomize`` at start-up when this directory is on ``PYTHONPATH``. With
-``SIPO_TEST_MANIFEST_ENOSPC_AT=N`` set, the N-th temp file the driver opens for an atomic write of the
+``SIPO_TEST_MANIFEST_ENOSPC_AT=N`` set, the N-th temp file the package opens for an atomic write of the
 manifest (:func:`rllib_sipo.archives.storage.write_bytes_atomic`) takes half of the bytes and then fails
-with ``OSError(ENOSPC)``, as a write does on a disk that fills up part-way. Everything else, the
+with ``OSError(ENOSPC)``, as a write does on a disk that fills up part-way. ``SIPO_TEST_ENOSPC_FILE``
+names another file than ``population.json`` (e.g. a sweep's ``sweep.json``). Everything else, the
 atomic-write code included, runs unchanged; without the variable this file does nothing.
 """
 
@@ -12,7 +13,7 @@ import errno
 import os
 
 _AT = int(os.environ.get("SIPO_TEST_MANIFEST_ENOSPC_AT") or 0)
-_MANIFEST_TEMP = "population.json.tmp-"
+_MANIFEST_TEMP = (os.environ.get("SIPO_TEST_ENOSPC_FILE") or "population.json") + ".tmp-"
 
 
 class _DiskFills:
