@@ -197,3 +197,39 @@ def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_
     # Restored, not retrained: the new trial began at the checkpoint's iteration (>= 2 of 4).
     final = last_result(os.path.join(run_dir, record[M.TRIAL_PATH]))
     assert final["training_iteration"] == 4 and final["iterations_since_restore"] <= 2
+
+
+def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_one_before(tmp_path):
+    """Tune's state is whole but the checkpoint it would resume from is not (a full disk during the
+    checkpoint's write): the rerun sets the experiment aside and restarts from the older, whole checkpoint
+    instead of failing in every rerun inside the restored trial."""
+    path = write_experiment(tmp_path, name="cutckpt", stop=800, num_policies=1, checkpoint_frequency=1)
+    run_dir = str(tmp_path / "out" / "cutckpt")
+    experiment = os.path.join(run_dir, M.policy_dir(1))
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+
+    def second_checkpoint():
+        return bool(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_000001", "rllib_checkpoint.json")))
+
+    assert kill_when(command, second_checkpoint, log_path=str(tmp_path / "first.log")), "ended before the kill"
+    assert tune_state.experiment_state_problem(experiment) is None
+    newest = max(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_*")))
+    pickles = sorted(glob.glob(os.path.join(newest, "**", "*.pkl"), recursive=True))
+    assert pickles, newest
+    with open(pickles[0], "rb") as handle:
+        whole = handle.read()
+    with open(pickles[0], "wb") as handle:
+        handle.write(whole[: len(whole) // 2])
+
+    rerun = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert rerun.returncode == 0, rerun.stdout[-2000:] + rerun.stderr[-3000:]
+    assert "is not a complete pickle" in rerun.stderr, rerun.stderr[-3000:]
+    aside = experiment + ".damaged"
+    with open(aside + pickles[0][len(experiment) :], "rb") as handle:  # set aside as it was, not deleted
+        assert handle.read() == whole[: len(whole) // 2]
+    record = load_manifest(run_dir)[M.POLICIES][0]
+    restarted = [e[M.EVENT_DETAIL] for e in record[M.EVENTS] if e[M.EVENT_NAME] == M.EVENT_RESTARTED]
+    assert len(restarted) == 1 and "training restarts from its latest intact checkpoint" in restarted[0]
+    restored_from = restarted[0].split("latest intact checkpoint ")[1].split(" ")[0]
+    assert os.path.basename(restored_from) == "checkpoint_000000" != os.path.basename(newest)  # the one before
+    assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] == 800
