@@ -70,20 +70,26 @@ def test_fixed_lambda_and_warmup_keep_multipliers(two_archives):
             algo.stop()
 
 
+def _archive_after_one_iteration(config, path: str, num_episodes: int, *, explore: bool) -> str:
+    """Trains ``config`` (no archives) for one iteration and collects its archive 1 at ``path``."""
+    from rllib_sipo.algorithm.collect import collect_archive
+
+    first = config.build_algo()
+    try:
+        first.train()
+        collect_archive(first, path, num_episodes=num_episodes, policy_index=1, explore=explore)
+    finally:
+        first.stop()
+    return path
+
+
 def test_discrete_actions_grid_world(ray_session, tmp_path):
     """SIPO on a discrete action space (the grid world of Sec. 4.2), against an archive of its own."""
-    from rllib_sipo.algorithm.collect import collect_archive
 
     def config(**training):
         return tiny_config(env="GridWorld", env_config={"size": 4}, seed=3, **training)
 
-    first = config().build_algo()
-    try:
-        first.train()
-        path = str(tmp_path / "grid_archive.parquet")
-        collect_archive(first, path, num_episodes=3, policy_index=1, explore=False)
-    finally:
-        first.stop()
+    path = _archive_after_one_iteration(config(), str(tmp_path / "grid_archive.parquet"), 3, explore=False)
     algo = config(delta=UNREACHABLE, archives=[path], lambda_init=0.1, lambda_lr=1e-7).build_algo()
     try:
         sipo = algo.train()["sipo"]
@@ -155,20 +161,13 @@ def test_episodes_longer_than_a_batch_still_measure_the_constraint(ray_session, 
     one batch whole. ``D_j`` counts an episode in the batch of its last chunk, with its earlier chunks'
     intrinsic rewards carried over: finite from iteration 2 on, so the multiplier moves (counting only
     single-chunk episodes left ``D_j`` NaN and ``lambda_j`` frozen for good)."""
-    from rllib_sipo.algorithm.collect import collect_archive
 
     def config(**training):
         return tiny_config(env="Pendulum-v1", env_config={}, diversity_features=[0, 1], **training).training(
             train_batch_size_per_learner=150, minibatch_size=75
         )
 
-    first = config().build_algo()
-    try:
-        first.train()
-        path = str(tmp_path / "pendulum_archive.parquet")
-        collect_archive(first, path, num_episodes=2, policy_index=1, explore=True)
-    finally:
-        first.stop()
+    path = _archive_after_one_iteration(config(), str(tmp_path / "pendulum_archive.parquet"), 2, explore=True)
     algo = config(delta=UNREACHABLE, archives=[path], lambda_init=0.1, lambda_lr=1e-7).build_algo()
     try:
         results = [algo.train() for _ in range(4)]

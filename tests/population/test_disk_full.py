@@ -160,9 +160,11 @@ def test_enospc_in_a_sweeps_own_manifest_exits_1_with_the_message_and_the_rerun_
         assert json.load(handle)
 
 
-def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_its_checkpoint(tmp_path):
-    path = write_experiment(tmp_path, name="cut", stop=800, num_policies=1, checkpoint_frequency=1)
-    run_dir = str(tmp_path / "out" / "cut")
+def _killed_after_the_second_checkpoint(tmp_path, name: str):
+    """A 1-policy population of 4 iterations killed once its second checkpoint is written:
+    its run directory, the policy's Tune experiment directory and the command that resumes it."""
+    path = write_experiment(tmp_path, name=name, stop=800, num_policies=1, checkpoint_frequency=1)
+    run_dir = str(tmp_path / "out" / name)
     experiment = os.path.join(run_dir, M.policy_dir(1))
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
 
@@ -170,6 +172,11 @@ def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_
         return bool(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_000001", "rllib_checkpoint.json")))
 
     assert kill_when(command, second_checkpoint, log_path=str(tmp_path / "first.log")), "ended before the kill"
+    return run_dir, experiment, command
+
+
+def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_its_checkpoint(tmp_path):
+    run_dir, experiment, command = _killed_after_the_second_checkpoint(tmp_path, "cut")
     (state,) = glob.glob(os.path.join(experiment, "experiment_state-*.json"))
     with open(state, "rb") as handle:
         whole = handle.read()
@@ -203,15 +210,7 @@ def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_
     """Tune's state is whole but the checkpoint it would resume from is not (a full disk during the
     checkpoint's write): the rerun sets the experiment aside and restarts from the older, whole checkpoint
     instead of failing in every rerun inside the restored trial."""
-    path = write_experiment(tmp_path, name="cutckpt", stop=800, num_policies=1, checkpoint_frequency=1)
-    run_dir = str(tmp_path / "out" / "cutckpt")
-    experiment = os.path.join(run_dir, M.policy_dir(1))
-    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
-
-    def second_checkpoint():
-        return bool(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_000001", "rllib_checkpoint.json")))
-
-    assert kill_when(command, second_checkpoint, log_path=str(tmp_path / "first.log")), "ended before the kill"
+    run_dir, experiment, command = _killed_after_the_second_checkpoint(tmp_path, "cutckpt")
     assert tune_state.experiment_state_problem(experiment) is None
     newest = max(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_*")))
     pickles = sorted(glob.glob(os.path.join(newest, "**", "*.pkl"), recursive=True))
