@@ -234,6 +234,14 @@ EXCUSED = {
         "trains 2 PointMaze populations (about 25 minutes on 2 cores); tests/test_own_envs_benchmark.py checks the "
         "task's route rule and its wrapper, tests/population/test_feature_scale.py the feature scale it needs"
     ),
+    "python benchmarks/own_envs.py --task cartpole-hold --methods ppo rbf --seeds 0": (
+        "trains 2 CartPole populations (about 50 minutes each on 2 shared cores); tests/test_own_envs_benchmark.py "
+        "checks the task's rule for where the cart is held"
+    ),
+    "python benchmarks/cartpole_scripted.py --run-dir runs/own_cart/cartpole-hold/rbf/default/seed0": (
+        "reads a finished CartPole population of the line above; the scores are the package's RBF reward, "
+        "checked against brute force in tests/diversity/"
+    ),
     "python -m benchmarks.calib_research --task pointmaze-3routes --summarize --out runs/calib400": (
         "tabulates the experiments that the page's calib_research commands wrote under runs/calib400 (each trains "
         "a PointMaze policy for 10 to 20 minutes); tests/test_own_envs_benchmark.py checks the maze's route rule"
