@@ -113,6 +113,36 @@ def experiment_state_problem(experiment_path: str) -> Optional[str]:
     return pickle_problem(storage.join(experiment_path, TUNER_FILE))
 
 
+def restored_checkpoint(experiment_path: str) -> Optional[str]:
+    """The checkpoint ``Tuner.restore(experiment_path)`` resumes its trial from, read without running code,
+    or None (no whole state, or no checkpoint registered yet).
+
+    Tune keeps each trial's registered checkpoints in its ``checkpoint_manager``, a cloudpickle blob (hex)
+    in the newest experiment state; :func:`pickletools.genops` lists the strings it holds without loading
+    it, and the registered checkpoint with the greatest ``checkpoint_<n>`` is the latest. A checkpoint
+    directory that exists but was never registered (the run was killed while writing it) is not one Tune
+    would restore from. The directory is looked up under ``experiment_path`` by its name, so a run
+    directory that was moved still finds it.
+    """
+    state_path = newest_experiment_state(experiment_path)
+    if state_path is None:
+        return None
+    try:
+        state = json.loads(_read_bytes(state_path).decode("utf-8"))
+        blobs = [json.loads(entry[1])["checkpoint_manager"]["value"] for entry in state["trial_data"]]
+        names = set()
+        for blob in blobs:
+            for _, arg, _ in pickletools.genops(bytes.fromhex(blob)):
+                if isinstance(arg, str) and _CHECKPOINT_NAME.fullmatch(os.path.basename(arg.rstrip("/"))):
+                    names.add(os.path.basename(arg.rstrip("/")))
+    except Exception:  # noqa: BLE001 - a state this cannot read is experiment_state_problem's to report
+        return None
+    if not names:
+        return None
+    latest = max(names, key=lambda name: int(_CHECKPOINT_NAME.fullmatch(name).group(1)))
+    return next((path for path in checkpoints(experiment_path) if os.path.basename(path) == latest), None)
+
+
 def checkpoint_problem(path: str, run_dir: str) -> Optional[str]:
     """Why the RLlib checkpoint directory ``path`` is not whole, or None, read without running code.
 

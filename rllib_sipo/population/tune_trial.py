@@ -155,9 +155,10 @@ class PolicyTrials:
             # Read without running code before Tune sees it: a damaged state makes Tuner.restore wait forever.
             problem = None if config_changed else tune_state.experiment_state_problem(experiment_path)
             checkpoint = None if config_changed else latest_checkpoint(experiment_path)
-            if problem is None and checkpoint:
-                # An intact state resumes from its newest checkpoint: one cut short would fail every rerun.
-                problem = tune_state.checkpoint_problem(checkpoint, self.layout.run_dir)
+            restored = tune_state.restored_checkpoint(experiment_path) if problem is None and checkpoint else None
+            if restored:
+                # An intact state resumes from its latest registered checkpoint: one cut short fails every rerun.
+                problem = tune_state.checkpoint_problem(restored, self.layout.run_dir)
             if config_changed:
                 aside = storage.free_name(f"{experiment_path}.superseded")
                 storage.move(experiment_path, aside)

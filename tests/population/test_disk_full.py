@@ -160,16 +160,18 @@ def test_enospc_in_a_sweeps_own_manifest_exits_1_with_the_message_and_the_rerun_
         assert json.load(handle)
 
 
-def _killed_after_the_second_checkpoint(tmp_path, name: str):
-    """A 1-policy population of 4 iterations killed once its second checkpoint is written:
-    its run directory, the policy's Tune experiment directory and the command that resumes it."""
+def _killed_after_the_second_checkpoint(tmp_path, name: str, registered: bool = False):
+    """A 1-policy population of 4 iterations killed once its second checkpoint is written (and, with
+    ``registered``, once Tune's experiment state names a checkpoint to restore from): its run directory,
+    the policy's Tune experiment directory and the command that resumes it."""
     path = write_experiment(tmp_path, name=name, stop=800, num_policies=1, checkpoint_frequency=1)
     run_dir = str(tmp_path / "out" / name)
     experiment = os.path.join(run_dir, M.policy_dir(1))
     command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
 
     def second_checkpoint():
-        return bool(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_000001", "rllib_checkpoint.json")))
+        written = bool(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_000001", "rllib_checkpoint.json")))
+        return written and (not registered or tune_state.restored_checkpoint(experiment) is not None)
 
     assert kill_when(command, second_checkpoint, log_path=str(tmp_path / "first.log")), "ended before the kill"
     return run_dir, experiment, command
@@ -207,12 +209,13 @@ def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_
 
 
 def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_one_before(tmp_path):
-    """Tune's state is whole but the checkpoint it would resume from is not (a full disk during the
-    checkpoint's write): the rerun sets the experiment aside and restarts from the older, whole checkpoint
-    instead of failing in every rerun inside the restored trial."""
-    run_dir, experiment, command = _killed_after_the_second_checkpoint(tmp_path, "cutckpt")
+    """Tune's state is whole but the checkpoint it would resume from (its latest registered one) is not (a
+    full disk during the checkpoint's write): the rerun sets the experiment aside and restarts from a whole
+    checkpoint instead of failing in every rerun inside the restored trial."""
+    run_dir, experiment, command = _killed_after_the_second_checkpoint(tmp_path, "cutckpt", registered=True)
     assert tune_state.experiment_state_problem(experiment) is None
-    newest = max(glob.glob(os.path.join(experiment, "SIPO_*", "checkpoint_*")))
+    newest = tune_state.restored_checkpoint(experiment)  # the registered one Tuner.restore would load
+    assert newest is not None
     pickles = sorted(glob.glob(os.path.join(newest, "**", "*.pkl"), recursive=True))
     assert pickles, newest
     with open(pickles[0], "rb") as handle:
@@ -230,5 +233,5 @@ def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_
     restarted = [e[M.EVENT_DETAIL] for e in record[M.EVENTS] if e[M.EVENT_NAME] == M.EVENT_RESTARTED]
     assert len(restarted) == 1 and "training restarts from its latest intact checkpoint" in restarted[0]
     restored_from = restarted[0].split("latest intact checkpoint ")[1].split(" ")[0]
-    assert os.path.basename(restored_from) == "checkpoint_000000" != os.path.basename(newest)  # the one before
+    assert os.path.basename(restored_from) != os.path.basename(newest)  # a whole one, not the cut one
     assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] == 800
