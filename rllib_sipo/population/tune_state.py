@@ -113,7 +113,16 @@ def experiment_state_problem(experiment_path: str) -> Optional[str]:
     return pickle_problem(storage.join(experiment_path, TUNER_FILE))
 
 
-def restored_checkpoint(experiment_path: str) -> Optional[str]:
+@dataclass
+class RestoredCheckpoint:
+    """The checkpoint ``Tuner.restore`` would load: its ``checkpoint_<n>`` name and where it lies under the
+    experiment directory (None: gone, e.g. removed by ``num_to_keep`` before Tune's state was saved again)."""
+
+    name: str
+    path: Optional[str]
+
+
+def restored_checkpoint(experiment_path: str) -> Optional[RestoredCheckpoint]:
     """The checkpoint ``Tuner.restore(experiment_path)`` resumes its trial from, read without running code,
     or None (no whole state, or no checkpoint registered yet).
 
@@ -140,7 +149,8 @@ def restored_checkpoint(experiment_path: str) -> Optional[str]:
     if not names:
         return None
     latest = max(names, key=lambda name: int(_CHECKPOINT_NAME.fullmatch(name).group(1)))
-    return next((path for path in checkpoints(experiment_path) if os.path.basename(path) == latest), None)
+    path = next((path for path in checkpoints(experiment_path) if os.path.basename(path) == latest), None)
+    return RestoredCheckpoint(latest, path)
 
 
 def checkpoint_problem(path: str, run_dir: str) -> Optional[str]:

@@ -156,9 +156,14 @@ class PolicyTrials:
             problem = None if config_changed else tune_state.experiment_state_problem(experiment_path)
             checkpoint = None if config_changed else latest_checkpoint(experiment_path)
             restored = tune_state.restored_checkpoint(experiment_path) if problem is None and checkpoint else None
-            if restored:
+            if restored and restored.path:
                 # An intact state resumes from its latest registered checkpoint: one cut short fails every rerun.
-                problem = tune_state.checkpoint_problem(restored, self.layout.run_dir)
+                problem = tune_state.checkpoint_problem(restored.path, self.layout.run_dir)
+            elif restored:
+                problem = (
+                    f"its state would restore {restored.name}, which no longer exists (the run stopped after "
+                    "num_to_keep removed it and before Tune saved its state again)"
+                )
             if config_changed:
                 aside = storage.free_name(f"{experiment_path}.superseded")
                 storage.move(experiment_path, aside)

@@ -10,7 +10,10 @@ import glob
 import json
 import os
 import pickle
+import shutil
 import subprocess
+
+import pytest
 
 from rllib_sipo import cli
 from rllib_sipo.population import manifest as M
@@ -208,27 +211,36 @@ def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_
     assert final["training_iteration"] == 4 and final["iterations_since_restore"] <= 2
 
 
-def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_one_before(tmp_path):
+@pytest.mark.parametrize("damage", ["cut", "removed"])
+def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_one_before(tmp_path, damage):
     """Tune's state is whole but the checkpoint it would resume from (its latest registered one) is not (a
     full disk during the checkpoint's write): the rerun sets the experiment aside and restarts from a whole
     checkpoint instead of failing in every rerun inside the restored trial."""
     run_dir, experiment, command = _killed_after_the_second_checkpoint(tmp_path, "cutckpt", registered=True)
     assert tune_state.experiment_state_problem(experiment) is None
-    newest = tune_state.restored_checkpoint(experiment)  # the registered one Tuner.restore would load
-    assert newest is not None
+    registered = tune_state.restored_checkpoint(experiment)  # the one Tuner.restore would load
+    assert registered is not None and registered.path is not None
+    newest = registered.path
     pickles = sorted(glob.glob(os.path.join(newest, "**", "*.pkl"), recursive=True))
     assert pickles, newest
     with open(pickles[0], "rb") as handle:
         whole = handle.read()
-    with open(pickles[0], "wb") as handle:
-        handle.write(whole[: len(whole) // 2])
+    if damage == "cut":
+        with open(pickles[0], "wb") as handle:
+            handle.write(whole[: len(whole) // 2])
+    else:  # what a kill between num_to_keep's removal and Tune's next state save leaves (Ray 2.61)
+        shutil.rmtree(newest)
 
     rerun = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=240)
     assert rerun.returncode == 0, rerun.stdout[-2000:] + rerun.stderr[-3000:]
-    assert "is not a complete pickle" in rerun.stderr, rerun.stderr[-3000:]
+    expected = (
+        "is not a complete pickle" if damage == "cut" else f"would restore {registered.name}, which no longer exists"
+    )
+    assert expected in rerun.stderr, rerun.stderr[-3000:]
     aside = experiment + ".damaged"
-    with open(aside + pickles[0][len(experiment) :], "rb") as handle:  # set aside as it was, not deleted
-        assert handle.read() == whole[: len(whole) // 2]
+    if damage == "cut":
+        with open(aside + pickles[0][len(experiment) :], "rb") as handle:  # set aside as it was, not deleted
+            assert handle.read() == whole[: len(whole) // 2]
     record = load_manifest(run_dir)[M.POLICIES][0]
     restarted = [e[M.EVENT_DETAIL] for e in record[M.EVENTS] if e[M.EVENT_NAME] == M.EVENT_RESTARTED]
     assert len(restarted) == 1 and "training restarts from its latest intact checkpoint" in restarted[0]
