@@ -13,7 +13,6 @@ why it ended early (failed, interrupted, stopped by a signal, abandoned as infea
 from __future__ import annotations
 
 import os
-import re
 import sys
 from typing import Any, Dict, Mapping, Optional, Sequence
 
@@ -29,19 +28,6 @@ from rllib_sipo.population.run_layout import RunLayout
 from rllib_sipo.population.signals import DriverStopped, StopSignals
 
 TRAINABLE = "SIPO"
-
-
-def latest_checkpoint(experiment_path: str) -> Optional[str]:
-    """The newest ``checkpoint_<n>`` directory under a Tune experiment (by name), or None."""
-    filesystem, inner = storage.filesystem_and_path(experiment_path)
-    import pyarrow.fs as pafs
-
-    found = [
-        info.path
-        for info in filesystem.get_file_info(pafs.FileSelector(inner, recursive=True))
-        if info.type == pafs.FileType.Directory and re.fullmatch(r"checkpoint_\d+", info.base_name)
-    ]
-    return max(found, key=lambda p: os.path.basename(p)) if found else None
 
 
 class PolicyTrials:
@@ -154,7 +140,7 @@ class PolicyTrials:
         if storage.exists(experiment_path):
             # Read without running code before Tune sees it: a damaged state makes Tuner.restore wait forever.
             problem = None if config_changed else tune_state.experiment_state_problem(experiment_path)
-            checkpoint = None if config_changed else latest_checkpoint(experiment_path)
+            checkpoint = None if config_changed else next(iter(tune_state.checkpoints(experiment_path)), None)
             restored = tune_state.restored_checkpoint(experiment_path) if problem is None and checkpoint else None
             if restored and restored.path:
                 # An intact state resumes from its latest registered checkpoint: one cut short fails every rerun.
