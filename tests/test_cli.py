@@ -326,7 +326,13 @@ def test_kill_mid_training_resumes_from_latest_checkpoint(tmp_path):
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     record = load_manifest(run_dir)[M.POLICIES][0]
     events = [e[M.EVENT_NAME] for e in record[M.EVENTS]]
-    assert events == [M.EVENT_STARTED, M.EVENT_RESUMED, M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED]
+    # A kill between Tune's periodic state saves leaves a state naming a checkpoint num_to_keep has since
+    # removed, or none yet: then the policy restarts from the newest intact checkpoint instead of resuming.
+    continued, how = events[1], record[M.EVENTS][1][M.EVENT_DETAIL]
+    assert continued == M.EVENT_RESUMED or (
+        continued == M.EVENT_RESTARTED and "restarts from its latest intact checkpoint" in how
+    ), record[M.EVENTS]
+    assert events == [M.EVENT_STARTED, continued, M.EVENT_TRAINED, M.EVENT_ARCHIVE_COLLECTED, M.EVENT_FINISHED]
     assert record[M.ATTEMPTS] == 2 and record[M.ENV_STEPS] == 2000 and record[M.TRAINING_ITERATIONS] == 10
     final = last_result(os.path.join(run_dir, record[M.TRIAL_PATH]))
     # Restored, not restarted: the trial ran fewer training iterations since its restore than in total.

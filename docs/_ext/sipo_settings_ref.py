@@ -214,7 +214,10 @@ MEASURE_NAMES = {"rbf": "SIPO-RBF", "wd": "SIPO-WD"}
 
 
 def _auto_default_text(value: Any) -> str:
-    """One value, or per measure (``{"rbf": "sum", "wd": "mean"}``) with every-step scoring."""
+    """One value, or per measure (``{"rbf": "sum", "wd": "mean"}``) with every-step scoring; a tuple is
+    the values ``auto`` chooses between after policy 1 (``("sum", "mean")``)."""
+    if isinstance(value, tuple):
+        return " or ".join(_literal(v) for v in value) + " (chosen from policy 1's archive)"
     if not isinstance(value, dict):
         return _literal(value)
     parts = [f"{MEASURE_NAMES.get(measure, measure)} {_literal(v)}" for measure, v in value.items()]

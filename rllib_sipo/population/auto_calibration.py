@@ -40,7 +40,9 @@ def policy_base_config(plan: PopulationPlan, index: int, manifest: Optional[M.Ma
         raise PopulationError(
             f"policy {index} needs the calibrated {plan.auto} (chosen after policy 1), but the manifest has none."
         )
-    return {**base, **{name: calibration[name] for name in plan.auto}}
+    # A run directory calibrated before a setting was chosen from the archive keeps that setting's default.
+    chosen = [name for name in plan.from_archive if name in calibration]
+    return {**base, **{name: calibration[name] for name in [*plan.auto, *chosen]}}
 
 
 def choose_after_first_policy(
@@ -86,6 +88,9 @@ def _ensure_calibration(
     record = manifest.policy(1)
     archive = layout.path(record[M.ARCHIVE_PATH])
     scaled = FS.scaled(plan.base_config, manifest.data)
+    endings = CAL.aggregate_for_endings(archive) if CAL.AGGREGATE_SETTING in plan.from_archive else None
+    if endings is not None:  # D_j, and so delta, in the aggregate the later policies train with
+        scaled[CAL.AGGREGATE_SETTING] = endings.aggregate
     probe = build_sipo_config(
         {**scaled, AUTO_DELTA: 1.0, AUTO_ALPHA: 1.0, "seed": plan.base_seed, "archives": [archive]}
     )
@@ -102,8 +107,11 @@ def _ensure_calibration(
         ) from None
     chosen = calibration.to_dict()
     chosen.update({CAL.CALIBRATION_AUTO: list(auto), CAL.CALIBRATION_ARCHIVE: record[M.ARCHIVE_PATH]})
-    manifest.data[CAL.CALIBRATION] = jsonable(chosen)
     text = f"{', '.join(auto)} auto: {calibration.describe()}. Rule: {calibration.rule}"
+    if endings is not None:
+        chosen[CAL.AGGREGATE_SETTING] = endings.aggregate
+        text += f"; {endings.describe()}"
+    manifest.data[CAL.CALIBRATION] = jsonable(chosen)
     manifest.add_event(1, CAL.EVENT_CALIBRATED, text)
     if show_progress:
         print(f"{label}[calibration] {text}", flush=True)

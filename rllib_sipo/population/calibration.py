@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -65,12 +65,21 @@ AUTO_DEFAULTS = {
 #:   but leaves it in between gains, wandering or parking far away gains nothing more than that, and
 #:   reaching the goal sooner never costs diversity. The log form's novelty (``>= 0``, growing with the
 #:   squared distance) pays a policy for staying away from the goal instead (docs/results/own_envs.md).
+#:   The sum is policy 1's value; after it, :func:`aggregate_for_endings` keeps it where archive 1's
+#:   episodes end by themselves and takes the mean where they run to the time limit.
 #: - SIPO-WD: ``D_j`` is the mean intrinsic reward per step, so a policy cannot meet the threshold by
 #:   wandering longer (the WD reward is a positive novelty too).
 AUTO_MEASURE_DEFAULTS = {
     "rbf": {"rbf_reward_form": "paper", "diversity_aggregate": "sum"},
     "wd": {"diversity_aggregate": "mean"},
 }
+
+
+#: The setting ``delta: auto`` chooses from archive 1 itself for SIPO-RBF's every-step scoring, where the
+#: config leaves it out (:func:`aggregate_for_endings`); policy 1, which has no archive, keeps the default.
+AGGREGATE_SETTING = "diversity_aggregate"
+#: :func:`aggregate_for_endings` takes the sum where at least this share of archive 1's episodes terminated.
+TERMINATED_SHARE_FOR_SUM = 0.5
 
 
 def auto_default_values() -> Dict[str, Any]:
@@ -80,6 +89,7 @@ def auto_default_values() -> Dict[str, Any]:
     for measure, defaults in AUTO_MEASURE_DEFAULTS.items():
         for name, value in defaults.items():
             values.setdefault(name, {})[measure] = value
+    values[AGGREGATE_SETTING]["rbf"] = ("sum", "mean")  # policy 1's default, then aggregate_for_endings
     return values
 
 
@@ -277,6 +287,57 @@ def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
     if config.get("intrinsic_reward_at") != "episode_end":
         defaults.update(AUTO_MEASURE_DEFAULTS[measure])
     return {**defaults, **config}
+
+
+def chosen_from_archive(config: Mapping[str, Any]) -> List[str]:
+    """The settings of ``config`` (what the user wrote) that ``delta: auto`` chooses from archive 1 itself:
+    ``diversity_aggregate`` for SIPO-RBF with every-step scoring under the Lagrangian when the config does
+    not set it (:func:`aggregate_for_endings`); nothing otherwise."""
+    if config.get("delta") != AUTO or AGGREGATE_SETTING in config:
+        return []
+    if config.get("diversity_measure", "rbf") != "rbf" or config.get("constraint_mode", "lagrangian") != "lagrangian":
+        return []
+    return [] if config.get("intrinsic_reward_at") == "episode_end" else [AGGREGATE_SETTING]
+
+
+@dataclass(frozen=True)
+class EpisodeEndings:
+    """How archive 1's episodes ended, and the ``diversity_aggregate`` that follows from it."""
+
+    episodes: int
+    terminated: int
+
+    @property
+    def aggregate(self) -> str:
+        return "sum" if self.terminated >= TERMINATED_SHARE_FOR_SUM * self.episodes else "mean"
+
+    def describe(self) -> str:
+        kind = "ends by itself (goal or failure)" if self.aggregate == "sum" else "runs to its time limit"
+        return (
+            f"diversity_aggregate {self.aggregate}: {self.terminated} of archive 1's {self.episodes} episodes "
+            f"terminated, so the task {kind}"
+        )
+
+
+def aggregate_for_endings(archive_path: str) -> EpisodeEndings:
+    """SIPO-RBF's ``diversity_aggregate`` for a population, from how policy 1's archived episodes end.
+
+    Under the paper's form (Eq. 7, ``r <= 0`` near archived states) the **sum** charges every step spent
+    near the archive. Where episodes end by themselves (a goal reached, most of archive 1 ``terminated``)
+    that is what tells routes apart: every route ends at the goal, and a route that leaves the archived
+    one in between pays less, while wandering longer pays more. Where archive 1's episodes run to the time
+    limit (a survival task, most ``truncated``), ending early *is* failing the task, and the sum pays for it:
+    on CartPole a scripted policy that drops the pole at step 100 scores ``D`` -85 against the centre
+    archive, one that holds the cart 1 m to the left for 500 steps -256 (docs/results/own_envs.md). There
+    the **mean** per step charges the share of time spent near the archive, whenever the episode ends:
+    dropping the pole scores as the centre does (-0.77), holding left -0.51, right -0.24.
+    """
+    table = read_archive(archive_path).table
+    ids = table.column("episode_id").to_numpy()
+    terminated = table.column("terminated").to_numpy(zero_copy_only=False).astype(bool)
+    episodes = np.unique(ids)
+    ended = int(sum(bool(terminated[ids == e].any()) for e in episodes))
+    return EpisodeEndings(episodes=len(episodes), terminated=ended)
 
 
 def auto_calibration(

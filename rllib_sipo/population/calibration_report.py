@@ -9,7 +9,15 @@ from __future__ import annotations
 from rllib_sipo.archives import storage
 from rllib_sipo.diversity.calibration import DEFAULT_C1, DEFAULT_C2, RULE_TEXT, alpha_from_balance, task_return_range
 from rllib_sipo.population import manifest as M
-from rllib_sipo.population.calibration import CALIBRATION, CLOSE, DIFFERENT, SAME, diversity_report, trial_returns
+from rllib_sipo.population.calibration import (
+    AGGREGATE_SETTING,
+    CALIBRATION,
+    CLOSE,
+    DIFFERENT,
+    SAME,
+    diversity_report,
+    trial_returns,
+)
 from rllib_sipo.population.experiment import build_sipo_config
 from rllib_sipo.population.feature_scale import scaled
 from rllib_sipo.population.progress import fmt, markdown_table
@@ -34,6 +42,9 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DE
         raise FileNotFoundError(f"{run_dir} holds no archive yet; calibration needs at least policy 1's archive.")
     # The population's recorded feature scale (policies 2..M trained with it), not the archives' extent.
     base = scaled(dict(manifest.data.get(M.CONFIG) or {}), manifest.data)
+    chosen = manifest.data.get(CALIBRATION) or {}
+    if AGGREGATE_SETTING in chosen:  # chosen from archive 1 after policy 1: what policies 2..M measured
+        base[AGGREGATE_SETTING] = chosen[AGGREGATE_SETTING]
     config = build_sipo_config({**base, "delta": 1.0, "alpha": 1.0, "archives": []})
     report = diversity_report(config, paths, c1=c1)
     names = [f"archive {r[M.POLICY]}" for r in records[: len(paths)]]

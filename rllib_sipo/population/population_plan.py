@@ -11,7 +11,7 @@ inputs of the population loop.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping
 
 from rllib_sipo.diversity.calibration import AUTO
@@ -48,6 +48,9 @@ class PopulationPlan:
     stop: Dict[str, Any]
     #: The settings whose value is "auto": chosen once after policy 1 (:mod:`rllib_sipo.population.auto_calibration`).
     auto: List[str]
+    #: Settings the user left out that ``delta: auto`` also chooses after policy 1, from archive 1 itself
+    #: (:func:`rllib_sipo.population.calibration.chosen_from_archive`); policy 1 trains with the default.
+    from_archive: List[str] = field(default_factory=list)
 
 
 def auto_settings(base_config: Mapping[str, Any]) -> List[str]:
@@ -58,7 +61,8 @@ def auto_settings(base_config: Mapping[str, Any]) -> List[str]:
 def plan_population(config, stop, settings: SIPOPopulationSettings) -> PopulationPlan:
     """Checks one population's config, stop and settings (``settings.num_policies`` set) and fixes them."""
     num_policies = settings.num_policies
-    base_config = CAL.with_auto_defaults(config_to_dict(config))
+    written = config_to_dict(config)
+    base_config = CAL.with_auto_defaults(written)
     if has_search_space(base_config):
         raise ExperimentSpecError(
             "train_population: the config holds Tune search spaces (grid_search / tune.choice ...). "
@@ -84,4 +88,6 @@ def plan_population(config, stop, settings: SIPOPopulationSettings) -> Populatio
     check_restart_settings(settings, base_config, stop, thresholded=thresholded, joint=is_joint(base_config))
     # Before Ray starts and before anything is written (the CLI exits 2 on these).
     check_population_config(base_config, policy_config(base_config, "", 1, base_seed))
-    return PopulationPlan(base_config, base_seed, settings, stop, auto_settings(base_config))
+    return PopulationPlan(
+        base_config, base_seed, settings, stop, auto_settings(base_config), CAL.chosen_from_archive(written)
+    )

@@ -150,6 +150,12 @@ class PolicyTrials:
                     f"its state would restore {restored.name}, which no longer exists (the run stopped after "
                     "num_to_keep removed it and before Tune saved its state again)"
                 )
+            elif problem is None and checkpoint:
+                # Tune would restore the trial without a checkpoint and retrain it from scratch.
+                problem = (
+                    f"its state registers no checkpoint although {os.path.basename(checkpoint)} was written (the run "
+                    "stopped before Tune saved its state again)"
+                )
             if config_changed:
                 aside = storage.free_name(f"{experiment_path}.superseded")
                 storage.move(experiment_path, aside)
