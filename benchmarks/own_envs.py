@@ -462,6 +462,8 @@ def run_population(
         trial = os.path.join(str(run_dir), record[M.TRIAL_PATH]) if record.get(M.TRIAL_PATH) else ""
         histories.append({"counts": dict(counts), "history": trial_history(trial)})
     distinct = len({s for s in strategies if s != NONE})
+    # Task success per policy: the share of its archive episodes that succeeded (a strategy other than none).
+    success = [1.0 - h["counts"].get(NONE, 0) / max(1, sum(h["counts"].values())) for h in histories]
     calibration = result.manifest.get(CALIBRATION) or {}
     constraints = [constraint_summary(r.get(CONSTRAINT_KEY) or {}) for r in result.manifest[M.POLICIES][1:]]
     row = {
@@ -474,6 +476,9 @@ def run_population(
         "delta": calibration.get("delta", config.get("delta")),
         "alpha": calibration.get("alpha", config.get("alpha")),
         "constraints": " / ".join(constraints) or "-",
+        # What delta: auto chose from archive 1 (rllib_sipo.population.calibration.aggregate_for_endings).
+        "aggregate": calibration.get("diversity_aggregate", config.get("diversity_aggregate", "-")),
+        "success": " ".join(f"{s:.2f}" for s in success),
         "wall_s": round(time.time() - start, 1),
     }
     (run_dir / "own_envs_row.json").write_text(json.dumps({**row, "policies": histories}, indent=1, default=str))
@@ -547,9 +552,10 @@ def summary_table(rows: List[Dict]) -> str:
             ]
         )
     table = markdown_table(["task", "method", "overrides", "seeds", "distinct strategies", "per seed"], lines)
-    columns = ["seed", "method", "policy_strategies", "delta", "alpha", "constraints", "wall_s"]
+    columns = ["seed", "method", "policy_strategies", "success", "aggregate", "delta", "alpha", "constraints", "wall_s"]
     per_seed = markdown_table(
-        columns, [[r[c] if not isinstance(r[c], float) else f"{r[c]:.4g}" for c in columns] for r in rows]
+        columns,
+        [[r.get(c, "-") if not isinstance(r.get(c), float) else f"{r[c]:.4g}" for c in columns] for r in rows],
     )
     return f"{table}\n\n{per_seed}"
 
