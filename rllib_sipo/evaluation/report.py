@@ -76,6 +76,7 @@ SEED = "seed"
 SIGMA_HAT = "sigma_hat"
 MAX_STATES = "max_states"
 DIVERSITY_FEATURES = "diversity_features"
+FEATURE_SCALE = "feature_scale"
 DELTA = "delta"
 SUCCESS_DEFINITION = "success_definition"
 
@@ -205,12 +206,23 @@ def build_report(
 
     rollouts = evaluation.rollouts
     policies = evaluation.policies
-    all_states = E.mean_emd_matrix([r.reached_states() for r in rollouts], max_states=max_states, seed=evaluation.seed)
-    final_states = E.mean_emd_matrix([r.final_states() for r in rollouts], max_states=max_states, seed=evaluation.seed)
-    kernel = E.population_kernel(rollouts, sigma_hat=sigma_hat)
+    notes = list(evaluation.skipped)
+    # The states in the units policies 2..M trained in (the plots keep the env's own coordinates).
+    scale = E.evaluation_scale(evaluation.manifest)
+    dim = rollouts[0].features[0].shape[-1] if rollouts and rollouts[0].features else 0
+    if scale is not None and not scale.fits(dim):
+        notes.append(f"The feature scale has {len(scale.low)} dims and the features {dim}: measured unscaled.")
+        scale = None
+
+    def scaled(states: np.ndarray) -> np.ndarray:
+        return states if scale is None else scale.apply(states)
+
+    seed = evaluation.seed
+    all_states = E.mean_emd_matrix([scaled(r.reached_states()) for r in rollouts], max_states=max_states, seed=seed)
+    final_states = E.mean_emd_matrix([scaled(r.final_states()) for r in rollouts], max_states=max_states, seed=seed)
+    kernel = E.population_kernel(rollouts, sigma_hat=sigma_hat, scale=scale)
     delta = (evaluation.manifest.get(M.CONFIG) or {}).get(DELTA)
     layout = evaluation.layout
-    notes = list(evaluation.skipped)
     if (
         not evaluation.explore
         and all(all(np.array_equal(r.features[0], f) for f in r.features[1:]) for r in rollouts)
@@ -230,6 +242,8 @@ def build_report(
             f"D_j and delta = {delta:g} are in the training diversity measure's units (the intrinsic reward "
             "of the config); the state EMD matrices are an evaluation measure, in feature units."
         )
+    if scale is not None:
+        notes.append(f"The state EMD matrices and det(K) compare the diversity features {scale.describe()}.")
     report = {
         FORMAT_VERSION_KEY: FORMAT_VERSION,
         KIND_KEY: KIND,
@@ -242,6 +256,7 @@ def build_report(
             SIGMA_HAT: sigma_hat,
             MAX_STATES: max_states,
             DIVERSITY_FEATURES: evaluation.feature_spec,
+            FEATURE_SCALE: None if scale is None else {"low": list(scale.low), "high": list(scale.high)},
             DELTA: delta,
             SUCCESS_DEFINITION: E.SUCCESS_DEFINITION,
         },

@@ -196,14 +196,81 @@ def mean_emd_matrix(
     return matrix
 
 
-def population_kernel(rollouts: Sequence[PolicyRollouts], *, sigma_hat: float = DEFAULT_SIGMA_HAT) -> np.ndarray:
+@dataclass(frozen=True)
+class EvaluationScale:
+    """The min-max bounds of one state's diversity features that policies 2..M trained with: the evaluation
+    measures compare states in those units (``[-1, 1]`` over the population's feature scale), so ``sigma_hat``
+    and the EMD mean the same on a 7 m maze as on the unit navigation square."""
+
+    low: np.ndarray
+    high: np.ndarray
+    source: str
+
+    def apply(self, states: np.ndarray) -> np.ndarray:
+        """``states`` ``(n, d)`` (``d`` one state's feature dim, or a multiple: agents side by side) scaled."""
+        from rllib_sipo.diversity.features import minmax_normalize
+
+        states = np.asarray(states, dtype=np.float64)
+        repeats = states.shape[-1] // len(self.low)
+        return minmax_normalize(states, np.tile(self.low, repeats), np.tile(self.high, repeats))
+
+    def fits(self, dim: int) -> bool:
+        return dim >= len(self.low) and dim % len(self.low) == 0
+
+    def describe(self) -> str:
+        spans = ", ".join(f"[{lo:.3g}, {hi:.3g}]" for lo, hi in zip(self.low, self.high))
+        return f"min-max normalized to [-1, 1] by the population's feature scale ({self.source}: {spans})"
+
+
+def evaluation_scale(manifest: Dict[str, Any]) -> Optional[EvaluationScale]:
+    """The feature scale policies 2..M trained with, for one state (None: raw features, as training used).
+
+    The manifest's recorded scale (chosen after policy 1), else the config's ``feature_bounds`` under
+    ``feature_normalization: minmax``. Bounds are per stacked feature dim (``state_stack`` blocks, oldest
+    first); one state's bounds are the blocks' union. The tuned examples train on raw features
+    (``feature_normalization: none``), so their evaluation is unchanged.
+    """
+    from rllib_sipo.diversity.feature_scale import FEATURE_SCALE
+
+    config = manifest.get(M.CONFIG) or {}
+    if config.get("feature_normalization", "minmax") != "minmax":
+        return None
+    recorded = manifest.get(FEATURE_SCALE)
+    if recorded:
+        low, high, source = recorded["low"], recorded["high"], f"{recorded.get('source', 'recorded')}".replace("_", " ")
+    elif config.get("feature_bounds") is not None:
+        (low, high), source = config["feature_bounds"], "feature_bounds"
+    else:
+        return None
+    low, high = np.asarray(low, dtype=np.float64).ravel(), np.asarray(high, dtype=np.float64).ravel()
+    stack = int(config.get("state_stack") or 1)
+    if stack > 1 and len(low) % stack == 0:
+        low, high = low.reshape(stack, -1).min(axis=0), high.reshape(stack, -1).max(axis=0)
+    return EvaluationScale(low, high, source)
+
+
+def population_kernel(
+    rollouts: Sequence[PolicyRollouts],
+    *,
+    sigma_hat: float = DEFAULT_SIGMA_HAT,
+    scale: Optional[EvaluationScale] = None,
+) -> np.ndarray:
     """Eq. 9's ``K``: the mean over episode pairs ``k`` of ``population_kernel_matrix`` on episode ``k``
-    of every policy (trajectories of different lengths are truncated to the shortest, App. B.2)."""
+    of every policy (trajectories of different lengths are truncated to the shortest, App. B.2), on the
+    features ``scale`` normalizes (raw without one)."""
     from rllib_sipo.evaluation.metrics import population_kernel_matrix
 
     pairs = min(r.num_episodes for r in rollouts)
+
+    def states(f):
+        return f if scale is None else scale.apply(f)
+
     return np.mean(
-        [population_kernel_matrix([r.features[k] for r in rollouts], sigma_hat=sigma_hat) for k in range(pairs)], axis=0
+        [
+            population_kernel_matrix([states(r.features[k]) for r in rollouts], sigma_hat=sigma_hat)
+            for k in range(pairs)
+        ],
+        axis=0,
     )
 
 

@@ -352,3 +352,32 @@ def test_grid_world_heatmap_counts_visits_per_cell():
     np.testing.assert_allclose(first.filled(0.0), [[0.2, 0.2, 0.2], [0.2, 0, 0], [0.2, 0, 0]])
     second = fig.axes[1].collections[0].get_array()
     np.testing.assert_allclose(second.filled(0.0), [[1 / 3, 0, 0], [1 / 3, 0, 0], [1 / 3, 0, 0]])
+
+
+def test_the_measures_compare_states_in_the_population_feature_scale():
+    """A population that trained on min-max features is evaluated in those units: one state's bounds are
+    the union of its stacked blocks (x in [-2, 4], 6 m mapped to [-1, 1]: 3 m per unit), so final states
+    3 m apart are 1 apart. Without a recorded scale or ``feature_bounds``, or with ``feature_normalization:
+    none`` (the tuned examples), the raw features."""
+    config = {"state_stack": 2, "delta": -1.0}
+    recorded = {"low": [0.0, -1.0, -2.0, -1.0], "high": [4.0, 1.0, 2.0, 1.0], "source": "observation_space"}
+    scale = E.evaluation_scale({M.CONFIG: config, "feature_scale": recorded})
+    np.testing.assert_allclose(scale.low, [-2.0, -1.0])
+    np.testing.assert_allclose(scale.high, [4.0, 1.0])
+    rollouts = [_rollouts(1, [[[0.0, 0.0], [1.0, 0.0]]]), _rollouts(2, [[[0.0, 0.0], [4.0, 0.0]]])]
+    for manifest, distance in (
+        ({M.CONFIG: config, "feature_scale": recorded}, 1.0),
+        ({M.CONFIG: {**config, "feature_bounds": [[-2.0, -1.0] * 2, [4.0, 1.0] * 2]}}, 1.0),
+        ({M.CONFIG: config}, 3.0),
+        ({M.CONFIG: {**config, "feature_normalization": "none"}, "feature_scale": recorded}, 3.0),
+    ):
+        evaluation = E.PopulationEvaluation(
+            "run", manifest, E.EnvLayout("Maze", "other", {}), rollouts, 1, False, 0, {}
+        )
+        report = R.build_report(evaluation, [], max_states=None)
+        assert report[R.DIVERSITY][R.FINAL_STATES][R.MATRIX][0][1] == pytest.approx(distance), manifest
+        assert (report[R.SETTINGS][R.FEATURE_SCALE] is None) == (distance == 3.0)
+    # Eq. 9's K_12: timestep 0 is shared (1), timestep 1 is 1 (scaled) or 3 (raw) apart; sigma_hat 0.4.
+    scaled_k = E.population_kernel(rollouts, sigma_hat=0.4, scale=scale)[0, 1]
+    assert scaled_k == pytest.approx((1 + math.exp(-1 / (2 * 0.16))) / 2)
+    assert E.population_kernel(rollouts, sigma_hat=0.4)[0, 1] == pytest.approx((1 + math.exp(-9 / (2 * 0.16))) / 2)
