@@ -92,7 +92,7 @@ def main(argv=None):
     from rllib_sipo.diversity.calibration import AUTO
     from rllib_sipo.diversity.diagnostics import diagnose_constraint
     from rllib_sipo.population import manifest as M
-    from rllib_sipo.population.calibration import auto_calibration
+    from rllib_sipo.population.calibration import auto_calibration, with_auto_defaults
     from rllib_sipo.population.experiment import build_sipo_config
 
     ray.init(
@@ -107,6 +107,7 @@ def main(argv=None):
 
     config = dict(task.config, env=task.env_name, seed=1000 * args.seed + 1, diversity_measure="rbf")
     config.update({k: v for k, v in overrides.items() if k != LAMBDA_LR_REL})
+    config = with_auto_defaults(config)  # what a population with delta: auto trains with (values set win)
     want_delta, want_alpha = config.get("delta") == AUTO, config.get("alpha") == AUTO
     probe = build_sipo_config({**config, "delta": 1.0, "alpha": 1.0})
     chosen = {}

@@ -29,6 +29,18 @@ an episode, so "distinct strategies per population" can be counted without looki
     ``"left"`` below ``-0.6`` m, ``"right"`` above ``0.6`` m, else ``"centre"``. The diversity feature is
     the cart position (observation index 0; the observation space bounds it to +-4.8 m).
 
+``mpe2-spread`` (``mpe2``, ``simple_spread_v4``, a PettingZoo ``ParallelEnv``)
+    Three agents, three landmarks, discrete actions, 50 steps, one shared policy; the team is rewarded
+    for covering every landmark (minus the distance from each landmark to its nearest agent, every step)
+    and penalised for collisions. The layout is the one ``reset(seed=3)`` draws, every episode (the
+    user's wrapper fixes it, so that "which agent covers which landmark" is a strategy at all): covering
+    the landmarks in the order ``012`` (agent ``i`` on landmark ``i``) has the shortest total distance,
+    2.37, the other assignments 2.72-3.32. An episode succeeded if every landmark has an agent within
+    0.2 at its last step (agent radius 0.15); its strategy is then the assignment, each agent's nearest
+    landmark, agents in order (``"012"``, ``"210"``, ...). The diversity features are the three agents'
+    positions (``info:agent_positions``, which the wrapper adds; an agent's own observation holds only
+    its own position absolutely).
+
 A policy's strategy is the most common strategy of its archive episodes that reached the goal
 ("none" if none did); a population's score is the number of distinct strategies among its policies.
 
@@ -246,6 +258,51 @@ def cartpole_side(cart_x: np.ndarray) -> str:
     return CENTRE
 
 
+SPREAD_AGENTS = 3
+#: ``reset(seed=SPREAD_LAYOUT_SEED)``: one clear best assignment (``012``, total distance 2.37; next 2.72).
+SPREAD_LAYOUT_SEED = 3
+SPREAD_EPISODE_STEPS = 50
+#: A landmark is covered when an agent's centre is within this of it (agent radius 0.15, landmark 0.05).
+SPREAD_COVER_RADIUS = 0.2
+SPREAD_POSITIONS_KEY = "agent_positions"
+
+
+def make_spread(env_config: Optional[Mapping[str, Any]] = None):
+    """``simple_spread_v4`` with one fixed layout and every agent's position in each agent's info."""
+    from mpe2 import simple_spread_v4
+    from pettingzoo.utils import BaseParallelWrapper
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    class FixedLayoutPositions(BaseParallelWrapper):
+        """Every episode starts from the layout of ``reset(seed=SPREAD_LAYOUT_SEED)`` (the env runner's own
+        seeds are ignored); ``info["agent_positions"]`` holds all agents' ``(x, y)``, agents in order."""
+
+        def _positions(self, infos):
+            world = self.env.unwrapped.world
+            positions = np.concatenate([a.state.p_pos for a in world.agents]).astype(np.float32)
+            return {agent: {**(infos.get(agent) or {}), SPREAD_POSITIONS_KEY: positions} for agent in infos}
+
+        def reset(self, seed=None, options=None):
+            observations, infos = self.env.reset(seed=SPREAD_LAYOUT_SEED, options=options)
+            return observations, self._positions({a: infos.get(a, {}) for a in observations})
+
+        def step(self, actions):
+            observations, rewards, terminations, truncations, infos = self.env.step(actions)
+            return observations, rewards, terminations, truncations, self._positions(infos)
+
+    env = simple_spread_v4.parallel_env(N=SPREAD_AGENTS, max_cycles=SPREAD_EPISODE_STEPS, continuous_actions=False)
+    return ParallelPettingZooEnv(FixedLayoutPositions(env))
+
+
+def spread_assignment(agent_positions: np.ndarray, landmarks: np.ndarray) -> str:
+    """The strategy of one episode from its last step: each agent's nearest landmark, agents in order
+    (``"012"``), or ``"none"`` where a landmark has no agent within :data:`SPREAD_COVER_RADIUS`."""
+    distances = np.linalg.norm(agent_positions[:, None, :] - landmarks[None, :, :], axis=-1)  # (agent, landmark)
+    if np.any(distances.min(axis=0) > SPREAD_COVER_RADIUS):
+        return NONE
+    return "".join(str(int(j)) for j in distances.argmin(axis=1))
+
+
 class Task:
     """One benchmark task: env creator, base config, and the strategy of an archive episode."""
 
@@ -293,6 +350,16 @@ def _cartpole_episode_strategy(episode) -> str:
     if float(episode["episode_return"].iloc[0]) < CARTPOLE_SOLVED_RETURN:
         return NONE
     return cartpole_side(np.stack(episode["observation"].to_numpy())[:, 0])
+
+
+def _spread_episode_strategy(episode) -> str:
+    """From the last step's rows (one per agent): its own position (observation 2:4) and the landmarks'
+    positions relative to it (observation 4:10, landmarks in order)."""
+    last = episode[episode["timestep"] == episode["timestep"].max()].sort_values("agent_id")
+    observations = np.stack(last["observation"].to_numpy())
+    own = observations[:, 2:4]
+    landmarks = own[0] + observations[0, 4 : 4 + 2 * SPREAD_AGENTS].reshape(SPREAD_AGENTS, 2)
+    return spread_assignment(own, landmarks)
 
 
 def _grid_episode_strategy(episode) -> str:
@@ -346,6 +413,14 @@ TASKS = {
         make_cartpole,
         {**PPO_DEFAULTS, "diversity_features": [0]},
         _cartpole_episode_strategy,
+        steps_per_policy=150000,
+        num_policies=3,
+    ),
+    "mpe2-spread": Task(
+        "mpe2-spread",
+        make_spread,
+        {**PPO_DEFAULTS, "shared_policy": "shared", "diversity_features": f"info:{SPREAD_POSITIONS_KEY}"},
+        _spread_episode_strategy,
         steps_per_policy=150000,
         num_policies=3,
     ),

@@ -296,6 +296,22 @@ def _check_constraint_mode(name: str, value: Any, values: Mapping[str, Any]) -> 
         )
 
 
+def _check_diversity_aggregate(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """``"excess"`` pays ``r_t - delta`` per step: a Lagrangian's threshold, for a measure that has one."""
+    _choice(EPISODE_AGGREGATES)(name, value, values)
+    if value != "excess":
+        return
+    mode, measure = values.get("constraint_mode", "lagrangian"), values.get("diversity_measure", "rbf")
+    if mode != "lagrangian" or measure == "mmd":
+        raise _error(
+            name,
+            value,
+            f"'excess' pays each step its reward minus delta under the Lagrangian, and constraint_mode={mode!r}, "
+            f"diversity_measure={measure!r} (the filter switches whole episodes; DIPG has no threshold)",
+            "use diversity_aggregate='mean' (or 'sum') with these, or constraint_mode='lagrangian'",
+        )
+
+
 def _auto_or(rule: Callable) -> Callable:
     """A rule that also accepts ``"auto"`` (chosen by the population driver after policy 1, App. B.6),
     but only without archives: with archives the value must be the driver's number."""
@@ -546,7 +562,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "alpha": _auto_or(_check_alpha),
     "lambda_lr_scale": _check_lambda_lr_scale,
     "lambda_decrease_scale": _check_lambda_decrease_scale,
-    "diversity_aggregate": _choice(EPISODE_AGGREGATES),
+    "diversity_aggregate": _check_diversity_aggregate,
     "diversity_quantile": _number(
         0,
         strict=True,

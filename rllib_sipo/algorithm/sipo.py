@@ -51,6 +51,7 @@ from rllib_sipo.algorithm.ppo_settings import check_ppo_settings, ppo_settings_o
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettings, check_settings
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
+from rllib_sipo.diversity.episode_diversity import PER_STEP_AGGREGATES
 from rllib_sipo.diversity.feature_scale import FEATURE_HIGH, FEATURE_LOW, range_key
 from rllib_sipo.diversity.features import FeatureSpec
 
@@ -329,9 +330,12 @@ class SIPOConfig(PPOConfig):
                 ValueNorm, App. D.2 "all practical tricks of Yu et al. 2021"); per training
                 iteration.
             diversity_aggregate: How an episode's intrinsic rewards make its D_j: "sum" (Eq. 7/8
-                summed over the actual length) or "mean" (each reward divided by its episode's length:
+                summed over the actual length), "mean" (each reward divided by its episode's length:
                 Eq. 7/8 with H = the episode's own length; D_j = the batch's mean reward per scored
-                state, the authors' per-step quantity; length-independent).
+                state, the authors' per-step quantity; length-independent) or "excess" (D_j as "mean";
+                each step is paid r_t - delta, undivided: the same constraint with a Markov reward, so
+                failing early does not escape it; what delta: auto takes where episodes run to the time
+                limit).
             diversity_quantile: None: D_j is the mean over episodes (Eq. 2). A number q in (0, 1):
                 D_j is the q-quantile of the batch's complete episodes' intrinsic returns, so the
                 constraint asks a share 1 - q of the episodes to differ (issue 26: with the mean, a
@@ -641,7 +645,7 @@ class SIPO(PPO):
             if self.config.diversity_quantile is not None:
                 key = (LEARNER_RESULTS, module_id, C.per_archive_key(C.DIVERSITY_QUANTILE, j))
                 diversities.append(float(self.metrics.peek(key)) if num_episodes and key in self.metrics else math.nan)
-            elif self.config.diversity_aggregate == "mean":
+            elif self.config.diversity_aggregate in PER_STEP_AGGREGATES:
                 diversities.append(rewards[-1])
             else:
                 diversities.append(total / num_episodes if num_episodes else math.nan)

@@ -361,8 +361,13 @@ def alpha_from_balance(
     *,
     c2: float = DEFAULT_C2,
     level: Optional[float] = None,
+    steps_per_episode: float = 1.0,
 ) -> float:
     """App. B.6's balance, ``task_return = alpha * c2 * lambda_max * gap``: the ``alpha`` that solves it.
+
+    ``steps_per_episode``: how many steps pay ``D``'s per-step gap in one episode. 1 where an episode's
+    intrinsic return is ``D`` itself (``"sum"``; ``"mean"``'s ``r_t / T``); the archived episodes' mean
+    length under ``"excess"``, which pays every step ``r_t - delta`` (a gap per step, ``T`` of them).
 
     ``level=None``: App. B.6 literally, ``gap = |delta|``, the largest intrinsic term at the threshold.
     With ``level`` (the same-strategy ``D``, the self-spread mean): ``gap = |delta - level|``, the intrinsic
@@ -382,7 +387,7 @@ def alpha_from_balance(
             "policy 1's strategy already (nearly) meets it, so no alpha balances a new strategy's cost. Fix: set "
             "delta further from that level (or delta: auto), or set alpha by hand."
         )
-    return float(task_return / (c2 * lambda_max * gap))
+    return float(task_return / (c2 * lambda_max * gap * steps_per_episode))
 
 
 @dataclass
@@ -433,6 +438,7 @@ def calibrate(
     c2: float = DEFAULT_C2,
     delta: Optional[float] = None,
     floor: Optional[float] = None,
+    steps_per_episode: float = 1.0,
 ) -> Calibration:
     """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
 
@@ -455,6 +461,8 @@ def calibrate(
         if lambda_max is None:
             raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
-        result.alpha = alpha_from_balance(result.task_return, delta, lambda_max, c2=c2, level=spread.mean)
+        result.alpha = alpha_from_balance(
+            result.task_return, delta, lambda_max, c2=c2, level=spread.mean, steps_per_episode=steps_per_episode
+        )
         result.c2, result.lambda_max = c2, lambda_max
     return result

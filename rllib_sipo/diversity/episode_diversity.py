@@ -11,7 +11,14 @@ episodes end early (a goal is reached), the two readings part:
   episode's ``D`` says how far its states are from the archive, not how many there are. The
   authors' code measures the same per-step quantity: it sums the intrinsic reward over its rollout
   buffer and compares the sum with ``threshold * buffer_length`` (``rkhspo.py``, ``wdpo.py``), i.e. the
-  mean reward per step of the batch against a per-step threshold.
+  mean reward per step of the batch against a per-step threshold. Training pays each step ``r_t / T``.
+- ``"excess"``: ``D`` as ``"mean"``, but training pays each step ``r_t - delta``, its excess over the
+  threshold, undivided. ``D >= delta`` holds exactly when ``sum_t (r_t - delta) >= 0``, so the
+  constraint is the same; the reward is Markov, where ``r_t / T`` is not: from the middle of an episode
+  the cost still to come under ``r_t / T`` is the whole budget times the share of steps left, and
+  ending the episode now cuts it to zero, so a policy on a survival task learns to fail at once
+  (CartPole: the pole dropped within 10 steps, docs/results/own_envs.md). Under the excess, ending
+  early only saves the steps spent *below* the threshold, against the task's reward for those steps.
 
 Start-of-episode states: every policy starts in the same states, so their novelty is the same for
 every policy and only dilutes ``D``; the authors' code drops the states of the first 5% of an
@@ -27,7 +34,9 @@ from typing import Sequence
 import numpy as np
 
 #: Accepted ``diversity_aggregate`` values (see the module docstring).
-EPISODE_AGGREGATES = ("mean", "sum")
+EPISODE_AGGREGATES = ("mean", "sum", "excess")
+#: The aggregates whose ``D`` is the mean reward per scored step (they differ in what training pays).
+PER_STEP_AGGREGATES = ("mean", "excess")
 #: Fraction of an average episode whose first states the authors' code drops from archives.
 AUTHORS_START_FRACTION = 0.05
 
@@ -36,7 +45,8 @@ def check_aggregate(aggregate: str) -> None:
     if aggregate not in EPISODE_AGGREGATES:
         raise ValueError(
             f"diversity_aggregate={aggregate!r} is not an episode aggregate; choose one of {EPISODE_AGGREGATES} "
-            "('mean': reward per step, length-independent; 'sum': episode sum, Eq. 7/8 over the actual length)."
+            "('mean': reward per step, length-independent; 'sum': episode sum, Eq. 7/8 over the actual length; "
+            "'excess': D per step as 'mean', each step paid its excess over delta)."
         )
 
 
@@ -46,7 +56,7 @@ def aggregate_episode(rewards: np.ndarray, aggregate: str) -> float:
     rewards = np.asarray(rewards, dtype=np.float64).reshape(-1)
     if rewards.size == 0:
         return float("nan")
-    return float(rewards.mean() if aggregate == "mean" else rewards.sum())
+    return float(rewards.mean() if aggregate in PER_STEP_AGGREGATES else rewards.sum())
 
 
 def aggregate_episodes(
@@ -64,7 +74,8 @@ def aggregate_episodes(
     np.add.at(sums, np.asarray(episode_index, dtype=np.int64), values)
     counts = np.bincount(np.asarray(episode_index, dtype=np.int64), minlength=num_episodes).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = sums / counts[:, None] if aggregate == "mean" else np.where(counts[:, None] > 0, sums, np.nan)
+        per_step_mean = aggregate in PER_STEP_AGGREGATES
+        out = sums / counts[:, None] if per_step_mean else np.where(counts[:, None] > 0, sums, np.nan)
     return out[:, 0] if squeeze else out
 
 

@@ -39,7 +39,7 @@ from rllib_sipo.diversity.calibration import (
     threshold_from_level,
     wd_split_half,
 )
-from rllib_sipo.diversity.episode_diversity import aggregate_episode, episode_start_mask
+from rllib_sipo.diversity.episode_diversity import PER_STEP_AGGREGATES, aggregate_episode, episode_start_mask
 from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
 from rllib_sipo.diversity.rbf import rbf_intrinsic_reward, rbf_sigma2
 
@@ -185,7 +185,7 @@ def delta_floor(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> Op
       (:func:`cross_diversity`). On the navigation task the split-half self-spread of an archive whose
       end states sit on one spot is 0.002-0.06, while a policy on the same landmark reaches 0.2-0.3.
     """
-    per_state = settings.intrinsic_reward_at == "episode_end" or settings.diversity_aggregate == "mean"
+    per_state = settings.intrinsic_reward_at == "episode_end" or settings.diversity_aggregate in PER_STEP_AGGREGATES
     if settings.diversity_measure == "rbf":
         return RBF_LOG_DELTA_FLOOR if settings.rbf_reward_form == "log" and per_state else None
     if settings.diversity_measure != "wd":
@@ -365,6 +365,10 @@ def auto_calibration(
         c2=c2,
         delta=delta,
         floor=delta_floor(episodes, settings) if delta is None else None,
+        # "excess" pays the per-step gap on every scored step: alpha balances it over an average episode.
+        steps_per_episode=float(np.mean([len(e) for e in episodes]))
+        if settings.diversity_aggregate == "excess"
+        else 1.0,
     )
 
 

@@ -130,6 +130,12 @@ BAD_SETTINGS = [
     ({"delta": 0.0}, "delta=0.0", "rbf_reward_form='log'", "rbf_reward_form='paper' for a negative"),
     ({"delta": 0, "rbf_reward_form": "paper"}, "delta=0", "'paper' .* is never met", "pass delta < 0"),
     ({"delta": 0.5, "rbf_reward_form": "paper"}, "delta=0.5", "sits at lambda_max", "rbf_reward_form='log'"),
+    (
+        {"diversity_aggregate": "excess", "constraint_mode": "filter", "lambda_init": 1.0},
+        "diversity_aggregate='excess'",
+        "under the Lagrangian, and constraint_mode='filter'",
+        "diversity_aggregate='mean'",
+    ),
 ]
 
 
@@ -351,7 +357,7 @@ VALUES = {
     "lambda_decrease_scale": st.one_of(st.just(1), st.just(1.0), st.floats(1e-9, 1.0)).map(
         lambda v: ({"lambda_decrease_scale": v}, {})
     ),
-    "diversity_aggregate": st.sampled_from(["sum", "mean"]).map(lambda v: ({"diversity_aggregate": v}, {})),
+    "diversity_aggregate": st.sampled_from(["sum", "mean", "excess"]).map(lambda v: ({"diversity_aggregate": v}, {})),
     "intrinsic_reward_cap": st.one_of(st.none(), st.just(1), st.floats(1.0, 1e12)).map(
         lambda v: ({"intrinsic_reward_cap": v}, {})
     ),

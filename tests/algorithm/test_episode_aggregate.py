@@ -45,6 +45,39 @@ def test_mean_aggregate_divides_each_reward_by_its_episode_length(two_archives):
             algo.stop()
 
 
+def test_excess_aggregate_pays_each_step_its_reward_minus_delta_and_keeps_the_mean_d(two_archives):
+    """Same episodes through a "sum" and an "excess" pipeline: excess = sum's per-step reward - delta, undivided
+    (a Markov reward; "mean" divides by the episode's length). D_j is the per-step mean under both "mean" and
+    "excess", so the two report the same D_j for the same batch."""
+    delta = -0.3
+    algos = [
+        tiny_config(
+            delta=delta,
+            rbf_reward_form="paper",
+            archives=two_archives,
+            archive_max_states=None,
+            diversity_aggregate=agg,
+        ).build_algo()
+        for agg in ("sum", "excess", "mean")
+    ]
+    try:
+        algos[0].env_runner.sample(num_timesteps=90, explore=True)
+        episodes = algos[0].env_runner.sample(num_timesteps=120, explore=True)
+        summed, excess, mean = (_pipeline(algo, episodes) for algo in algos)
+        mask = summed["loss_mask"].cpu().numpy().astype(bool)
+        r_sum = summed[C.INTRINSIC_REWARDS].cpu().numpy()[mask]
+        r_excess = excess[C.INTRINSIC_REWARDS].cpu().numpy()[mask]
+        np.testing.assert_allclose(r_excess, r_sum - delta, rtol=1e-5, atol=1e-6)
+        # D_j's inputs (the learner's per-archive reward sums over scored states) are the undivided, unshifted ones.
+        for j in (1, 2):
+            key = (DEFAULT_MODULE_ID, C.per_archive_key(C.INTRINSIC_REWARD_SUM, j))
+            reward_sums = [algo.learner_group._learner.metrics.peek(key) for algo in algos]
+            assert reward_sums[1] == reward_sums[2] == reward_sums[0] != 0.0
+    finally:
+        for algo in algos:
+            algo.stop()
+
+
 def test_archive_start_fraction_drops_the_first_states_of_each_episode(two_archives):
     config = tiny_config(delta=1.0, archives=two_archives, archive_max_states=None, archive_start_fraction=0.2)
     kept, _, _ = load_archive_states(config)

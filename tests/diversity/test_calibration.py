@@ -180,3 +180,12 @@ def test_alpha_from_balance():
 def test_bad_input_names_the_value_and_the_fix(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_alpha_under_excess_balances_the_per_step_gap_over_an_average_episode():
+    """Under "excess" every step pays the per-step gap, so one episode's intrinsic gain is T x gap: alpha is
+    T times smaller than for an aggregate whose episode return is D itself (CartPole: 6.6 against 3226)."""
+    per_episode = alpha_from_balance(478.7, -0.5496, 1.0, c2=0.9, level=-0.7144)
+    assert per_episode == pytest.approx(478.7 / (0.9 * 0.1648), rel=1e-3)
+    per_step = alpha_from_balance(478.7, -0.5496, 1.0, c2=0.9, level=-0.7144, steps_per_episode=487.5)
+    assert per_step == pytest.approx(per_episode / 487.5)

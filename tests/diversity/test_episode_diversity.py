@@ -34,3 +34,18 @@ def test_start_mask_drops_the_first_fraction_of_an_average_episode():
     assert episode_start_mask(ids, steps, 0.0).all()
     with pytest.raises(ValueError, match="archive_start_fraction=1.5"):
         episode_start_mask(ids, steps, 1.5)
+
+
+def test_excess_measures_d_as_the_mean_and_pays_each_scored_step_its_excess():
+    from rllib_sipo.algorithm.connectors.intrinsic_rewards import excess_rewards
+
+    rewards = np.array([-0.9, -0.6, -0.1])
+    assert (
+        aggregate_episode(rewards, "excess")
+        == pytest.approx(aggregate_episode(rewards, "mean"))
+        == pytest.approx(-1.6 / 3)
+    )
+    paid = excess_rewards(np.array([[-0.9], [-0.6], [-0.1], [0.0]], np.float32), np.array([1, 1, 1, 0], bool), -0.5)
+    np.testing.assert_allclose(paid[:, 0], [-0.4, -0.1, 0.4, 0.0], atol=1e-6)  # an unscored step is paid nothing
+    # The constraint is the same: D >= delta exactly when the summed excess is >= 0.
+    assert (aggregate_episode(rewards, "excess") >= -0.5) == (paid[:3, 0].sum() >= 0)

@@ -242,6 +242,14 @@ def episode_divisors(lengths: Sequence[int], t_started: Sequence[int], *, episod
     return np.repeat(totals, lengths).astype(np.float64)
 
 
+def excess_rewards(per_step: np.ndarray, scored: np.ndarray, delta: float) -> np.ndarray:
+    """``diversity_aggregate="excess"``: each scored step is paid ``r_t - delta`` (its excess over the per-step
+    threshold), every other step 0 (:mod:`rllib_sipo.diversity.episode_diversity`). ``per_step`` ``(N, K)``,
+    ``scored`` ``(N,)``."""
+    mask = np.asarray(scored, dtype=bool)[:, None]
+    return np.where(mask, per_step - np.float32(delta), np.float32(0.0)).astype(np.float32)
+
+
 def successful_steps(
     episode_ids: Sequence[Any],
     chunk_returns: Sequence[float],
@@ -571,12 +579,17 @@ class IntrinsicRewards(ConnectorV2):
                     self.min_return,
                 )
                 per_step = per_step * paid[:, None].astype(np.float32)
+            else:
+                paid = None
             rewards_np = per_step
             if self.aggregate == "mean":
                 divisors = episode_divisors(
                     rows.lengths, [e.t_started for e in chunks], episode_end_only=self.episode_end_only
                 )
                 rewards_np = (per_step / divisors[:, None]).astype(np.float32)
+            elif self.aggregate == "excess" and module.num_archives:
+                paid_steps = rows.scored if paid is None else rows.scored & paid
+                rewards_np = excess_rewards(per_step, paid_steps, float(self.delta))
             if self.constraint_mode == "filter":
                 switched, task_mask = self.switch_rewards(per_step, rewards_np, rows, module_id, metrics)
                 self._add(batch, C.INTRINSIC_REWARDS, switched, rows, chunks)
