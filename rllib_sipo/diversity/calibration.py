@@ -59,6 +59,12 @@ AUTO = "auto"
 DEFAULT_C1 = 1.3
 #: App. B.6: "we set c2 = 0.8 ~ 1.0"; the middle of that range.
 DEFAULT_C2 = 0.9
+#: ``c2`` under ``diversity_aggregate="excess"`` (survival tasks): at the full multiplier, repeating the archived
+#: strategy costs ``alpha * lambda_max * gap`` per step, half the task's reward per step ``J_range / T``, so
+#: failing early never pays while a strategy at the threshold earns that half back. With App. B.6's 0.9 the
+#: cost per step exceeded the task's (CartPole: 1.3 against 1) and policy 2 dropped the pole within 10 steps;
+#: with 2 it held the cart on the other side for 500 steps (docs/results/own_envs.md).
+EXCESS_C2 = 2.0
 #: Critic updates for the WD split-half estimate (RMSprop at SIPO's wd_critic_lr; see wd_split_half).
 DEFAULT_WD_CRITIC_STEPS = 2000
 DEFAULT_WD_CRITIC_LR = 1e-4

@@ -27,6 +27,7 @@ from rllib_sipo.diversity.calibration import (
     DEFAULT_C1,
     DEFAULT_C2,
     DEFAULT_WD_CRITIC_STEPS,
+    EXCESS_C2,
     FLOOR_KERNEL_WIDTHS,
     RBF_LOG_DELTA_FLOOR,
     Calibration,
@@ -89,7 +90,7 @@ def auto_default_values() -> Dict[str, Any]:
     for measure, defaults in AUTO_MEASURE_DEFAULTS.items():
         for name, value in defaults.items():
             values.setdefault(name, {})[measure] = value
-    values[AGGREGATE_SETTING]["rbf"] = ("sum", "mean")  # policy 1's default, then aggregate_for_endings
+    values[AGGREGATE_SETTING]["rbf"] = ("sum", "excess")  # policy 1's default, then aggregate_for_endings
     return values
 
 
@@ -309,7 +310,7 @@ class EpisodeEndings:
 
     @property
     def aggregate(self) -> str:
-        return "sum" if self.terminated >= TERMINATED_SHARE_FOR_SUM * self.episodes else "mean"
+        return "sum" if self.terminated >= TERMINATED_SHARE_FOR_SUM * self.episodes else "excess"
 
     def describe(self) -> str:
         kind = "ends by itself (goal or failure)" if self.aggregate == "sum" else "runs to its time limit"
@@ -329,8 +330,10 @@ def aggregate_for_endings(archive_path: str) -> EpisodeEndings:
     limit (a survival task, most ``truncated``), ending early *is* failing the task, and the sum pays for it:
     on CartPole a scripted policy that drops the pole at step 100 scores ``D`` -85 against the centre
     archive, one that holds the cart 1 m to the left for 500 steps -256 (docs/results/own_envs.md). There
-    the **mean** per step charges the share of time spent near the archive, whenever the episode ends:
-    dropping the pole scores as the centre does (-0.77), holding left -0.51, right -0.24.
+    the mean per step measures the share of time spent near the archive, whenever the episode ends
+    (dropping the pole scores as the centre does, -0.77; holding left -0.51, right -0.24), and
+    **excess** pays it as a Markov reward, ``r_t - delta`` per step (``"mean"``'s ``r_t / T`` made policy 2
+    fail at once: :mod:`rllib_sipo.diversity.episode_diversity`).
     """
     table = read_archive(archive_path).table
     ids = table.column("episode_id").to_numpy()
@@ -347,28 +350,29 @@ def auto_calibration(
     policy_returns: Optional[Sequence[float]] = None,
     delta: Optional[float] = None,
     c1: float = DEFAULT_C1,
-    c2: float = DEFAULT_C2,
+    c2: Optional[float] = None,
 ) -> Calibration:
     """``delta`` from archive 1's self-spread and, given policy 1's per-iteration returns, ``alpha`` (App. B.6).
+
+    ``c2``: App. B.6's (:data:`DEFAULT_C2`), or :data:`EXCESS_C2` under ``diversity_aggregate="excess"``.
 
     ``delta``: keep this threshold (``alpha="auto"`` alone) instead of choosing one.
     """
     settings = MeasureSettings.from_config(config)
     (episodes,) = load_archive_episodes([archive_path], settings)
     spread = self_spread(episodes, settings)
+    excess = settings.diversity_aggregate == "excess"
     return calibrate(
         spread,
         orientation=settings.orientation,
         c1=c1,
         task_returns=policy_returns,
         lambda_max=config.lambda_max if policy_returns is not None else None,
-        c2=c2,
+        c2=(EXCESS_C2 if excess else DEFAULT_C2) if c2 is None else c2,
         delta=delta,
         floor=delta_floor(episodes, settings) if delta is None else None,
         # "excess" pays the per-step gap on every scored step: alpha balances it over an average episode.
-        steps_per_episode=float(np.mean([len(e) for e in episodes]))
-        if settings.diversity_aggregate == "excess"
-        else 1.0,
+        steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
     )
 
 

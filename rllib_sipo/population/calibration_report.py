@@ -6,8 +6,19 @@ The numbers come from :mod:`rllib_sipo.population.calibration`; this module only
 
 from __future__ import annotations
 
+from typing import Optional
+
+import numpy as np
+
 from rllib_sipo.archives import storage
-from rllib_sipo.diversity.calibration import DEFAULT_C1, DEFAULT_C2, RULE_TEXT, alpha_from_balance, task_return_range
+from rllib_sipo.diversity.calibration import (
+    DEFAULT_C1,
+    DEFAULT_C2,
+    EXCESS_C2,
+    RULE_TEXT,
+    alpha_from_balance,
+    task_return_range,
+)
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.calibration import (
     AGGREGATE_SETTING,
@@ -15,7 +26,9 @@ from rllib_sipo.population.calibration import (
     CLOSE,
     DIFFERENT,
     SAME,
+    MeasureSettings,
     diversity_report,
+    load_archive_episodes,
     trial_returns,
 )
 from rllib_sipo.population.experiment import build_sipo_config
@@ -23,7 +36,7 @@ from rllib_sipo.population.feature_scale import scaled
 from rllib_sipo.population.progress import fmt, markdown_table
 
 
-def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DEFAULT_C2) -> str:
+def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: Optional[float] = None) -> str:
     """``rllib-sipo calibrate RUN_DIR``: the D matrix, self-spreads, suggested delta/alpha and a verdict per pair.
 
     Works on any finished or partial population: every policy whose archive exists is included. The
@@ -77,12 +90,17 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: float = DE
             returns = trial_returns(
                 storage.inside(run_dir, first[M.TRIAL_PATH], what=f"policy {first[M.POLICY]}'s trial_path")
             )
+            # As delta: auto balances it (rllib_sipo.population.calibration.auto_calibration).
+            excess = config.diversity_aggregate == "excess"
+            c2 = (EXCESS_C2 if excess else DEFAULT_C2) if c2 is None else c2
+            (episodes,) = load_archive_episodes(paths[:1], MeasureSettings.from_config(config))
             alpha = alpha_from_balance(
                 task_return_range(returns),
                 report["delta"][0],
                 config.lambda_max,
                 c2=c2,
                 level=report["self_spread"][0]["mean"],
+                steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
             )
             suggestion += f", alpha={fmt(alpha, 4)} (policy 1's return range, c2={c2}, lambda_max={config.lambda_max})"
         except (FileNotFoundError, ValueError) as error:

@@ -1,9 +1,10 @@
 """``delta: auto`` chooses SIPO-RBF's ``diversity_aggregate`` from how archive 1's episodes end.
 
 Where most archived episodes terminate (a goal reached), the sum over the episode; where most run to the
-time limit (a survival task such as CartPole), the mean per step: under the sum, dropping the pole early
-would pay a policy for failing (docs/results/own_envs.md). Chosen once after policy 1, recorded in the
-manifest's calibration with ``delta`` measured in the same aggregate, and used by policies 2..M only.
+time limit (a survival task such as CartPole), the excess (``D`` per step, each step paid ``r_t - delta``):
+under the sum, dropping the pole early would pay a policy for failing (docs/results/own_envs.md). Chosen
+once after policy 1, recorded in the manifest's calibration with ``delta`` measured in the same aggregate
+and ``alpha`` balanced per step, and used by policies 2..M only.
 
 Seen failing: with ``policy_base_config`` ignoring the recorded aggregate, policy 2 keeps "sum"; with the
 probe built before the aggregate is set, the recorded ``delta`` is the sum's (about 6x the mean's here).
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 from rllib_sipo.archives.format import ArchiveMetadata, write_archive
+from rllib_sipo.diversity.calibration import EXCESS_C2
 from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.auto_calibration import choose_after_first_policy, policy_base_config
@@ -64,7 +66,7 @@ def write_archive_ending(path, terminated_episodes, num_episodes=4, seed=0):
     return str(path)
 
 
-@pytest.mark.parametrize("terminated, aggregate", [(4, "sum"), (2, "sum"), (1, "mean"), (0, "mean")])
+@pytest.mark.parametrize("terminated, aggregate", [(4, "sum"), (2, "sum"), (1, "excess"), (0, "excess")])
 def test_the_sum_where_at_least_half_of_archive_1_terminated_else_the_mean(tmp_path, terminated, aggregate):
     endings = CAL.aggregate_for_endings(write_archive_ending(tmp_path / "a.parquet", terminated))
     assert (endings.episodes, endings.terminated, endings.aggregate) == (4, terminated, aggregate)
@@ -98,24 +100,29 @@ def _population_after_policy_1(tmp_path, terminated, config=EVERY_STEP):
     return plan, manifest, archive
 
 
-def test_a_survival_archive_gives_policy_2_the_mean_and_delta_in_its_units(tmp_path):
+def test_a_survival_archive_gives_policy_2_the_excess_and_delta_in_its_units(tmp_path):
     plan, manifest, archive = _population_after_policy_1(tmp_path, terminated=1)
     assert plan.from_archive == [CAL.AGGREGATE_SETTING]
     calibration = manifest.data[CAL.CALIBRATION]
-    assert calibration[CAL.AGGREGATE_SETTING] == "mean"
+    assert calibration[CAL.AGGREGATE_SETTING] == "excess"
     assert policy_base_config(plan, 1, manifest)[CAL.AGGREGATE_SETTING] == "sum"  # policy 1: the default
     second = policy_base_config(plan, 2, manifest)
-    assert second[CAL.AGGREGATE_SETTING] == "mean" and second["delta"] == calibration["delta"]
-    # delta is archive 1's rule in the mean's units, recomputed here, and not the sum's.
-    for aggregate in ("mean", "sum"):
+    assert second[CAL.AGGREGATE_SETTING] == "excess" and second["delta"] == calibration["delta"]
+    # delta is archive 1's rule in the per-step units, recomputed here, and not the sum's.
+    for aggregate in ("excess", "sum"):
         probe = build_sipo_config({**plan.base_config, "delta": 1.0, "diversity_aggregate": aggregate, "archives": []})
         again = CAL.auto_calibration(probe, archive, delta=None)
-        if aggregate == "mean":
+        if aggregate == "excess":
             assert again.delta == pytest.approx(calibration["delta"])
         else:
             assert again.delta == pytest.approx(EPISODE_STEPS * calibration["delta"], rel=0.05)
+    # alpha: auto under the excess balances the per-step gap over an average episode (6 steps) with c2 = 2.
+    probe = build_sipo_config({**plan.base_config, "delta": 1.0, "diversity_aggregate": "excess", "archives": []})
+    chosen = CAL.auto_calibration(probe, archive, policy_returns=[0.0, 12.0])
+    gap = abs(chosen.delta - chosen.level)
+    assert chosen.c2 == EXCESS_C2 and chosen.alpha == pytest.approx(12.0 / (EXCESS_C2 * probe.lambda_max * gap * 6))
     events = [e[M.EVENT_DETAIL] for e in manifest.policy(1)[M.EVENTS] if e[M.EVENT_NAME] == CAL.EVENT_CALIBRATED]
-    assert len(events) == 1 and "diversity_aggregate mean: 1 of archive 1's 4 episodes terminated" in events[0]
+    assert len(events) == 1 and "diversity_aggregate excess: 1 of archive 1's 4 episodes terminated" in events[0]
 
 
 def test_a_goal_archive_keeps_the_sum_and_a_written_aggregate_is_never_replaced(tmp_path):
