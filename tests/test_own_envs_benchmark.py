@@ -57,3 +57,26 @@ def test_cartpole_side_is_where_the_second_half_held_the_cart():
     assert own_envs.cartpole_side(np.concatenate([-start, np.full(250, 0.9)])) == own_envs.RIGHT
     assert own_envs.cartpole_side(np.concatenate([start, np.linspace(-1.0, 0.0, 250)])) == own_envs.CENTRE
     assert own_envs.cartpole_side(np.full(500, own_envs.CARTPOLE_SIDE_X - 0.01)) == own_envs.CENTRE
+
+
+def test_spread_assignment_is_each_agents_nearest_landmark_once_all_are_covered():
+    landmarks = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    assert own_envs.spread_assignment(landmarks + 0.05, landmarks) == "012"
+    assert own_envs.spread_assignment(landmarks[[2, 0, 1]], landmarks) == "201"
+    # Two agents on one landmark leave one uncovered: no strategy, whatever the nearest landmarks are.
+    assert own_envs.spread_assignment(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 1.0]]), landmarks) == own_envs.NONE
+    too_far = landmarks + [own_envs.SPREAD_COVER_RADIUS + 0.01, 0.0]
+    assert own_envs.spread_assignment(too_far, landmarks) == own_envs.NONE
+
+
+def test_spread_env_keeps_its_layout_and_reports_every_agents_position():
+    pytest.importorskip("mpe2")
+    env = own_envs.make_spread()
+    first, infos = env.reset(seed=11)
+    again, _ = env.reset(seed=12)  # the runner's seeds are ignored: the same layout every episode
+    assert all(np.array_equal(first[a], again[a]) for a in first)
+    positions = infos["agent_0"][own_envs.SPREAD_POSITIONS_KEY].reshape(own_envs.SPREAD_AGENTS, 2)
+    for i, agent in enumerate(sorted(first)):
+        np.testing.assert_allclose(positions[i], first[agent][2:4], atol=1e-6)  # an agent's own (x, y)
+    _, _, _, _, infos = env.step({agent: 0 for agent in first})
+    assert set(infos) == set(first) and all(own_envs.SPREAD_POSITIONS_KEY in i for i in infos.values())
