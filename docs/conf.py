@@ -32,7 +32,7 @@ extensions = [
 
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
 root_doc = "index"
-exclude_patterns = ["_build", "README.md", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
+exclude_patterns = ["_build", "README.md", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "**/_generated_*.md"]
 
 # MyST: `{ref}` targets from headings, $...$ left alone (the pages write formulas as code).
 myst_enable_extensions = ["colon_fence", "deflist"]

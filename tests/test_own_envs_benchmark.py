@@ -1,5 +1,7 @@
 """benchmarks/own_envs.py: the rules in code that name an episode's strategy, and the maze wrapper."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -80,3 +82,34 @@ def test_spread_env_keeps_its_layout_and_reports_every_agents_position():
         np.testing.assert_allclose(positions[i], first[agent][2:4], atol=1e-6)  # an agent's own (x, y)
     _, _, _, _, infos = env.step({agent: 0 for agent in first})
     assert set(infos) == set(first) and all(own_envs.SPREAD_POSITIONS_KEY in i for i in infos.values())
+
+
+def test_the_results_table_counts_a_rerun_seed_once_and_reports_success(tmp_path):
+    from benchmarks import own_envs_table as T
+
+    def write(root, seed, strategies, counts, method="rbf"):
+        directory = tmp_path / root / "maze" / method / "default" / f"seed{seed}"
+        directory.mkdir(parents=True)
+        policies = [{"counts": c, "history": [{"return": 1.0}, {"return": 1.5}]} for c in counts]
+        row = {"task": "maze", "method": method, "settings": "default", "seed": seed, "distinct": len(set(strategies))}
+        row.update({"policy_strategies": " ".join(strategies), "delta": -1.0, "alpha": 0.5, "constraints": "active"})
+        (directory / T.ROW_FILE).write_text(json.dumps({**row, "policies": policies}))
+
+    write("old", 0, ["a", "a", "a"], [{"a": 4}] * 3)
+    write("new", 0, ["a", "b", "c"], [{"a": 4}, {"b": 3, "none": 1}, {"c": 2, "none": 2}])
+    write("new", 1, ["a", "b", "b"], [{"a": 4}] * 3)
+    rows = T.merge([], T.gather([tmp_path / "old", tmp_path / "new"]), exclude=[])
+    assert [(r["seed"], r["source"]) for r in rows] == [(0, "new"), (1, "new")]  # the later root replaces seed 0
+    assert rows[0]["success"] == [1.0, 0.75, 0.5] and rows[0]["last_return"] == [1.5, 1.5, 1.5]
+    page = T.render(rows)
+    assert "| SIPO-RBF | 2 | 2.50 (0.50) | 3 (seed 0) 2 (seed 1) | 0.88 |" in page
+    assert T.merge(rows, [], exclude=["new"]) == []
+
+
+def test_the_committed_results_table_is_the_rendering_of_the_committed_rows():
+    """docs/results/_generated_own_envs_table.md is generated, never edited: it equals render(data file)."""
+    from benchmarks import own_envs_table as T
+
+    repo = own_envs.Path(own_envs.__file__).resolve().parents[1]
+    rows = json.loads((repo / T.DEFAULT_DATA).read_text())
+    assert rows and (repo / T.DEFAULT_OUT).read_text() == T.render(rows) + "\n"

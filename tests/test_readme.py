@@ -242,6 +242,10 @@ EXCUSED = {
         "reads a finished CartPole population of the line above; the scores are the package's RBF reward, "
         "checked against brute force in tests/diversity/"
     ),
+    "python benchmarks/own_envs_table.py runs/own400d runs/own_cart runs/empty8d runs/empty8e runs/own_cart_x": (
+        "gathers the rows of populations trained by own_envs.py (hours on 2 cores) into the committed data file; "
+        "tests/test_own_envs_benchmark.py checks the merge, the rendering and that the page is the data's rendering"
+    ),
     "python -m benchmarks.calib_research --task pointmaze-3routes --summarize --out runs/calib400": (
         "tabulates the experiments that the page's calib_research commands wrote under runs/calib400 (each trains "
         "a PointMaze policy for 10 to 20 minutes); tests/test_own_envs_benchmark.py checks the maze's route rule"
