@@ -253,7 +253,9 @@ def population_table(manifest: Mapping[str, Any]) -> str:
         "restarts: attempts abandoned for an infeasible constraint (sipo.restart_infeasible; seed and return are "
         "the final attempt's, env steps all attempts'); "
         "return: training episode_return_mean at the end; archive return: mean over the archive's episodes; "
-        "lambda_j, D_j: final multiplier and diversity against archive j; constraint j: active (lambda_j moved), "
+        "lambda_j, D_j: final multiplier and diversity against archive j (D_j in delta's units: D_j >= delta is "
+        "different enough from policy j, larger is more different); constraint j: active (lambda_j moved, even if "
+        "it is back at 0), "
         "vacuous (D_j above delta, lambda_j 0 all along: plain PPO), infeasible (lambda_j at lambda_max with "
         "D_j < delta for many steps); final state: mean last-state features."
     )
@@ -261,7 +263,36 @@ def population_table(manifest: Mapping[str, Any]) -> str:
     calibration = manifest.get(CALIBRATION)
     if calibration:
         lines.append(calibration_text(calibration))
+    verdict = population_verdict(manifest)
+    if verdict:
+        lines.append(verdict)
     return "\n".join(lines)
+
+
+def population_verdict(manifest: Mapping[str, Any]) -> Optional[str]:
+    """One line: how many finished policies differ from every policy before them by SIPO's own measure
+    (their final ``D_j >= delta`` against every earlier archive; policy 1 is the first strategy), and which
+    did not. None before two policies finished, or without a threshold (DIPG)."""
+    finished = [r for r in manifest.get(M.POLICIES, []) if r.get(M.STATUS) == M.STATUS_FINISHED]
+    later = [r for r in finished if r.get(M.POLICY, 0) >= 2]
+    if len(finished) < 2 or not later or (later[0].get(M.CONFIG) or {}).get("diversity_measure") == "mmd":
+        return None
+    distinct, close = 1 if any(r.get(M.POLICY) == 1 for r in finished) else 0, []
+    for record in later:
+        met = record.get(M.CONSTRAINT_SATISFIED) or {}
+        short = [j for j, value in sorted(met.items(), key=lambda item: int(item[0])) if not value or value < 0.5]
+        if met and not short:
+            distinct += 1
+        else:
+            close.append(f"policy {record[M.POLICY]} (D_j < delta against archive {', '.join(short) or '?'})")
+    delta = (later[0].get(M.CONFIG) or {}).get("delta")
+    text = (
+        f"verdict: {distinct} of {len(finished)} finished policies are different strategies by SIPO's measure "
+        f"(policy 1, and each later policy whose final D_j >= delta = {fmt(delta, 4)} against every earlier archive)"
+    )
+    if close:
+        text += "; not different enough: " + ", ".join(close)
+    return text + ". `rllib-sipo evaluate RUN_DIR` rolls them out and compares their states."
 
 
 def calibration_text(calibration: Mapping[str, Any]) -> str:

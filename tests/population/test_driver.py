@@ -349,6 +349,30 @@ def test_progress_line_shows_training_iteration_steps_return_and_multipliers():
     )
 
 
+def test_population_table_ends_with_how_many_strategies_sipos_measure_found():
+    def record(index, satisfied):
+        return {
+            M.POLICY: index,
+            M.STATUS: "finished",
+            M.CONFIG: {"delta": -0.1},
+            M.CONSTRAINT_SATISFIED: satisfied,
+        }
+
+    manifest = {M.RUN_DIR: "/r", M.NUM_POLICIES: 3, M.POLICIES: [record(1, {}), record(2, {"1": 1.0})]}
+    assert progress.population_table(manifest).splitlines()[-1] == (
+        "verdict: 2 of 2 finished policies are different strategies by SIPO's measure (policy 1, and each later "
+        "policy whose final D_j >= delta = -0.1 against every earlier archive). `rllib-sipo evaluate RUN_DIR` "
+        "rolls them out and compares their states."
+    )
+    manifest[M.POLICIES].append(record(3, {"1": 1.0, "2": 0.0}))
+    last = progress.population_table(manifest).splitlines()[-1]
+    assert (
+        last.startswith("verdict: 2 of 3 finished")
+        and "not different enough: policy 3 (D_j < delta against archive 2)" in last
+    )
+    assert progress.population_verdict({M.POLICIES: [record(1, {})]}) is None  # one policy: nothing to compare
+
+
 def test_population_table_has_one_row_per_policy():
     manifest = {
         M.RUN_DIR: "/r",
