@@ -13,7 +13,7 @@ import dataclasses
 import difflib
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Literal, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -70,8 +70,8 @@ class SIPOSettings:
     constraint_mode: str = "lagrangian"
     filter_intrinsic: str = "rejected"
     action_novelty_form: str = "nll"
-    delta: Optional[float] = None
-    alpha: float = 1.0
+    delta: Union[float, Literal["auto"], None] = None  # "auto": chosen by the population driver after policy 1
+    alpha: Union[float, Literal["auto"]] = 1.0
     lambda_max: float = 1.0
     lambda_lr: float = 0.1
     lambda_lr_scale: str = "absolute"

@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from ray.rllib.algorithms.algorithm_config import DEPRECATED_VALUE, NotProvided
@@ -205,8 +205,8 @@ class SIPOConfig(PPOConfig):
         constraint_mode: str = NotProvided,
         filter_intrinsic: str = NotProvided,
         action_novelty_form: str = NotProvided,
-        delta: Optional[float] = NotProvided,
-        alpha: float = NotProvided,
+        delta: Union[float, Literal["auto"], None] = NotProvided,
+        alpha: Union[float, Literal["auto"]] = NotProvided,
         lambda_max: float = NotProvided,
         lambda_lr: float = NotProvided,
         lambda_lr_scale: str = NotProvided,
