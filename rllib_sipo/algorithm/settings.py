@@ -19,7 +19,7 @@ import numpy as np
 
 from rllib_sipo.diversity.action_novelty import ACTION_NOVELTY_FORMS
 from rllib_sipo.diversity.calibration import AUTO
-from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
+from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_CORESET, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
@@ -190,6 +190,29 @@ def _only_with(rule: Callable, setting: str, needed: str) -> Callable:
                 value,
                 f"it only acts with {setting}={needed!r}, and {setting}={values.get(setting)!r}, so it would be ignored",
                 f"set {setting}={needed!r}, or drop {name}",
+            )
+
+    return check
+
+
+def _only_with_all(rule: Callable, **needed: str) -> Callable:
+    """``rule``, and a value other than the default is refused unless every ``setting == value`` of ``needed``
+    holds (e.g. the WD critic's settings: ``diversity_measure="wd"`` and ``wd_estimator="critic"``)."""
+
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        rule(name, value, values)
+        default = SIPOSettings.__dataclass_fields__[name].default
+        if isinstance(value, (list, tuple)) and isinstance(default, (list, tuple)):
+            value, default = list(value), list(default)  # YAML gives [64, 64] for the default (64, 64)
+        unmet = {setting: values.get(setting) for setting, wanted in needed.items() if values.get(setting) != wanted}
+        if value != default and unmet:
+            wanted = ", ".join(f"{s}={v!r}" for s, v in needed.items())
+            actual = ", ".join(f"{s}={v!r}" for s, v in unmet.items())
+            raise _error(
+                name,
+                value,
+                f"it only acts with {wanted}, and {actual}, so it would be ignored",
+                f"set {wanted}, or drop {name}",
             )
 
     return check
@@ -593,10 +616,19 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "rbf_reward_form": _choice(RBF_REWARD_FORMS),
     "rbf_chunk_size": _integer(1, "pass an int such as 1024"),
     "rbf_estimator": _choice(RBF_ESTIMATORS),
-    "rbf_coreset_size": _integer(1, f"pass an int such as {RBF_CORESET_SIZE}"),
-    "wd_critic_lr": _number(0, strict=True, fix="pass a number > 0 (Table 12: 1e-4)"),
-    "wd_clip": _number(0, strict=True, fix=f"pass a number > 0 (Sec. 5.2: {WD_WEIGHT_CLIP})"),
-    "wd_critic_hidden": _check_wd_critic_hidden,
+    "rbf_coreset_size": _only_with_all(
+        _integer(1, f"pass an int such as {RBF_CORESET_SIZE}"), rbf_estimator=RBF_ESTIMATOR_CORESET
+    ),
+    # The WD critic's own settings (Sec. 5.2): ignored by SIPO-RBF and by the exact potential.
+    "wd_critic_lr": _only_with_all(
+        _number(0, strict=True, fix="pass a number > 0 (Table 12: 1e-4)"), diversity_measure="wd", wd_estimator="critic"
+    ),
+    "wd_clip": _only_with_all(
+        _number(0, strict=True, fix=f"pass a number > 0 (Sec. 5.2: {WD_WEIGHT_CLIP})"),
+        diversity_measure="wd",
+        wd_estimator="critic",
+    ),
+    "wd_critic_hidden": _only_with_all(_check_wd_critic_hidden, diversity_measure="wd", wd_estimator="critic"),
     "wd_reward_form": _choice(WD_REWARD_FORMS),
     "wd_estimator": _only_with(_choice(WD_ESTIMATORS), "diversity_measure", "wd"),
     "intrinsic_reward_horizon": _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)"),

@@ -131,6 +131,19 @@ BAD_SETTINGS = [
     ({"delta": 0, "rbf_reward_form": "paper"}, "delta=0", "'paper' .* is never met", "pass delta < 0"),
     ({"delta": 0.5, "rbf_reward_form": "paper"}, "delta=0.5", "sits at lambda_max", "rbf_reward_form='log'"),
     (
+        {"wd_clip": 0.05},
+        "wd_clip=0.05",
+        "only acts with diversity_measure='wd', wd_estimator='critic'",
+        "or drop wd_clip",
+    ),
+    (
+        {"wd_critic_lr": 1e-3, "diversity_measure": "wd", "wd_estimator": "exact"},
+        "wd_critic_lr=0.001",
+        "and wd_estimator='exact', so it would be ignored",
+        "wd_estimator='critic'",
+    ),
+    ({"rbf_coreset_size": 512}, "rbf_coreset_size=512", "only acts with rbf_estimator='coreset'", "or drop"),
+    (
         {"diversity_aggregate": "excess", "constraint_mode": "filter", "lambda_init": 1.0},
         "diversity_aggregate='excess'",
         "under the Lagrangian, and constraint_mode='filter'",
@@ -167,7 +180,10 @@ def test_zeros_and_edges_that_mean_something_are_accepted():
     check_settings({"delta": -1, "rbf_reward_form": "paper", "archives": ["a.parquet"]})
     check_settings({"fixed_lambda": True, "lambda_init": 0.2, "lambda_max": 1e9, "shared_policy": "shared"})
     check_settings({"diversity_features": [0, 5], "feature_bounds": [[0.0, 1.0], [0.0, 2.0]], "state_stack": 1})
-    check_settings({"wd_critic_hidden": (32,), "archive_max_states": None, "rbf_sigma2": None})
+    check_settings(
+        {"wd_critic_hidden": (32,), "diversity_measure": "wd", "archive_max_states": None, "rbf_sigma2": None}
+    )
+    check_settings({"wd_critic_hidden": [64, 64]})  # the default, as YAML writes it: not refused for SIPO-RBF
 
 
 def test_unknown_names_are_refused_with_the_closest_ones():
@@ -326,6 +342,7 @@ def test_validate_reads_each_archive_footer_once(two_archives, monkeypatch):
 #: the settings a value needs beside it (e.g. a negative delta needs the "paper" RBF form).
 EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
 PAPER = {"rbf_reward_form": "paper"}
+WD_CRITIC = {"diversity_measure": "wd"}  # the WD critic's settings act only with it (wd_estimator: critic, the default)
 VALUES = {
     "diversity_measure": st.sampled_from(["rbf", "wd", "ce", "mmd"]).map(lambda v: ({"diversity_measure": v}, {})),
     "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
@@ -376,10 +393,10 @@ VALUES = {
     "rbf_reward_form": st.sampled_from(["paper", "log"]).map(lambda v: ({"rbf_reward_form": v}, {})),
     "rbf_chunk_size": st.integers(1, 2**40).map(lambda v: ({"rbf_chunk_size": v}, {})),
     "rbf_estimator": st.sampled_from(["exact", "coreset"]).map(lambda v: ({"rbf_estimator": v}, {})),
-    "rbf_coreset_size": st.integers(1, 2**40).map(lambda v: ({"rbf_coreset_size": v}, {})),
-    "wd_critic_lr": st.floats(1e-12, 1e12).map(lambda v: ({"wd_critic_lr": v}, {})),
-    "wd_clip": st.floats(1e-12, 1e12).map(lambda v: ({"wd_clip": v}, {})),
-    "wd_critic_hidden": st.lists(st.integers(1, 4096), max_size=4).map(lambda v: ({"wd_critic_hidden": v}, {})),
+    "rbf_coreset_size": st.integers(1, 2**40).map(lambda v: ({"rbf_coreset_size": v}, {"rbf_estimator": "coreset"})),
+    "wd_critic_lr": st.floats(1e-12, 1e12).map(lambda v: ({"wd_critic_lr": v}, WD_CRITIC)),
+    "wd_clip": st.floats(1e-12, 1e12).map(lambda v: ({"wd_clip": v}, WD_CRITIC)),
+    "wd_critic_hidden": st.lists(st.integers(1, 4096), max_size=4).map(lambda v: ({"wd_critic_hidden": v}, WD_CRITIC)),
     "wd_reward_form": st.sampled_from(["paper", "td"]).map(lambda v: ({"wd_reward_form": v}, {})),
     "wd_estimator": st.sampled_from(["critic", "exact"]).map(
         lambda v: ({"wd_estimator": v}, {"diversity_measure": "wd"})
