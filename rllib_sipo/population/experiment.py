@@ -33,6 +33,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Optional
 
+from rllib_sipo.baselines.methods import METHOD_KEY, MethodError, expand_method
 from rllib_sipo.diversity.diagnostics import DEFAULT_INFEASIBLE_STEPS
 from rllib_sipo.population.stops import check_stop
 
@@ -405,7 +406,7 @@ def known_config_keys() -> set:
 
     default = SIPOConfig()
     settable = {n for n, a in inspect.getmembers(SIPOConfig) if isinstance(a, property) and a.fset is not None}
-    return set(default.to_dict()) | set(vars(default)) | settable | set(METHOD_KEYS)
+    return set(default.to_dict()) | set(vars(default)) | settable | set(METHOD_KEYS) | {METHOD_KEY}
 
 
 def check_config_keys(config: Mapping[str, Any], where: str = "config") -> None:
@@ -478,7 +479,10 @@ def build_sipo_config(config: Mapping[str, Any]):
     from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES
     from rllib_sipo.algorithm.sipo import SIPOConfig
 
-    rest = copy.deepcopy(dict(config))
+    try:  # a "method" key becomes its settings (rllib_sipo.baselines)
+        rest = copy.deepcopy(expand_method(config))
+    except MethodError as error:
+        raise ExperimentSpecError(str(error)) from None
     sipo = {name: rest.pop(name) for name in SIPO_SETTING_NAMES if name in rest}
     model_config = rest.pop(CONFIG_MODEL, None)
     built = SIPOConfig().update_from_dict(rest)

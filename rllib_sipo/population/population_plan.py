@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping
 
+from rllib_sipo.baselines.methods import MethodError, expand_method
 from rllib_sipo.diversity.calibration import AUTO
 from rllib_sipo.population import calibration as CAL
 from rllib_sipo.population import experiment as X
@@ -61,7 +62,10 @@ def auto_settings(base_config: Mapping[str, Any]) -> List[str]:
 def plan_population(config, stop, settings: SIPOPopulationSettings) -> PopulationPlan:
     """Checks one population's config, stop and settings (``settings.num_policies`` set) and fixes them."""
     num_policies = settings.num_policies
-    written = config_to_dict(config)
+    try:  # "method: rspo" -> the settings that make RSPO and its paper hyperparameters (rllib_sipo.baselines)
+        written = expand_method(config_to_dict(config))
+    except MethodError as error:
+        raise ExperimentSpecError(str(error)) from None
     base_config = CAL.with_auto_defaults(written)
     if has_search_space(base_config):
         raise ExperimentSpecError(

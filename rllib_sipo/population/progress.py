@@ -20,6 +20,7 @@ from ray.tune import Callback
 from ray.tune.result import TIME_TOTAL_S
 
 from rllib_sipo.algorithm import constants as C
+from rllib_sipo.baselines.methods import METHODS, method_of
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.calibration import CALIBRATION, CALIBRATION_ARCHIVE, CALIBRATION_AUTO
 from rllib_sipo.population.constraints import CONSTRAINT_KEY, ConstraintTracker, constraint_summary
@@ -249,6 +250,8 @@ def population_table(manifest: Mapping[str, Any]) -> str:
     """The one-screen summary of a population run (one row per policy)."""
     run_dir = manifest.get(M.RUN_DIR, "")
     title = f"SIPO population: {run_dir}  ({len(manifest.get(M.POLICIES, []))}/{manifest.get(M.NUM_POLICIES)} policies)"
+    if manifest.get(M.CONFIG):
+        title += f"  method: {METHODS[method_of(manifest[M.CONFIG])].title}"
     legend = (
         "restarts: attempts abandoned for an infeasible constraint (sipo.restart_infeasible; seed and return are "
         "the final attempt's, env steps all attempts'); "
