@@ -1,6 +1,6 @@
 """The package's layering: imports flow one way, there is no cycle, and the math needs no Ray.
 
-Layers, bottom to top: diversity <- archives <- algorithm <- population <- evaluation <- cli <- command
+Layers, bottom to top: baselines <- diversity <- archives <- algorithm <- population <- evaluation <- cli <- command
 (the console script's entry module).
 ``envs`` stands beside them (any layer may import it; it imports no layer). Every import counts,
 also those inside functions: a function-level import is still a dependency.
@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE_DIR = Path(__file__).resolve().parents[2] / "rllib_sipo"
-LAYERS = ["diversity", "archives", "algorithm", "population", "evaluation", "cli", "command", "__main__"]
+LAYERS = ["baselines", "diversity", "archives", "algorithm", "population", "evaluation", "cli", "command", "__main__"]
 ASIDE = {"envs"}
 #: Glue that names the algorithm for Ray Tune (the lazy registration hooks): any layer may call it.
 GLUE = {"registration"}
@@ -138,6 +138,7 @@ def test_no_import_cycle():
         "rllib_sipo.algorithm.settings",
         "rllib_sipo.evaluation.metrics",
         "rllib_sipo.envs",
+        "rllib_sipo.baselines",
     ],
 )
 def test_module_loads_no_ray(module):
