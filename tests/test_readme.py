@@ -246,6 +246,10 @@ EXCUSED = {
         "gathers the rows of populations trained by own_envs.py (hours on 2 cores) into the committed data file; "
         "tests/test_own_envs_benchmark.py checks the merge, the rendering and that the page is the data's rendering"
     ),
+    "python benchmarks/landmarks.py --landmarks 4 --methods rbf-auto --seeds 0 --out runs/landmarks_dj": (
+        "trains one 4-policy navigation population (about 18 minutes on 2 shared cores); the documented "
+        "landmarks.py smoke run (pytest -m slow) runs the same script"
+    ),
     "python -m benchmarks.calib_research --task pointmaze-3routes --summarize --out runs/calib400": (
         "tabulates the experiments that the page's calib_research commands wrote under runs/calib400 (each trains "
         "a PointMaze policy for 10 to 20 minutes); tests/test_own_envs_benchmark.py checks the maze's route rule"
