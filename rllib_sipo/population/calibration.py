@@ -67,7 +67,7 @@ AUTO_DEFAULTS = {
 #:   reaching the goal sooner never costs diversity. The log form's novelty (``>= 0``, growing with the
 #:   squared distance) pays a policy for staying away from the goal instead (docs/results/own_envs.md).
 #:   The sum is policy 1's value; after it, :func:`aggregate_for_endings` keeps it where archive 1's
-#:   episodes end by themselves and takes the mean where they run to the time limit.
+#:   episodes end by themselves at a goal and takes the excess where running to the time limit is the task.
 #: - SIPO-WD: ``D_j`` is the mean intrinsic reward per step, so a policy cannot meet the threshold by
 #:   wandering longer (the WD reward is a positive novelty too).
 AUTO_MEASURE_DEFAULTS = {
@@ -79,8 +79,6 @@ AUTO_MEASURE_DEFAULTS = {
 #: The setting ``delta: auto`` chooses from archive 1 itself for SIPO-RBF's every-step scoring, where the
 #: config leaves it out (:func:`aggregate_for_endings`); policy 1, which has no archive, keeps the default.
 AGGREGATE_SETTING = "diversity_aggregate"
-#: :func:`aggregate_for_endings` takes the sum where at least this share of archive 1's episodes terminated.
-TERMINATED_SHARE_FOR_SUM = 0.5
 
 
 def auto_default_values() -> Dict[str, Any]:
@@ -303,20 +301,36 @@ def chosen_from_archive(config: Mapping[str, Any]) -> List[str]:
 
 @dataclass(frozen=True)
 class EpisodeEndings:
-    """How archive 1's episodes ended, and the ``diversity_aggregate`` that follows from it."""
+    """How archive 1's episodes ended and what they returned, and the ``diversity_aggregate`` that follows."""
 
     episodes: int
     terminated: int
+    #: Mean env return of the terminated / truncated episodes (None where there is none).
+    terminated_return: Optional[float] = None
+    truncated_return: Optional[float] = None
+
+    @property
+    def survival(self) -> bool:
+        """True where running to the time limit is what the task rewards: some archived episodes were
+        truncated and they returned at least as much as those that terminated (a pole dropped, a fall)."""
+        if self.truncated_return is None:
+            return False
+        return self.terminated_return is None or self.truncated_return >= self.terminated_return
 
     @property
     def aggregate(self) -> str:
-        return "sum" if self.terminated >= TERMINATED_SHARE_FOR_SUM * self.episodes else "excess"
+        return "excess" if self.survival else "sum"
 
     def describe(self) -> str:
-        kind = "ends by itself (goal or failure)" if self.aggregate == "sum" else "runs to its time limit"
+        returns = ", ".join(
+            f"{kind} {value:.4g}"
+            for kind, value in (("terminated", self.terminated_return), ("truncated", self.truncated_return))
+            if value is not None
+        )
+        kind = "rewards running to its time limit" if self.survival else "ends by itself at its goal"
         return (
             f"diversity_aggregate {self.aggregate}: {self.terminated} of archive 1's {self.episodes} episodes "
-            f"terminated, so the task {kind}"
+            f"terminated (mean return {returns}), so the task {kind}"
         )
 
 
@@ -324,23 +338,36 @@ def aggregate_for_endings(archive_path: str) -> EpisodeEndings:
     """SIPO-RBF's ``diversity_aggregate`` for a population, from how policy 1's archived episodes end.
 
     Under the paper's form (Eq. 7, ``r <= 0`` near archived states) the **sum** charges every step spent
-    near the archive. Where episodes end by themselves (a goal reached, most of archive 1 ``terminated``)
-    that is what tells routes apart: every route ends at the goal, and a route that leaves the archived
-    one in between pays less, while wandering longer pays more. Where archive 1's episodes run to the time
-    limit (a survival task, most ``truncated``), ending early *is* failing the task, and the sum pays for it:
-    on CartPole a scripted policy that drops the pole at step 100 scores ``D`` -85 against the centre
-    archive, one that holds the cart 1 m to the left for 500 steps -256 (docs/results/own_envs.md). There
-    the mean per step measures the share of time spent near the archive, whenever the episode ends
-    (dropping the pole scores as the centre does, -0.77; holding left -0.51, right -0.24), and
-    **excess** pays it as a Markov reward, ``r_t - delta`` per step (``"mean"``'s ``r_t / T`` made policy 2
-    fail at once: :mod:`rllib_sipo.diversity.episode_diversity`).
+    near the archive. Where episodes end by themselves at a goal (archive 1's terminated episodes return
+    more than its truncated ones, or none was truncated) that is what tells routes apart: every route ends
+    at the goal, and a route that leaves the archived one in between pays less, while wandering longer pays
+    more. Where running to the time limit is the task (its truncated episodes return at least as much as
+    the terminated ones: a survival task such as CartPole, also while policy 1 still drops the pole in some
+    episodes), ending early *is* failing the task, and the sum pays for it: on CartPole a scripted policy
+    that drops the pole at step 100 scores ``D`` -85 against the centre archive, one that holds the cart 1 m
+    to the left for 500 steps -256 (docs/results/own_envs.md). There the mean per step measures the share of
+    time spent near the archive, whenever the episode ends (dropping the pole scores as the centre does,
+    -0.77; holding left -0.51, right -0.24), and **excess** pays it as a Markov reward, ``r_t - delta`` per
+    step (``"mean"``'s ``r_t / T`` made policy 2 fail at once: :mod:`rllib_sipo.diversity.episode_diversity`).
     """
     table = read_archive(archive_path).table
     ids = table.column("episode_id").to_numpy()
     terminated = table.column("terminated").to_numpy(zero_copy_only=False).astype(bool)
-    episodes = np.unique(ids)
-    ended = int(sum(bool(terminated[ids == e].any()) for e in episodes))
-    return EpisodeEndings(episodes=len(episodes), terminated=ended)
+    returns = table.column("episode_return").to_numpy(zero_copy_only=False).astype(np.float64)
+    by_ending: Dict[bool, List[float]] = {True: [], False: []}
+    for episode in np.unique(ids):
+        rows = ids == episode
+        by_ending[bool(terminated[rows].any())].append(float(returns[rows][0]))
+
+    def mean(values: List[float]) -> Optional[float]:
+        return float(np.mean(values)) if values else None
+
+    return EpisodeEndings(
+        episodes=len(by_ending[True]) + len(by_ending[False]),
+        terminated=len(by_ending[True]),
+        terminated_return=mean(by_ending[True]),
+        truncated_return=mean(by_ending[False]),
+    )
 
 
 def auto_calibration(

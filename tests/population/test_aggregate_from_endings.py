@@ -1,7 +1,9 @@
 """``delta: auto`` chooses SIPO-RBF's ``diversity_aggregate`` from how archive 1's episodes end.
 
-Where most archived episodes terminate (a goal reached), the sum over the episode; where most run to the
-time limit (a survival task such as CartPole), the excess (``D`` per step, each step paid ``r_t - delta``):
+Where archived episodes end by themselves at a goal (the terminated ones return more than those cut by the
+time limit, or none was cut), the sum over the episode; where running to the time limit is the task (the
+truncated episodes return at least as much: a survival task such as CartPole, even while policy 1 still
+drops the pole in most episodes), the excess (``D`` per step, each step paid ``r_t - delta``):
 under the sum, dropping the pole early would pay a policy for failing (docs/results/own_envs.md). Chosen
 once after policy 1, recorded in the manifest's calibration with ``delta`` measured in the same aggregate
 and ``alpha`` balanced per step, and used by policies 2..M only.
@@ -37,9 +39,10 @@ EVERY_STEP = {
 }
 
 
-def write_archive_ending(path, terminated_episodes, num_episodes=4, seed=0):
+def write_archive_ending(path, terminated_episodes, returns=(1.0, 0.0), num_episodes=4, seed=0):
     """``num_episodes`` random-walk episodes of ``EPISODE_STEPS`` states; the first ``terminated_episodes``
-    of them terminate at their last step, the others are truncated there."""
+    of them terminate at their last step, the others are truncated there. ``returns``: the episode return
+    of a terminated and of a truncated episode (by default a goal task's: reaching the goal pays)."""
     rng = np.random.default_rng(seed)
     features = np.cumsum(rng.normal(0, 0.1, (num_episodes, EPISODE_STEPS, 2)), axis=1).reshape(-1, 2)
     last = np.tile(np.arange(EPISODE_STEPS) == EPISODE_STEPS - 1, num_episodes)
@@ -58,7 +61,7 @@ def write_archive_ending(path, terminated_episodes, num_episodes=4, seed=0):
         episode_ids=np.repeat(np.arange(num_episodes), EPISODE_STEPS),
         timesteps=np.tile(np.arange(EPISODE_STEPS), num_episodes),
         rewards=np.zeros(len(features)),
-        episode_returns=np.zeros(len(features)),
+        episode_returns=np.where(np.repeat(np.arange(num_episodes), EPISODE_STEPS) < terminated_episodes, *returns),
         is_last=last,
         terminated=terminated,
         metadata=meta,
@@ -66,11 +69,28 @@ def write_archive_ending(path, terminated_episodes, num_episodes=4, seed=0):
     return str(path)
 
 
-@pytest.mark.parametrize("terminated, aggregate", [(4, "sum"), (2, "sum"), (1, "excess"), (0, "excess")])
-def test_the_sum_where_at_least_half_of_archive_1_terminated_else_the_mean(tmp_path, terminated, aggregate):
-    endings = CAL.aggregate_for_endings(write_archive_ending(tmp_path / "a.parquet", terminated))
+GOAL, SURVIVAL = (1.0, 0.0), (100.0, 500.0)  # (terminated, truncated) returns: a goal reached, a pole held
+
+
+@pytest.mark.parametrize(
+    "terminated, returns, aggregate",
+    [
+        (4, GOAL, "sum"),  # every episode ended by itself
+        (4, SURVIVAL, "sum"),
+        (2, GOAL, "sum"),  # the terminated episodes reached the goal, the truncated ones did not
+        (1, GOAL, "sum"),
+        (3, SURVIVAL, "excess"),  # the pole dropped in 3 of 4, the truncated one held it: a survival task
+        (1, SURVIVAL, "excess"),
+        (2, (0.0, 0.0), "excess"),  # no reward for ending: running on costs nothing
+        (0, GOAL, "excess"),  # every episode ran to the time limit
+    ],
+)
+def test_the_sum_unless_running_to_the_time_limit_returns_at_least_as_much(tmp_path, terminated, returns, aggregate):
+    endings = CAL.aggregate_for_endings(write_archive_ending(tmp_path / "a.parquet", terminated, returns))
     assert (endings.episodes, endings.terminated, endings.aggregate) == (4, terminated, aggregate)
-    assert f"{terminated} of archive 1's 4 episodes terminated" in endings.describe()
+    assert f"{terminated} of archive 1's 4 episodes terminated (mean return " in endings.describe()
+    if 0 < terminated < 4:
+        assert (endings.terminated_return, endings.truncated_return) == returns
 
 
 def test_only_an_aggregate_the_user_left_out_under_every_step_rbf_scoring():
@@ -86,11 +106,11 @@ def test_only_an_aggregate_the_user_left_out_under_every_step_rbf_scoring():
         assert CAL.chosen_from_archive(config) == [], config
 
 
-def _population_after_policy_1(tmp_path, terminated, config=EVERY_STEP):
+def _population_after_policy_1(tmp_path, terminated, config=EVERY_STEP, returns=GOAL):
     """A population whose policy 1 finished with an archive whose episodes end as given, calibrated."""
     run_dir = str(tmp_path / "run")
     os.makedirs(os.path.join(run_dir, "archives"))
-    archive = write_archive_ending(os.path.join(run_dir, "archives", "archive_1.parquet"), terminated)
+    archive = write_archive_ending(os.path.join(run_dir, "archives", "archive_1.parquet"), terminated, returns)
     plan = plan_population(
         dict(config), {"num_env_steps_sampled_lifetime": 100}, SIPOPopulationSettings(num_policies=2)
     )
@@ -101,7 +121,7 @@ def _population_after_policy_1(tmp_path, terminated, config=EVERY_STEP):
 
 
 def test_a_survival_archive_gives_policy_2_the_excess_and_delta_in_its_units(tmp_path):
-    plan, manifest, archive = _population_after_policy_1(tmp_path, terminated=1)
+    plan, manifest, archive = _population_after_policy_1(tmp_path, terminated=1, returns=SURVIVAL)
     assert plan.from_archive == [CAL.AGGREGATE_SETTING]
     calibration = manifest.data[CAL.CALIBRATION]
     assert calibration[CAL.AGGREGATE_SETTING] == "excess"
