@@ -10,17 +10,15 @@ The package has one layer per folder, each importing only from the layers before
     cli.py        the rllib-sipo command
     envs/         the package's environments (imported by any layer, importing none)
 
-Importing the package is cheap: the public names below load their module on first access
-(PEP 562), and ``"SIPO"`` and the env names are registered with Ray Tune when Ray is loaded
-(:mod:`rllib_sipo.registration`).
+Importing the package is cheap and changes nothing in Ray: the public names below load their module on
+first access (PEP 562); ``"SIPO"`` and the env names are registered with Ray Tune when ``SIPOConfig`` or
+``SIPO`` is first used (:mod:`rllib_sipo.registration`).
 """
 
 from __future__ import annotations
 
 import importlib
 from typing import TYPE_CHECKING
-
-from rllib_sipo.registration import install_lazy_registration
 
 #: The package version, stated only here (setup.cfg reads it: ``version = attr: rllib_sipo.__version__``).
 __version__ = "0.1.0"
@@ -89,6 +87,3 @@ def __getattr__(name: str):
 
 def __dir__():
     return sorted(set(globals()) | set(_PUBLIC))
-
-
-install_lazy_registration()

@@ -108,15 +108,10 @@ class EpisodeMember:
 
 
 def make_inner_env(descriptor: Any, env_config: Dict[str, Any]):
-    """The user's env, created as RLlib would create it: a Tune-registered name, a class, or a Gymnasium id."""
-    from ray.rllib.env.env_context import EnvContext
-    from ray.rllib.env.utils import _gym_env_creator
-    from ray.tune.registry import ENV_CREATOR, _global_registry
+    """The user's env, created as RLlib's env runners create it: a Tune-registered name, a class or a Gymnasium id."""
+    from rllib_sipo.ray_compat import make_env_like_env_runners
 
-    context = env_config if isinstance(env_config, EnvContext) else EnvContext(dict(env_config), worker_index=0)
-    if isinstance(descriptor, str) and _global_registry.contains(ENV_CREATOR, descriptor):
-        return _global_registry.get(ENV_CREATOR, descriptor)(context)
-    return _gym_env_creator(context, descriptor)
+    return make_env_like_env_runners(descriptor, env_config)
 
 
 class JointPopulationEnv(MultiAgentEnv):

@@ -118,9 +118,7 @@ class SIPOTorchLearner(PPOTorchLearner):
     def _sipo_modules(self) -> Dict[str, Any]:
         """The SIPO modules among the learner's modules (unwrapped), by module id."""
         return {
-            mid: m.unwrapped()
-            for mid, m in self.module._rl_modules.items()
-            if hasattr(m.unwrapped(), "compute_multi_head_values")
+            mid: m.unwrapped() for mid, m in self.module.items() if hasattr(m.unwrapped(), "compute_multi_head_values")
         }
 
     @override(PPOTorchLearner)

@@ -54,6 +54,8 @@ from rllib_sipo.archives.format import read_archive_metadata, validate_archive
 from rllib_sipo.diversity.episode_diversity import PER_STEP_AGGREGATES
 from rllib_sipo.diversity.feature_scale import FEATURE_HIGH, FEATURE_LOW, range_key
 from rllib_sipo.diversity.features import FeatureSpec
+from rllib_sipo.envs.registration import register_envs
+from rllib_sipo.registration import register_algorithm
 
 
 class MapEveryAgentTo:
@@ -615,6 +617,12 @@ def lambda_spread(per_learner: Sequence[Dict[str, List[float]]]) -> Dict[str, Li
 class SIPO(PPO):
     """State-based Intrinsic-reward Policy Optimization (Tune trainable name ``"SIPO"``)."""
 
+    def __init__(self, config: Optional[SIPOConfig] = None, env=None, **kwargs):
+        # Tune keeps env names in the Ray cluster, which forgets them in a ray.init after a ray.shutdown;
+        # RLlib looks config.env up as the algorithm is built (rllib_sipo.registration).
+        register_envs()
+        super().__init__(config=config, env=env, **kwargs)
+
     @classmethod
     @override(PPO)
     def get_default_config(cls) -> SIPOConfig:
@@ -739,3 +747,13 @@ class SIPO(PPO):
                 C.CLOSEST_FRACTION: closest / batches if batches else math.nan,
             }
         return {}
+
+
+def register_with_ray() -> None:
+    """Registers ``"SIPO"`` and every env name with Tune now (idempotent): loading this module does it once,
+    and the driver again before it starts trials (:mod:`rllib_sipo.registration`)."""
+    register_algorithm(SIPO)
+
+
+# `from rllib_sipo import SIPOConfig` makes "SIPO" and the env names known to Tune.
+register_with_ray()

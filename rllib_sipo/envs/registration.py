@@ -65,7 +65,7 @@ def register_gym_envs() -> None:
 def register_envs() -> None:
     """Registers every env under its gymnasium id and its RLlib name (Tune's env registry; idempotent).
 
-    ``import rllib_sipo`` calls this as soon as Ray Tune is loaded (:mod:`rllib_sipo.registration`).
+    Loading ``SIPOConfig`` and building a ``SIPO`` algorithm call this (:mod:`rllib_sipo.registration`).
     """
     from ray.tune.registry import register_env
 

@@ -44,6 +44,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
+from rllib_sipo.algorithm.sipo import register_with_ray
 from rllib_sipo.archives import storage
 from rllib_sipo.archives.lock import RunDirectoryLock
 from rllib_sipo.archives.storage import jsonable
@@ -79,7 +80,6 @@ from rllib_sipo.population.run_layout import ARCHIVE_DIR, SUMMARY_FILE, RunLayou
 from rllib_sipo.population.signals import DriverStopped, StopSignals, ray_in_its_own_group
 from rllib_sipo.population.training_strategy import IterativeLearning, earlier_checkpoints, policy_config
 from rllib_sipo.population.tune_trial import TRAINABLE, PolicyTrials
-from rllib_sipo.registration import register_with_ray
 
 __all__ = [
     # the population

@@ -176,31 +176,29 @@ def _known_env_names() -> list:
 
 
 def _make(env: Any, env_config: Mapping[str, Any]):
+    """The env as RLlib's env runners will make it, or a spec error that names the env and the fix."""
     import gymnasium as gym
-    from ray.rllib.env.env_context import EnvContext
-    from ray.tune.registry import ENV_CREATOR, _global_registry
+    from ray.rllib.utils.error import EnvError
 
-    from rllib_sipo.registration import register_with_ray
+    from rllib_sipo.algorithm.sipo import register_with_ray
+    from rllib_sipo.ray_compat import make_env_like_env_runners
 
     register_with_ray()
-    context = EnvContext(dict(env_config), worker_index=0, num_workers=0)
-    if callable(env):
-        return env(context)
-    if isinstance(env, str) and _global_registry.contains(ENV_CREATOR, env):
-        return _global_registry.get(ENV_CREATOR, env)(context)
-    if not isinstance(env, str):
+    if not (callable(env) or isinstance(env, str)):
         raise X.ExperimentSpecError(
             f"env={env!r} is invalid: it must be an env name (RLlib or gymnasium) or an env class. "
             "Fix: e.g. env: Navigation2D."
         )
     try:
-        return gym.make(env, **dict(env_config))
-    except gym.error.Error as error:
+        return make_env_like_env_runners(env, env_config)
+    except EnvError as error:
+        if not isinstance(env, str) or not isinstance(error.__context__, gym.error.Error):
+            raise
         close = difflib.get_close_matches(env, _known_env_names(), n=3, cutoff=0.5)
         hint = f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
         raise X.ExperimentSpecError(
             f"env={env!r} does not exist: it is neither registered with RLlib (ray.tune.registry.register_env) nor "
-            f"a gymnasium id ({error}).{hint} Fix: use a registered name, e.g. Navigation2D, GridWorld, "
+            f"a gymnasium id ({error.__context__}).{hint} Fix: use a registered name, e.g. Navigation2D, GridWorld, "
             "CooperativeLandmarks, or a gymnasium id such as CartPole-v1, or register your env first."
         ) from None
 

@@ -28,10 +28,11 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import threading
 from contextlib import contextmanager
 from typing import Iterator, Optional
+
+from rllib_sipo.ray_compat import local_ray_in_new_session
 
 #: Exit status of a driver stopped by each signal (128 + the signal number, as shells report it).
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -117,25 +118,6 @@ class StopSignals:
 @contextmanager
 def ray_in_its_own_group() -> Iterator[None]:
     """Around ``ray.init``: the processes of a Ray it starts here lead a session of their own (see the
-    module docstring); joining a running cluster starts none, so nothing changes then.
-
-    Only where the kernel kills Ray's processes with their parent (Linux ``PR_SET_PDEATHSIG``, Ray's
-    "kernel fate-sharing"): elsewhere Ray's reaper cleans up by process group, which must stay the driver's.
-    """
-    from ray._private import services, utils
-
-    if not sys.platform.startswith("linux") or not utils.detect_fate_sharing_support():
+    module docstring); joining a running cluster starts none, so nothing changes then."""
+    with local_ray_in_new_session():
         yield
-        return
-    original = services.ConsolePopen
-
-    class _OwnSessionPopen(original):  # Ray looks this name up for every process it starts
-        def __init__(self, *args, **kwargs):
-            kwargs.setdefault("start_new_session", True)
-            super().__init__(*args, **kwargs)
-
-    services.ConsolePopen = _OwnSessionPopen
-    try:
-        yield
-    finally:
-        services.ConsolePopen = original

@@ -26,6 +26,7 @@ from rllib_sipo.population.experiment import SIPOPopulationSettings, build_sipo_
 from rllib_sipo.population.restart_attempts import RestartAttempts
 from rllib_sipo.population.run_layout import RunLayout
 from rllib_sipo.population.signals import DriverStopped, StopSignals
+from rllib_sipo.ray_compat import tuner_restoring_checkpoint
 
 TRAINABLE = "SIPO"
 
@@ -218,10 +219,8 @@ class PolicyTrials:
                 num_to_keep=self.settings.checkpoint_num_to_keep,
             ),
         )
-        # Tune's `tune.run(restore=...)`, reached through the Tuner's pass-through: the new trial starts from
-        # that checkpoint (RLlib's state holds the iteration and the lifetime step counters).
-        tuner_kwargs = {"restore": restore_from} if restore_from else None
-        return tune.Tuner(TRAINABLE, param_space=config, run_config=run_config, _tuner_kwargs=tuner_kwargs)
+        # The new trial starts from that checkpoint (RLlib's state holds the iteration and the step counters).
+        return tuner_restoring_checkpoint(TRAINABLE, config, run_config, restore_from)
 
     def _set_damaged_aside(self, index: int, experiment_path: str, problem: str) -> Optional[str]:
         """Moves a Tune experiment that cannot be restored aside (``policy_<i>.damaged``, never deleted),

@@ -16,7 +16,7 @@ import torch
 from ray.rllib.core import DEFAULT_MODULE_ID
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.registration import register_with_ray
+from rllib_sipo.algorithm.sipo import register_with_ray
 from tests.position_archives import write_position_archive
 from tests.tiny import tiny_config
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -18,8 +19,8 @@ import pytest
 PACKAGE_DIR = Path(__file__).resolve().parents[2] / "rllib_sipo"
 LAYERS = ["baselines", "diversity", "archives", "algorithm", "population", "evaluation", "cli", "command", "__main__"]
 ASIDE = {"envs"}
-#: Glue that names the algorithm for Ray Tune (the lazy registration hooks): any layer may call it.
-GLUE = {"registration"}
+#: Glue any layer may call: naming the algorithm for Ray Tune, and the one home of Ray's private API.
+GLUE = {"registration", "ray_compat"}
 
 
 def module_name(path: Path) -> str:
@@ -148,3 +149,23 @@ def test_module_loads_no_ray(module):
     )
     ray_modules = [line for line in out.stderr.splitlines() if line.rsplit("|", 1)[-1].strip().split(".")[0] == "ray"]
     assert not ray_modules, f"{module} imports Ray: {ray_modules[:3]}"
+
+
+def test_importing_the_package_and_its_math_changes_neither_the_import_system_nor_rays_hooks():
+    """No global import hook and no hook in Ray's private post-``ray.init`` list (registration is explicit)."""
+    code = textwrap.dedent("""
+        import sys
+        import ray.rllib
+        import ray._private.worker as worker
+        from ray.tune import registry
+        before = (list(sys.meta_path), list(worker._post_init_hooks))
+        import rllib_sipo
+        import rllib_sipo.diversity
+        from rllib_sipo.diversity import calibration, episode_diversity, rbf, wasserstein
+        from rllib_sipo import SIPOConfig
+        after = (list(sys.meta_path), list(worker._post_init_hooks))
+        print(before == after)
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.split() == ["True"]

@@ -54,14 +54,16 @@ CHECK = """
 
 def test_tune_finds_sipo_when_the_package_is_imported_before_ray():
     out = run_python(
-        "import sys\nimport rllib_sipo\nassert 'ray' not in sys.modules\nfrom ray import tune\n"
-        + textwrap.dedent(CHECK)
+        "import sys\nimport rllib_sipo\nassert 'ray' not in sys.modules\nfrom rllib_sipo import SIPOConfig\n"
+        "from ray import tune\n" + textwrap.dedent(CHECK)
     )
     assert out.split() == ["rllib_sipo.algorithm.sipo", "True"]
 
 
 def test_tune_finds_sipo_when_ray_is_imported_first():
-    out = run_python("from ray import tune\nimport ray.rllib\nimport rllib_sipo\n" + textwrap.dedent(CHECK))
+    out = run_python(
+        "from ray import tune\nimport ray.rllib\nfrom rllib_sipo import SIPOConfig\n" + textwrap.dedent(CHECK)
+    )
     assert out.split() == ["rllib_sipo.algorithm.sipo", "True"]
 
 
@@ -80,15 +82,21 @@ def test_readme_tuner_call_builds_with_the_registered_names():
     assert out.split()[0] == "SIPO"
 
 
-def test_env_names_survive_a_ray_restart():
-    """Tune's registry lives in the cluster's key-value store: a new ``ray.init`` must see the names again."""
+def test_sipo_and_the_env_names_survive_a_ray_restart():
+    """Tune's registry lives in the cluster's key-value store, which a new ``ray.init`` starts empty: the
+    trainable name still resolves (RLlib's table of algorithms) and building a SIPO algorithm registers the
+    env names again."""
     out = run_python("""
         import ray
-        import rllib_sipo
-        from ray.tune.registry import ENV_CREATOR, _global_registry
+        from ray.tune.registry import ENV_CREATOR, _global_registry, get_trainable_cls
+        from rllib_sipo import SIPOConfig
+        config = SIPOConfig().environment("Navigation2D", env_config={"num_landmarks": 3}).env_runners(num_env_runners=0)
         for _ in range(2):
             ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
+            print(get_trainable_cls("SIPO").__name__)
+            algo = config.build_algo()
             print(_global_registry.contains(ENV_CREATOR, "Navigation2D"))
+            algo.stop()
             ray.shutdown()
     """)
-    assert out.split() == ["True", "True"]
+    assert out.split() == ["SIPO", "True", "SIPO", "True"]
