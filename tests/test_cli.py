@@ -227,6 +227,7 @@ def test_tuned_examples_parse_and_build():
 
 
 # --- training through the CLI ---------------------------------------------------------------------
+@pytest.mark.slow
 def test_cli_trains_two_policy_population(tmp_path):
     path = write_experiment(tmp_path, name="two")
     result = run_cli("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
@@ -278,6 +279,7 @@ def test_cli_trains_two_policy_population(tmp_path):
     assert summary.returncode == 0 and "archives/archive_1.parquet" in summary.stdout
 
 
+@pytest.mark.slow
 def test_kill_after_policy_1_then_rerun_finishes_policy_2_untouched_1(tmp_path):
     path = write_experiment(tmp_path, name="killed", stop=1000)
     run_dir = str(tmp_path / "out" / "killed")
@@ -311,6 +313,7 @@ def test_kill_after_policy_1_then_rerun_finishes_policy_2_untouched_1(tmp_path):
     assert second[M.EVENTS][-1][M.EVENT_NAME] == M.EVENT_FINISHED
 
 
+@pytest.mark.slow
 def test_kill_mid_training_resumes_from_latest_checkpoint(tmp_path):
     path = write_experiment(tmp_path, name="mid", stop=2000, num_policies=1, checkpoint_frequency=1)
     run_dir = str(tmp_path / "out" / "mid")
@@ -384,6 +387,7 @@ def wait_for(condition, process, timeout=TIMEOUT_S):
     raise AssertionError("timed out")
 
 
+@pytest.mark.slow
 def test_second_driver_is_refused_at_once_and_sigterm_stops_the_first_which_resumes(tmp_path):
     path = write_experiment(tmp_path, name="locked", stop=3000, num_policies=1, checkpoint_frequency=1)
     run_dir = str(tmp_path / "out" / "locked")
@@ -418,6 +422,7 @@ def test_second_driver_is_refused_at_once_and_sigterm_stops_the_first_which_resu
     assert events[:3] == [M.EVENT_STARTED, M.EVENT_INTERRUPTED, M.EVENT_RESUMED] and events[-1] == M.EVENT_FINISHED
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_an_archive_is_collected_stops_and_the_rerun_collects_it(tmp_path):
     """Seen failing before StopSignals: the SIGINT was swallowed by Tune's handler and the run exited 0."""
     path = write_experiment(tmp_path, name="collect", stop=400, num_policies=1, checkpoint_frequency=5)
@@ -503,6 +508,7 @@ def check_chained_kills(tmp_path, kills, seed):
         assert [e[M.EVENT_NAME] for e in record[M.EVENTS]].count(M.EVENT_TRAINED) == 1, record[M.EVENTS]
 
 
+@pytest.mark.slow
 def test_two_random_sigkills_then_the_rerun_finishes_intact(tmp_path):
     check_chained_kills(tmp_path, kills=2, seed=1)
 

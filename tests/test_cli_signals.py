@@ -34,6 +34,7 @@ def wait_for(condition, process, timeout=TIMEOUT_S, poll_s=0.1):
     raise AssertionError("timed out")
 
 
+@pytest.mark.slow
 def test_sigterm_to_the_process_group_stops_within_seconds_and_the_rerun_resumes(tmp_path):
     """Seen failing before: the group SIGTERM killed Ray's GCS, the driver waited 60 s for it and exited 1,
     with no resume line and no ``interrupted`` event."""

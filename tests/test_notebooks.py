@@ -119,6 +119,7 @@ def test_committed_diversity_measures_show_table_2():
         assert row in stdout
 
 
+@pytest.mark.slow
 def test_quickstart_trains_evaluates_and_shows_the_plots(tmp_path, monkeypatch):
     notebook = execute("quickstart.ipynb", tmp_path, monkeypatch)
     run_dir = tmp_path / f"sipo_quickstart_{TINY_STEPS}"

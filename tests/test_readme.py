@@ -10,8 +10,9 @@
   ``--stop`` replaced by :data:`SMOKE_STOP`, ``--num-policies`` by :data:`SMOKE_POLICIES` and
   :data:`tests.tiny.TINY_TRAINING` merged into its ``--config`` (``rllib-sipo train``), ``--episodes``
   :data:`SMOKE_EPISODES` (``rllib-sipo evaluate``), or the benchmark's own size options (:data:`BENCHMARK_SMOKE_ARGS`, appended: argparse keeps the last
-  value). The benchmark smoke runs take a minute or more each on 2 cores and are marked ``slow``
-  (``pytest -m slow``); every other command runs in the default suite.
+  value). The benchmark smoke runs take a minute or more each on 2 cores, and the guide's baseline
+  populations (:data:`SLOW_GUIDE_COMMANDS`) about 40 s: they are marked ``slow`` (``pytest -m slow``); every
+  other command, the README's and Getting started's all included, runs in the default suite.
   They run in the order the docs show them, all in one scratch directory that is also ``$HOME`` (so
   ``~/ray_results`` lands there), with ``tuned_examples/`` and ``benchmarks/`` linked in.
 
@@ -498,10 +499,21 @@ EXPECTED_OUTPUT = {
 }
 
 
+#: Commands of the guide pages (not the README or Getting started) whose smoke run trains a population, 35-40 s
+#: each: they run with ``pytest -m slow``, so that the default suite stays under 20 minutes on 2 cores.
+SLOW_GUIDE_COMMANDS = (
+    "rllib-sipo train file tuned_examples/navigation_4_ce.yaml",
+    "rllib-sipo train file tuned_examples/navigation_4_rspo.yaml",
+    "rllib-sipo train file tuned_examples/navigation_4_pbt.yaml",
+)
+
+
 def _marked(command: str):
-    """Benchmark smoke runs take a minute or more each on 2 cores: they run with ``pytest -m slow``."""
+    """Benchmark smoke runs take a minute or more each on 2 cores, and the guide's baseline populations
+    about 40 s: they run with ``pytest -m slow``."""
     script = next((w for w in shlex.split(command) if w.startswith("benchmarks/")), None)
-    marks = [pytest.mark.slow] if script in BENCHMARK_SMOKE_ARGS else []
+    slow = script in BENCHMARK_SMOKE_ARGS or command in SLOW_GUIDE_COMMANDS
+    marks = [pytest.mark.slow] if slow else []
     return pytest.param(command, marks=marks, id=command[:60])
 
 

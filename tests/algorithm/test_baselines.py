@@ -171,6 +171,7 @@ def test_dipg_acts_against_the_closest_archive(tmp_path, near_first):
         algo.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "option",
     [

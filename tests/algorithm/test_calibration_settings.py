@@ -27,7 +27,7 @@ def test_auto_is_accepted_before_archives_and_refused_with_them():
     [
         (
             {"diversity_aggregate": "median"},
-            r"diversity_aggregate='median' is invalid: it must be one of \['mean', 'sum'\]",
+            r"diversity_aggregate='median' is invalid: it must be one of \['mean', 'sum', 'excess'\]",
         ),
         ({"lambda_lr_scale": "relative"}, r"lambda_lr_scale='relative' is invalid: it must be one of"),
         ({"lambda_lr_scale": "delta", "delta": 0, "diversity_measure": "wd", **ARCHIVES}, "divides the dual step by"),

@@ -20,6 +20,9 @@ from rllib_sipo.algorithm.sipo import register_with_ray
 from tests.position_archives import write_position_archive
 from tests.tiny import tiny_config
 
+#: Several Ray restarts with 6 CPUs and remote actors: about a minute on 2 cores (``pytest -m slow``).
+pytestmark = pytest.mark.slow
+
 BATCH_PER_LEARNER = 100
 NUM_LEARNERS = 2
 ITERATIONS = 3

@@ -1,3 +1,4 @@
+import pytest
 """A tiny CE population (the paper's CE ablation) through the driver: policy 2's intrinsic rewards come
 from policy 1's log-probabilities, read from the checkpoint the manifest records.
 
@@ -25,6 +26,7 @@ STOP = {"num_env_steps_sampled_lifetime": 400}
 CE = {"diversity_measure": "ce", "intrinsic_reward_at": "every_step", "diversity_aggregate": "mean"}
 
 
+@pytest.mark.slow
 def test_ce_population_scores_policy_2_with_policy_1(ray_session, tmp_path):
     from ray.rllib.core.rl_module.rl_module import RLModule
 

@@ -82,6 +82,7 @@ def trial_results(run_dir, record):
         return [json.loads(line) for line in handle]
 
 
+@pytest.mark.slow
 def test_population_on_three_nodes_with_a_uri_run_directory(cluster, tmp_path):
     _, nodes = cluster
     run_dir = tmp_path / "run"

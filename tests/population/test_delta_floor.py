@@ -39,6 +39,7 @@ def one_spot_archive(rng, n=20, centre=(0.5, -0.3), spread=0.01):
     return [np.asarray(centre) + spread * rng.standard_normal((1, 2)) for _ in range(n)]
 
 
+@pytest.mark.slow
 def test_wd_floor_is_far_above_the_self_spread_of_one_spot_and_below_another_landmark():
     rng = np.random.default_rng(0)
     archive = one_spot_archive(rng)
@@ -53,6 +54,7 @@ def test_wd_floor_is_far_above_the_self_spread_of_one_spot_and_below_another_lan
     assert chosen.delta == floor and "critic's D of archive 1 moved by" in chosen.describe()
 
 
+@pytest.mark.slow
 def test_wd_floor_grows_with_the_kernel_width():
     rng = np.random.default_rng(1)
     archive = one_spot_archive(rng)

@@ -138,6 +138,7 @@ def test_enospc_in_a_manifest_save_exits_1_with_the_message_and_keeps_the_last_m
     assert record[M.STATUS] == M.STATUS_FINISHED and record[M.ENV_STEPS] == 400
 
 
+@pytest.mark.slow
 def test_enospc_in_a_sweeps_own_manifest_exits_1_with_the_message_and_the_rerun_trains(tmp_path):
     """A full disk outside any population's driver: the sweep's own ``sweep.json`` (the CLI's last branch)."""
     config = {**TINY_CONFIG, "delta": {"grid_search": [-0.1, -0.2]}}
@@ -180,6 +181,7 @@ def _killed_after_the_second_checkpoint(tmp_path, name: str, registered: bool = 
     return run_dir, experiment, command
 
 
+@pytest.mark.slow
 def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_its_checkpoint(tmp_path):
     run_dir, experiment, command = _killed_after_the_second_checkpoint(tmp_path, "cut")
     (state,) = glob.glob(os.path.join(experiment, "experiment_state-*.json"))
@@ -211,6 +213,7 @@ def test_a_truncated_experiment_state_is_set_aside_and_the_policy_restarts_from_
     assert final["training_iteration"] == 4 and final["iterations_since_restore"] <= 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["cut", "removed"])
 def test_an_intact_state_whose_newest_checkpoint_is_cut_short_restarts_from_the_one_before(tmp_path, damage):
     """Tune's state is whole but the checkpoint it would resume from (its latest registered one) is not (a

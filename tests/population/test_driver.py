@@ -278,6 +278,7 @@ def test_sipo_config_input_records_only_its_non_default_settings():
     assert as_dict == {"env": "Navigation2D", "env_config": {"num_landmarks": 3}, "delta": 0.7, "lr": 1e-3}
 
 
+@pytest.mark.slow
 def test_sweep_trains_one_population_per_sample_and_writes_the_table(ray_session, tmp_path):
     config = dict(TINY, delta=tune.grid_search([-0.1, -0.6]), alpha=tune.choice([0.5]))
     sweep_dir = str(tmp_path / "sweep")
@@ -423,6 +424,7 @@ def test_population_table_has_one_row_per_policy():
     assert row_2[:2] == ["2", "running"] and "0.2" in row_2 and "-0.05" in row_2 and "active" in row_2
 
 
+@pytest.mark.slow
 def test_population_with_remote_env_runners(ray_session, tmp_path):
     run_dir = str(tmp_path / "remote")
     result = driver.train_population(dict(TINY, num_env_runners=1), 1, run_dir, STOP, **KWARGS)

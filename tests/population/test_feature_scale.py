@@ -59,6 +59,7 @@ def test_a_bounded_observation_space_is_the_scale(ray_session, tmp_path):
     assert any(e[M.EVENT_NAME] == FS.EVENT_FEATURE_SCALE for e in policy_1[M.EVENTS])
 
 
+@pytest.mark.slow
 def test_an_unbounded_space_takes_policy_1s_training_range_and_a_resume_reuses_it(unbounded_env, tmp_path, monkeypatch):
     run_dir = str(tmp_path / "run")
     config = {**MINMAX, "env": unbounded_env}

@@ -53,6 +53,7 @@ def test_with_fixed_hash_seed_adds_the_variable_and_keeps_the_rest(monkeypatch):
     assert with_fixed_hash_seed() == {"env_vars": {HASH_SEED_VARIABLE: "9"}}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("driver_seed, worker_seed", [(None, "0"), ("5", "5")])
 def test_workers_hash_with_the_fixed_seed_whatever_the_driver_drew(driver_seed, worker_seed):
     expected = _python(LOCAL_PROBE, worker_seed)

@@ -93,6 +93,7 @@ def test_runner_refuses_bad_max_concurrent(value):
         parallel.run_concurrently([], value)
 
 
+@pytest.mark.slow
 def test_concurrent_sweep_trains_populations_at_once_then_resumes_them(ray_session, tmp_path, capsys):
     config = dict(TINY, delta=tune.grid_search([-0.1, -0.6]))
     sweep_dir = str(tmp_path / "sweep")

@@ -128,6 +128,7 @@ INFEASIBLE = {**TINY, "delta": -1e-6, "lambda_init": 1.0, "lambda_max": 1.0, "se
 BUDGET = {STEPS: 1600}  # 8 iterations of 200 steps
 
 
+@pytest.mark.slow
 def test_an_infeasible_attempt_is_abandoned_and_the_policy_retrains_within_its_budget(ray_session, tmp_path):
     run_dir = str(tmp_path / "run")
     kwargs = dict(archive_episodes=4, restart_infeasible=1, restart_patience=2, progress_output=False)
@@ -177,6 +178,7 @@ def test_restarts_with_delta_auto_train_policy_1_before_delta_is_chosen(ray_sess
     assert first[M.STATUS] == M.STATUS_FINISHED and not first.get(M.RESTARTS)
 
 
+@pytest.mark.slow
 def test_a_kill_during_the_second_attempt_resumes_it_and_keeps_the_abandoned_one(tmp_path):
     """SIGKILL of the CLI's process group once policy 2's second attempt has a checkpoint: the rerun resumes
     that attempt (its seed, its share of the budget, from its checkpoint), neither abandoning it again nor

@@ -1,3 +1,4 @@
+import pytest
 """What a rerun of `rllib-sipo train` does with a finished policy whose files were deleted (issue 27, 9).
 
 Seen failing before: a finished policy whose final checkpoint directory was deleted was skipped without
@@ -14,6 +15,7 @@ from rllib_sipo.population import manifest as M
 from tests.test_cli import load_manifest, run_cli, write_experiment
 
 
+@pytest.mark.slow
 def test_a_deleted_checkpoint_is_reported_and_a_deleted_archive_exits_2(tmp_path):
     path = write_experiment(tmp_path, name="damage", stop=400, num_policies=1, checkpoint_frequency=1)
     run_dir = str(tmp_path / "out" / "damage")
