@@ -1,4 +1,3 @@
-import pytest
 """A tiny CE population (the paper's CE ablation) through the driver: policy 2's intrinsic rewards come
 from policy 1's log-probabilities, read from the checkpoint the manifest records.
 
@@ -11,6 +10,7 @@ import copy
 import math
 
 import numpy as np
+import pytest
 from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.columns import Columns
 

@@ -1,4 +1,3 @@
-import pytest
 """What a rerun of `rllib-sipo train` does with a finished policy whose files were deleted (issue 27, 9).
 
 Seen failing before: a finished policy whose final checkpoint directory was deleted was skipped without
@@ -9,6 +8,8 @@ a word (only `evaluate` noticed, later), and a missing archive exited 1, which t
 import json
 import os
 import shutil
+
+import pytest
 
 from rllib_sipo import cli
 from rllib_sipo.population import manifest as M
