@@ -413,7 +413,8 @@ TASKS = {
         make_cartpole,
         {**PPO_DEFAULTS, "diversity_features": [0]},
         _cartpole_episode_strategy,
-        steps_per_policy=150000,
+        # At 150k, policy 1 (plain PPO) held the pole to 475 in 10-50% of its archive episodes on seeds 0-3.
+        steps_per_policy=300000,
         num_policies=3,
     ),
     "mpe2-spread": Task(
