@@ -295,6 +295,19 @@ def rerun_summary(run_dir: str, sessions_before: int) -> str:
     return "; ".join(parts)
 
 
+def run_provenance(argv, started: float, duration: float, footprint: int) -> str:
+    """One paragraph for the results page: the command, the commit, the machine and its load, and when."""
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+    args = " ".join(sys.argv[1:] if argv is None else argv)
+    when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(started)) + time.strftime(" to %H:%M UTC", time.gmtime())
+    return (
+        f"`python benchmarks/chaos.py {args}` at commit `{commit.stdout.strip() or 'unknown'}`, {when}, on "
+        f"{os.cpu_count()} cores (load average at the end {load}); the uninterrupted run took {duration:.1f} s and "
+        f"wrote {footprint / 2**20:.2f} MiB."
+    )
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=int, default=20, help="number of interrupted runs (default 20)")
@@ -397,13 +410,14 @@ def main(argv=None) -> int:
             with open(args.markdown, "w") as handle:
                 handle.write(markdown_table(headers, rows) + "\n")
     table = markdown_table(headers, rows)
+    provenance = run_provenance(argv, started, duration, footprint)
     print()
     print(table)
     summary = f"{args.trials - failures}/{args.trials} trials recovered completely (run directories in {workdir})"
     print(summary)
     if args.markdown:
         with open(args.markdown, "w") as handle:
-            handle.write(table + "\n\n" + summary + "\n")
+            handle.write(provenance + "\n\n" + table + "\n\n" + summary + "\n")
     return 1 if failures else 0
 
 
