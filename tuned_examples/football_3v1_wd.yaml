@@ -34,12 +34,11 @@ football-3v1-wd:
       scenario: academy_3_vs_1_with_keeper
     seed: 0
     num_env_runners: 2
+    recurrent_layer: gru        # the paper's GRU policy and critic (App. D.2); sets use_lstm
     model_config:
       fcnet_hiddens: [64]
       fcnet_activation: relu
       vf_share_layers: false
-      use_lstm: true
-      sipo_recurrent_layer: gru
       lstm_cell_size: 64
       max_seq_len: 10
     train_batch_size_per_learner: 9600

@@ -17,8 +17,8 @@ accurate baseline. The module also owns everything SIPO must checkpoint with the
 
 Buffers and submodules are part of ``state_dict``, so ``save_to_path``/``from_checkpoint`` restore
 them exactly. The critics are training-only (``get_non_inference_attributes``) and never shipped to
-env runners. MLP by default; set ``model_config={"use_lstm": True, "sipo_recurrent_layer": "gru",
-"lstm_cell_size": 64}`` for the paper's GRU (App. D.2).
+env runners. MLP by default; the setting ``recurrent_layer="gru"`` (which ``SIPOConfig`` passes in the model
+config, with ``use_lstm``) builds the paper's GRU (App. D.2).
 """
 
 from __future__ import annotations

@@ -54,6 +54,8 @@ CONSTRAINED_MEASURES = ("rbf", "wd", "ce")
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
 LAMBDA_LR_SCALES = ("absolute", "delta")
+#: The recurrent encoders ``recurrent_layer`` builds (App. D.2: a GRU).
+RECURRENT_LAYERS = ("gru", "lstm")
 
 
 @dataclass
@@ -107,6 +109,7 @@ class SIPOSettings:
     archive_max_states: Optional[int] = 20000
     shared_policy: Optional[str] = None
     pbt_members: int = 0
+    recurrent_layer: Optional[str] = None
 
 
 SIPO_SETTING_NAMES = tuple(f.name for f in dataclasses.fields(SIPOSettings))
@@ -174,6 +177,19 @@ def _choice(allowed: Sequence[str]) -> Callable:
     def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
         if not isinstance(value, str) or value not in allowed:
             raise _error(name, value, f"it must be one of {list(allowed)}", f"set {name} to one of {list(allowed)}")
+
+    return check
+
+
+def _optional_choice(allowed: Sequence[str], *, none_means: str) -> Callable:
+    def check(name: str, value: Any, values: Mapping[str, Any]) -> None:
+        if value is not None and (not isinstance(value, str) or value not in allowed):
+            raise _error(
+                name,
+                value,
+                f"it must be one of {list(allowed)} or None ({none_means})",
+                f"set {name} to one of {list(allowed)}, or leave it out",
+            )
 
     return check
 
@@ -643,6 +659,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "archive_max_states": _integer(1, "pass an int such as 20000", none_means="every state"),
     "shared_policy": _check_shared_policy,
     "pbt_members": _check_pbt_members,
+    "recurrent_layer": _optional_choice(RECURRENT_LAYERS, none_means="RLlib's model_config decides: an MLP by default"),
 }
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import warnings
 from typing import Any, Dict, List, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -244,6 +245,7 @@ class SIPOConfig(PPOConfig):
         archive_max_states: Optional[int] = NotProvided,
         shared_policy: Optional[str] = NotProvided,
         pbt_members: int = NotProvided,
+        recurrent_layer: Optional[str] = NotProvided,
         **kwargs,
     ) -> "SIPOConfig":
         """Sets the training related configuration: SIPO's settings, then PPO's.
@@ -385,6 +387,10 @@ class SIPOConfig(PPOConfig):
                 and WD critics; rllib_sipo.algorithm.joint_population). No archives; delta and alpha
                 numbers; feature_bounds or feature_normalization="none". Give the run M x a policy's
                 IL env steps (the population driver does) for IL's total budget.
+            recurrent_layer: None = the encoder RLlib's ``model_config`` asks for (an MLP by default);
+                "gru" = the paper's recurrent policy and critic (App. D.2: a GRU encoder), "lstm" = an LSTM.
+                Sets ``model_config`` ``use_lstm=True`` (its ``lstm_cell_size``, ``max_seq_len`` apply).
+                Replaces ``model_config={"sipo_recurrent_layer": ...}``, still read with a DeprecationWarning.
             **kwargs: PPO's and RLlib's training settings, forwarded to ``PPOConfig.training()``.
 
         Returns:
@@ -509,6 +515,7 @@ class SIPOConfig(PPOConfig):
             C.MODEL_FEATURE_DIM: self.stacked_feature_dim() if self.num_archives else 0,
             C.MODEL_USE_WD: self.diversity_measure == "wd" and self.wd_estimator == "critic",
             C.MODEL_WD_HIDDEN: tuple(self.wd_critic_hidden),
+            **({"use_lstm": True, C.MODEL_RECURRENT_LAYER: self.recurrent_layer} if self.recurrent_layer else {}),
         }
 
     @override(PPOConfig)
@@ -539,11 +546,24 @@ class SIPOConfig(PPOConfig):
             check_ppo_settings(ppo_settings_of(self))
         super().validate()
         self._validate_sipo_settings()
+        self._warn_old_recurrent_layer_key()
         self._validate_shared_policy()
         if self.env_runner_cls is None and self.is_multi_agent:
             # RLlib's MultiAgentEnvRunner re-validates every finished episode after every env step;
             # ours converts each once (same episodes, faster; rllib_sipo.algorithm.env_runner).
             self.env_runner_cls = SIPOMultiAgentEnvRunner
+
+    def _warn_old_recurrent_layer_key(self) -> None:
+        """``model_config={"sipo_recurrent_layer": ...}`` was the only user knob outside the settings."""
+        old = self.model_config.get(C.MODEL_RECURRENT_LAYER)
+        if old is not None and self.recurrent_layer is None:
+            warnings.warn(
+                f"model_config {{'{C.MODEL_RECURRENT_LAYER}': {old!r}}} is deprecated and goes in the next release: "
+                f"use .training(recurrent_layer={old!r}) (YAML: config: {{recurrent_layer: {old}}}), which also "
+                "sets use_lstm=True.",
+                DeprecationWarning,
+                stacklevel=3,
+            )
 
     def _validate_shared_policy(self) -> None:
         """``shared_policy`` replaces ``policies``: a ``multi_agent(policies=...)`` naming other modules

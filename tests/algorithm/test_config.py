@@ -424,6 +424,7 @@ VALUES = {
     "pbt_members": st.one_of(st.just(0), st.integers(2, 64)).map(
         lambda v: ({"pbt_members": v}, {"delta": 1.0, "feature_normalization": "none"})
     ),
+    "recurrent_layer": st.sampled_from([None, "gru", "lstm"]).map(lambda v: ({"recurrent_layer": v}, {})),
 }
 
 
