@@ -6,18 +6,20 @@ keeps that restart from doubling every command's start-up.
 
 SIGINT and SIGTERM are the driver's from right after that restart on (an ``exec`` resets handlers): a
 signal while the CLI's modules load, the command's first seconds, prints the same one line as later and
-returns 130 / 143, instead of a ``KeyboardInterrupt`` traceback (SIGINT) or a silent death (SIGTERM).
+returns 130 / 143, instead of a ``KeyboardInterrupt`` traceback (SIGINT) or a silent death (SIGTERM); and
+after the command returned, while Ray's and Tune's exit handlers run, the same line and exit status at once.
 """
 
 import sys
 
 from rllib_sipo.population.hash_seed import restart_with_fixed_hash_seed
-from rllib_sipo.population.signals import DriverStopped, StopSignals
+from rllib_sipo.population.signals import DriverStopped, StopSignals, exit_at_once_on_a_late_signal
 
 
 def main() -> int:
     """Runs the command line of this process (see :func:`rllib_sipo.cli.main`); returns its exit code."""
     restart_with_fixed_hash_seed()  # archives are collected in this process: the same agent order every run
+    exit_at_once_on_a_late_signal()  # what every StopSignals below restores: also Ray's exit handlers are covered
     with StopSignals() as signals:
         signals.where = "while starting"
         try:

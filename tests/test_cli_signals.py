@@ -10,6 +10,8 @@ import glob
 import os
 import signal
 import subprocess
+import sys
+import textwrap
 import time
 
 import psutil
@@ -105,3 +107,26 @@ def test_a_signal_while_the_command_loads_gives_one_line_and_its_exit_code(tmp_p
     assert lines and lines[0].startswith(f"rllib-sipo: interrupted: stopped by {signal.Signals(number).name}")
     assert "Rerun the same command" in lines[0] and len(lines) == 1
     assert "Started a local Ray instance" not in output
+
+
+@pytest.mark.parametrize("number, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_after_the_command_returned_gives_one_line_and_its_exit_code(number, code):
+    """While Ray's and Tune's exit handlers run, after the command's own handlers were restored.
+
+    Seen failing before (``benchmarks/chaos.py``, a SIGTERM 38.5 s into a 39.9 s run): exit -15, no line.
+    Here an exit handler of the process sends the signal, where Ray's shutdown handlers would be."""
+    script = textwrap.dedent(f"""
+        import atexit, os, time
+        from rllib_sipo.population.signals import StopSignals, exit_at_once_on_a_late_signal
+        exit_at_once_on_a_late_signal()
+        with StopSignals():
+            pass  # a command ran, and its handlers were restored when it returned
+        atexit.register(lambda: (os.kill(os.getpid(), {int(number)}), time.sleep(30)))
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert result.returncode == code, (result.returncode, result.stderr[-2000:])
+    name = signal.Signals(number).name
+    assert result.stderr.strip() == (
+        f"rllib-sipo: interrupted: stopped by {name} while exiting. Rerun the same command to resume: "
+        "finished policies are kept, the interrupted one continues."
+    )

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from typing import Iterator, Optional
@@ -113,6 +114,27 @@ class StopSignals:
                 sigint_came = tune_catches_sigint and signal.getsignal(signal.SIGINT) == self._handle
                 signal.signal(signal.SIGINT, self._handle)
                 self.received = self._pending or (signal.SIGINT if sigint_came else None)
+
+
+def exit_at_once_on_a_late_signal() -> None:
+    """Installs the process's last SIGINT/SIGTERM handlers: one line on stderr and exit 130 / 143 at once.
+
+    A command's :class:`StopSignals` restores the handlers it found when it ends, and after it the process
+    still runs Ray's and Tune's exit handlers (a second or more); a SIGTERM there killed it silently (exit
+    -15) although the run directory was complete. Installed first, these are what every ``StopSignals``
+    restores, so no moment of the process is without a handler. ``os._exit``: the run directory holds
+    everything, and the exit handlers left only clean up after Ray.
+    """
+
+    def handle(signum, frame) -> None:
+        name = signal.Signals(signum).name
+        sys.stderr.write(f"rllib-sipo: interrupted: stopped by {name} while exiting. {RESUME_HINT}\n")
+        sys.stderr.flush()
+        os._exit(EXIT_CODES.get(signum, 128 + signum))
+
+    if threading.current_thread() is threading.main_thread():
+        for number in StopSignals.SIGNALS:
+            signal.signal(number, handle)
 
 
 @contextmanager
