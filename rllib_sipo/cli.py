@@ -25,7 +25,7 @@ from typing import List, Optional
 from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import defaults as evaluation_defaults
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
-from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, ray_in_its_own_group
+from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, init_ray
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
@@ -468,8 +468,6 @@ def check_run_directory(run_dir: str, sample_names: Optional[List[str]] = None) 
 
 
 def _init_ray(args) -> None:
-    import ray
-
     verbose = _option(args, "verbose", 1)
     kwargs = {"include_dashboard": False, "log_to_driver": verbose >= 2}
     address = _option(args, "ray_address") or os.environ.get("RAY_ADDRESS")
@@ -481,8 +479,7 @@ def _init_ray(args) -> None:
         kwargs["address"] = "local"
         if _option(args, "num_cpus") is not None:
             kwargs["num_cpus"] = args.num_cpus
-    with ray_in_its_own_group():  # a SIGTERM to the driver's process group stops the driver, not Ray's GCS
-        ray.init(runtime_env=with_fixed_hash_seed(), **kwargs)
+    init_ray(runtime_env=with_fixed_hash_seed(), **kwargs)  # a group SIGTERM stops the driver, not Ray's GCS
 
 
 def _run_dir_of(spec) -> str:

@@ -130,3 +130,24 @@ def test_a_signal_after_the_command_returned_gives_one_line_and_its_exit_code(nu
         f"rllib-sipo: interrupted: stopped by {name} while exiting. Rerun the same command to resume: "
         "finished policies are kept, the interrupted one continues."
     )
+
+
+def test_a_sigterm_while_ray_starts_is_the_drivers_stop():
+    """``ray.init`` installs ``sys.exit(15)`` as its SIGTERM handler while it starts Ray's processes.
+
+    Seen failing before (``benchmarks/chaos.py``, a SIGTERM 5.4 s into a run): exit 15 and no message."""
+    script = textwrap.dedent("""
+        import os, signal, threading
+        import ray
+        from rllib_sipo.population.signals import DriverStopped, init_ray
+        threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()  # Ray takes seconds to start
+        try:
+            init_ray(address="local", num_cpus=1, include_dashboard=False)
+        except DriverStopped as stop:
+            print(stop.exit_code, stop.message)
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.startswith("143 stopped by SIGTERM while Ray was starting. Rerun the same command"), (
+        result.stdout
+    )

@@ -77,7 +77,7 @@ from rllib_sipo.population.population_plan import (
 from rllib_sipo.population.restart_attempts import RestartAttempts
 from rllib_sipo.population.resume import check_compatible, config_differences, verify_finished
 from rllib_sipo.population.run_layout import ARCHIVE_DIR, SUMMARY_FILE, RunLayout, archive_path, hold_run_directory
-from rllib_sipo.population.signals import DriverStopped, StopSignals, ray_in_its_own_group
+from rllib_sipo.population.signals import DriverStopped, StopSignals, init_ray
 from rllib_sipo.population.training_strategy import IterativeLearning, earlier_checkpoints, policy_config
 from rllib_sipo.population.tune_trial import TRAINABLE, PolicyTrials
 
@@ -482,5 +482,4 @@ def ensure_ray() -> None:
 
     register_with_ray()
     if not ray.is_initialized():
-        with ray_in_its_own_group():  # a SIGTERM to the driver's process group stops the driver, not Ray
-            ray.init(runtime_env=with_fixed_hash_seed())
+        init_ray(runtime_env=with_fixed_hash_seed())  # a group SIGTERM stops the driver, not Ray

@@ -143,3 +143,18 @@ def ray_in_its_own_group() -> Iterator[None]:
     module docstring); joining a running cluster starts none, so nothing changes then."""
     with local_ray_in_new_session():
         yield
+
+
+def init_ray(**kwargs) -> None:
+    """``ray.init(**kwargs)`` in its own process group (:func:`ray_in_its_own_group`), stopped by SIGTERM as the
+    driver is: ``ray.init`` installs a SIGTERM handler of its own first (``sys.exit(15)``) and keeps it while it
+    starts Ray's processes (seconds), so a SIGTERM then ended the command with exit 15 and no message."""
+    import ray
+
+    with ray_in_its_own_group():
+        try:
+            ray.init(**kwargs)
+        except SystemExit as stop:
+            if stop.code == signal.SIGTERM:
+                raise DriverStopped(signal.SIGTERM, "while Ray was starting") from None
+            raise
