@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from typing import List, Optional
 
@@ -479,7 +480,11 @@ def _init_ray(args) -> None:
         kwargs["address"] = "local"
         if _option(args, "num_cpus") is not None:
             kwargs["num_cpus"] = args.num_cpus
-    init_ray(runtime_env=with_fixed_hash_seed(), **kwargs)  # a group SIGTERM stops the driver, not Ray's GCS
+    ours = signal.getsignal(signal.SIGTERM)
+    try:
+        init_ray(runtime_env=with_fixed_hash_seed(), **kwargs)  # a group SIGTERM stops the driver, not Ray's GCS
+    finally:  # ray.init leaves its own SIGTERM handler (sys.exit(15)) behind: the driver's again
+        signal.signal(signal.SIGTERM, ours)
 
 
 def _run_dir_of(spec) -> str:
@@ -513,7 +518,7 @@ def _train(args, spec) -> int:
     lock = driver.hold_run_directory(run_dir, f"`rllib-sipo train` ({'sweep' if sweep else 'population'})")
     try:
         _init_ray(args)
-        with StopSignals():  # ray.init installed its own SIGTERM handler (sys.exit(15)): ours again
+        with StopSignals():  # the driver's handlers for the run (also if a callback replaced them)
             try:
                 return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
             finally:
