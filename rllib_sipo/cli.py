@@ -26,7 +26,7 @@ from typing import List, Optional
 from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import defaults as evaluation_defaults
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
-from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, init_ray
+from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, init_ray, shutdown_ray
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
@@ -522,9 +522,7 @@ def _train(args, spec) -> int:
             try:
                 return _train_in(run_dir, spec, sweep, verbose, kwargs, sweep_module, driver)
             finally:
-                import ray
-
-                ray.shutdown()  # here, where a signal is still reported as one, not at interpreter exit
+                shutdown_ray()  # here, where a signal is still reported as one, not at interpreter exit
     finally:
         lock.release()
 
@@ -573,13 +571,23 @@ def main(argv: Optional[List[str]] = None) -> int:
     _working_directory_on_path()
     with StopSignals():
         try:
-            return _main(build_parser().parse_args(argv))
+            code = _main(build_parser().parse_args(argv))
+            _shut_down_ray_if_started()
+            return code
         except DriverStopped as stop:
             print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
             return stop.exit_code
         except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
             print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
             return EXIT_INTERRUPTED
+
+
+def _shut_down_ray_if_started() -> None:
+    """A Ray this command started (``evaluate``, ``calibrate``) shuts down here, where a signal is still the
+    driver's stop, rather than in Ray's exit handler, where a SIGTERM killed the process silently."""
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        shutdown_ray()
 
 
 def _working_directory_on_path() -> None:

@@ -151,3 +151,23 @@ def test_a_sigterm_while_ray_starts_is_the_drivers_stop():
     assert result.stdout.startswith("143 stopped by SIGTERM while Ray was starting. Rerun the same command"), (
         result.stdout
     )
+
+
+def test_a_sigterm_while_ray_shuts_down_reaches_the_drivers_handler():
+    """Ray's shutdown (1-2 s) puts SIGTERM back to its default action part-way, at the C level.
+
+    Seen failing before (``benchmarks/chaos.py``, SIGTERM 31.5 s into a 32.6 s run, and by hand 0.3-0.8 s
+    after the last line of ``rllib-sipo train``): exit -15, no message. Here the signal comes 0.6 s into
+    the shutdown (here Ray reset the action after 0.3 s of 1.4 s)."""
+    script = textwrap.dedent("""
+        import os, signal, threading
+        import ray
+        from rllib_sipo.population.signals import shutdown_ray
+        ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
+        signal.signal(signal.SIGTERM, lambda number, frame: os._exit(43))
+        threading.Timer(0.6, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+        shutdown_ray()
+        threading.Event().wait(30)  # the timer's signal ends the process before this does
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 43, (result.returncode, result.stderr[-3000:])

@@ -145,6 +145,36 @@ def ray_in_its_own_group() -> Iterator[None]:
         yield
 
 
+#: How often :func:`shutdown_ray` puts the SIGTERM handler back while Ray shuts down.
+_HANDLER_REFRESH_S = 0.01
+
+
+def shutdown_ray() -> None:
+    """``ray.shutdown()``, with this process's SIGTERM handler kept in place while it runs.
+
+    Part-way through its 1-2 s, Ray's shutdown puts SIGTERM back to its default action at the C level
+    (Python's handler still shows in ``signal.getsignal``), so a SIGTERM then killed the driver silently
+    (exit -15; ``benchmarks/chaos.py`` found it). Ray shuts down in a helper thread while the main thread puts
+    the handler back every 10 ms, so a signal in that time is the driver's stop as at any other moment.
+    """
+    import ray
+
+    if threading.current_thread() is not threading.main_thread():
+        ray.shutdown()
+        return
+    handler = signal.getsignal(signal.SIGTERM)
+    worker = threading.Thread(target=ray.shutdown, name="ray-shutdown")
+    worker.start()
+    try:
+        while worker.is_alive():
+            if handler is not None:
+                signal.signal(signal.SIGTERM, handler)
+            worker.join(_HANDLER_REFRESH_S)
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGTERM, handler)
+
+
 def init_ray(**kwargs) -> None:
     """``ray.init(**kwargs)`` in its own process group (:func:`ray_in_its_own_group`), stopped by SIGTERM as the
     driver is: ``ray.init`` installs a SIGTERM handler of its own first (``sys.exit(15)``) and keeps it while it
