@@ -340,12 +340,12 @@ def main(argv=None) -> int:
         yaml.safe_dump({NAME: EXPERIMENT}, handle)
 
     # An uninterrupted run: how long the whole population takes (the range of the kill moments).
-    started = time.time()
+    started = benchmark_started = time.time()
     baseline = run_to_exit(
         command(experiment_file, os.path.join(workdir, "baseline"), args.num_cpus),
         os.path.join(workdir, "baseline.log"),
     )
-    duration = time.time() - started
+    duration = baseline_s = time.time() - started
     if baseline.returncode != 0:
         print(f"the uninterrupted run failed (exit {baseline.returncode}); see {workdir}/baseline.log")
         return 1
@@ -410,7 +410,7 @@ def main(argv=None) -> int:
             with open(args.markdown, "w") as handle:
                 handle.write(markdown_table(headers, rows) + "\n")
     table = markdown_table(headers, rows)
-    provenance = run_provenance(argv, started, duration, footprint)
+    provenance = run_provenance(argv, benchmark_started, baseline_s, footprint)
     print()
     print(table)
     summary = f"{args.trials - failures}/{args.trials} trials recovered completely (run directories in {workdir})"

@@ -287,6 +287,10 @@ EXCUSED = {
         "chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1280,1600 "
         "--screenshot=/tmp/index.png docs/_build/html/index.html"
     ): "a screenshot of the built manual, looked at by a person; needs Chromium, which CI does not install",
+    "python benchmarks/chaos.py --trials 20 --seed 0 --markdown runs/chaos20.md --workdir runs/chaos_work": (
+        "the provenance line of the chaos table the benchmark wrote (docs/results/_generated_chaos_table.md): the "
+        "same benchmark as the documented chaos command, which the slow suite runs with a small budget"
+    ),
     "rllib-sipo calibrate RUN_DIR": (
         "needs a trained population; tests/population/test_auto_calibration.py runs it on one and checks the "
         "matrix, self-spreads, suggestion and verdicts it prints"
