@@ -243,7 +243,18 @@ EXCUSED = {
         "reads a finished CartPole population of the line above; the scores are the package's RBF reward, "
         "checked against brute force in tests/diversity/"
     ),
-    "python benchmarks/own_envs_table.py runs/own400d runs/own_cart runs/empty8d runs/empty8e runs/own_cart_x": (
+    "python benchmarks/own_envs.py --task cartpole-hold --methods rbf --seeds 1 2 --out runs/own_cart_z": (
+        "trains 2 CartPole populations (about 15 minutes each on 2 shared cores); tests/test_own_envs_benchmark.py "
+        "checks the task's rule for where the cart is held"
+    ),
+    "python benchmarks/own_envs.py --task cartpole-hold --methods rbf ppo --seeds 0": (
+        "trains 2 CartPole populations at 300k env steps per policy (about 20 minutes each on 2 shared cores); "
+        "tests/test_own_envs_benchmark.py checks the task's rule for where the cart is held"
+    ),
+    (
+        "python benchmarks/own_envs_table.py runs/own400d runs/empty8d runs/empty8e runs/empty8 runs/maze runs/cart300 "
+        "--exclude own_cart"
+    ): (
         "gathers the rows of populations trained by own_envs.py (hours on 2 cores) into the committed data file; "
         "tests/test_own_envs_benchmark.py checks the merge, the rendering and that the page is the data's rendering"
     ),
