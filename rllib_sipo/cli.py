@@ -571,8 +571,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     _working_directory_on_path()
     with StopSignals():
         try:
+            ray_was_up = _ray_is_up()
             code = _main(build_parser().parse_args(argv))
-            _shut_down_ray_if_started()
+            if not ray_was_up and _ray_is_up():  # a Ray this command started (not one of its caller's)
+                shutdown_ray()
             return code
         except DriverStopped as stop:
             print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
@@ -582,12 +584,12 @@ def main(argv: Optional[List[str]] = None) -> int:
             return EXIT_INTERRUPTED
 
 
-def _shut_down_ray_if_started() -> None:
-    """A Ray this command started (``evaluate``, ``calibrate``) shuts down here, where a signal is still the
+def _ray_is_up() -> bool:
+    """Whether this process holds a Ray (without importing Ray). A Ray the command started (``train``,
+    ``evaluate``, ``calibrate``) is shut down before :func:`main` returns, where a signal is still the
     driver's stop, rather than in Ray's exit handler, where a SIGTERM killed the process silently."""
     ray = sys.modules.get("ray")
-    if ray is not None and ray.is_initialized():
-        shutdown_ray()
+    return ray is not None and ray.is_initialized()
 
 
 def _working_directory_on_path() -> None:
