@@ -49,6 +49,6 @@ def main() -> int:
             print(f"rllib-sipo: interrupted: {stop.message}", file=sys.stderr)
             return stop.exit_code
         code = cli_main()
-    exit_at_once_on_a_late_signal()  # again: ray.shutdown leaves SIGTERM at its default action
+    # Leaving the block put the late-signal handlers back (signal.signal), also where ray.shutdown had reset them.
     _exit_status = code
     return code
