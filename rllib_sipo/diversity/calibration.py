@@ -65,6 +65,14 @@ DEFAULT_C2 = 0.9
 #: cost per step exceeded the task's (CartPole: 1.3 against 1) and policy 2 dropped the pole within 10 steps;
 #: with 2 it held the cart on the other side for 500 steps (docs/results/own_envs.md).
 EXCESS_C2 = 2.0
+#: Under ``diversity_aggregate="excess"``, the lowest per-step intrinsic reward a measure's form can pay (a state
+#: on top of every archived state), which ``alpha: auto`` balances against instead of the self-level: paper
+#: RBF (Eq. 7) ``r = -mean_x K(s, x) >= -1``, log RBF ``r = -log mean_x K(s, x) >= 0``. A policy that
+#: balances the pole more tightly than the archive did scores below the archive's own level (CartPole seed 1:
+#: ``D`` -0.80 against a level of -0.65), so the cost per step reached twice the gap that the self-level
+#: balance priced, as much as the task's reward per step, and policy 2 learned to drop the pole
+#: (docs/results/own_envs.md). Measured from the lowest value, no policy pays more than the balance says.
+LOWEST_PER_STEP_D = {("rbf", "paper"): -1.0, ("rbf", "log"): 0.0}
 #: Critic updates for the WD split-half estimate (RMSprop at SIPO's wd_critic_lr; see wd_split_half).
 DEFAULT_WD_CRITIC_STEPS = 2000
 DEFAULT_WD_CRITIC_LR = 1e-4
@@ -88,9 +96,15 @@ RULE_TEXT = (
     "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths; WD: "
     "at least D (under wd_estimator's critic or exact potential) between archive 1 and its copy displaced by two kernel widths), "
     "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
-    "episodes); alpha = J_range / (c2 x lambda_max x |delta - level|), level = the mean self-spread, "
-    "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
+    "episodes); alpha = J_range / (c2 x lambda_max x |delta - level|), level = the mean self-spread "
+    "(under the excess aggregate: the form's lowest per-step D, -1 for the paper RBF, 0 for the log form, with "
+    "c2 = 2 and the gap paid on each of archive 1's mean episode length of steps), J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
 )
+
+
+def lowest_per_step_diversity(diversity_measure: str, rbf_reward_form: str = "log") -> Optional[float]:
+    """:data:`LOWEST_PER_STEP_D` of a measure's form; None where the form has no lower bound (WD)."""
+    return LOWEST_PER_STEP_D.get((diversity_measure, rbf_reward_form))
 
 
 def measure_orientation(diversity_measure: str, rbf_reward_form: str = "log") -> int:
@@ -412,6 +426,9 @@ class Calibration:
     c2: Optional[float] = None
     lambda_max: Optional[float] = None
     floor: Optional[float] = None
+    #: The ``D`` whose distance to ``delta`` ``alpha`` balances: ``level``, or under ``excess`` the form's
+    #: lowest per-step value (:data:`LOWEST_PER_STEP_D`).
+    balance_level: Optional[float] = None
     rule: str = RULE_TEXT
 
     def to_dict(self) -> Dict:
@@ -429,9 +446,14 @@ class Calibration:
         if self.alpha is not None:
             text += (
                 f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "
-                f"lambda_max={self.lambda_max}, |delta - level|={abs(self.delta - self.level):.4g}"
+                f"lambda_max={self.lambda_max}, {self._gap_text()}"
             )
         return text
+
+    def _gap_text(self) -> str:
+        if self.balance_level is None or self.balance_level == self.level:
+            return f"|delta - level|={abs(self.delta - self.level):.4g}"
+        return f"|delta - lowest per-step D {self.balance_level:.4g}|={abs(self.delta - self.balance_level):.4g}"
 
 
 def calibrate(
@@ -445,11 +467,13 @@ def calibrate(
     delta: Optional[float] = None,
     floor: Optional[float] = None,
     steps_per_episode: float = 1.0,
+    balance_level: Optional[float] = None,
 ) -> Calibration:
     """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
 
     A given ``delta`` (the user's own, with ``alpha="auto"`` only) is kept and used for ``alpha``.
     ``floor``: see :func:`threshold_from_level` (not applied to a given ``delta``).
+    ``balance_level``: the ``D`` the balance's gap is measured from (default: the self-level ``spread.mean``).
     """
     chosen = delta is None
     delta = threshold_from_level(spread.mean, orientation, c1, floor=floor) if chosen else float(delta)
@@ -467,8 +491,14 @@ def calibrate(
         if lambda_max is None:
             raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
+        result.balance_level = spread.mean if balance_level is None else float(balance_level)
         result.alpha = alpha_from_balance(
-            result.task_return, delta, lambda_max, c2=c2, level=spread.mean, steps_per_episode=steps_per_episode
+            result.task_return,
+            delta,
+            lambda_max,
+            c2=c2,
+            level=result.balance_level,
+            steps_per_episode=steps_per_episode,
         )
         result.c2, result.lambda_max = c2, lambda_max
     return result

@@ -35,6 +35,7 @@ from rllib_sipo.diversity.calibration import (
     calibrate,
     displaced_copy,
     fit_potential,
+    lowest_per_step_diversity,
     measure_orientation,
     rbf_leave_one_out,
     threshold_from_level,
@@ -398,8 +399,10 @@ def auto_calibration(
         c2=(EXCESS_C2 if excess else DEFAULT_C2) if c2 is None else c2,
         delta=delta,
         floor=delta_floor(episodes, settings) if delta is None else None,
-        # "excess" pays the per-step gap on every scored step: alpha balances it over an average episode.
+        # "excess" pays the per-step gap on every scored step: alpha balances it over an average episode,
+        # from the lowest per-step D the form pays (no policy is charged more than the balance priced).
         steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
+        balance_level=lowest_per_step_diversity(settings.diversity_measure, settings.rbf_reward_form) if excess else None,
     )
 
 

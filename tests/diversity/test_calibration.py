@@ -19,6 +19,7 @@ from rllib_sipo.diversity.calibration import (
     alpha_from_balance,
     calibrate,
     displaced_copy,
+    lowest_per_step_diversity,
     measure_orientation,
     rbf_leave_one_out,
     task_return_range,
@@ -162,6 +163,29 @@ def test_alpha_from_balance():
     # auto balances the gain from the same-strategy level to the threshold, not |delta| (App. B.6 literal).
     assert result.alpha == pytest.approx(0.8 / (0.9 * 2.0 * (result.delta - spread.mean)))
     assert "delta=" in result.describe() and "alpha=" in result.describe()
+
+
+def test_the_excess_balance_is_measured_from_the_forms_lowest_per_step_d():
+    # Paper RBF: r = -mean K >= -1 (a state on every archived state); log RBF: -log mean K >= 0; WD: unbounded.
+    assert lowest_per_step_diversity("rbf", "paper") == -1.0
+    assert lowest_per_step_diversity("rbf", "log") == 0.0
+    assert lowest_per_step_diversity("wd") is None
+    spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="paper", aggregate="mean")
+    result = calibrate(
+        spread,
+        orientation=ORIENTATION_NEGATIVE,
+        task_returns=[20.0, 480.0],
+        lambda_max=1.0,
+        c2=2.0,
+        steps_per_episode=460.0,
+        balance_level=-1.0,
+    )
+    # CartPole seed 1's numbers by hand: delta -0.504 from the level -0.655 gave alpha 3.42 (gap 0.151); from
+    # -1 the gap is 1 + delta, and the cost per step at lambda_max is at most half the task's reward per step.
+    assert result.delta == pytest.approx(spread.mean / 1.3)
+    assert result.alpha == pytest.approx(460.0 / (2.0 * 1.0 * (result.delta + 1.0) * 460.0))
+    assert result.balance_level == -1.0 and "lowest per-step D -1" in result.describe()
+    assert result.alpha * 1.0 * (result.delta + 1.0) == pytest.approx(0.5)  # per step, task reward 1 per step
 
 
 @pytest.mark.parametrize(

@@ -136,10 +136,12 @@ def test_a_survival_archive_gives_policy_2_the_excess_and_delta_in_its_units(tmp
             assert again.delta == pytest.approx(calibration["delta"])
         else:
             assert again.delta == pytest.approx(EPISODE_STEPS * calibration["delta"], rel=0.05)
-    # alpha: auto under the excess balances the per-step gap over an average episode (6 steps) with c2 = 2.
+    # alpha: auto under the excess balances the per-step gap over an average episode (6 steps) with c2 = 2,
+    # the gap measured from the paper form's lowest per-step D (-1), not from the self-level.
     probe = build_sipo_config({**plan.base_config, "delta": 1.0, "diversity_aggregate": "excess", "archives": []})
     chosen = CAL.auto_calibration(probe, archive, policy_returns=[0.0, 12.0])
-    gap = abs(chosen.delta - chosen.level)
+    assert chosen.balance_level == -1.0 and chosen.level > -1.0
+    gap = chosen.delta - (-1.0)
     assert chosen.c2 == EXCESS_C2 and chosen.alpha == pytest.approx(12.0 / (EXCESS_C2 * probe.lambda_max * gap * 6))
     events = [e[M.EVENT_DETAIL] for e in manifest.policy(1)[M.EVENTS] if e[M.EVENT_NAME] == CAL.EVENT_CALIBRATED]
     assert len(events) == 1 and "diversity_aggregate excess: 1 of archive 1's 4 episodes terminated" in events[0]
