@@ -33,6 +33,7 @@ Pure torch/numpy, no Ray; features must already be normalized the way training n
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence
@@ -73,6 +74,13 @@ EXCESS_C2 = 2.0
 #: balance priced, as much as the task's reward per step, and policy 2 learned to drop the pole
 #: (docs/results/own_envs.md). Measured from the lowest value, no policy pays more than the balance says.
 LOWEST_PER_STEP_D = {("rbf", "paper"): -1.0, ("rbf", "log"): 0.0}
+#: SIPO-WD's novelty has no upper bound: ``alpha: auto`` balances the task against the gap from the
+#: same-strategy level to the ``D`` of a policy that parks on the corner of the feature box farthest from
+#: the archive (:func:`parked_at_corners`), the most a policy can earn without the task. Balanced against
+#: the gap to ``delta`` instead (0.002 on MiniGrid-Empty-8x8), ``alpha`` was 138-237 and every policy 3
+#: parked in a corner and never reached the goal (``D`` 0.009, four times ``delta``); from the corner
+#: (0.006) it is 57-73 (docs/results/own_envs.md). At most this many corners are tried (sampled beyond).
+MAX_PARKED_CORNERS = 64
 #: Critic updates for the WD split-half estimate (RMSprop at SIPO's wd_critic_lr; see wd_split_half).
 DEFAULT_WD_CRITIC_STEPS = 2000
 DEFAULT_WD_CRITIC_LR = 1e-4
@@ -97,9 +105,28 @@ RULE_TEXT = (
     "at least D (under wd_estimator's critic or exact potential) between archive 1 and its copy displaced by two kernel widths), "
     "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
     "episodes); alpha = J_range / (c2 x lambda_max x |delta - level|), level = the mean self-spread "
-    "(under the excess aggregate: the form's lowest per-step D, -1 for the paper RBF, 0 for the log form, with "
+    "(SIPO-WD: |D of a policy parked on the feature box's corner farthest from archive 1 - level|; "
+    "under the excess aggregate: the form's lowest per-step D, -1 for the paper RBF, 0 for the log form, with "
     "c2 = 2 and the gap paid on each of archive 1's mean episode length of steps), J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
 )
+
+
+def parked_at_corners(
+    feature_dim: int, state_stack: int, *, low: np.ndarray, high: np.ndarray, length: int, seed: int = 0
+) -> List[np.ndarray]:
+    """Episodes of ``length`` identical rows, one per corner of the box ``[low, high]`` of the per-state
+    features (each row the corner repeated ``state_stack`` times, as a policy that stays on one spot is
+    stacked); at most :data:`MAX_PARKED_CORNERS` corners, a seeded sample of them beyond that."""
+    if feature_dim % state_stack:
+        raise ValueError(f"feature_dim={feature_dim} is not a multiple of state_stack={state_stack}.")
+    low, high = (np.asarray(b, dtype=np.float64).reshape(state_stack, -1)[-1] for b in (low, high))
+    base = feature_dim // state_stack
+    if 2**base <= MAX_PARKED_CORNERS:
+        picks = np.array(list(itertools.product((0, 1), repeat=base)), dtype=bool)
+    else:
+        picks = np.random.default_rng(seed).integers(0, 2, size=(MAX_PARKED_CORNERS, base)).astype(bool)
+    corners = np.where(picks, high, low)
+    return [np.tile(np.tile(corner, state_stack), (int(length), 1)) for corner in corners]
 
 
 def lowest_per_step_diversity(diversity_measure: str, rbf_reward_form: str = "log") -> Optional[float]:
@@ -429,6 +456,8 @@ class Calibration:
     #: The ``D`` whose distance to ``delta`` ``alpha`` balances: ``level``, or under ``excess`` the form's
     #: lowest per-step value (:data:`LOWEST_PER_STEP_D`).
     balance_level: Optional[float] = None
+    #: The ``D`` it is measured to: ``delta``, or for SIPO-WD the parked-in-the-farthest-corner ``D``.
+    balance_to: Optional[float] = None
     rule: str = RULE_TEXT
 
     def to_dict(self) -> Dict:
@@ -451,9 +480,12 @@ class Calibration:
         return text
 
     def _gap_text(self) -> str:
-        if self.balance_level is None or self.balance_level == self.level:
+        to, level = self.balance_to, self.balance_level
+        if to is not None and to != self.delta:
+            return f"|D parked in the farthest corner {to:.4g} - level|={abs(to - self.level):.4g}"
+        if level is None or level == self.level:
             return f"|delta - level|={abs(self.delta - self.level):.4g}"
-        return f"|delta - lowest per-step D {self.balance_level:.4g}|={abs(self.delta - self.balance_level):.4g}"
+        return f"|delta - lowest per-step D {level:.4g}|={abs(self.delta - level):.4g}"
 
 
 def calibrate(
@@ -468,12 +500,15 @@ def calibrate(
     floor: Optional[float] = None,
     steps_per_episode: float = 1.0,
     balance_level: Optional[float] = None,
+    balance_to: Optional[float] = None,
 ) -> Calibration:
     """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
 
     A given ``delta`` (the user's own, with ``alpha="auto"`` only) is kept and used for ``alpha``.
     ``floor``: see :func:`threshold_from_level` (not applied to a given ``delta``).
-    ``balance_level``: the ``D`` the balance's gap is measured from (default: the self-level ``spread.mean``).
+    ``balance_level``: the ``D`` the balance's gap is measured from (default: the self-level ``spread.mean``);
+    ``balance_to``: the ``D`` it is measured to (default: ``delta``; a value on the near side of ``delta`` is
+    raised to it).
     """
     chosen = delta is None
     delta = threshold_from_level(spread.mean, orientation, c1, floor=floor) if chosen else float(delta)
@@ -492,9 +527,11 @@ def calibrate(
             raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
         result.balance_level = spread.mean if balance_level is None else float(balance_level)
+        far_side = orientation * (float(balance_to) - delta) > 0 if balance_to is not None else False
+        result.balance_to = float(balance_to) if far_side else delta
         result.alpha = alpha_from_balance(
             result.task_return,
-            delta,
+            result.balance_to,
             lambda_max,
             c2=c2,
             level=result.balance_level,

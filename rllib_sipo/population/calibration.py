@@ -37,6 +37,7 @@ from rllib_sipo.diversity.calibration import (
     fit_potential,
     lowest_per_step_diversity,
     measure_orientation,
+    parked_at_corners,
     rbf_leave_one_out,
     threshold_from_level,
     wd_split_half,
@@ -194,6 +195,20 @@ def delta_floor(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> Op
     distance = FLOOR_KERNEL_WIDTHS * float(np.sqrt(_sigma2(settings, dim)))
     moved = displaced_copy(episodes, distance, seed=settings.seed)
     return float(np.nanmean(cross_diversity(moved, episodes, settings)))
+
+
+def farthest_parked_diversity(episodes: Sequence[np.ndarray], settings: MeasureSettings, state_stack: int) -> float:
+    """The largest ``D`` against the archive of a policy that parks on one corner of the feature box (SIPO-WD's
+    ``alpha: auto``, :data:`~rllib_sipo.diversity.calibration.MAX_PARKED_CORNERS`): ``[-1, 1]`` per
+    feature under min-max normalization, else the archive's own range; episodes of the archive's mean length."""
+    rows = np.concatenate([np.asarray(e, np.float64) for e in episodes if len(e)])
+    if settings.feature_normalization == "minmax":
+        low, high = -np.ones(rows.shape[1]), np.ones(rows.shape[1])
+    else:
+        low, high = rows.min(axis=0), rows.max(axis=0)
+    length = max(1, int(round(np.mean([len(e) for e in episodes if len(e)]))))
+    parked = parked_at_corners(rows.shape[1], state_stack, low=low, high=high, length=length, seed=settings.seed)
+    return float(np.nanmax(cross_diversity(parked, episodes, settings)))
 
 
 def self_spread(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> SelfSpread:
@@ -390,6 +405,7 @@ def auto_calibration(
     (episodes,) = load_archive_episodes([archive_path], settings)
     spread = self_spread(episodes, settings)
     excess = settings.diversity_aggregate == "excess"
+    wd_balance = policy_returns is not None and settings.diversity_measure == "wd"
     return calibrate(
         spread,
         orientation=settings.orientation,
@@ -403,6 +419,7 @@ def auto_calibration(
         # from the lowest per-step D the form pays (no policy is charged more than the balance priced).
         steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
         balance_level=lowest_per_step_diversity(settings.diversity_measure, settings.rbf_reward_form) if excess else None,
+        balance_to=farthest_parked_diversity(episodes, settings, int(config.state_stack)) if wd_balance else None,
     )
 
 
