@@ -31,7 +31,7 @@ from benchmarks.own_envs import (
     trial_history,
 )
 
-#: Research-only override: lambda_lr = lambda_lr_rel / |delta| (a deficit of one delta moves lambda_j by lambda_lr_rel).
+#: Research-only override: multiplier_lr = lambda_lr_rel / |delta| (a deficit of one delta moves lambda_j by lambda_lr_rel).
 LAMBDA_LR_REL = "lambda_lr_rel"
 
 
@@ -53,7 +53,7 @@ def summarize(out: Path) -> str:
                 " ".join(f"{k}:{v}" for k, v in sorted(r["counts_2"].items())),
                 f"{r['delta']:.4g}",
                 f"{r['alpha']:.4g}",
-                f"{r['lambda_lr']:.3g}",
+                f"{r['multiplier_lr']:.3g}",
                 r["constraint"],
                 f"{max(lambdas):.3g}",
                 first_active or "-",
@@ -62,7 +62,7 @@ def summarize(out: Path) -> str:
                 f"{r['history'][-1]['length']:.1f}",
             ]
         )
-    headers = ["experiment", "seed", "policy 1", "policy 2", "policy 2 episodes", "delta", "alpha", "lambda_lr"]
+    headers = ["experiment", "seed", "policy 1", "policy 2", "policy 2 episodes", "delta", "alpha", "multiplier_lr"]
     headers += ["constraint", "max lambda_1", "first iter lambda_1 > 0", "last D_1", "last return", "last length"]
     return markdown_table(headers, rows)
 
@@ -88,6 +88,7 @@ def main(argv=None):
     import ray
 
     import rllib_sipo  # noqa: F401
+    from rllib_sipo.algorithm import constants as C
     from rllib_sipo.algorithm.collect import collect_archive
     from rllib_sipo.diversity.calibration import AUTO
     from rllib_sipo.diversity.diagnostics import diagnose_constraint
@@ -120,7 +121,7 @@ def main(argv=None):
         if want_alpha:
             config["alpha"] = calibration.alpha
     if LAMBDA_LR_REL in overrides:
-        config["lambda_lr"] = overrides[LAMBDA_LR_REL] / abs(config["delta"])
+        config["multiplier_lr"] = overrides[LAMBDA_LR_REL] / abs(config["delta"])
     config["archives"] = [archive_1]
     sipo_config = build_sipo_config(config)
     steps = args.steps or task.steps_per_policy
@@ -140,7 +141,7 @@ def main(argv=None):
                     "return": result.get("env_runners", {}).get("episode_return_mean"),
                     "length": result.get("env_runners", {}).get("episode_len_mean"),
                     "lambda_1": sipo.get("lambda_1"),
-                    "D_1": sipo.get("D_1"),
+                    "D_1": C.per_archive_value(sipo, C.DIVERSITY, 1),
                     "r_1": sipo.get("intrinsic_reward_mean_1"),
                 }
             )
@@ -156,7 +157,7 @@ def main(argv=None):
         [r["lambda_1"] for r in rows],
         [np.nan if r["D_1"] is None else r["D_1"] for r in rows],
         delta=sipo_config.delta,
-        lambda_max=sipo_config.lambda_max,
+        lambda_max=sipo_config.multiplier_max,
     )
     summary = {
         "name": name,
@@ -166,7 +167,7 @@ def main(argv=None):
         "counts_2": dict(counts_2),
         "delta": sipo_config.delta,
         "alpha": sipo_config.alpha,
-        "lambda_lr": sipo_config.lambda_lr,
+        "multiplier_lr": sipo_config.multiplier_lr,
         "constraint": diagnosis.state,
         "message": diagnosis.message,
         "final_return": rows[-1]["return"],

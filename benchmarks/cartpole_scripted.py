@@ -3,7 +3,7 @@
 ``own_envs.py --task cartpole-hold`` found SIPO-RBF's policy 2 dropping the pole: under ``delta: auto``'s
 paper form summed over the episode (``diversity_aggregate: sum``) every step near the archive costs, so a
 shorter episode costs less. This scores scripted episodes against archive 1 of a finished population,
-with that population's recorded feature scale and SIPO's defaults (``state_stack`` 4, ``rbf_gamma``
+with that population's recorded feature scale and SIPO's defaults (``state_stack`` 4, ``rbf_variance_per_dim``
 0.02): a linear balancing controller ``push right iff (x - target) + 1.5 xdot + 18 theta + 3 thetadot > 0``
 that holds the cart at a target, and the same controller giving up (always pushing left) after a number
 of steps. It prints each episode's length, where it held the cart, and its ``D_1`` under both aggregates,

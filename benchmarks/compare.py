@@ -117,8 +117,8 @@ RSPO_KEY_NAMES = (
     "intrinsic_reward_at",
     "diversity_aggregate",
     "alpha",
-    "lambda_init",
-    "lambda_max",
+    "multiplier_init",
+    "multiplier_max",
 )
 RSPO_KEYS = {name: load_example(NAV_RSPO).config[name] for name in RSPO_KEY_NAMES}
 RSPO_COOPERATIVE_DELTA = 1.65  # 1.3 x D_1 = 1.27, policy 2's first iteration, 8000-step run of seed 0
@@ -142,7 +142,7 @@ METHODS: Dict[str, Method] = {
         "Sec. 6.3, Table 5; App. D.4 (lambda = 0.2)",
         {
             "navigation": Source("navigation_4_fixl.yaml"),
-            "cooperative": Source(COOP_WD, {"fixed_lambda": True, "lambda_init": 0.2}),
+            "cooperative": Source(COOP_WD, {"hold_multipliers": True, "multiplier_init": 0.2}),
         },
     ),
     "filter": Method(
@@ -150,7 +150,7 @@ METHODS: Dict[str, Method] = {
         "Sec. 6.3, Table 5; App. D.4 (WD setting)",
         {
             "navigation": Source("navigation_4_filter.yaml"),
-            # The WD setting's multiplier bound (lambda_init = lambda_max 10) as the held weight, as on navigation.
+            # The WD setting's multiplier bound (multiplier_init = multiplier_max 10) as the held weight, as on navigation.
             "cooperative": Source(COOP_WD, {"constraint_mode": "filter", "filter_intrinsic": "every"}),
         },
     ),
@@ -159,7 +159,7 @@ METHODS: Dict[str, Method] = {
         "Masood & Doshi-Velez 2019; App. D.3 (MMD coefficient 0.1)",
         {
             "navigation": Source("navigation_4_dipg.yaml"),
-            # SIPO-RBF's kernel (rbf_gamma x feature dim on min-max features) on the same global state.
+            # SIPO-RBF's kernel (rbf_variance_per_dim x feature dim on min-max features) on the same global state.
             "cooperative": Source(COOP_WD, {"diversity_measure": "mmd", "alpha": 0.1, "delta": None}),
         },
     ),

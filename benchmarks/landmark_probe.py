@@ -21,6 +21,7 @@ import numpy as np
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
 import rllib_sipo  # noqa: F401
+from rllib_sipo.algorithm import constants as C
 from rllib_sipo.envs.navigation import INFO_LANDMARK, NO_LANDMARK
 from rllib_sipo.population import manifest as M
 from rllib_sipo.population.experiment import build_sipo_config
@@ -39,7 +40,7 @@ class LandmarkCounts(RLlibCallback):
 def probe_config(run_dir: str, policy: int, overrides: dict):
     """The policy's SIPOConfig from the manifest, its archives re-rooted at ``run_dir``, ``overrides`` applied."""
     with open(os.path.join(run_dir, M.MANIFEST_FILE)) as stream:
-        manifest = json.load(stream)
+        manifest = M.with_current_setting_names(json.load(stream))
     record = manifest[M.POLICIES][policy - 1]
     settings = {**record["config"], **overrides}
     settings["archives"] = [os.path.join(run_dir, a) for a in record[M.ARCHIVES_USED]]
@@ -68,7 +69,8 @@ def main(argv=None):
             counts = [int(np.nan_to_num(runners.get(f"{COUNT_PREFIX}{k}", 0))) for k in [*range(landmarks), -1]]
             archives = int(sipo["num_archives"])
             constraint = " ".join(
-                f"l{j}={sipo[f'lambda_{j}']:.1f} D{j}={sipo[f'D_{j}']:.2f}" for j in range(1, archives + 1)
+                f"l{j}={sipo[f'lambda_{j}']:.1f} D{j}={C.per_archive_value(sipo, C.DIVERSITY, j):.2f}"
+                for j in range(1, archives + 1)
             )
             entropy = result["learners"]["default_policy"]["entropy"]
             print(f"{iteration:3d}  {counts}  {entropy:.2f}  {constraint}", flush=True)

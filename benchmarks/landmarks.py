@@ -76,12 +76,12 @@ RESTART_METHODS = {
     "wd-restart": ("wd", {"restart_infeasible": 3}),
     "wd-auto-restart": ("wd-auto", {"restart_infeasible": 3}),
     # A longer patience: the first attempts of seed 0's and held-out seed 10's last policy (N_L = 4) were
-    # slow starters, D_j below delta at lambda_max for 5-6 iterations, then on an unvisited landmark.
+    # slow starters, D_j below delta at multiplier_max for 5-6 iterations, then on an unvisited landmark.
     "wd-restart-p10": ("wd", {"restart_infeasible": 3, "restart_patience": 10}),
     "rbf-restart": ("rbf", {"restart_infeasible": 3}),
     "rbf-auto-restart": ("rbf-auto", {"restart_infeasible": 3}),
     # Restarts alone: repeated PPO (alpha = 0, no intrinsic reward) whose attempts are still abandoned when
-    # D_j < delta at lambda_max (the multipliers move, they weigh nothing): how much is rejection sampling.
+    # D_j < delta at multiplier_max (the multipliers move, they weigh nothing): how much is rejection sampling.
     "ppo-restart": ("ppo", {"restart_infeasible": 3}),
 }
 #: Every other method runs the paper's Algorithm 1 (no restarts), whatever its example's ``sipo:`` block says,

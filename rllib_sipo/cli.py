@@ -21,6 +21,7 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from typing import List, Optional
 
 from rllib_sipo.archives import storage
@@ -569,6 +570,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     "rerun to resume" line and returns 130 / 143.
     """
     _working_directory_on_path()
+    _show_deprecations()
     with StopSignals():
         try:
             ray_was_up = _ray_is_up()
@@ -582,6 +584,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
             print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
             return EXIT_INTERRUPTED
+
+
+def _show_deprecations() -> None:
+    """Shows the package's DeprecationWarnings (an old setting name in the YAML file or ``--config``,
+    :mod:`rllib_sipo.setting_names`) once each: Python hides them outside ``__main__``, and the person
+    at the command line is the one who can rename. ``-W`` or ``PYTHONWARNINGS``, where given, decide instead."""
+    if not sys.warnoptions:
+        warnings.filterwarnings("default", category=DeprecationWarning, module=r"rllib_sipo(\.|$)")
 
 
 def _ray_is_up() -> bool:

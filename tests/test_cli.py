@@ -268,7 +268,7 @@ def test_cli_trains_two_policy_population(tmp_path):
     assert second["sipo"]["num_archives"] == 1
     assert set(records[1][M.LAMBDA]) == {"1"} and set(records[1][M.DIVERSITY]) == {"1"}
     assert second["sipo"]["lambda_1"] == pytest.approx(records[1][M.LAMBDA]["1"])
-    assert second["sipo"]["D_1"] == pytest.approx(records[1][M.DIVERSITY]["1"])
+    assert second["sipo"]["diversity_1"] == pytest.approx(records[1][M.DIVERSITY]["1"])
     # Progress lines and the final summary table.
     assert "[policy 2/2] it 3 | num_env_steps_sampled_lifetime 600/600 (100%)" in result.stdout
     assert "lambda_1" in result.stdout and "SIPO population:" in result.stdout

@@ -177,7 +177,7 @@ def test_bad_stops_exit_2_before_ray_starts(tmp_path, capsys, yaml_stop, option,
     [
         ({"lr": -1}, None, "lr=-1 is invalid: it must be a finite number > 0"),
         ({"train_batch_size_per_learner": 0}, None, "train_batch_size_per_learner=0 is invalid: it must be an int"),
-        (None, '{"alpha": 1e308}', "alpha=1e+308 is invalid: alpha x lambda_max = 1e+308"),
+        (None, '{"alpha": 1e308}', "alpha=1e+308 is invalid: alpha x multiplier_max = 1e+308"),
         (None, '{"gamma": 1.01}', "gamma=1.01 is invalid: it must be a finite number >= 0 and <= 1"),
     ],
 )

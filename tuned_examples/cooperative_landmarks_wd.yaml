@@ -12,7 +12,7 @@
 #     (App. D.1). An every-step reward summed over an episode rewards longer episodes (a living bonus that
 #     outbids the sparse team reward) and made D_j depend on episode length; measured on the compare's
 #     seeds 0-1 (README, "Baselines and ablations compared").
-#   wd_clip 0.1, wd_critic_lr 1e-3, wd_critic_hidden [64, 64], lambda_init / lambda_max 10, lambda_lr 2.0:
+#   wd_clip 0.1, wd_critic_lr 1e-3, wd_critic_hidden [64, 64], multiplier_init / multiplier_max 10, multiplier_lr 2.0:
 #     as in navigation_4_wd.yaml (the same arena and landmark geometry).
 #   delta auto, alpha auto: chosen by the driver after policy 1 (App. B.6; README, "Your own environment"):
 #     measured delta 2.23 / 2.12 (the displaced-copy floor; the same assignment scores D ~0.1), alpha
@@ -49,9 +49,9 @@ cooperative-landmarks-wd:
     feature_normalization: none
     delta: auto
     alpha: auto
-    lambda_init: 10.0
-    lambda_max: 10.0
-    lambda_lr: 2.0
+    multiplier_init: 10.0
+    multiplier_max: 10.0
+    multiplier_lr: 2.0
   sipo:
     num_policies: 3
     archive_episodes: 20

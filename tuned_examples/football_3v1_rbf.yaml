@@ -8,7 +8,7 @@
 # attackers' positions and velocities and the ball's position and velocity, 18 numbers, 4 states stacked
 # (Sec. 5.2) = 72, min-max normalized to [-1, 1] from the archives (authors' code).
 # Reward form: the authors' log-form RBF novelty, -log(mean kernel + eps) (eps 1e-8; theirs 1e-5), at every step, with
-# sigma^2 = 0.02 per normalized dimension (rbf_gamma, the default: 0.02 x 72 = 1.44; Table 9, Sec. 5.2).
+# sigma^2 = 0.02 per normalized dimension (rbf_variance_per_dim, the default: 0.02 x 72 = 1.44; Table 9, Sec. 5.2).
 # Where each non-default value comes from:
 #   gamma 0.99, GAE 0.95, clip 0.2, entropy 0.01, batch 9600: Table 11 (GRF).
 #   lr 5e-4: Table 11's actor lr. RLlib trains actor and critic with one Adam and one lr, so the
@@ -20,7 +20,7 @@
 #     max_seq_len 10 (MAPPO's data_chunk_length).
 #   delta 0.03, alpha 0.001: Table 9 (3v1, SIPO-RBF). Untuned here: our D_j sums the per-step novelty
 #     over each episode (docs/metrics.md); recalibrate delta as 1.2-1.4 x D(pi_0, pi_1) (App. B.6).
-#   lambda_max 1, lambda_lr 0.1: Table 12.
+#   multiplier_max 1, multiplier_lr 0.1: Table 12.
 #   stop 20M env steps per policy: Fig. 6 ("each iteration runs for 20 million environment frames": the paper's iteration is one policy).
 #   num_policies 4: Table 4 (M = 4).
 #   num_env_runners 2: speed only (the bare env runs ~300 env steps/s per core here,
@@ -53,13 +53,13 @@ football-3v1-rbf:
     shared_policy: shared
     diversity_measure: rbf
     rbf_reward_form: log
-    rbf_gamma: 0.02
+    rbf_variance_per_dim: 0.02
     diversity_features: "info:global_state"
     state_stack: 4
     delta: 0.03
     alpha: 0.001
-    lambda_max: 1.0
-    lambda_lr: 0.1
+    multiplier_max: 1.0
+    multiplier_lr: 0.1
   sipo:
     num_policies: 4
     archive_episodes: 20

@@ -19,7 +19,7 @@
 #   model: 64-unit layer + GRU of 64, separate actor and critic (App. D.2); ReLU (MAPPO's default);
 #     max_seq_len 10 (MAPPO's data_chunk_length).
 #   delta 0.004, alpha 1: Table 9 (3v1, SIPO-WD). App. B.6: recalibrate delta as 1.2-1.4 x D(pi_0, pi_1).
-#   lambda_max 1, wd_critic_lr 1e-4 (discriminator lr), lambda_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2.
+#   multiplier_max 1, wd_critic_lr 1e-4 (discriminator lr), multiplier_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2.
 #   stop 20M env steps per policy: Fig. 6 ("each iteration runs for 20 million environment frames": the paper's iteration is one policy).
 #   num_policies 4: Table 4 (M = 4).
 #   num_env_runners 2: speed only (the bare env runs ~300 env steps/s per core here,
@@ -58,8 +58,8 @@ football-3v1-wd:
     state_stack: 4
     delta: 0.004
     alpha: 1.0
-    lambda_max: 1.0
-    lambda_lr: 0.1
+    multiplier_max: 1.0
+    multiplier_lr: 0.1
   sipo:
     num_policies: 4
     archive_episodes: 20

@@ -19,7 +19,7 @@
 #   model: 64-unit layer + GRU of 64, separate actor and critic (App. D.2); ReLU (MAPPO's default);
 #     max_seq_len 10 (MAPPO's data_chunk_length).
 #   delta 0.012, alpha 0.5: Table 9 (CA, SIPO-WD). App. B.6: recalibrate delta as 1.2-1.4 x D(pi_0, pi_1).
-#   lambda_max 1, wd_critic_lr 1e-4 (discriminator lr), lambda_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2.
+#   multiplier_max 1, wd_critic_lr 1e-4 (discriminator lr), multiplier_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2.
 #   stop 25,000,000 env steps per policy: MAPPO's GRF script for this scenario (the paper gives no
 #     budget for CA; Fig. 6 uses 20M for 3v1).
 #   num_policies 4: Table 4 (M = 4).
@@ -59,8 +59,8 @@ football-counterattack-wd:
     state_stack: 4
     delta: 0.012
     alpha: 0.5
-    lambda_max: 1.0
-    lambda_lr: 0.1
+    multiplier_max: 1.0
+    multiplier_lr: 0.1
   sipo:
     num_policies: 4
     archive_episodes: 20

@@ -5,7 +5,7 @@
 # 4 recent states stacked (Sec. 5.2), min-max normalized with bounds from the archives (authors' code),
 # log-form RBF novelty at every step with sigma^2 = 0.02 x 8 (Table 9 / authors' code).
 # Where each non-default value comes from:
-#   gamma 0.997, 10 epochs, batch 4000 (here 2000, a 16-cell world), lambda_max 10, lambda_lr 0.5: Table 10.
+#   gamma 0.997, 10 epochs, batch 4000 (here 2000, a 16-cell world), multiplier_max 10, multiplier_lr 0.5: Table 10.
 #   entropy_coeff 0.01: ours (discrete actions; keeps the early policies exploratory).
 #   delta 2.0, alpha 0.05: ours (untuned starting point: log novelty per step is 0..18; App. B.6 says
 #     to set delta from two unconstrained runs, D(pi_0, pi_1), times 1.2-1.4).
@@ -32,8 +32,8 @@ gridworld-rbf:
     state_stack: 4
     delta: 2.0
     alpha: 0.05
-    lambda_max: 10.0
-    lambda_lr: 0.5
+    multiplier_max: 10.0
+    multiplier_lr: 0.5
   sipo:
     num_policies: 3
     archive_episodes: 10

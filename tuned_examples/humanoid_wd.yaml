@@ -9,11 +9,11 @@
 # Where each non-default value comes from:
 #   gamma 0.99, GAE 0.95, clip 0.2, entropy 0.01, lr 5e-4: Table 11 (common SIPO hyperparameters; RLlib
 #     has one Adam for actor and critic, we use the actor's lr).
-#   wd_critic_lr 1e-4, lambda_max 1, lambda_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2. Reward form: Eq. 8.
+#   wd_critic_lr 1e-4, multiplier_max 1, multiplier_lr 0.1: Table 12. wd_clip 0.01: Sec. 5.2. Reward form: Eq. 8.
 #   fcnet_hiddens [64, 64]: App. D.2 (hidden size 64; no GRU: Humanoid's observation is the full state).
 #   delta 0.004, alpha 1.0: Table 9 has no Humanoid column; GRF 3v1's SIPO-WD values (72-dim features,
 #     same critic clip) as a starting point. App. B.6: set delta from D(pi_0, pi_1) of two unconstrained
-#     runs (result["sipo"]["D_1"] of a run with alpha 0).
+#     runs (result["sipo"]["diversity_1"] of a run with alpha 0).
 #   batch 16000 (minibatch 2000, 10 epochs), 2 env runners x 4 envs, 10M env steps per policy: ours (the
 #     paper gives neither for Humanoid).
 humanoid-wd:
@@ -45,8 +45,8 @@ humanoid-wd:
     state_stack: 4
     delta: 0.004
     alpha: 1.0
-    lambda_max: 1.0
-    lambda_lr: 0.1
+    multiplier_max: 1.0
+    multiplier_lr: 0.1
   sipo:
     num_policies: 3
     archive_episodes: 20

@@ -44,9 +44,9 @@ navigation-4-ce:
     feature_normalization: none
     delta: 3.8
     alpha: 0.001
-    lambda_init: 10.0
-    lambda_max: 10.0
-    lambda_lr: 2.0
+    multiplier_init: 10.0
+    multiplier_max: 10.0
+    multiplier_lr: 2.0
   sipo:
     num_policies: 4
     archive_episodes: 20

@@ -8,7 +8,7 @@
 #   constraint_mode filter: Sec. 6.3.
 #   filter_intrinsic every: every episode keeps its intrinsic reward (a strict switch would reward failing
 #     the filter with a positive novelty; README, Baselines and ablations).
-#   lambda_init 10 (held, no dual step): App. D.4 keeps "all the hyperparameters ... the same as those in
+#   multiplier_init 10 (held, no dual step): App. D.4 keeps "all the hyperparameters ... the same as those in
 #     the WD setting"; the WD setting's multipliers start at and are clipped to 10, so the intrinsic
 #     weight alpha * lambda = 10 is the WD setting's strongest (and initial) one.
 #   Everything else (delta 0.5, alpha 1, wd_clip 0.1, features, PPO): navigation_4_wd.yaml as committed.
@@ -48,9 +48,9 @@ navigation-4-filter:
     feature_normalization: none
     delta: 0.5
     alpha: 1.0
-    lambda_init: 10.0
-    lambda_max: 10.0
-    lambda_lr: 2.0
+    multiplier_init: 10.0
+    multiplier_max: 10.0
+    multiplier_lr: 2.0
   sipo:
     num_policies: 4
     archive_episodes: 20

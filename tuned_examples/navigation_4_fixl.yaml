@@ -3,9 +3,9 @@
 #   rllib-sipo train file tuned_examples/navigation_4_fixl.yaml
 #   python benchmarks/compare.py --methods sipo-wd fix-l     # against SIPO-WD under the same driver and budget
 # Where each non-default value comes from:
-#   fixed_lambda true, lambda_init 0.2: App. D.4 ("fix-L: we set the Lagrange multiplier to be 0.2").
+#   hold_multipliers true, multiplier_init 0.2: App. D.4 ("fix-L: we set the Lagrange multiplier to be 0.2").
 #   Everything else: navigation_4_wd.yaml as committed (the paper applies its ablations to SIPO-WD,
-#     Sec. 6.3); lambda_max, lambda_lr are unused with a fixed multiplier.
+#     Sec. 6.3); multiplier_max, multiplier_lr are unused with a fixed multiplier.
 navigation-4-fixl:
   run: SIPO
   env: Navigation2D
@@ -40,10 +40,10 @@ navigation-4-fixl:
     feature_normalization: none
     delta: 0.5
     alpha: 1.0
-    lambda_init: 0.2
-    fixed_lambda: true
-    lambda_max: 10.0
-    lambda_lr: 2.0
+    multiplier_init: 0.2
+    hold_multipliers: true
+    multiplier_max: 10.0
+    multiplier_lr: 2.0
   sipo:
     num_policies: 4
     archive_episodes: 20

@@ -41,9 +41,9 @@ navigation-4-pbt:
     feature_normalization: none
     delta: 1.5
     alpha: 0.3
-    lambda_init: 10.0
-    lambda_max: 10.0
-    lambda_lr: 0.5
+    multiplier_init: 10.0
+    multiplier_max: 10.0
+    multiplier_lr: 0.5
   sipo:
     num_policies: 4
     archive_episodes: 20

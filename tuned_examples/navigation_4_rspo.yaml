@@ -3,14 +3,14 @@
 #   rllib-sipo train file tuned_examples/navigation_4_rspo.yaml
 # RSPO = an action-based novelty (diversity_measure ce) + reward switching instead of the Lagrangian
 # (constraint_mode filter): a trajectory whose own D_j (per-step mean novelty against archive j) is below
-# delta for some archive gets no task reward; there is no dual step (the multipliers stay at lambda_init).
+# delta for some archive gets no task reward; there is no dual step (the multipliers stay at multiplier_init).
 # Facts taken from the authors' code (github.com/footoredo/rspo-iclr-2022):
 #   action_novelty_form rspo: their Gaussian "likelihood" is the log-density scaled by sigma^2 without
 #     constants, i.e. the novelty ||a - mu_j(s)||^2 / 2 (rspo/distributions.py); -log pi for discrete actions.
 #   filter_intrinsic rejection_rate: their default (use_dynamic_prediction_alpha) weighs the novelty reward of
 #     archive j on every trajectory by 1 - the batch's acceptance rate against j (rspo/multi_agent/agent.py).
 #   alpha 0.01: their novelty reward is 0.01 x the novelty (normalized_t_dis = t_dis * 0.01), exploration
-#     weight 1.0 (exploration_reward_alpha); lambda_init 1 makes the weight alpha x 1 x the rate.
+#     weight 1.0 (exploration_reward_alpha); multiplier_init 1 makes the weight alpha x 1 x the rate.
 # Ours: delta 1.2 (their thresholds are per task and not in the repository): App. B.6's 1.2-1.4 x D, with
 #   D_1 = 0.91 measured for policy 2's first iteration against policy 1 in an 8000-step run of this file
 #   (Gaussian exploration noise alone gives ~sigma^2 per dimension); a rough value, not tuned. It is
@@ -50,8 +50,8 @@ navigation-4-rspo:
     feature_normalization: none
     delta: 1.2
     alpha: 0.01
-    lambda_init: 1.0
-    lambda_max: 1.0
+    multiplier_init: 1.0
+    multiplier_max: 1.0
   sipo:
     num_policies: 4
     archive_episodes: 20

@@ -6,16 +6,16 @@
 # Where each non-default value comes from:
 #   PPO: Table 10 (navigation): gamma 0.997, GAE 0.95, 10 epochs, clip 0.2, entropy 0 (we add 0.01, see
 #     below), actor lr 3e-4 (one Adam for actor and critic in RLlib), batch 4000.
-#   lambda_max 10, lambda_lr 0.5: Table 10.
+#   multiplier_max 10, multiplier_lr 0.5: Table 10.
 #   diversity_features [0, 1]: the agent position; the landmark part of the observation is constant.
 #   state_stack 1: with final states only, stacking would make "same landmark, other approach" novel.
 #   feature_normalization none: the arena is already [-1, 1]^2.
 #   rbf_sigma2 0.09 (sigma 0.3): ours. Final states at one landmark lie within 2(a+b) = 0.3 of each
 #     other (novelty <= 0.5); states at another landmark are > c = 0.3 and typically 0.6+ away
 #     (novelty >= 2). delta 1.5 sits between (App. B.6 tunes delta the same way).
-#   lambda_init 10, alpha 0.3, entropy_coeff 0.01: ours, measured with benchmarks/landmarks.py; with
-#     lambda_init 0 the new policy first converges to the nearest (possibly archived) landmark and
-#     rarely leaves it; alpha * lambda_max * delta ~ 4.5 x the env return (App. B.6: same order).
+#   multiplier_init 10, alpha 0.3, entropy_coeff 0.01: ours, measured with benchmarks/landmarks.py; with
+#     multiplier_init 0 the new policy first converges to the nearest (possibly archived) landmark and
+#     rarely leaves it; alpha * multiplier_max * delta ~ 4.5 x the env return (App. B.6: same order).
 #   num_envs_per_env_runner 32: speed only (benchmarks/overhead.py --population).
 #   fcnet_hiddens [64, 64]: App. D.2 (hidden size 64); 2.7x faster updates than RLlib's [256, 256].
 #   stop 160000 env steps per policy: half the authors' 320k budget.
@@ -57,9 +57,9 @@ navigation-5-rbf:
     feature_normalization: none
     delta: 1.5
     alpha: 0.3
-    lambda_init: 10.0
-    lambda_max: 10.0
-    lambda_lr: 0.5
+    multiplier_init: 10.0
+    multiplier_max: 10.0
+    multiplier_lr: 0.5
   sipo:
     num_policies: 5
     archive_episodes: 20

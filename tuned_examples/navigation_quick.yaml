@@ -4,8 +4,8 @@
 # episodes more than sqrt(2 * sigma^2 * ln 10) ~ 0.43 away from every earlier policy's final states.
 # Diversity: Eq. 7 as written ("paper" form RBF: -mean_x exp(-||s - x||^2 / 2 sigma^2), in [-1, 0], so
 # delta < 0) of the episode's final agent position only (intrinsic_reward_at: episode_end, paper
-# App. D.1), raw positions (the arena is already [-1, 1]^2), sigma^2 = rbf_gamma * 2 = 0.04.
-# Multiplier settings from Table 10 (navigation): lambda_lr 0.5, lambda_max 10. delta = -0.1 asks that
+# App. D.1), raw positions (the arena is already [-1, 1]^2), sigma^2 = rbf_variance_per_dim * 2 = 0.04.
+# Multiplier settings from Table 10 (navigation): multiplier_lr 0.5, multiplier_max 10. delta = -0.1 asks that
 # the mean kernel similarity of the final state to every earlier policy's final states stay below 0.1.
 # Numbers: see the README ("Main job") for the wall time and summary table this file produced.
 navigation-quick:
@@ -37,8 +37,8 @@ navigation-quick:
     feature_normalization: none
     delta: -0.1
     alpha: 1.0
-    lambda_lr: 0.5
-    lambda_max: 10.0
+    multiplier_lr: 0.5
+    multiplier_max: 10.0
   sipo:
     num_policies: 3
     archive_episodes: 20

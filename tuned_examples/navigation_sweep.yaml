@@ -29,8 +29,8 @@ navigation-sweep:
     diversity_features: [0, 1]
     state_stack: 1
     feature_normalization: none
-    lambda_lr: 0.5
-    lambda_max: 10.0
+    multiplier_lr: 0.5
+    multiplier_max: 10.0
     delta: {grid_search: [-0.1, -0.3]}
     alpha: {grid_search: [0.5, 1.0]}
   sipo:

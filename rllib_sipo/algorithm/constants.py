@@ -48,7 +48,7 @@ FEATURE_RANGE_MODULE = "sipo_visited_states"
 RESULTS_KEY = "sipo"
 LAMBDA = "lambda"  # Lagrange multiplier lambda_j after this iteration's dual step
 LAMBDA_SPREAD = "lambda_spread"  # max - min of lambda_j over the learners (0 when they agree)
-DIVERSITY = "D"  # measured per-episode diversity D_j this iteration
+DIVERSITY = "diversity"  # measured per-episode diversity D_j this iteration
 CONSTRAINT_SATISFIED = "constraint_satisfied"  # 1.0 if D_j >= delta else 0.0
 INTRINSIC_REWARD = "intrinsic_reward_mean"  # mean r_int_j per timestep this iteration
 NUM_ARCHIVES = "num_archives"
@@ -57,6 +57,10 @@ ACCEPTED_FRACTION = "accepted_fraction"  # constraint_mode="filter": judged traj
 NOVEL_FRACTION = "novel_fraction"  # constraint_mode="filter", per archive: judged trajectories novel against j
 MMD2 = "mmd2"  # mmd (DIPG): MMD^2 against archive j this iteration
 CLOSEST_FRACTION = "closest_fraction"  # mmd (DIPG): fraction of learner batches that chose archive j
+#: Result names renamed in 0.1.0, new -> old (``D_j`` -> ``diversity_j``, issue 28). The old name is still
+#: logged beside the new one for one release (so TensorBoard views and stop criteria keep working), and
+#: readers of result rows take the new name, else the old one (results written before the rename).
+RENAMED_RESULT_NAMES = {DIVERSITY: "D"}
 
 # --- Module buffers / attribute names (checkpointed with the RLModule state). -----------------------
 MODULE_LAMBDAS = "sipo_lambdas"
@@ -81,6 +85,15 @@ WD_OPTIMIZER_NAME = "sipo_wd_critics"
 def per_archive_key(name: str, archive_index: int) -> str:
     """``per_archive_key("lambda", 1) == "lambda_1"``: archive indices are 1-based like the paper's j."""
     return f"{name}_{archive_index}"
+
+
+def per_archive_value(results, name: str, archive_index: int, default=None):
+    """``results[per_archive_key(name, j)]``, else the value under the name's old name
+    (:data:`RENAMED_RESULT_NAMES`: a result row written before the rename), else ``default``."""
+    for key in (name, RENAMED_RESULT_NAMES.get(name)):
+        if key is not None and per_archive_key(key, archive_index) in results:
+            return results[per_archive_key(key, archive_index)]
+    return default
 
 
 # --- Private config attributes. ------------------------------------------------------------------

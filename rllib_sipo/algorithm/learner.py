@@ -5,7 +5,7 @@
   ``IntrinsicRewards`` connector piece and the WD critic loss use (and, for ``diversity_measure="ce"``,
   the archived policies: :class:`~rllib_sipo.algorithm.archive_policies.ArchivePolicies`, loaded
   lazily from ``archive_policy_checkpoints``); sets the normalization bounds
-  and ``lambda_init`` in the module, and puts SIPO's connector pieces into the learner pipeline
+  and ``multiplier_init`` in the module, and puts SIPO's connector pieces into the learner pipeline
   (see :mod:`rllib_sipo.algorithm.connectors`).
 * The loss is RLlib's PPO loss (whose value term covers the env head) plus the value loss of every
   archive head and, for SIPO-WD, the critics' dual objective (Eq. 8, Alg. 1 line 25). The critics
@@ -13,7 +13,7 @@
   every step (Sec. 5.2).
 * :meth:`apply_dual_update` is called by the algorithm with the *aggregated* ``D_j`` (the same on
   every learner), so all learners take the same dual step (not with ``constraint_mode="filter"``,
-  ``fixed_lambda`` or DIPG's ``diversity_measure="mmd"``, whose multipliers are the closest-archive
+  ``hold_multipliers`` or DIPG's ``diversity_measure="mmd"``, whose multipliers are the closest-archive
   choice the ``IntrinsicRewards`` piece makes per batch).
 """
 
@@ -57,7 +57,7 @@ class SIPOTorchLearner(PPOTorchLearner):
         elif config.archives:
             self._sipo_archives = ArchiveStates.from_config(config, self._device)
         for module in self._sipo_modules().values():
-            module.set_lambdas(np.full(module.num_archives, config.lambda_init))
+            module.set_lambdas(np.full(module.num_archives, config.multiplier_init))
             if self._sipo_archives is not None:
                 self._sipo_archives.install(module)
             if module.wd_critics is not None:
@@ -85,7 +85,7 @@ class SIPOTorchLearner(PPOTorchLearner):
             sigma2 = (
                 config.rbf_sigma2
                 if config.rbf_sigma2 is not None
-                else rbf_sigma2(self._sipo_archives.feature_dim, gamma=config.rbf_gamma)
+                else rbf_sigma2(self._sipo_archives.feature_dim, gamma=config.rbf_variance_per_dim)
             )
             intrinsic = IntrinsicRewards(
                 archives=self._sipo_archives,
@@ -197,7 +197,7 @@ class SIPOTorchLearner(PPOTorchLearner):
     def apply_dual_update(self, diversities: Dict[str, List[float]]) -> Dict[str, List[float]]:
         """One dual ascent step per module from the aggregated ``D_j`` (Alg. 1 line 23)."""
         config = self.config
-        lr = config.lambda_lr / abs(config.delta) if config.lambda_lr_scale == "delta" else config.lambda_lr
+        lr = config.multiplier_lr / abs(config.delta) if config.multiplier_lr_scale == "delta" else config.multiplier_lr
         for module_id, values in diversities.items():
             module = self._sipo_modules()[module_id]
             module.set_lambdas(
@@ -206,8 +206,8 @@ class SIPOTorchLearner(PPOTorchLearner):
                     np.asarray(values),
                     delta=config.delta,
                     lr=lr,
-                    lambda_max=config.lambda_max,
-                    decrease_scale=config.lambda_decrease_scale,
+                    lambda_max=config.multiplier_max,
+                    decrease_scale=config.multiplier_decrease_scale,
                 )
             )
         return self.get_lambdas()

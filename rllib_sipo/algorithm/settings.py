@@ -5,6 +5,9 @@ Plain data, no Ray: :class:`SIPOSettings` lists every setting with its type and 
 allowed names of the choice-valued settings are declared here (the reward forms next to their math).
 :func:`check_settings` holds every rule (one per setting, :data:`SETTING_RULES`), so the CLI can refuse
 a bad setting before Ray starts and ``SIPOConfig.validate()`` refuses the same ones with the same words.
+The settings renamed in 0.1.0 keep their old names for one release (:data:`DEPRECATED_SETTING_NAMES`,
+mapped by :func:`renamed_settings` at every entry: :mod:`rllib_sipo.setting_names`); the rules here know
+only the new names.
 """
 
 from __future__ import annotations
@@ -26,16 +29,18 @@ from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM
 from rllib_sipo.diversity.reward_switching import CONSTRAINT_MODES, FILTER_INTRINSIC
 from rllib_sipo.diversity.wasserstein import WD_CRITIC_HIDDEN, WD_REWARD_FORMS, WD_WEIGHT_CLIP
 from rllib_sipo.diversity.wasserstein_exact import WD_ESTIMATORS
+from rllib_sipo.setting_names import DEPRECATED_SETTING_NAMES, SIPOSettingsError, renamed_settings
 
 __all__ = [
     "ACTION_NOVELTY_FORMS",
     "ACTION_MEASURES",
     "CONSTRAINT_MODES",
+    "DEPRECATED_SETTING_NAMES",
     "DIVERSITY_MEASURES",
     "FILTER_INTRINSIC",
     "FEATURE_NORMALIZATIONS",
     "INTRINSIC_REWARD_AT",
-    "LAMBDA_LR_SCALES",
+    "MULTIPLIER_LR_SCALES",
     "RBF_ESTIMATORS",
     "RBF_REWARD_FORMS",
     "SIPO_SETTING_NAMES",
@@ -44,6 +49,7 @@ __all__ = [
     "SIPOSettingsError",
     "WD_REWARD_FORMS",
     "check_settings",
+    "renamed_settings",
 ]
 
 DIVERSITY_MEASURES = ("rbf", "wd", "ce", "mmd")
@@ -53,7 +59,7 @@ ACTION_MEASURES = ("ce",)
 CONSTRAINED_MEASURES = ("rbf", "wd", "ce")
 FEATURE_NORMALIZATIONS = ("minmax", "none")
 INTRINSIC_REWARD_AT = ("every_step", "episode_end")
-LAMBDA_LR_SCALES = ("absolute", "delta")
+MULTIPLIER_LR_SCALES = ("absolute", "delta")
 #: The recurrent encoders ``recurrent_layer`` builds (App. D.2: a GRU).
 RECURRENT_LAYERS = ("gru", "lstm")
 
@@ -74,15 +80,15 @@ class SIPOSettings:
     action_novelty_form: str = "nll"
     delta: Union[float, Literal["auto"], None] = None  # "auto": chosen by the population driver after policy 1
     alpha: Union[float, Literal["auto"]] = 1.0
-    lambda_max: float = 1.0
-    lambda_lr: float = 0.1
-    lambda_lr_scale: str = "absolute"
-    lambda_decrease_scale: float = 1.0
-    lambda_init: float = 0.0
-    fixed_lambda: bool = False
-    lambda_warmup_iters: int = 0
+    multiplier_max: float = 1.0
+    multiplier_lr: float = 0.1
+    multiplier_lr_scale: str = "absolute"
+    multiplier_decrease_scale: float = 1.0
+    multiplier_init: float = 0.0
+    hold_multipliers: bool = False
+    multiplier_warmup_iters: int = 0
     rbf_sigma2: Optional[float] = None
-    rbf_gamma: float = RBF_SIGMA2_PER_DIM
+    rbf_variance_per_dim: float = RBF_SIGMA2_PER_DIM
     rbf_reward_form: str = "log"
     rbf_chunk_size: int = 1024
     rbf_estimator: str = RBF_ESTIMATOR_EXACT
@@ -118,10 +124,6 @@ SIPO_SETTING_NAMES = tuple(f.name for f in dataclasses.fields(SIPOSettings))
 # --------------------------------------------------------------------------------------------------
 # Validation: one pure function, no Ray, used by SIPOConfig.validate() and by the CLI before Ray starts.
 # --------------------------------------------------------------------------------------------------
-
-
-class SIPOSettingsError(ValueError):
-    """A SIPO setting breaks a rule; the message names the value, the rule and the fix."""
 
 
 def _error(name: str, value: Any, rule: str, fix: str) -> SIPOSettingsError:
@@ -244,7 +246,7 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
 
     The "log" form's novelty -log(mean_x K(s, x) + eps) is >= 0 (K <= 1), so D_j >= delta holds for
     every policy when delta <= 0 and the constraint never acts; the "paper" form's reward
-    -(1/H) mean_x K(s, x) is < 0, so delta >= 0 is never met and every multiplier sits at lambda_max.
+    -(1/H) mean_x K(s, x) is < 0, so delta >= 0 is never met and every multiplier sits at multiplier_max.
     The Wasserstein forms take either sign.
     """
     archives = values.get("archives") or []
@@ -278,7 +280,7 @@ def _check_delta(name: str, value: Any, values: Mapping[str, Any]) -> None:
             name,
             value,
             "with rbf_reward_form='paper' the diversity D_j (a sum of -mean kernel values, Eq. 7) is < 0, "
-            "so D_j >= delta is never met and every multiplier sits at lambda_max",
+            "so D_j >= delta is never met and every multiplier sits at multiplier_max",
             "pass delta < 0 (e.g. 1.2-1.4 x D(pi_0, pi_1), paper App. B.6), or rbf_reward_form='log' for "
             "a positive threshold",
         )
@@ -323,14 +325,14 @@ def _check_constraint_mode(name: str, value: Any, values: Mapping[str, Any]) -> 
             "threshold (DIPG maximizes the MMD to the closest archive)",
             f"use constraint_mode='lagrangian' with {measure!r}, or diversity_measure in {list(CONSTRAINED_MEASURES)}",
         )
-    lambda_init = values.get("lambda_init")
-    if values.get("archives") and _is_number(lambda_init) and lambda_init == 0:
+    multiplier_init = values.get("multiplier_init")
+    if values.get("archives") and _is_number(multiplier_init) and multiplier_init == 0:
         raise _error(
             name,
             value,
-            "the filter takes no dual step, so the multipliers stay at lambda_init=0 and the filtered "
+            "the filter takes no dual step, so the multipliers stay at multiplier_init=0 and the filtered "
             "episodes' intrinsic objective weighs nothing",
-            "set lambda_init > 0, e.g. the WD setting's lambda_max (App. D.4: the filter keeps the WD setting's "
+            "set multiplier_init > 0, e.g. the WD setting's multiplier_max (App. D.4: the filter keeps the WD setting's "
             "hyperparameters)",
         )
 
@@ -371,8 +373,8 @@ def _auto_or(rule: Callable) -> Callable:
     return check
 
 
-def _check_lambda_lr_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
-    _choice(LAMBDA_LR_SCALES)(name, value, values)
+def _check_multiplier_lr_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    _choice(MULTIPLIER_LR_SCALES)(name, value, values)
     if value == "delta" and values.get("archives") and values.get("delta") == 0:
         raise _error(
             name, value, "it divides the dual step by |delta|, and delta is 0", "use a non-zero delta or 'absolute'"
@@ -410,7 +412,7 @@ def _check_intrinsic_min_return(name: str, value: Any, values: Mapping[str, Any]
         )
 
 
-def _check_lambda_decrease_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
+def _check_multiplier_decrease_scale(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if not _is_number(value) or not 0 < value <= 1:
         raise _error(
             name,
@@ -420,14 +422,14 @@ def _check_lambda_decrease_scale(name: str, value: Any, values: Mapping[str, Any
         )
 
 
-def _check_lambda_init(name: str, value: Any, values: Mapping[str, Any]) -> None:
-    lambda_max = values.get("lambda_max")
-    if not _is_number(value) or value < 0 or (_is_number(lambda_max) and value > lambda_max):
+def _check_multiplier_init(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    multiplier_max = values.get("multiplier_max")
+    if not _is_number(value) or value < 0 or (_is_number(multiplier_max) and value > multiplier_max):
         raise _error(
             name,
             value,
-            f"it must lie in [0, lambda_max={lambda_max}]",
-            "lower lambda_init or raise lambda_max (Alg. 1 line 6 starts at 0)",
+            f"it must lie in [0, multiplier_max={multiplier_max}]",
+            "lower multiplier_init or raise multiplier_max (Alg. 1 line 6 starts at 0)",
         )
 
 
@@ -573,25 +575,25 @@ def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None
 
 
 def _check_alpha(name: str, value: Any, values: Mapping[str, Any]) -> None:
-    """A number >= 0 whose largest advantage weight ``alpha * lambda_max`` is a float32: beyond that the
+    """A number >= 0 whose largest advantage weight ``alpha * multiplier_max`` is a float32: beyond that the
     combined advantage overflows once a constraint binds and the policy loss is 0 from then on."""
     _number(0, strict=False, fix="pass a number >= 0 (alpha=0 trains unconstrained, repeated PPO), or 'auto'")(
         name, value, values
     )
-    weight = float(value) * float(values.get("lambda_max", 1.0))
+    weight = float(value) * float(values.get("multiplier_max", 1.0))
     if not math.isfinite(weight) or weight > float(np.finfo(np.float32).max):
         raise _error(
             name,
             value,
-            f"alpha x lambda_max = {weight:g} (lambda_max={values.get('lambda_max')!r}) is beyond float32's "
+            f"alpha x multiplier_max = {weight:g} (multiplier_max={values.get('multiplier_max')!r}) is beyond float32's "
             f"{float(np.finfo(np.float32).max):g}, so the weighted advantages overflow once a constraint binds",
             "pass an alpha of the scale of the task reward per unit of diversity, e.g. 0.1-10 (Tables 9-12)",
         )
 
 
 #: One rule per setting: ``rule(name, value, all_values)`` raises :class:`SIPOSettingsError`.
-#: Zeros: alpha = 0 is the repeated-PPO baseline (kept); lambda_max = 0 would clip every multiplier
-#: to 0 and lambda_lr = 0 would never move them, so both are refused with the setting that says so.
+#: Zeros: alpha = 0 is the repeated-PPO baseline (kept); multiplier_max = 0 would clip every multiplier
+#: to 0 and multiplier_lr = 0 would never move them, so both are refused with the setting that says so.
 SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "diversity_measure": _check_diversity_measure,
     "constraint_mode": _check_constraint_mode,
@@ -599,8 +601,8 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "action_novelty_form": _only_with(_choice(ACTION_NOVELTY_FORMS), "diversity_measure", "ce"),
     "delta": _auto_or(_check_delta),
     "alpha": _auto_or(_check_alpha),
-    "lambda_lr_scale": _check_lambda_lr_scale,
-    "lambda_decrease_scale": _check_lambda_decrease_scale,
+    "multiplier_lr_scale": _check_multiplier_lr_scale,
+    "multiplier_decrease_scale": _check_multiplier_decrease_scale,
     "diversity_aggregate": _check_diversity_aggregate,
     "diversity_quantile": _number(
         0,
@@ -614,21 +616,23 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "archive_start_fraction": _number(
         0, strict=False, maximum=1, fix="pass e.g. 0.05 (the authors' code) or 0 (keep every archive state)"
     ),
-    "lambda_max": _number(
+    "multiplier_max": _number(
         0,
         strict=True,
         fix="pass a number > 0 (Table 12: 1; Table 10: 10); for unconstrained policies set alpha=0",
     ),
-    "lambda_lr": _number(
+    "multiplier_lr": _number(
         0,
         strict=True,
-        fix="pass a number > 0 (Table 12: 0.1); to keep the multipliers at lambda_init set fixed_lambda=True",
+        fix="pass a number > 0 (Table 12: 0.1); to keep the multipliers at multiplier_init set hold_multipliers=True",
     ),
-    "lambda_init": _check_lambda_init,
-    "fixed_lambda": _boolean,
-    "lambda_warmup_iters": _integer(0, "pass an int such as 0 (dual steps from the first iteration) or 10"),
-    "rbf_sigma2": _number(0, strict=True, fix="pass a number > 0, or None", none_means="rbf_gamma x feature dim"),
-    "rbf_gamma": _number(0, strict=True, fix=f"pass a number > 0 (Table 9: {RBF_SIGMA2_PER_DIM})"),
+    "multiplier_init": _check_multiplier_init,
+    "hold_multipliers": _boolean,
+    "multiplier_warmup_iters": _integer(0, "pass an int such as 0 (dual steps from the first iteration) or 10"),
+    "rbf_sigma2": _number(
+        0, strict=True, fix="pass a number > 0, or None", none_means="rbf_variance_per_dim x feature dim"
+    ),
+    "rbf_variance_per_dim": _number(0, strict=True, fix=f"pass a number > 0 (Table 9: {RBF_SIGMA2_PER_DIM})"),
     "rbf_reward_form": _choice(RBF_REWARD_FORMS),
     "rbf_chunk_size": _integer(1, "pass an int such as 1024"),
     "rbf_estimator": _choice(RBF_ESTIMATORS),
@@ -674,6 +678,8 @@ def check_settings(values: Mapping[str, Any]) -> None:
     if unknown:
         close = difflib.get_close_matches(str(unknown[0]), SIPO_SETTING_NAMES, n=3)
         hint = f" Did you mean {' or '.join(map(repr, close))}?" if close else ""
+        if unknown[0] in DEPRECATED_SETTING_NAMES:  # read by the config entries, not by this pure check
+            hint = f" It is the old name of {DEPRECATED_SETTING_NAMES[unknown[0]]!r}."
         raise SIPOSettingsError(
             f"SIPOConfig: unknown SIPO setting {unknown[0]!r}.{hint} Fix: use one of {list(SIPO_SETTING_NAMES)}."
         )
@@ -681,6 +687,6 @@ def check_settings(values: Mapping[str, Any]) -> None:
     merged = {name: values.get(name, getattr(defaults, name)) for name in SIPO_SETTING_NAMES}
     # Settings that others' rules read (the archives, for delta; the reward form) go first; PBT first of all
     # (it explains why archives or an "auto" value cannot be used).
-    first = ("pbt_members", "archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "lambda_max")
+    first = ("pbt_members", "archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "multiplier_max")
     for name in (*first, *(n for n in SIPO_SETTING_NAMES if n not in first)):
         SETTING_RULES[name](name, merged[name], merged)

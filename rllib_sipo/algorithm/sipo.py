@@ -7,12 +7,13 @@ work unchanged) and checked in :meth:`SIPOConfig.validate`.
 ``SIPO`` runs PPO's training step, then one dual ascent step on the multipliers: the learners compute
 intrinsic rewards and update policy, value heads and WD critics; on the driver, the learners'
 aggregated sums become ``D_j`` (mean intrinsic return of the complete episodes of this batch) and
-``lambda_j <- clip(lambda_j + eta (delta - D_j), 0, lambda_max)`` is pushed to every learner.
+``lambda_j <- clip(lambda_j + eta (delta - D_j), 0, multiplier_max)`` is pushed to every learner.
 Computing ``D_j`` once from aggregated sums keeps it identical with ``num_learners > 1``.
 
 Results carry, under ``result["sipo"]`` (one scalar per archive j; see docs/metrics.md):
 ``lambda_j``, ``lambda_spread_j`` (max - min of lambda_j over the learners, 0 when healthy),
-``D_j``, ``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives`` and
+``diversity_j`` (the measured ``D_j``; also logged as ``D_j``, its name before 0.1.0, for one release),
+``constraint_satisfied_j``, ``intrinsic_reward_mean_j``, ``num_archives`` and
 ``dual_update_skipped``; with ``constraint_mode="filter"`` (reward switching, no dual step) also
 ``accepted_fraction`` and ``novel_fraction_j``, with ``diversity_measure="mmd"`` (DIPG) ``mmd2_j`` and
 ``closest_fraction_j``. With several SIPO modules (multi-agent, not shared) the keys are
@@ -50,7 +51,13 @@ from rllib_sipo.algorithm.joint_population import (
 from rllib_sipo.algorithm.learner import SIPOTorchLearner
 from rllib_sipo.algorithm.ppo_settings import check_ppo_settings, ppo_settings_of
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
-from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettings, check_settings
+from rllib_sipo.algorithm.settings import (
+    DEPRECATED_SETTING_NAMES,
+    SIPO_SETTING_NAMES,
+    SIPOSettings,
+    check_settings,
+    renamed_settings,
+)
 from rllib_sipo.archives.format import read_archive_metadata, validate_archive
 from rllib_sipo.diversity.episode_diversity import PER_STEP_AGGREGATES
 from rllib_sipo.diversity.feature_scale import FEATURE_HIGH, FEATURE_LOW, range_key
@@ -210,15 +217,15 @@ class SIPOConfig(PPOConfig):
         action_novelty_form: str = NotProvided,
         delta: Union[float, Literal["auto"], None] = NotProvided,
         alpha: Union[float, Literal["auto"]] = NotProvided,
-        lambda_max: float = NotProvided,
-        lambda_lr: float = NotProvided,
-        lambda_lr_scale: str = NotProvided,
-        lambda_decrease_scale: float = NotProvided,
-        lambda_init: float = NotProvided,
-        fixed_lambda: bool = NotProvided,
-        lambda_warmup_iters: int = NotProvided,
+        multiplier_max: float = NotProvided,
+        multiplier_lr: float = NotProvided,
+        multiplier_lr_scale: str = NotProvided,
+        multiplier_decrease_scale: float = NotProvided,
+        multiplier_init: float = NotProvided,
+        hold_multipliers: bool = NotProvided,
+        multiplier_warmup_iters: int = NotProvided,
         rbf_sigma2: Optional[float] = NotProvided,
-        rbf_gamma: float = NotProvided,
+        rbf_variance_per_dim: float = NotProvided,
         rbf_reward_form: str = NotProvided,
         rbf_chunk_size: int = NotProvided,
         rbf_estimator: str = NotProvided,
@@ -251,7 +258,11 @@ class SIPOConfig(PPOConfig):
         """Sets the training related configuration: SIPO's settings, then PPO's.
 
         Every SIPO setting is a field of :class:`~rllib_sipo.algorithm.settings.SIPOSettings`
-        (its type and default); what it means is written here, once.
+        (its type and default); what it means is written here, once. The old names of the settings
+        renamed in 0.1.0 (``lambda_init``, ``lambda_max``, ``lambda_lr``, ``lambda_lr_scale``,
+        ``lambda_decrease_scale``, ``lambda_warmup_iters``, ``fixed_lambda``, ``rbf_gamma``:
+        :data:`~rllib_sipo.setting_names.DEPRECATED_SETTING_NAMES`) still work for one release, with a
+        DeprecationWarning; an old name together with its new one is an error.
 
         Args:
             diversity_measure: "rbf" (SIPO-RBF, Eq. 7), "wd" (SIPO-WD, Eq. 8), "ce" or "mmd". "ce": the
@@ -259,7 +270,7 @@ class SIPOConfig(PPOConfig):
                 WD setting's), r_int_j = -log pi_j(a_t | s_t) of the new policy's action under archived
                 policy j (rllib_sipo.diversity.action_novelty); needs archive_policy_checkpoints.
                 "mmd": the DIPG baseline (App. D.3; rllib_sipo.diversity.mmd), the MMD with SIPO-RBF's
-                kernel (rbf_sigma2 / rbf_gamma) and features against the closest archive (smallest MMD,
+                kernel (rbf_sigma2 / rbf_variance_per_dim) and features against the closest archive (smallest MMD,
                 chosen per batch), maximized by policy gradient with the per-state witness reward
                 2 (mu_P(s) - mu_Q(s)) weighted by alpha (the paper: 0.1); no threshold (delta may be
                 None), no dual step (lambda_j reports the choice: 1 for the closest archive, else 0).
@@ -267,7 +278,7 @@ class SIPOConfig(PPOConfig):
                 the multipliers (Eq. 6, Alg. 1); "filter": reward switching instead, no dual step
                 (RSPO, Zhou et al. 2022, and the paper's filter ablation, Sec. 6.3): a trajectory whose
                 own D_j is below delta for some archive gets no task reward, the multipliers stay at
-                lambda_init (rllib_sipo.diversity.reward_switching). RSPO = diversity_measure "ce" +
+                multiplier_init (rllib_sipo.diversity.reward_switching). RSPO = diversity_measure "ce" +
                 constraint_mode "filter"; the filter ablation = a state measure + "filter".
             filter_intrinsic: constraint_mode "filter" only: which trajectories get the intrinsic
                 reward against archive j: "rejected" (those not novel against j: RSPO's switch),
@@ -284,26 +295,30 @@ class SIPOConfig(PPOConfig):
                 policy 1 from archive 1's self-spread (rllib_sipo.population.calibration).
             alpha: Intrinsic reward scale alpha (Alg. 1 line 21). Table 9: 1.0 for SIPO-WD in 3v1
                 and corner. "auto" (population driver only): App. B.6's balance
-                max J = alpha * c2 * lambda_max * delta, from policy 1's returns.
-            lambda_max: Upper clip of every multiplier (Table 12: 1; Table 10, navigation: 10).
-            lambda_lr: Dual ascent step eta_lambda (Table 12: 0.1; Table 10, navigation: 0.5).
-            lambda_lr_scale: "absolute": the dual step is lambda_lr * (delta - D_j) (Eq. 6, Alg. 1
-                line 23); "delta": lambda_lr * (delta - D_j) / |delta|, so a deficit of one delta
-                moves lambda_j by lambda_lr whatever the scale of D (for delta="auto").
-            lambda_decrease_scale: Factor in (0, 1] on the dual step of a met constraint (D_j > delta),
+                max J = alpha * c2 * multiplier_max * delta, from policy 1's returns.
+            multiplier_max: Upper clip lambda_max of every multiplier (Table 12: 1; Table 10, navigation:
+                10). Was ``lambda_max``.
+            multiplier_lr: Dual ascent step eta_lambda (Table 12: 0.1; Table 10, navigation: 0.5). Was
+                ``lambda_lr``.
+            multiplier_lr_scale: "absolute": the dual step is multiplier_lr * (delta - D_j) (Eq. 6, Alg. 1
+                line 23); "delta": multiplier_lr * (delta - D_j) / |delta|, so a deficit of one delta
+                moves lambda_j by multiplier_lr whatever the scale of D (for delta="auto"). Was
+                ``lambda_lr_scale``.
+            multiplier_decrease_scale: Factor in (0, 1] on the dual step of a met constraint (D_j > delta),
                 which lowers lambda_j; 1 is Eq. 6. Below 1 the multiplier of a policy that just met
                 the constraint by a detour falls slowly, so the policy is not pulled back to the
                 archived strategy before it settles (issue 26: with 1, policy 2 took the maze's detour
-                and returned to the straight corridor as lambda_1 fell to 0).
-            lambda_init: Initial multiplier (Alg. 1 line 6: 0; App. D.4 fix-L ablation: 0.2 with
-                fixed_lambda=True).
-            fixed_lambda: Keep the multipliers at lambda_init (the paper's fix-L ablation, Sec. 6.3).
-            lambda_warmup_iters: Iterations before the first dual step (the multipliers stay at
-                lambda_init meanwhile).
-            rbf_sigma2: Explicit RBF variance sigma^2; None = rbf_gamma x stacked feature dim
+                and returned to the straight corridor as lambda_1 fell to 0). Was ``lambda_decrease_scale``.
+            multiplier_init: Initial multiplier (Alg. 1 line 6: 0; App. D.4 fix-L ablation: 0.2 with
+                hold_multipliers=True). Was ``lambda_init``.
+            hold_multipliers: Keep the multipliers at multiplier_init (the paper's fix-L ablation, Sec. 6.3).
+                Was ``fixed_lambda``.
+            multiplier_warmup_iters: Iterations before the first dual step (the multipliers stay at
+                multiplier_init meanwhile). Was ``lambda_warmup_iters``.
+            rbf_sigma2: Explicit RBF variance sigma^2; None = rbf_variance_per_dim x stacked feature dim
                 (authors' code).
-            rbf_gamma: Per-dimension RBF variance (Table 9: sigma^2 = 0.02; App. B.6 "performs
-                robustly well").
+            rbf_variance_per_dim: Per-dimension RBF variance: sigma^2 = rbf_variance_per_dim x stacked
+                feature dim (Table 9: 0.02; App. B.6 "performs robustly well"). Was ``rbf_gamma``.
             rbf_reward_form: "paper": Eq. 7, -(1/H) mean exp(-d^2 / 2 sigma^2) (negative,
                 delta < 0); "log": the authors' code, -log(mean exp(...) + eps) (a positive
                 novelty, delta > 0).
@@ -391,14 +406,17 @@ class SIPOConfig(PPOConfig):
                 "gru" = the paper's recurrent policy and critic (App. D.2: a GRU encoder), "lstm" = an LSTM.
                 Sets ``model_config`` ``use_lstm=True`` (its ``lstm_cell_size``, ``max_seq_len`` apply).
                 Replaces ``model_config={"sipo_recurrent_layer": ...}``, still read with a DeprecationWarning.
-            **kwargs: PPO's and RLlib's training settings, forwarded to ``PPOConfig.training()``.
+            **kwargs: PPO's and RLlib's training settings, forwarded to ``PPOConfig.training()``
+                (and the old names of renamed SIPO settings, see above).
 
         Returns:
             This updated SIPOConfig object.
         """
-        settings = {
+        given = {
             name: value for name, value in locals().items() if name in SIPO_SETTING_NAMES and value is not NotProvided
         }
+        old = {name: kwargs.pop(name) for name in DEPRECATED_SETTING_NAMES if name in kwargs}
+        settings = renamed_settings({**given, **old}, where="SIPOConfig.training()", stacklevel=2)
         super().training(**kwargs)
         for name, value in settings.items():
             listed = name in ("archives", "archive_policy_checkpoints") and isinstance(value, tuple)
@@ -411,6 +429,22 @@ class SIPOConfig(PPOConfig):
         for private in _PRIVATE_ATTRIBUTES:
             config.pop(private, None)
         return config
+
+    @override(PPOConfig)
+    def update_from_dict(self, config_dict: Dict[str, Any]) -> "SIPOConfig":
+        """RLlib's, with the old names of renamed settings mapped to the new ones, silently: this is how
+        Tune's trial params (and a checkpoint's config without its class) come back, recorded with the
+        names of the version that wrote them. The entries users write in go through ``training()`` or
+        :mod:`rllib_sipo.population.experiment`, which warn."""
+        return super().update_from_dict(renamed_settings(config_dict, where="SIPOConfig", warn=False))
+
+    @classmethod
+    @override(PPOConfig)
+    def from_state(cls, state: Dict[str, Any]) -> "SIPOConfig":
+        """RLlib's, with the old names of renamed settings in ``state`` (a checkpoint written before the
+        rename) mapped to the new ones, silently; without it they would be stray attributes and the
+        restored config would hold the defaults."""
+        return super().from_state(renamed_settings(state, where="SIPOConfig checkpoint", warn=False))
 
     def sipo_settings(self) -> SIPOSettings:
         """The SIPO settings as one dataclass (for logging and manifests)."""
@@ -705,8 +739,8 @@ class SIPO(PPO):
         step_now = (
             config.constraint_mode == "lagrangian"
             and config.diversity_measure != "mmd"
-            and not config.fixed_lambda
-            and self.training_iteration >= config.lambda_warmup_iters
+            and not config.hold_multipliers
+            and self.training_iteration >= config.multiplier_warmup_iters
         )
         diversities = {mid: measured[mid]["D"] for mid in module_ids}
         # Every learner takes the same step from the same aggregated D_j; their answers give the
@@ -736,6 +770,8 @@ class SIPO(PPO):
                     C.INTRINSIC_REWARD: measured[mid]["r"][j],
                     **self._option_metrics(mid, j + 1),
                 }
+                # The old names too, for one release (C.RENAMED_RESULT_NAMES: D_j beside diversity_j).
+                values.update({old: values[new] for new, old in C.RENAMED_RESULT_NAMES.items() if new in values})
                 for name, value in values.items():
                     self.metrics.log_value(prefix + (C.per_archive_key(name, j + 1),), value, window=1)
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Tuple
 
+from rllib_sipo.setting_names import renamed_settings
+
 #: The config key that names a method.
 METHOD_KEY = "method"
 
@@ -52,15 +54,20 @@ METHODS: Dict[str, Method] = {
             "fix-l",
             "fix-L",
             "Sec. 6.3, Table 5; App. D.4: the multiplier held at 0.2",
-            defines={"fixed_lambda": True},
-            defaults={"lambda_init": 0.2},
+            defines={"hold_multipliers": True},
+            defaults={"multiplier_init": 0.2},
         ),
         Method(
             "filter",
             "filter",
             "Sec. 6.3, Table 5; App. D.4: reward switching with a state measure, the WD setting's weight",
             defines={"constraint_mode": "filter"},
-            defaults={"diversity_measure": "wd", "filter_intrinsic": "every", "lambda_init": 10.0, "lambda_max": 10.0},
+            defaults={
+                "diversity_measure": "wd",
+                "filter_intrinsic": "every",
+                "multiplier_init": 10.0,
+                "multiplier_max": 10.0,
+            },
         ),
         Method(
             "dipg",
@@ -80,8 +87,8 @@ METHODS: Dict[str, Method] = {
                 "diversity_aggregate": "mean",
                 "delta": 3.8,
                 "alpha": 0.001,
-                "lambda_init": 10.0,
-                "lambda_max": 10.0,
+                "multiplier_init": 10.0,
+                "multiplier_max": 10.0,
             },
         ),
         Method(
@@ -98,8 +105,8 @@ METHODS: Dict[str, Method] = {
                 "intrinsic_reward_at": "every_step",
                 "diversity_aggregate": "mean",
                 "alpha": 0.01,
-                "lambda_init": 1.0,
-                "lambda_max": 1.0,
+                "multiplier_init": 1.0,
+                "multiplier_max": 1.0,
             },
             needs=("delta",),
         ),
@@ -113,9 +120,12 @@ METHODS: Dict[str, Method] = {
 }
 
 
-def method_config(name: str, config: Mapping[str, Any]) -> Dict[str, Any]:
+def method_config(name: str, config: Mapping[str, Any], *, stacklevel: int = 1) -> Dict[str, Any]:
     """``config`` (without ``method``) as method ``name``: its defining settings, then its paper
-    hyperparameters where ``config`` leaves them out; ``config``'s own values win over the hyperparameters."""
+    hyperparameters where ``config`` leaves them out; ``config``'s own values win over the hyperparameters.
+    The old names of renamed settings are read as their new ones, with a DeprecationWarning
+    (:mod:`rllib_sipo.setting_names`; ``stacklevel`` 1 points the warning at the caller of this function)."""
+    config = renamed_settings(config, where=f"method={name!r}", stacklevel=stacklevel + 1)
     method = METHODS.get(name) if isinstance(name, str) else None
     if method is None:
         raise MethodError(
@@ -142,7 +152,7 @@ def method_config(name: str, config: Mapping[str, Any]) -> Dict[str, Any]:
 def method_settings(name: str, **settings: Any) -> Dict[str, Any]:
     """The SIPO settings of method ``name`` with ``settings`` over its hyperparameters, for ``training()``:
     ``SIPOConfig().training(**method_settings("rspo", delta=1.2))``."""
-    return method_config(name, settings)
+    return method_config(name, settings, stacklevel=2)
 
 
 def expand_method(config: Mapping[str, Any]) -> Dict[str, Any]:
@@ -167,6 +177,6 @@ def method_of(config: Mapping[str, Any]) -> str:
         return "rspo" if filtered else "ce"
     if config.get("constraint_mode") == "filter":
         return "filter"
-    if config.get("fixed_lambda"):
+    if config.get("hold_multipliers"):
         return "fix-l"
     return "sipo-wd" if measure == "wd" else "sipo-rbf"

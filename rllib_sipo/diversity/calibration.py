@@ -19,12 +19,12 @@ misleads when those runs happen to find different strategies (then ``D(pi_0, pi_
   of "more diverse": ``delta = c1 * m`` for measures with ``D >= 0`` (log-form RBF, WD) and
   ``delta = m / c1`` for the paper's RBF form (``D <= 0``: ``-D`` is a mean kernel similarity, and the
   threshold asks for ``c1`` times less of it).
-* **Scale** (:func:`alpha_from_balance`): App. B.6's balance ``max J = alpha * c2 * lambda_max * gap``
+* **Scale** (:func:`alpha_from_balance`): App. B.6's balance ``max J = alpha * c2 * multiplier_max * gap``
   (``c2`` 0.8-1.0), with the task side estimated from policy 1's training. App. B.6 balances the
   largest intrinsic term, ``gap = |delta|``; ``auto`` balances what a policy gains by leaving the
   strategy it repeats for one at the threshold, ``gap = |delta - level|``, since that gain is what
   pays a new strategy's task cost. ``D`` is an episode's intrinsic return in both aggregates (the
-  ``"mean"`` aggregate divides each reward by the episode's length), so ``alpha * lambda_max * gap``
+  ``"mean"`` aggregate divides each reward by the episode's length), so ``alpha * multiplier_max * gap``
   is in the units of the episode objective.
 
 Pure torch/numpy, no Ray; features must already be normalized the way training normalizes them.
@@ -60,7 +60,7 @@ DEFAULT_C1 = 1.3
 #: App. B.6: "we set c2 = 0.8 ~ 1.0"; the middle of that range.
 DEFAULT_C2 = 0.9
 #: ``c2`` under ``diversity_aggregate="excess"`` (survival tasks): at the full multiplier, repeating the archived
-#: strategy costs ``alpha * lambda_max * gap`` per step, half the task's reward per step ``J_range / T``, so
+#: strategy costs ``alpha * multiplier_max * gap`` per step, half the task's reward per step ``J_range / T``, so
 #: failing early never pays while a strategy at the threshold earns that half back. With App. B.6's 0.9 the
 #: cost per step exceeded the task's (CartPole: 1.3 against 1) and policy 2 dropped the pole within 10 steps;
 #: with 2 it held the cart on the other side for 500 steps (docs/results/own_envs.md).
@@ -88,7 +88,7 @@ RULE_TEXT = (
     "delta = c1 x (mean self-spread) for D >= 0 (log-form RBF per-state D: at least 2, two kernel widths; WD: "
     "at least D (under wd_estimator's critic or exact potential) between archive 1 and its copy displaced by two kernel widths), "
     "(mean self-spread) / c1 for D <= 0 (App. B.6 with the same-strategy level measured from the archive's own "
-    "episodes); alpha = J_range / (c2 x lambda_max x |delta - level|), level = the mean self-spread, "
+    "episodes); alpha = J_range / (c2 x multiplier_max x |delta - level|), level = the mean self-spread, "
     "J_range = policy 1's best mean return minus its first, or its best where it never rose (App. B.6 balance)"
 )
 
@@ -363,13 +363,13 @@ def task_return_range(returns: Sequence[float]) -> float:
 def alpha_from_balance(
     task_return: float,
     delta: float,
-    lambda_max: float,
+    multiplier_max: float,
     *,
     c2: float = DEFAULT_C2,
     level: Optional[float] = None,
     steps_per_episode: float = 1.0,
 ) -> float:
-    """App. B.6's balance, ``task_return = alpha * c2 * lambda_max * gap``: the ``alpha`` that solves it.
+    """App. B.6's balance, ``task_return = alpha * c2 * multiplier_max * gap``: the ``alpha`` that solves it.
 
     ``steps_per_episode``: how many steps pay ``D``'s per-step gap in one episode. 1 where an episode's
     intrinsic return is ``D`` itself (``"sum"``; ``"mean"``'s ``r_t / T``); the archived episodes' mean
@@ -384,7 +384,7 @@ def alpha_from_balance(
     """
     check_positive(task_return, "task_return", "pass max J - J(first iteration) of policy 1 (> 0).")
     check_positive(abs(delta) if isinstance(delta, (int, float)) else delta, "|delta|", "pass a non-zero delta.")
-    check_positive(lambda_max, "lambda_max", "pass the multiplier bound (> 0).")
+    check_positive(multiplier_max, "multiplier_max", "pass the multiplier bound (> 0).")
     check_positive(c2, "c2", "pass App. B.6's c2, e.g. 0.9 (0.8-1.0).")
     gap = abs(delta) if level is None else abs(float(delta) - float(level))
     if gap <= MIN_GAP_FRACTION * abs(delta):
@@ -393,7 +393,7 @@ def alpha_from_balance(
             "policy 1's strategy already (nearly) meets it, so no alpha balances a new strategy's cost. Fix: set "
             "delta further from that level (or delta: auto), or set alpha by hand."
         )
-    return float(task_return / (c2 * lambda_max * gap * steps_per_episode))
+    return float(task_return / (c2 * multiplier_max * gap * steps_per_episode))
 
 
 @dataclass
@@ -410,7 +410,7 @@ class Calibration:
     alpha: Optional[float] = None
     task_return: Optional[float] = None
     c2: Optional[float] = None
-    lambda_max: Optional[float] = None
+    multiplier_max: Optional[float] = None
     floor: Optional[float] = None
     rule: str = RULE_TEXT
 
@@ -429,7 +429,7 @@ class Calibration:
         if self.alpha is not None:
             text += (
                 f"; alpha={self.alpha:.4g} from J_range={self.task_return:.4g}, c2={self.c2}, "
-                f"lambda_max={self.lambda_max}, |delta - level|={abs(self.delta - self.level):.4g}"
+                f"multiplier_max={self.multiplier_max}, |delta - level|={abs(self.delta - self.level):.4g}"
             )
         return text
 
@@ -440,13 +440,13 @@ def calibrate(
     orientation: int,
     c1: float = DEFAULT_C1,
     task_returns: Optional[Sequence[float]] = None,
-    lambda_max: Optional[float] = None,
+    multiplier_max: Optional[float] = None,
     c2: float = DEFAULT_C2,
     delta: Optional[float] = None,
     floor: Optional[float] = None,
     steps_per_episode: float = 1.0,
 ) -> Calibration:
-    """``delta`` from a self-spread and, with ``task_returns`` and ``lambda_max``, ``alpha`` (App. B.6).
+    """``delta`` from a self-spread and, with ``task_returns`` and ``multiplier_max``, ``alpha`` (App. B.6).
 
     A given ``delta`` (the user's own, with ``alpha="auto"`` only) is kept and used for ``alpha``.
     ``floor``: see :func:`threshold_from_level` (not applied to a given ``delta``).
@@ -464,11 +464,11 @@ def calibrate(
         floor=float(floor) if chosen and floor is not None else None,
     )
     if task_returns is not None:
-        if lambda_max is None:
-            raise ValueError("alpha='auto' needs lambda_max (the multiplier bound) beside policy 1's returns.")
+        if multiplier_max is None:
+            raise ValueError("alpha='auto' needs multiplier_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
         result.alpha = alpha_from_balance(
-            result.task_return, delta, lambda_max, c2=c2, level=spread.mean, steps_per_episode=steps_per_episode
+            result.task_return, delta, multiplier_max, c2=c2, level=spread.mean, steps_per_episode=steps_per_episode
         )
-        result.c2, result.lambda_max = c2, lambda_max
+        result.c2, result.multiplier_max = c2, multiplier_max
     return result

@@ -28,7 +28,7 @@ import numpy as np
 
 ACTIVE, VACUOUS, INFEASIBLE, UNMEASURED = "active", "vacuous", "infeasible", "unmeasured"
 CONSTRAINT_STATES = (ACTIVE, VACUOUS, INFEASIBLE, UNMEASURED)
-#: Consecutive dual steps at lambda_max with D_j < delta that make a constraint infeasible.
+#: Consecutive dual steps at multiplier_max with D_j < delta that make a constraint infeasible.
 DEFAULT_INFEASIBLE_STEPS = 5
 #: lambda_j within this fraction of lambda_max counts as "at the bound".
 BOUND_TOLERANCE = 1e-6
@@ -42,7 +42,7 @@ class ConstraintDiagnosis:
     state: str
     message: str
     steps: int  # dual steps with a measured D_j
-    steps_at_max_violated: int  # longest run of steps with lambda_j at lambda_max and D_j < delta
+    steps_at_max_violated: int  # longest run of steps with lambda_j at multiplier_max and D_j < delta
     min_margin: float  # min over steps of D_j - delta (NaN when unmeasured)
     final_lambda: float
     final_diversity: float
@@ -94,9 +94,9 @@ def diagnose_constraint(
     )
     if run >= infeasible_steps and margin[-1] < 0:
         message = (
-            f"{name} is INFEASIBLE: lambda_{archive} sat at lambda_max={lambda_max:g} for {run} dual steps in a row "
+            f"{name} is INFEASIBLE: lambda_{archive} sat at multiplier_max={lambda_max:g} for {run} dual steps in a row "
             f"while D_{archive} < delta (last D_{archive}={div[-1]:.4g}). The full intrinsic weight cannot reach delta: "
-            f"lower delta (e.g. delta='auto', or 'rllib-sipo calibrate RUN_DIR'), raise alpha or lambda_max, or train longer."
+            f"lower delta (e.g. delta='auto', or 'rllib-sipo calibrate RUN_DIR'), raise alpha or multiplier_max, or train longer."
         )
         return ConstraintDiagnosis(state=INFEASIBLE, message=message, **common)
     if np.all(lam == 0.0) and np.all(margin > 0):
@@ -115,7 +115,5 @@ def diagnose_constraint(
         f"{div[-1]:.4g} ({met})."
     )
     if run >= infeasible_steps:  # infeasible for a while, then met: the constraint did its work
-        message += (
-            f" Before that, lambda_{archive} sat at lambda_max with D_{archive} < delta for {run} dual steps in a row."
-        )
+        message += f" Before that, lambda_{archive} sat at multiplier_max with D_{archive} < delta for {run} dual steps in a row."
     return ConstraintDiagnosis(state=ACTIVE, message=message, **common)

@@ -2,7 +2,7 @@
 
 ``feature_normalization: minmax`` maps each diversity feature to ``[-1, 1]`` before the kernel or the
 critic sees it (the authors' code), so the bounds decide what "near" means: SIPO-RBF's kernel width
-``sigma^2 = rbf_gamma x dim`` and the ``auto`` threshold's two kernel widths are fractions of them.
+``sigma^2 = rbf_variance_per_dim x dim`` and the ``auto`` threshold's two kernel widths are fractions of them.
 Bounds taken from archive 1 alone stretch every dimension that archive happens not to cover: on a
 maze whose straight corridor spans 4.2 m in x and 0.69 m in y, y was stretched 6x, the kernel was
 about 7 cm wide across the corridor, and a second policy a little to one side of the same corridor

@@ -8,7 +8,7 @@ archive j, aggregated by ``diversity_aggregate`` as for the batch's ``D_j``):
 - the task reward of tau is kept only if tau is novel against *every* archive, else it is 0
   (RSPO Sec. 4: "reward switching"; the paper's filter ablation, Sec. 6.3, App. D.4);
 - the intrinsic reward against archive j (weighted by ``alpha * lambda_j`` with the multipliers fixed at
-  ``lambda_init``) is, with ``filter_intrinsic``:
+  ``multiplier_init``) is, with ``filter_intrinsic``:
 
   - ``"rejected"``: kept on the trajectories that are *not* novel against archive j, 0 on the others:
     the switch of RSPO's paper (a rejected trajectory is trained on the novelty objective only);

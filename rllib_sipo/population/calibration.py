@@ -3,7 +3,7 @@
 The math lives in :mod:`rllib_sipo.diversity.calibration`; this module feeds it the archives exactly
 as training sees them: the population's diversity measure, reward form, features (already stacked
 in the archive), min-max normalization with bounds from the archives, ``rbf_sigma2`` from
-``rbf_gamma`` x stacked feature dim, the start-of-episode cut, episode-end scoring, and the
+``rbf_variance_per_dim`` x stacked feature dim, the start-of-episode cut, episode-end scoring, and the
 per-episode aggregate (:mod:`rllib_sipo.diversity.episode_diversity`).
 
 * :func:`auto_calibration`: after policy 1, the ``delta`` (and ``alpha``) the rest of the population uses.
@@ -43,20 +43,21 @@ from rllib_sipo.diversity.calibration import (
 from rllib_sipo.diversity.episode_diversity import PER_STEP_AGGREGATES, aggregate_episode, episode_start_mask
 from rllib_sipo.diversity.features import minmax_bounds, minmax_normalize
 from rllib_sipo.diversity.rbf import rbf_intrinsic_reward, rbf_sigma2
+from rllib_sipo.population.manifest import CALIBRATION as MANIFEST_CALIBRATION
 
 #: What ``delta: auto`` sets for every one of these settings the config leaves out (a value the user writes
 #: wins): the settings with which SIPO found other strategies on tasks nobody tuned (the guide's "What
 #: ``delta: auto`` decides", benchmarks/own_envs.py). ``alpha`` is chosen with ``delta`` after policy 1 (App.
 #: B.6's balance); the dual step is a share of ``delta`` (a deficit of one ``delta`` moves ``lambda_j`` by
-#: ``lambda_lr``), so its speed does not depend on the measure's units.
+#: ``multiplier_lr``), so its speed does not depend on the measure's units.
 AUTO_DEFAULTS = {
     "alpha": AUTO,
-    "lambda_lr_scale": "delta",
-    "lambda_lr": 0.5,
+    "multiplier_lr_scale": "delta",
+    "multiplier_lr": 0.5,
     # A met constraint's multiplier falls 10x slower than an unmet one's rises: with Eq. 6's symmetric step,
     # policy 2 of the two-route grid (tests/two_route_grid.py) took a detour, met delta, lost its multiplier
     # within a few iterations and went back to the archived route (docs/results/own_envs.md).
-    "lambda_decrease_scale": 0.1,
+    "multiplier_decrease_scale": 0.1,
 }
 #: Per measure, what ``auto`` adds for every-step scoring (not with ``intrinsic_reward_at: episode_end``, one
 #: scored state per episode):
@@ -94,7 +95,7 @@ def auto_default_values() -> Dict[str, Any]:
 
 SAME, CLOSE, DIFFERENT = "same strategy", "close", "different"
 #: Manifest key of the chosen values (written once after policy 1, read on every resume).
-CALIBRATION = "calibration"
+CALIBRATION = MANIFEST_CALIBRATION
 CALIBRATION_AUTO = "auto"  # which settings were "auto"
 CALIBRATION_ARCHIVE = "archive"
 EVENT_CALIBRATED = "calibrated"
@@ -111,7 +112,7 @@ class MeasureSettings:
     rbf_reward_form: str
     wd_reward_form: str
     rbf_sigma2: Optional[float]
-    rbf_gamma: float
+    rbf_variance_per_dim: float
     diversity_aggregate: str
     intrinsic_reward_horizon: float
     intrinsic_reward_at: str
@@ -169,7 +170,9 @@ def load_archive_episodes(paths: Sequence[str], settings: MeasureSettings) -> Li
 
 
 def _sigma2(settings: MeasureSettings, dim: int) -> float:
-    return settings.rbf_sigma2 if settings.rbf_sigma2 is not None else rbf_sigma2(dim, gamma=settings.rbf_gamma)
+    return (
+        settings.rbf_sigma2 if settings.rbf_sigma2 is not None else rbf_sigma2(dim, gamma=settings.rbf_variance_per_dim)
+    )
 
 
 def delta_floor(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> Optional[float]:
@@ -179,7 +182,7 @@ def delta_floor(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> Op
       :data:`RBF_LOG_DELTA_FLOOR`, the novelty of a state two kernel widths from the archive (a summed
       every-step ``D`` scales with the episode, so no constant is its floor; the paper form has ``D <= 0``).
     * SIPO-WD (any aggregate): ``D`` of the archive's :func:`displaced_copy`, moved by
-      :data:`FLOOR_KERNEL_WIDTHS` kernel widths ``sigma`` (``rbf_sigma2``, or ``rbf_gamma`` x feature dim:
+      :data:`FLOOR_KERNEL_WIDTHS` kernel widths ``sigma`` (``rbf_sigma2``, or ``rbf_variance_per_dim`` x feature dim:
       the width SIPO-RBF would use on these features), under a critic trained as training trains it
       (:func:`cross_diversity`). On the navigation task the split-half self-spread of an archive whose
       end states sit on one spot is 0.002-0.06, while a policy on the same landmark reaches 0.2-0.3.
@@ -257,10 +260,10 @@ def cross_diversity(
 
 
 #: Settings that mean something only together, filled only where the config sets none of them: the dual step.
-#: ``lambda_lr`` is a step in D's units under ``lambda_lr_scale: absolute`` and a share of delta under
-#: ``delta``, so a ``lambda_lr`` the user wrote keeps its own scale, and a user who tuned the step up keeps
+#: ``multiplier_lr`` is a step in D's units under ``multiplier_lr_scale: absolute`` and a share of delta under
+#: ``delta``, so a ``multiplier_lr`` the user wrote keeps its own scale, and a user who tuned the step up keeps
 #: Eq. 6's symmetric one.
-AUTO_DEFAULT_PAIRS = (("lambda_lr", "lambda_lr_scale", "lambda_decrease_scale"),)
+AUTO_DEFAULT_PAIRS = (("multiplier_lr", "multiplier_lr_scale", "multiplier_decrease_scale"),)
 
 
 def with_auto_defaults(config: Dict[str, Any]) -> Dict[str, Any]:
@@ -394,7 +397,7 @@ def auto_calibration(
         orientation=settings.orientation,
         c1=c1,
         task_returns=policy_returns,
-        lambda_max=config.lambda_max if policy_returns is not None else None,
+        multiplier_max=config.multiplier_max if policy_returns is not None else None,
         c2=(EXCESS_C2 if excess else DEFAULT_C2) if c2 is None else c2,
         delta=delta,
         floor=delta_floor(episodes, settings) if delta is None else None,

@@ -97,12 +97,14 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: Optional[f
             alpha = alpha_from_balance(
                 task_return_range(returns),
                 report["delta"][0],
-                config.lambda_max,
+                config.multiplier_max,
                 c2=c2,
                 level=report["self_spread"][0]["mean"],
                 steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
             )
-            suggestion += f", alpha={fmt(alpha, 4)} (policy 1's return range, c2={c2}, lambda_max={config.lambda_max})"
+            suggestion += (
+                f", alpha={fmt(alpha, 4)} (policy 1's return range, c2={c2}, multiplier_max={config.multiplier_max})"
+            )
         except (FileNotFoundError, ValueError) as error:
             suggestion += f"; alpha: not suggested ({error})"
     lines += ["", suggestion, f"rule: {RULE_TEXT}"]

@@ -49,7 +49,8 @@ class ConstraintTracker:
         self.diversities: Dict[int, List[float]] = {}
 
     def add(self, result: Mapping[str, Any]) -> None:
-        """Records one Tune result (``result["sipo"]["lambda_j"]``, ``["D_j"]``, or those of ``module_id``)."""
+        """Records one Tune result (``result["sipo"]["lambda_j"]``, ``["diversity_j"]`` (``["D_j"]`` in results
+        written before the rename), or those of ``module_id``)."""
         sipo = result.get(C.RESULTS_KEY) or {}
         count = _number(sipo.get(C.NUM_ARCHIVES))
         if self.module_id is not None:
@@ -60,7 +61,7 @@ class ConstraintTracker:
             if lam is None:
                 continue
             self.lambdas.setdefault(j, []).append(_number(lam))
-            self.diversities.setdefault(j, []).append(_number(sipo.get(C.per_archive_key(C.DIVERSITY, j))))
+            self.diversities.setdefault(j, []).append(_number(C.per_archive_value(sipo, C.DIVERSITY, j)))
 
     def diagnoses(self) -> List[ConstraintDiagnosis]:
         return [

@@ -1,7 +1,7 @@
 """After a policy trains: the state of each of its constraints, read from its trial's results into the manifest.
 
 A policy's record says, per archive ``j``, whether ``D_j >= delta`` held and how (satisfied, reached
-late, infeasible at ``lambda_max``, ...; :class:`rllib_sipo.population.constraints.ConstraintTracker`),
+late, infeasible at ``multiplier_max``, ...; :class:`rllib_sipo.population.constraints.ConstraintTracker`),
 and the manifest's events give the messages, so ``rllib-sipo summary`` can say why a policy is not
 diverse without anyone reading TensorBoard. The classification replays Tune's ``result.json`` of the
 trial, so it is the same on a resumed run as on a fresh one.
@@ -38,7 +38,7 @@ def record_diagnosis(
     if config.delta is None or config.constraint_mode == "filter":
         # DIPG ("mmd") has no threshold; the filter takes no dual step: no multiplier to read a state from.
         return
-    tracker = ConstraintTracker(config.delta, config.lambda_max, module_id=module_id)
+    tracker = ConstraintTracker(config.delta, config.multiplier_max, module_id=module_id)
     for line in storage.read_text(path).splitlines():
         if line.strip():
             tracker.add(json.loads(line))

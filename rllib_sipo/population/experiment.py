@@ -22,6 +22,9 @@ Ray 2.61 removed the ``rllib`` command; ``rllib-sipo train file X.yaml`` reads t
 Config dicts are applied with ``SIPOConfig().update_from_dict(...)`` (RLlib's classic path), except
 the SIPO settings, which go through ``SIPOConfig.training(...)`` so derived settings (the episode
 lookback needed by ``state_stack``) follow. Unknown keys are errors, not silently ignored attributes.
+The old names of renamed settings (``lambda_max: 10``, :mod:`rllib_sipo.setting_names`) are read as
+their new ones, with a DeprecationWarning, wherever a config enters: the YAML ``config:`` block,
+``--config``, and the config dicts of ``train_population`` and ``train_sweep``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from typing import Any, Dict, Mapping, Optional
 from rllib_sipo.baselines.methods import METHOD_KEY, MethodError, expand_method
 from rllib_sipo.diversity.diagnostics import DEFAULT_INFEASIBLE_STEPS
 from rllib_sipo.population.stops import check_stop
+from rllib_sipo.setting_names import SIPOSettingsError, renamed_settings
 
 # --- Keys of one experiment in the YAML file. ---------------------------------------------------------
 RUN = "run"
@@ -125,7 +129,7 @@ class SIPOPopulationSettings:
     #: the attempt is abandoned and the policy trains again from scratch with another seed, within its
     #: own budget. 0: never (the paper's Alg. 1).
     restart_infeasible: int = DEFAULT_RESTART_INFEASIBLE
-    #: Iterations in a row with lambda_j at lambda_max and D_j < delta that abandon an attempt.
+    #: Iterations in a row with lambda_j at multiplier_max and D_j < delta that abandon an attempt.
     restart_patience: int = DEFAULT_RESTART_PATIENCE
 
     def validate(self) -> None:
@@ -179,6 +183,15 @@ def _require_int(name: str, value: Any, minimum: int, example: str) -> None:
 def _require_bool(name: str, value: Any) -> None:
     if not isinstance(value, bool):
         raise ExperimentSpecError(f"{name}={value!r} is invalid: it must be true or false. Fix: write {name}: true.")
+
+
+def with_new_setting_names(config: Mapping[str, Any], where: str) -> Dict[str, Any]:
+    """``config`` with the old names of renamed settings replaced by the new ones, each with a
+    DeprecationWarning naming ``where``; an old name beside its new one is an :class:`ExperimentSpecError`."""
+    try:
+        return renamed_settings(config, where=where, stacklevel=1)
+    except SIPOSettingsError as error:
+        raise ExperimentSpecError(str(error)) from None
 
 
 def _unknown_key_error(where: str, key: str, allowed, fix: str, list_allowed: bool = True) -> ExperimentSpecError:
@@ -294,7 +307,7 @@ def experiment_from_dict(name: str, body: Mapping[str, Any], source: str = "<dic
         raise ExperimentSpecError(
             f"{where}: config={config!r} must be a mapping of SIPOConfig keys. Fix: config: {{lr: 0.0003, ...}}."
         )
-    config = copy.deepcopy(dict(config))
+    config = with_new_setting_names(copy.deepcopy(dict(config)), f"{where}, config")
     if body.get(ENV) is not None:
         if config.get(ENV) not in (None, body[ENV]):
             raise ExperimentSpecError(
@@ -362,7 +375,7 @@ def apply_overrides(
             raise ExperimentSpecError(
                 f"--config {config!r} must be a JSON object of SIPOConfig keys, e.g. '{{\"lr\": 0.0003}}'."
             )
-        spec.config = deep_merge(spec.config, config)
+        spec.config = deep_merge(spec.config, with_new_setting_names(config, "--config"))
     if env is not None:
         spec.config[ENV] = env
     if num_policies is not None:
@@ -448,7 +461,8 @@ def has_search_space(value: Any) -> bool:
 
 
 def config_to_dict(config) -> Dict[str, Any]:
-    """A config dict from a SIPOConfig (its non-default settings) or a dict (copied).
+    """A config dict from a SIPOConfig (its non-default settings) or a dict (copied, the old names of
+    renamed settings read as the new ones: :func:`with_new_setting_names`).
 
     The non-default part is what the user chose; it is what the manifest records and compares
     on resume, and what every policy's SIPOConfig is rebuilt from.
@@ -456,7 +470,7 @@ def config_to_dict(config) -> Dict[str, Any]:
     from rllib_sipo.algorithm.sipo import SIPOConfig
 
     if isinstance(config, Mapping):
-        return copy.deepcopy(dict(config))
+        return with_new_setting_names(copy.deepcopy(dict(config)), "config")
     if not isinstance(config, SIPOConfig):
         raise ExperimentSpecError(
             f"config={type(config).__name__} is invalid: pass a SIPOConfig or a dict of its settings. "
@@ -480,7 +494,7 @@ def build_sipo_config(config: Mapping[str, Any]):
     from rllib_sipo.algorithm.sipo import SIPOConfig
 
     try:  # a "method" key becomes its settings (rllib_sipo.baselines)
-        rest = copy.deepcopy(expand_method(config))
+        rest = copy.deepcopy(expand_method(with_new_setting_names(config, "config")))
     except MethodError as error:
         raise ExperimentSpecError(str(error)) from None
     sipo = {name: rest.pop(name) for name in SIPO_SETTING_NAMES if name in rest}

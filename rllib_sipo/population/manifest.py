@@ -39,6 +39,11 @@ record's index ``"iteration"`` and the Tune experiments ``iteration_<i>/``. :met
 migrates such a manifest in memory (:func:`migrate`); its Tune directories stay where they are
 (``tune_experiment_path``, ``trial_path`` and ``checkpoint_path`` keep naming them), and the driver
 writes version 2 the next time it saves, with ``migrated_from_format_version: 1``.
+
+A manifest written before the settings were renamed (``lambda_max`` -> ``multiplier_max`` ...,
+:mod:`rllib_sipo.setting_names`) records them under the old names, in its configs and its calibration;
+:meth:`Manifest.load` reads them under the new names (:func:`with_current_setting_names`, silently: the
+package wrote them), so such a run directory resumes, is summarized and evaluated as before.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ import time
 from typing import Any, Dict, List, Mapping, Optional
 
 from rllib_sipo.archives import storage
+from rllib_sipo.setting_names import renamed_settings
 
 MANIFEST_FILE = "population.json"
 FORMAT_VERSION = 2
@@ -71,6 +77,9 @@ SESSIONS = "sessions"  # one entry per driver call: when, M, which policies were
 SESSION_FINISHED_BEFORE = "finished_before"
 SESSION_STALE_LOCK = "stale_lock_taken_over"  # the lock record of a killed driver this call replaced, or null
 MIGRATED_FROM = "migrated_from_format_version"
+#: What ``delta``/``alpha: auto`` chose after policy 1 (written once, read on every resume;
+#: :mod:`rllib_sipo.population.calibration`).
+CALIBRATION = "calibration"
 
 # --- Per-policy keys. -----------------------------------------------------------------------------
 POLICY = "policy"
@@ -260,6 +269,27 @@ def migrate(data: Dict[str, Any]) -> Dict[str, Any]:
     return migrated
 
 
+#: Top-level keys holding setting names (the calibration records the multiplier bound alpha used).
+SETTING_KEYS = (CONFIG, CALIBRATION)
+
+
+def with_current_setting_names(data: Dict[str, Any]) -> Dict[str, Any]:
+    """A manifest dict whose configs (the latest call's, every policy's) and calibration name the renamed
+    settings by their new names (:data:`rllib_sipo.setting_names.DEPRECATED_SETTING_NAMES`), without a
+    warning. The input is not changed."""
+
+    def renamed(value):
+        return renamed_settings(value, where="population.json", warn=False) if isinstance(value, dict) else value
+
+    data = {key: renamed(value) if key in SETTING_KEYS else value for key, value in data.items()}
+    if isinstance(data.get(POLICIES), list):
+        data[POLICIES] = [
+            {**record, CONFIG: renamed(record.get(CONFIG))} if isinstance(record, dict) and CONFIG in record else record
+            for record in data[POLICIES]
+        ]
+    return data
+
+
 def now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
@@ -309,7 +339,7 @@ class Manifest:
                 f"The manifest {path!r} has format version {version}, newer than this "
                 f"rllib-sipo writes ({FORMAT_VERSION}); upgrade rllib-sipo."
             )
-        data = migrate(data)
+        data = with_current_setting_names(migrate(data))
         check_paths(data, run_dir)
         # Paths inside are relative to the directory holding the manifest; a copied or synced run
         # directory is where it was loaded from now, whatever it recorded when it was written.

@@ -89,13 +89,15 @@ def flatten_sipo(sipo: Mapping[str, Any], prefix: str = "") -> Dict[str, float]:
 
 
 def per_archive(flat: Mapping[str, Any], name: str) -> Dict[str, Optional[float]]:
-    """``{"1": lambda_1, ...}`` (or ``{"<module>/1": ...}``) from a flattened ``result["sipo"]``."""
+    """``{"1": lambda_1, ...}`` (or ``{"<module>/1": ...}``) from a flattened ``result["sipo"]``; for a renamed
+    name (:data:`~rllib_sipo.algorithm.constants.RENAMED_RESULT_NAMES`) the old name's values where the new
+    one has none (results written before the rename)."""
     out: Dict[str, Optional[float]] = {}
-    head = f"{name}_"
-    for key, value in flat.items():
-        prefix, _, last = key.rpartition("/")
-        if last.startswith(head) and last[len(head) :].isdigit():
-            out[f"{prefix}/{last[len(head) :]}" if prefix else last[len(head) :]] = value
+    for head in filter(None, (C.RENAMED_RESULT_NAMES.get(name), name)):  # the new name last: it wins
+        for key, value in flat.items():
+            prefix, _, last = key.rpartition("/")
+            if last.startswith(f"{head}_") and last[len(head) + 1 :].isdigit():
+                out[f"{prefix}/{last[len(head) + 1 :]}" if prefix else last[len(head) + 1 :]] = value
     return dict(sorted(out.items(), key=lambda kv: _archive_sort_key(kv[0])))
 
 
@@ -259,7 +261,7 @@ def population_table(manifest: Mapping[str, Any]) -> str:
         "lambda_j, D_j: final multiplier and diversity against archive j (D_j in delta's units: D_j >= delta is "
         "different enough from policy j, larger is more different); constraint j: active (lambda_j moved, even if "
         "it is back at 0), "
-        "vacuous (D_j above delta, lambda_j 0 all along: plain PPO), infeasible (lambda_j at lambda_max with "
+        "vacuous (D_j above delta, lambda_j 0 all along: plain PPO), infeasible (lambda_j at multiplier_max with "
         "D_j < delta for many steps); final state: mean last-state features."
     )
     lines = [title, _render(POPULATION_HEADERS, population_rows(manifest, relative_to=run_dir)), legend]
@@ -310,7 +312,7 @@ def calibration_text(calibration: Mapping[str, Any]) -> str:
     if calibration.get("alpha") is not None:
         inputs += (
             f"; J_range={fmt(calibration.get('task_return'), 4)}, c2={calibration.get('c2')}, "
-            f"lambda_max={calibration.get('lambda_max')}"
+            f"multiplier_max={calibration.get('multiplier_max')}"
         )
     return f"calibrated after policy 1: {chosen}\n  inputs: {inputs}\n  rule: {calibration.get('rule')}"
 

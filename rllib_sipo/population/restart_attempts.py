@@ -44,7 +44,7 @@ def check_restart_settings(
         )
     if not thresholded or base_config.get("constraint_mode") == "filter":
         raise ExperimentSpecError(
-            f"{where}: a restart is decided by lambda_j at lambda_max with D_j < delta, but this run has no "
+            f"{where}: a restart is decided by lambda_j at multiplier_max with D_j < delta, but this run has no "
             "multiplier (diversity_measure 'mmd' has no threshold; constraint_mode 'filter' takes no dual step). "
             f"Fix: set sipo.{X.RESTART_INFEASIBLE}: 0, or use constraint_mode: lagrangian."
         )
@@ -78,7 +78,7 @@ class RestartAttempts:
             self.budget,
             R.spent_by(abandoned),
             delta=config.delta,
-            lambda_max=config.lambda_max,
+            lambda_max=config.multiplier_max,
             patience=self.settings.restart_patience,
             restarts_left=self.settings.restart_infeasible - len(abandoned),
         )
@@ -130,7 +130,7 @@ class RestartAttempts:
         record[M.RESTARTS] = abandoned
         message = (
             f"attempt {len(abandoned)} (seed {record[M.SEED]}) ended at iteration {ended[M.ATTEMPT_ITERATION]}: "
-            f"lambda_{ended[M.ATTEMPT_ARCHIVE]} at lambda_max with D_{ended[M.ATTEMPT_ARCHIVE]} < delta for "
+            f"lambda_{ended[M.ATTEMPT_ARCHIVE]} at multiplier_max with D_{ended[M.ATTEMPT_ARCHIVE]} < delta for "
             f"{self.settings.restart_patience} iterations in a row (infeasible); its Tune directory moved to "
             f"{entry[M.ATTEMPT_EXPERIMENT]}; the next attempt (seed "
             f"{R.restart_seed(abandoned[0][M.ATTEMPT_SEED], len(abandoned))}) trains from scratch with what is left "

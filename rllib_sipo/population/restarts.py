@@ -94,7 +94,7 @@ def violated_at_max(result: Mapping[str, Any], delta: float, lambda_max: float) 
     out = []
     for j in range(1, int(count) + 1 if count is not None and math.isfinite(count) else 1):
         lam = progress.as_float(sipo.get(C.per_archive_key(C.LAMBDA, j)))
-        div = progress.as_float(sipo.get(C.per_archive_key(C.DIVERSITY, j)))
+        div = progress.as_float(C.per_archive_value(sipo, C.DIVERSITY, j))
         if lam is None or div is None or not math.isfinite(div):
             continue
         if lambda_max > 0 and lam >= lambda_max * (1.0 - BOUND_TOLERANCE) and div < delta:

@@ -79,6 +79,7 @@ _SIPO_KEYS = (
     f"{C.LAMBDA}_<j>",
     f"{C.LAMBDA_SPREAD}_<j>",
     f"{C.DIVERSITY}_<j>",
+    *(f"{old}_<j>" for old in C.RENAMED_RESULT_NAMES.values()),  # still logged for one release
     f"{C.CONSTRAINT_SATISFIED}_<j>",
     f"{C.INTRINSIC_REWARD}_<j>",
     C.ACCEPTED_FRACTION,

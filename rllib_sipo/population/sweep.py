@@ -16,6 +16,7 @@ import csv
 import dataclasses
 import functools
 import io
+import json
 import re
 import sys
 from dataclasses import dataclass
@@ -51,6 +52,7 @@ from rllib_sipo.population.experiment import (
     config_to_dict,
 )
 from rllib_sipo.population.signals import StopSignals
+from rllib_sipo.setting_names import renamed_settings
 
 SWEEP_MANIFEST_FILE = "sweep.json"
 SWEEP_TABLE_CSV = "sweep.csv"
@@ -198,8 +200,6 @@ def read_sweep_manifest(sweep_dir: str) -> Optional[Dict[str, Any]]:
     """The recorded ``sweep.json`` of ``sweep_dir`` (None if there is none), refused with
     ``ManifestError`` when it is not a JSON object and with ``storage.OutsideRunDirectory`` when a
     sample directory it names does not lie inside ``sweep_dir``."""
-    import json
-
     path = storage.join(sweep_dir, SWEEP_MANIFEST_FILE)
     if not storage.exists(path):
         return None
@@ -218,7 +218,29 @@ def read_sweep_manifest(sweep_dir: str) -> Optional[Dict[str, Any]]:
         )
     for sample in samples:
         storage.inside(sweep_dir, sample.get(SAMPLE_DIR), what=f"{SWEEP_MANIFEST_FILE}'s {SAMPLE_DIR}")
-    return recorded
+    return _with_new_setting_names(recorded)
+
+
+def _with_new_setting_names(recorded: Dict[str, Any]) -> Dict[str, Any]:
+    """A ``sweep.json`` written before the settings were renamed, read with the new names (silently: the
+    package wrote it): in its search space and in each sample's swept keys (the top-level ones are setting names)."""
+
+    def renamed(value):
+        return renamed_settings(value, where=SWEEP_MANIFEST_FILE, warn=False) if isinstance(value, dict) else value
+
+    samples = [{**sample, SAMPLE_RESOLVED: renamed(sample.get(SAMPLE_RESOLVED))} for sample in recorded[SAMPLES]]
+    return {**recorded, SEARCH_SPACE: renamed(recorded.get(SEARCH_SPACE)), SAMPLES: samples}
+
+
+def _keep_recorded_dirs(samples: List[SweepSample], recorded: Mapping[str, Any]) -> None:
+    """Each sample trains in the directory ``sweep.json`` recorded for it (same index, same swept values):
+    a sample whose swept key was renamed since (``lambda_lr`` -> ``multiplier_lr``) keeps its old directory name."""
+    dirs = {
+        (entry.get(SAMPLE_INDEX), json.dumps(entry.get(SAMPLE_RESOLVED), sort_keys=True)): entry.get(SAMPLE_DIR)
+        for entry in recorded[SAMPLES]
+    }
+    for sample in samples:
+        sample.name = dirs.get((sample.index, json.dumps(jsonable(sample.resolved), sort_keys=True)), sample.name)
 
 
 def recorded_sample_dirs(sweep_dir: str) -> List[str]:
@@ -232,16 +254,16 @@ def recorded_sample_dirs(sweep_dir: str) -> List[str]:
 def _open_sweep_manifest(
     sweep_dir: str, search_space: Dict[str, Any], samples: List[SweepSample], num_samples: int
 ) -> None:
-    import json
-
     path = storage.join(sweep_dir, SWEEP_MANIFEST_FILE)
+    recorded = read_sweep_manifest(sweep_dir)
+    if recorded is not None:
+        _keep_recorded_dirs(samples, recorded)
     wanted = {
         M.KIND_KEY: SWEEP_KIND,
         SEARCH_SPACE: jsonable(search_space),
         NUM_SAMPLES: num_samples,
         SAMPLES: [{SAMPLE_INDEX: s.index, SAMPLE_DIR: s.name, SAMPLE_RESOLVED: jsonable(s.resolved)} for s in samples],
     }
-    recorded = read_sweep_manifest(sweep_dir)
     if recorded is not None:
         paths = config_differences({k: recorded.get(k) for k in wanted}, wanted)
         if paths:

@@ -203,7 +203,7 @@ class PolicyTrials:
                     stop,
                     self.label,
                     delta=config.delta,
-                    lambda_max=config.lambda_max,
+                    lambda_max=config.multiplier_max,
                     joint_members=config.pbt_members,
                 ),
             )

@@ -168,7 +168,7 @@ def test_rspo_switch_zeros_the_task_reward_of_exactly_the_non_novel_trajectories
     assert 0 < accepted.sum() < len(episodes), "the constructed case needs both kinds of trajectories"
 
     config = tiny_config(
-        seed=5, delta=delta, constraint_mode="filter", diversity_aggregate="mean", lambda_init=1.0, **probe
+        seed=5, delta=delta, constraint_mode="filter", diversity_aggregate="mean", multiplier_init=1.0, **probe
     )
     algo = config.build_algo()
     try:
@@ -200,7 +200,7 @@ def test_rspo_switch_zeros_the_task_reward_of_exactly_the_non_novel_trajectories
 
 
 def test_rspo_trains_without_dual_steps_and_reports_the_acceptance(nav_policies):
-    """Two training iterations of RSPO: the multipliers stay at lambda_init, and the reported fractions
+    """Two training iterations of RSPO: the multipliers stay at multiplier_init, and the reported fractions
     are the learners' counts (accepted <= novel against each archive)."""
     checkpoints, archives, _ = nav_policies
     algo = tiny_config(
@@ -210,7 +210,7 @@ def test_rspo_trains_without_dual_steps_and_reports_the_acceptance(nav_policies)
         delta=3.8,
         archives=archives,
         archive_policy_checkpoints=checkpoints,
-        lambda_init=1.0,
+        multiplier_init=1.0,
     ).build_algo()
     try:
         for _ in range(2):
@@ -222,7 +222,7 @@ def test_rspo_trains_without_dual_steps_and_reports_the_acceptance(nav_policies)
             assert sipo["accepted_fraction"] == pytest.approx(learner["sipo_num_accepted_trajectories"] / judged)
             for j in (1, 2):
                 assert sipo["accepted_fraction"] <= sipo[f"novel_fraction_{j}"] <= 1.0
-                assert math.isfinite(sipo[f"D_{j}"])
+                assert math.isfinite(sipo[f"diversity_{j}"])
     finally:
         algo.stop()
 

@@ -9,7 +9,7 @@
 
 How these tests were seen to fail: with MultiHeadGAE ignoring ``TASK_REWARD_MASK`` the filtered
 episodes' env-head targets equal the unmasked ones; with the dual step still taken under the filter
-``lambda_1`` moves off ``lambda_init``; with ``argmax`` instead of ``argmin`` of the MMD the far
+``lambda_1`` moves off ``multiplier_init``; with ``argmax`` instead of ``argmin`` of the MMD the far
 archive is chosen; with the witness reward's sign flipped the reward against the far archive is no longer the larger.
 """
 
@@ -76,7 +76,7 @@ def test_filter_removes_the_task_reward_of_exactly_the_episodes_below_delta(tmp_
         rbf_sigma2=0.05,
         constraint_mode="filter",
         filter_intrinsic="every",
-        lambda_init=1.0,
+        multiplier_init=1.0,
         **FINAL_POSITION,
     )
     algo = config.build_algo()
@@ -122,15 +122,15 @@ def test_filter_removes_the_task_reward_of_exactly_the_episodes_below_delta(tmp_
 
 
 def test_filter_takes_no_dual_step_and_reports_the_accepted_fraction(tmp_path):
-    """delta far above any D: under GDA lambda_1 would climb by lambda_lr * (delta - D) every iteration."""
+    """delta far above any D: under GDA lambda_1 would climb by multiplier_lr * (delta - D) every iteration."""
     archive = position_archive(tmp_path / "archive_1.parquet", [NEAR] * 4)
     algo = tiny_config(
         archives=[archive],
         delta=100.0,
         constraint_mode="filter",
-        lambda_init=0.3,
-        lambda_lr=1.0,
-        lambda_max=10.0,
+        multiplier_init=0.3,
+        multiplier_lr=1.0,
+        multiplier_max=10.0,
         **FINAL_POSITION,
     ).build_algo()
     try:
@@ -175,7 +175,7 @@ def test_dipg_acts_against_the_closest_archive(tmp_path, near_first):
 @pytest.mark.parametrize(
     "option",
     [
-        {"constraint_mode": "filter", "filter_intrinsic": "every", "lambda_init": 1.0},
+        {"constraint_mode": "filter", "filter_intrinsic": "every", "multiplier_init": 1.0},
         {"diversity_measure": "mmd", "alpha": 0.1, "delta": None},
     ],
     ids=["filter", "dipg"],

@@ -1,7 +1,7 @@
-"""The settings of issue 15 under check_settings: 'auto', diversity_aggregate, lambda_lr_scale, archive_start_fraction.
+"""The settings of issue 15 under check_settings: 'auto', diversity_aggregate, multiplier_lr_scale, archive_start_fraction.
 
 Seen failing: with _auto_or accepting 'auto' whatever the archives, the refusal case passes silently;
-with the lambda_lr_scale rule not reading delta, delta=0 is accepted.
+with the multiplier_lr_scale rule not reading delta, delta=0 is accepted.
 """
 
 import pytest
@@ -29,8 +29,11 @@ def test_auto_is_accepted_before_archives_and_refused_with_them():
             {"diversity_aggregate": "median"},
             r"diversity_aggregate='median' is invalid: it must be one of \['mean', 'sum', 'excess'\]",
         ),
-        ({"lambda_lr_scale": "relative"}, r"lambda_lr_scale='relative' is invalid: it must be one of"),
-        ({"lambda_lr_scale": "delta", "delta": 0, "diversity_measure": "wd", **ARCHIVES}, "divides the dual step by"),
+        ({"multiplier_lr_scale": "relative"}, r"multiplier_lr_scale='relative' is invalid: it must be one of"),
+        (
+            {"multiplier_lr_scale": "delta", "delta": 0, "diversity_measure": "wd", **ARCHIVES},
+            "divides the dual step by",
+        ),
         ({"archive_start_fraction": 1.5}, r"archive_start_fraction=1.5 is invalid: .* < 1"),
         ({"archive_start_fraction": -0.1}, r"archive_start_fraction=-0.1 is invalid"),
     ],
@@ -41,5 +44,5 @@ def test_bad_values_name_the_rule_and_the_fix(values, match):
 
 
 def test_good_values_pass():
-    check_settings({"diversity_aggregate": "mean", "lambda_lr_scale": "delta", "delta": 2.0, **ARCHIVES})
+    check_settings({"diversity_aggregate": "mean", "multiplier_lr_scale": "delta", "delta": 2.0, **ARCHIVES})
     check_settings({"archive_start_fraction": 0.05})

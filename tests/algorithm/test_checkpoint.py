@@ -19,7 +19,7 @@ def _sipo_state(algo):
 
 
 def test_restore_is_exact(two_archives, tmp_path):
-    algo = tiny_config(diversity_measure="wd", delta=1e6, archives=two_archives, lambda_lr=1e-7).build_algo()
+    algo = tiny_config(diversity_measure="wd", delta=1e6, archives=two_archives, multiplier_lr=1e-7).build_algo()
     try:
         for _ in range(2):
             algo.train()

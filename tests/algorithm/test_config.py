@@ -4,7 +4,7 @@
 Seen failing: without ``SIPOConfig.get_state`` (RLlib's alone), the round-trip property test finds
 ``delta=-1`` coming back as ``None`` and the checkpoint test fails the same way; dropping a rule
 from ``SETTING_RULES`` fails ``test_every_setting_has_a_rule``; each parametrized case was checked
-against the rule it names by breaking that rule (e.g. ``strict=False`` for lambda_max).
+against the rule it names by breaking that rule (e.g. ``strict=False`` for multiplier_max).
 """
 
 import dataclasses
@@ -49,10 +49,10 @@ BAD_SETTINGS = [
         "use constraint_mode='lagrangian'",
     ),
     (
-        {"constraint_mode": "filter", "archives": ["a.parquet"], "delta": 1.0, "lambda_init": 0.0},
+        {"constraint_mode": "filter", "archives": ["a.parquet"], "delta": 1.0, "multiplier_init": 0.0},
         "constraint_mode='filter'",
         "intrinsic objective weighs nothing",
-        "set lambda_init > 0",
+        "set multiplier_init > 0",
     ),
     (
         {"filter_intrinsic": "every"},
@@ -69,16 +69,21 @@ BAD_SETTINGS = [
     ({"rbf_reward_form": "exp"}, "rbf_reward_form='exp'", "one of", "set rbf_reward_form"),
     ({"alpha": -0.5}, "alpha=-0.5", "finite number >= 0", "alpha=0 trains unconstrained"),
     ({"alpha": True}, "alpha=True", "finite number >= 0", "pass a number"),
-    ({"lambda_max": -1.0}, "lambda_max=-1.0", "finite number > 0", "set alpha=0"),
-    ({"lambda_max": 0}, "lambda_max=0", "finite number > 0", "for unconstrained policies set alpha=0"),
-    ({"lambda_lr": -0.1}, "lambda_lr=-0.1", "finite number > 0", "fixed_lambda=True"),
-    ({"lambda_lr": 0.0}, "lambda_lr=0.0", "finite number > 0", "to keep the multipliers at lambda_init"),
-    ({"lambda_init": 2.0, "lambda_max": 1.0}, "lambda_init=2.0", r"lie in \[0, lambda_max=1.0\]", "raise lambda_max"),
-    ({"lambda_init": -0.1}, "lambda_init=-0.1", r"lie in \[0, lambda_max", "lower lambda_init"),
-    ({"fixed_lambda": "yes"}, "fixed_lambda='yes'", "True or False", "fixed_lambda=True"),
-    ({"fixed_lambda": 1}, "fixed_lambda=1", "True or False", "fixed_lambda=True"),
-    ({"lambda_warmup_iters": 2.0}, "lambda_warmup_iters=2.0", "an int >= 0", "pass an int"),
-    ({"lambda_warmup_iters": -1}, "lambda_warmup_iters=-1", "an int >= 0", "pass an int"),
+    ({"multiplier_max": -1.0}, "multiplier_max=-1.0", "finite number > 0", "set alpha=0"),
+    ({"multiplier_max": 0}, "multiplier_max=0", "finite number > 0", "for unconstrained policies set alpha=0"),
+    ({"multiplier_lr": -0.1}, "multiplier_lr=-0.1", "finite number > 0", "hold_multipliers=True"),
+    ({"multiplier_lr": 0.0}, "multiplier_lr=0.0", "finite number > 0", "to keep the multipliers at multiplier_init"),
+    (
+        {"multiplier_init": 2.0, "multiplier_max": 1.0},
+        "multiplier_init=2.0",
+        r"lie in \[0, multiplier_max=1.0\]",
+        "raise multiplier_max",
+    ),
+    ({"multiplier_init": -0.1}, "multiplier_init=-0.1", r"lie in \[0, multiplier_max", "lower multiplier_init"),
+    ({"hold_multipliers": "yes"}, "hold_multipliers='yes'", "True or False", "hold_multipliers=True"),
+    ({"hold_multipliers": 1}, "hold_multipliers=1", "True or False", "hold_multipliers=True"),
+    ({"multiplier_warmup_iters": 2.0}, "multiplier_warmup_iters=2.0", "an int >= 0", "pass an int"),
+    ({"multiplier_warmup_iters": -1}, "multiplier_warmup_iters=-1", "an int >= 0", "pass an int"),
     ({"state_stack": 0}, "state_stack=0", "an int >= 1", "paper Sec. 5.2"),
     ({"state_stack": 4.0}, "state_stack=4.0", "an int >= 1", "pass an int such as 4"),
     ({"rbf_chunk_size": 512.5}, "rbf_chunk_size=512.5", "an int >= 1", "1024"),
@@ -86,7 +91,7 @@ BAD_SETTINGS = [
     ({"rbf_estimator": "rff"}, "rbf_estimator='rff'", r"one of \['exact', 'coreset'\]", "set rbf_estimator"),
     ({"rbf_coreset_size": 0}, "rbf_coreset_size=0", "an int >= 1", "4096"),
     ({"rbf_sigma2": 0.0}, "rbf_sigma2=0.0", "> 0 or None", "pass a number > 0"),
-    ({"rbf_gamma": float("nan")}, "rbf_gamma=nan", "finite number > 0", "Table 9"),
+    ({"rbf_variance_per_dim": float("nan")}, "rbf_variance_per_dim=nan", "finite number > 0", "Table 9"),
     ({"wd_clip": 0.0}, "wd_clip=0.0", "finite number > 0", "Sec. 5.2"),
     (
         {"diversity_measure": "wd", "wd_estimator": "lp"},
@@ -121,15 +126,15 @@ BAD_SETTINGS = [
         "rbf_reward_form 'log'",
     ),
     ({"intrinsic_min_return": "high"}, "intrinsic_min_return='high'", "a finite number", "half way"),
-    ({"lambda_decrease_scale": 0}, "lambda_decrease_scale=0", r"in \(0, 1\]", "Eq. 6's symmetric step"),
-    ({"lambda_decrease_scale": 1.5}, "lambda_decrease_scale=1.5", r"in \(0, 1\]", "10x slower"),
+    ({"multiplier_decrease_scale": 0}, "multiplier_decrease_scale=0", r"in \(0, 1\]", "Eq. 6's symmetric step"),
+    ({"multiplier_decrease_scale": 1.5}, "multiplier_decrease_scale=1.5", r"in \(0, 1\]", "10x slower"),
     ({"shared_policy": ""}, "shared_policy=''", "None or a non-empty module id", "shared_policy='shared'"),
     ({"shared_policy": 3}, "shared_policy=3", "None or a non-empty module id", "or None"),
     ({"delta": "1.5"}, "delta='1.5'", "finite number", "pass e.g. 1.5"),
     ({"delta": -1}, "delta=-1", "rbf_reward_form='log' .* never acts", "pass delta > 0"),
     ({"delta": 0.0}, "delta=0.0", "rbf_reward_form='log'", "rbf_reward_form='paper' for a negative"),
     ({"delta": 0, "rbf_reward_form": "paper"}, "delta=0", "'paper' .* is never met", "pass delta < 0"),
-    ({"delta": 0.5, "rbf_reward_form": "paper"}, "delta=0.5", "sits at lambda_max", "rbf_reward_form='log'"),
+    ({"delta": 0.5, "rbf_reward_form": "paper"}, "delta=0.5", "sits at multiplier_max", "rbf_reward_form='log'"),
     (
         {"wd_clip": 0.05},
         "wd_clip=0.05",
@@ -144,7 +149,7 @@ BAD_SETTINGS = [
     ),
     ({"rbf_coreset_size": 512}, "rbf_coreset_size=512", "only acts with rbf_estimator='coreset'", "or drop"),
     (
-        {"diversity_aggregate": "excess", "constraint_mode": "filter", "lambda_init": 1.0},
+        {"diversity_aggregate": "excess", "constraint_mode": "filter", "multiplier_init": 1.0},
         "diversity_aggregate='excess'",
         "under the Lagrangian, and constraint_mode='filter'",
         "diversity_aggregate='mean'",
@@ -174,11 +179,11 @@ def test_the_config_refuses_what_check_settings_refuses(settings_):
 def test_zeros_and_edges_that_mean_something_are_accepted():
     check_settings({})  # the defaults
     check_settings({"alpha": 0})  # repeated PPO: the benchmarks' baseline
-    check_settings({"alpha": 0.0, "lambda_init": 0, "lambda_warmup_iters": 0, "value_norm_decay": 0.0})
+    check_settings({"alpha": 0.0, "multiplier_init": 0, "multiplier_warmup_iters": 0, "value_norm_decay": 0.0})
     check_settings({"delta": 0.0, "diversity_measure": "wd"})  # WD forms take either sign
     check_settings({"delta": -1, "diversity_measure": "wd", "wd_reward_form": "td"})
     check_settings({"delta": -1, "rbf_reward_form": "paper", "archives": ["a.parquet"]})
-    check_settings({"fixed_lambda": True, "lambda_init": 0.2, "lambda_max": 1e9, "shared_policy": "shared"})
+    check_settings({"hold_multipliers": True, "multiplier_init": 0.2, "multiplier_max": 1e9, "shared_policy": "shared"})
     check_settings({"diversity_features": [0, 5], "feature_bounds": [[0.0, 1.0], [0.0, 2.0]], "state_stack": 1})
     check_settings(
         {"wd_critic_hidden": (32,), "diversity_measure": "wd", "archive_max_states": None, "rbf_sigma2": None}
@@ -251,7 +256,7 @@ def test_training_signature_and_args_block_list_every_setting():
     entries = _args_block_entries(SIPOConfig.training.__doc__)
     assert set(entries) == set(SIPO_SETTING_NAMES) | {"**kwargs"}
     assert all(len(text) > 20 for text in entries.values()), entries
-    assert "Table 12" in entries["lambda_lr"] and "Eq. 7" in entries["diversity_measure"]
+    assert "Table 12" in entries["multiplier_lr"] and "Eq. 7" in entries["diversity_measure"]
 
 
 def test_training_sets_sipo_settings_and_forwards_ppo_ones():
@@ -364,15 +369,19 @@ VALUES = {
     "alpha": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12), st.just("auto")).map(
         lambda v: ({"alpha": v}, {})
     ),
-    "lambda_max": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(lambda v: ({"lambda_max": v}, {})),
-    "lambda_lr": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(lambda v: ({"lambda_lr": v}, {})),
-    "lambda_init": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12)).map(
-        lambda v: ({"lambda_init": v}, {"lambda_max": 1e12})
+    "multiplier_max": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(
+        lambda v: ({"multiplier_max": v}, {})
     ),
-    "fixed_lambda": st.booleans().map(lambda v: ({"fixed_lambda": v}, {})),
-    "lambda_lr_scale": st.sampled_from(["absolute", "delta"]).map(lambda v: ({"lambda_lr_scale": v}, {})),
-    "lambda_decrease_scale": st.one_of(st.just(1), st.just(1.0), st.floats(1e-9, 1.0)).map(
-        lambda v: ({"lambda_decrease_scale": v}, {})
+    "multiplier_lr": st.one_of(EDGE.filter(lambda v: v > 0), st.floats(1e-9, 1e12)).map(
+        lambda v: ({"multiplier_lr": v}, {})
+    ),
+    "multiplier_init": st.one_of(EDGE.filter(lambda v: v >= 0), st.floats(0, 1e12)).map(
+        lambda v: ({"multiplier_init": v}, {"multiplier_max": 1e12})
+    ),
+    "hold_multipliers": st.booleans().map(lambda v: ({"hold_multipliers": v}, {})),
+    "multiplier_lr_scale": st.sampled_from(["absolute", "delta"]).map(lambda v: ({"multiplier_lr_scale": v}, {})),
+    "multiplier_decrease_scale": st.one_of(st.just(1), st.just(1.0), st.floats(1e-9, 1.0)).map(
+        lambda v: ({"multiplier_decrease_scale": v}, {})
     ),
     "diversity_aggregate": st.sampled_from(["sum", "mean", "excess"]).map(lambda v: ({"diversity_aggregate": v}, {})),
     "intrinsic_reward_cap": st.one_of(st.none(), st.just(1), st.floats(1.0, 1e12)).map(
@@ -387,9 +396,9 @@ VALUES = {
     "archive_start_fraction": st.one_of(st.just(0), st.just(0.0), st.floats(0, 0.999999)).map(
         lambda v: ({"archive_start_fraction": v}, {})
     ),
-    "lambda_warmup_iters": st.integers(0, 2**40).map(lambda v: ({"lambda_warmup_iters": v}, {})),
+    "multiplier_warmup_iters": st.integers(0, 2**40).map(lambda v: ({"multiplier_warmup_iters": v}, {})),
     "rbf_sigma2": st.one_of(st.none(), st.floats(1e-12, 1e12)).map(lambda v: ({"rbf_sigma2": v}, {})),
-    "rbf_gamma": st.floats(1e-12, 1e12).map(lambda v: ({"rbf_gamma": v}, {})),
+    "rbf_variance_per_dim": st.floats(1e-12, 1e12).map(lambda v: ({"rbf_variance_per_dim": v}, {})),
     "rbf_reward_form": st.sampled_from(["paper", "log"]).map(lambda v: ({"rbf_reward_form": v}, {})),
     "rbf_chunk_size": st.integers(1, 2**40).map(lambda v: ({"rbf_chunk_size": v}, {})),
     "rbf_estimator": st.sampled_from(["exact", "coreset"]).map(lambda v: ({"rbf_estimator": v}, {})),
@@ -461,14 +470,14 @@ def test_edge_values_survive_a_checkpoint_restore(tmp_path):
         "delta": -1,
         "rbf_reward_form": "paper",
         "alpha": 0,
-        "lambda_init": 0.0,
-        "lambda_max": 1e12,
-        "lambda_warmup_iters": 0,
+        "multiplier_init": 0.0,
+        "multiplier_max": 1e12,
+        "multiplier_warmup_iters": 0,
         "rbf_sigma2": None,
         "rbf_chunk_size": 2**40,
         "archive_max_states": None,
         "value_norm_decay": 0,
-        "fixed_lambda": True,
+        "hold_multipliers": True,
     }
     algo = tiny_config(**values).build_algo()
     try:

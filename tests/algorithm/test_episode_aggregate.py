@@ -1,6 +1,6 @@
 """``diversity_aggregate="mean"`` and ``archive_start_fraction`` in the learner pipeline.
 
-Seen failing: with the dual step ignoring lambda_lr_scale, the third test gets 0.7;
+Seen failing: with the dual step ignoring multiplier_lr_scale, the third test gets 0.7;
 with the connector dividing by the chunk length alone (ignoring ``t_started``), the
 continued-episode rows of the first test differ; with the start mask not applied in
 ``load_archive_states``, the second test keeps every row.
@@ -93,7 +93,7 @@ def test_archive_start_fraction_drops_the_first_states_of_each_episode(two_archi
 def test_lambda_lr_scale_delta_divides_the_dual_step_by_delta(two_archives):
     """lambda <- clip(lambda + lr * (delta - D) / |delta|): from 0.2 with lr 0.5, delta 4, D (3, 6) -> (0.325, 0)."""
     algo = tiny_config(
-        delta=4.0, archives=two_archives, lambda_init=0.2, lambda_lr=0.5, lambda_lr_scale="delta"
+        delta=4.0, archives=two_archives, multiplier_init=0.2, multiplier_lr=0.5, multiplier_lr_scale="delta"
     ).build_algo()
     try:
         learner = algo.learner_group._learner

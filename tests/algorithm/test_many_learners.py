@@ -68,8 +68,8 @@ def many_learner_run(three_archives, ray_with_six_cpus):
         tiny_config(
             delta=150.0,  # near the measured D_j (~160), so the multipliers move without clipping
             archives=three_archives[:2],
-            lambda_init=0.5,
-            lambda_lr=1e-3,
+            multiplier_init=0.5,
+            multiplier_lr=1e-3,
         )
         .env_runners(num_env_runners=2)
         .learners(num_learners=NUM_LEARNERS)
@@ -112,7 +112,7 @@ def test_diversity_is_aggregated_over_every_learners_shard(many_learner_run):
         assert sampled_complete - (NUM_LEARNERS - 1) <= learner["sipo_num_complete_episodes"] <= sampled_ending
         assert learner["sipo_num_complete_episodes"] > 0
         for j in (1, 2):
-            d = result["sipo"][f"D_{j}"]
+            d = result["sipo"][f"diversity_{j}"]
             assert math.isfinite(d)
             assert d == pytest.approx(
                 learner[f"sipo_episode_diversity_sum_{j}"] / learner["sipo_num_complete_episodes"], rel=1e-12
@@ -132,7 +132,7 @@ def test_every_learner_holds_the_reported_multipliers_after_every_step(many_lear
             np.testing.assert_allclose(lambdas, reported, rtol=0, atol=1e-7)
         assert sipo["lambda_spread_1"] == 0.0 and sipo["lambda_spread_2"] == 0.0
         for j in (1, 2):
-            expected = min(max(previous[j - 1] + 1e-3 * (150.0 - sipo[f"D_{j}"]), 0.0), 1.0)
+            expected = min(max(previous[j - 1] + 1e-3 * (150.0 - sipo[f"diversity_{j}"]), 0.0), 1.0)
             assert reported[j - 1] == pytest.approx(expected, abs=1e-6)
         previous = reported
     assert previous != [0.5, 0.5]
@@ -218,5 +218,5 @@ def test_gpu_learner_scores_on_the_gpu_and_agrees_with_the_cpu_learner(two_archi
     cpu, _ = first_iteration(gpu=False)
     assert all(device.startswith("cuda") and archive == lam == "cuda" for device, archive, lam in gpu_devices)
     for j in (1, 2):
-        assert math.isfinite(gpu[f"D_{j}"]) and gpu[f"lambda_spread_{j}"] == 0.0
-        assert gpu[f"D_{j}"] == pytest.approx(cpu[f"D_{j}"], rel=1e-3, abs=1e-5)
+        assert math.isfinite(gpu[f"diversity_{j}"]) and gpu[f"lambda_spread_{j}"] == 0.0
+        assert gpu[f"diversity_{j}"] == pytest.approx(cpu[f"diversity_{j}"], rel=1e-3, abs=1e-5)

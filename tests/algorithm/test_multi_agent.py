@@ -42,13 +42,13 @@ def test_shared_policy_trains_against_two_global_state_archives(ray_session, tmp
     assert archive.metadata.feature_dim == 4  # (x, y) of both agents
     assert set(archive.table.column("agent_id").to_pylist()) == {"agent_0", "agent_1"}
 
-    algo = _config(delta=1e6, archives=paths, lambda_lr=1e-7, lambda_init=0.1).build_algo()
+    algo = _config(delta=1e6, archives=paths, multiplier_lr=1e-7, multiplier_init=0.1).build_algo()
     try:
         results = [algo.train() for _ in range(2)]
         sipo = results[-1]["sipo"]
         assert sipo["num_archives"] == 2
         for j in (1, 2):
-            assert math.isfinite(sipo[f"D_{j}"]) and sipo[f"D_{j}"] > 0
+            assert math.isfinite(sipo[f"diversity_{j}"]) and sipo[f"diversity_{j}"] > 0
             assert sipo[f"lambda_{j}"] > results[0]["sipo"][f"lambda_{j}"] > 0.1  # violated -> up
         assert SHARED in results[-1]["learners"]
     finally:

@@ -53,7 +53,7 @@ PBT = {
 
 
 def pbt_config(**overrides):
-    return tiny_config(**{**PBT, "delta": -1e-6, "lambda_lr": 1.0, **overrides})
+    return tiny_config(**{**PBT, "delta": -1e-6, "multiplier_lr": 1.0, **overrides})
 
 
 def test_episodes_are_dealt_to_the_members_in_turn():
@@ -140,7 +140,7 @@ def test_each_member_is_scored_against_the_other_members_final_states_of_the_sam
 
 
 def test_training_updates_every_member_and_steps_each_members_multipliers(ray_session):
-    algo = pbt_config(lambda_init=0.0).build_algo()
+    algo = pbt_config(multiplier_init=0.0).build_algo()
     try:
         module_ids = [member_id(k) for k in (1, 2, 3)]
         before = {mid: [p.detach().clone() for p in algo.get_module(mid).parameters()] for mid in module_ids}
@@ -151,7 +151,7 @@ def test_training_updates_every_member_and_steps_each_members_multipliers(ray_se
             assert any(not torch.equal(a, b) for a, b in zip(before[mid], after)), mid
             sipo = result[C.RESULTS_KEY][mid]
             # delta above every reachable paper-form D (< 0): each member's constraint against each other
-            # member is violated, so each multiplier rose from lambda_init 0 by its own dual step.
+            # member is violated, so each multiplier rose from multiplier_init 0 by its own dual step.
             for j in (1, 2):
                 assert sipo[C.per_archive_key(C.LAMBDA, j)] > 0, (mid, j)
                 assert sipo[C.per_archive_key(C.DIVERSITY, j)] < 0, (mid, j)

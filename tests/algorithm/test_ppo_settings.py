@@ -52,8 +52,8 @@ BAD = [
     ({"entropy_coeff": [[0, 0.01], [10, -0.01]]}, "entropy_coeff=[[0", "values finite numbers >= 0", "[[0, 0.01]"),
     ({"num_envs_per_env_runner": 0}, "num_envs_per_env_runner=0", "an int >= 1", "vectorized envs"),
     ({"num_env_runners": -1}, "num_env_runners=-1", "an int >= 0", "remote env runners"),
-    ({"alpha": 1e308}, "alpha=1e+308", "alpha x lambda_max = 1e+308", "an alpha of the scale"),
-    ({"alpha": 1e38, "lambda_max": 10.0}, "alpha=1e+38", "alpha x lambda_max = 1e+39", "an alpha of the scale"),
+    ({"alpha": 1e308}, "alpha=1e+308", "alpha x multiplier_max = 1e+308", "an alpha of the scale"),
+    ({"alpha": 1e38, "multiplier_max": 10.0}, "alpha=1e+38", "alpha x multiplier_max = 1e+39", "an alpha of the scale"),
 ]
 
 
@@ -83,7 +83,7 @@ def test_a_setting_outside_its_range_is_refused_with_the_value_the_rule_and_the_
         {"num_env_runners": 0, "num_envs_per_env_runner": 3},
         {"train_batch_size_per_learner": None, "train_batch_size": 200},
         {"alpha": 1e30},
-        {"alpha": 0.0, "lambda_max": 1e300},
+        {"alpha": 0.0, "multiplier_max": 1e300},
         {"grad_clip": None},
     ],
 )

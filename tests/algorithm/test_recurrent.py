@@ -21,7 +21,7 @@ def _encoder_type_after_one_iteration(config) -> str:
     try:
         module = algo.learner_group._learner.module["default_policy"].unwrapped()
         sipo = algo.train()["sipo"]
-        assert math.isfinite(sipo["D_1"]) and sipo["lambda_1"] > 0.1
+        assert math.isfinite(sipo["diversity_1"]) and sipo["lambda_1"] > 0.1
         return type(module.encoder.actor_encoder).__name__
     finally:
         algo.stop()
@@ -30,7 +30,7 @@ def _encoder_type_after_one_iteration(config) -> str:
 @pytest.mark.parametrize("layer", ["gru", "lstm"])
 def test_recurrent_module_trains_against_archives(two_archives, layer):
     config = tiny_config(
-        delta=1e6, archives=two_archives, lambda_lr=1e-7, lambda_init=0.1, recurrent_layer=layer
+        delta=1e6, archives=two_archives, multiplier_lr=1e-7, multiplier_init=0.1, recurrent_layer=layer
     ).rl_module(model_config=SMALL_RECURRENT)
     with warnings.catch_warnings():
         warnings.simplefilter("error", DeprecationWarning)  # the setting itself does not warn
@@ -39,7 +39,7 @@ def test_recurrent_module_trains_against_archives(two_archives, layer):
 
 
 def test_the_old_model_config_key_still_works_and_names_the_setting(two_archives):
-    config = tiny_config(delta=1e6, archives=two_archives, lambda_lr=1e-7, lambda_init=0.1).rl_module(
+    config = tiny_config(delta=1e6, archives=two_archives, multiplier_lr=1e-7, multiplier_init=0.1).rl_module(
         model_config={"use_lstm": True, C.MODEL_RECURRENT_LAYER: "gru", **SMALL_RECURRENT}
     )
     with pytest.warns(DeprecationWarning, match=r"recurrent_layer='gru'"):

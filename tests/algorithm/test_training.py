@@ -27,9 +27,9 @@ def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two
             diversity_measure=measure,
             delta=delta,
             archives=two_archives,
-            lambda_init=0.5,
-            lambda_lr=0.01 if measure == "rbf" else 1e-7,
-            lambda_max=1.0,
+            multiplier_init=0.5,
+            multiplier_lr=0.01 if measure == "rbf" else 1e-7,
+            multiplier_max=1.0,
         )
         algo = config.build_algo()
         try:
@@ -40,9 +40,10 @@ def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two
                 assert sipo["num_archives"] == 2
                 lambdas.append([sipo["lambda_1"], sipo["lambda_2"]])
                 for j in (1, 2):
-                    assert math.isfinite(sipo[f"D_{j}"]) and math.isfinite(sipo[f"intrinsic_reward_mean_{j}"])
+                    assert math.isfinite(sipo[f"diversity_{j}"]) and math.isfinite(sipo[f"intrinsic_reward_mean_{j}"])
+                    assert sipo[f"D_{j}"] == sipo[f"diversity_{j}"]  # its name before 0.1.0, logged for one release
                     if extra:
-                        assert sipo[f"D_{j}"] >= -1e-6  # a Wasserstein distance
+                        assert sipo[f"diversity_{j}"] >= -1e-6  # a Wasserstein distance
                     assert sipo[f"constraint_satisfied_{j}"] == (0.0 if direction > 0 else 1.0)
             first, last = lambdas[0], lambdas[-1]
             for j in range(2):
@@ -59,8 +60,8 @@ def test_violated_constraint_raises_and_satisfied_one_lowers_the_multipliers(two
 
 
 def test_fixed_lambda_and_warmup_keep_multipliers(two_archives):
-    for settings in ({"fixed_lambda": True}, {"lambda_warmup_iters": 5}):
-        algo = tiny_config(delta=UNREACHABLE, archives=two_archives, lambda_init=0.2, **settings).build_algo()
+    for settings in ({"hold_multipliers": True}, {"multiplier_warmup_iters": 5}):
+        algo = tiny_config(delta=UNREACHABLE, archives=two_archives, multiplier_init=0.2, **settings).build_algo()
         try:
             for _ in range(2):
                 sipo = algo.train()["sipo"]
@@ -90,10 +91,10 @@ def test_discrete_actions_grid_world(ray_session, tmp_path):
         return tiny_config(env="GridWorld", env_config={"size": 4}, seed=3, **training)
 
     path = _archive_after_one_iteration(config(), str(tmp_path / "grid_archive.parquet"), 3, explore=False)
-    algo = config(delta=UNREACHABLE, archives=[path], lambda_init=0.1, lambda_lr=1e-7).build_algo()
+    algo = config(delta=UNREACHABLE, archives=[path], multiplier_init=0.1, multiplier_lr=1e-7).build_algo()
     try:
         sipo = algo.train()["sipo"]
-        assert math.isfinite(sipo["D_1"]) and sipo["lambda_1"] > 0.1
+        assert math.isfinite(sipo["diversity_1"]) and sipo["lambda_1"] > 0.1
     finally:
         algo.stop()
 
@@ -101,19 +102,19 @@ def test_discrete_actions_grid_world(ray_session, tmp_path):
 @pytest.mark.parametrize("factor", [0.8, 1.0, 1.25])
 def test_reported_multiplier_is_the_clipped_dual_step_from_the_reported_diversity(three_archives, factor):
     """For deltas around the measured diversity D_0 (App. B.6 sets delta = 1.2-1.4 x D), every
-    iteration reports lambda_j = clip(lambda_j(previous) + lr (delta - D_j), 0, lambda_max) with the
+    iteration reports lambda_j = clip(lambda_j(previous) + lr (delta - D_j), 0, multiplier_max) with the
     D_j it reports, and D_j = the learners' summed episode diversity / their complete episodes.
     A sign flip, a missing clip, or a D_j from another iteration fails; the three deltas between
     them move the multipliers up, down and into both clips."""
     archives = three_archives[:2]
-    probe = tiny_config(delta=1.0, archives=archives, fixed_lambda=True).build_algo()
+    probe = tiny_config(delta=1.0, archives=archives, hold_multipliers=True).build_algo()
     try:
-        d0 = probe.train()["sipo"]["D_1"]
+        d0 = probe.train()["sipo"]["diversity_1"]
     finally:
         probe.stop()
-    lr, lambda_max, delta = 0.01, 1.0, factor * d0
+    lr, multiplier_max, delta = 0.01, 1.0, factor * d0
     algo = tiny_config(
-        delta=delta, archives=archives, lambda_init=0.5, lambda_lr=lr, lambda_max=lambda_max
+        delta=delta, archives=archives, multiplier_init=0.5, multiplier_lr=lr, multiplier_max=multiplier_max
     ).build_algo()
     try:
         previous = [0.5, 0.5]
@@ -121,15 +122,15 @@ def test_reported_multiplier_is_the_clipped_dual_step_from_the_reported_diversit
             result = algo.train()
             sipo, learner = result["sipo"], result["learners"][DEFAULT_MODULE_ID]
             for j in (1, 2):
-                d = sipo[f"D_{j}"]
+                d = sipo[f"diversity_{j}"]
                 assert d == pytest.approx(
                     learner[f"sipo_episode_diversity_sum_{j}"] / learner["sipo_num_complete_episodes"], rel=1e-12
                 )
-                expected = min(max(previous[j - 1] + lr * (delta - d), 0.0), lambda_max)
+                expected = min(max(previous[j - 1] + lr * (delta - d), 0.0), multiplier_max)
                 assert sipo[f"lambda_{j}"] == pytest.approx(expected, abs=1e-6)  # float32 in the module
                 assert sipo[f"constraint_satisfied_{j}"] == float(d >= delta)
                 previous[j - 1] = sipo[f"lambda_{j}"]
-            assert sipo["D_1"] != sipo["D_2"]  # two different archives
+            assert sipo["diversity_1"] != sipo["diversity_2"]  # two different archives
     finally:
         algo.stop()
 
@@ -168,7 +169,7 @@ def test_episodes_longer_than_a_batch_still_measure_the_constraint(ray_session, 
         )
 
     path = _archive_after_one_iteration(config(), str(tmp_path / "pendulum_archive.parquet"), 2, explore=True)
-    algo = config(delta=UNREACHABLE, archives=[path], lambda_init=0.1, lambda_lr=1e-7).build_algo()
+    algo = config(delta=UNREACHABLE, archives=[path], multiplier_init=0.1, multiplier_lr=1e-7).build_algo()
     try:
         results = [algo.train() for _ in range(4)]
     finally:
@@ -176,5 +177,5 @@ def test_episodes_longer_than_a_batch_still_measure_the_constraint(ray_session, 
     complete = [r["learners"][DEFAULT_MODULE_ID]["sipo_num_complete_episodes"] for r in results]
     assert complete[0] == 0 and sum(complete[1:]) >= 2  # episodes end at env steps 200, 400 (iterations 2, 3)
     measured = [r["sipo"] for r in results if r["learners"][DEFAULT_MODULE_ID]["sipo_num_complete_episodes"] > 0]
-    assert all(math.isfinite(s["D_1"]) for s in measured)
+    assert all(math.isfinite(s["diversity_1"]) for s in measured)
     assert measured[-1]["lambda_1"] > 0.1  # violated (delta unreachable) -> raised once D_1 was measured

@@ -55,7 +55,7 @@ def test_a_setting_that_defines_the_method_cannot_be_changed():
         method_config("pbt", {"delta": 1.5})
     # The paper's hyperparameters are defaults: a value the config gives wins.
     assert method_config("dipg", {"alpha": 0.5})["alpha"] == 0.5
-    assert method_settings("fix-l") == {"lambda_init": 0.2, "fixed_lambda": True}
+    assert method_settings("fix-l") == {"multiplier_init": 0.2, "hold_multipliers": True}
     assert expand_method({"delta": 1.0}) == {"delta": 1.0}  # no method: unchanged
 
 

@@ -158,7 +158,7 @@ def test_alpha_from_balance():
     assert alpha_from_balance(0.8, 2.0, 1.0, c2=0.9, level=1.5) == pytest.approx(0.8 / (0.9 * 0.5))
     assert alpha_from_balance(1.08, -10.6, 1.0, c2=0.9, level=-13.8) == pytest.approx(1.08 / (0.9 * 3.2))
     spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
-    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], lambda_max=2.0, c2=0.9)
+    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], multiplier_max=2.0, c2=0.9)
     # auto balances the gain from the same-strategy level to the threshold, not |delta| (App. B.6 literal).
     assert result.alpha == pytest.approx(0.8 / (0.9 * 2.0 * (result.delta - spread.mean)))
     assert "delta=" in result.describe() and "alpha=" in result.describe()

@@ -339,13 +339,15 @@ def test_sipo_trains_the_shared_policy_against_two_global_state_archives(gfootba
     )  # players 1-3, ball
     np.testing.assert_allclose(archive.features[:, -18:], from_observation, atol=1e-6)
 
-    algo = tuned_example_config(example, archives=paths, delta=1e6, lambda_init=0.1, lambda_lr=1e-7).build_algo()
+    algo = tuned_example_config(
+        example, archives=paths, delta=1e6, multiplier_init=0.1, multiplier_lr=1e-7
+    ).build_algo()
     try:
         results = [algo.train() for _ in range(2)]
         sipo = results[-1]["sipo"]
         assert sipo["num_archives"] == 2
         for j in (1, 2):
-            assert math.isfinite(sipo[f"D_{j}"]) and sipo[f"D_{j}"] < 1e6
+            assert math.isfinite(sipo[f"diversity_{j}"]) and sipo[f"diversity_{j}"] < 1e6
             assert sipo[f"lambda_{j}"] > results[0]["sipo"][f"lambda_{j}"] > 0.1  # violated -> up
         assert "shared" in results[-1]["learners"]
         module = algo.get_module("shared")

@@ -73,7 +73,7 @@ def test_short_sipo_wd_run_against_a_real_archive(tmp_path, ray_session):
     assert read_archive(archive).features.shape[1] == 4 * 45
 
     second = config(
-        diversity_measure="wd", archives=[archive], delta=0.004, alpha=1.0, lambda_max=1.0, lambda_lr=0.1
+        diversity_measure="wd", archives=[archive], delta=0.004, alpha=1.0, multiplier_max=1.0, multiplier_lr=0.1
     ).build_algo()
     try:
         results = [second.train() for _ in range(2)]

@@ -19,8 +19,9 @@ import pytest
 PACKAGE_DIR = Path(__file__).resolve().parents[2] / "rllib_sipo"
 LAYERS = ["baselines", "diversity", "archives", "algorithm", "population", "evaluation", "cli", "command", "__main__"]
 ASIDE = {"envs"}
-#: Glue any layer may call: naming the algorithm for Ray Tune, and the one home of Ray's private API.
-GLUE = {"registration", "ray_compat"}
+#: Glue any layer may call: naming the algorithm for Ray Tune, the one home of Ray's private API, and the
+#: old names of renamed settings (read at every entry, the baselines' methods included).
+GLUE = {"registration", "ray_compat", "setting_names"}
 
 
 def module_name(path: Path) -> str:

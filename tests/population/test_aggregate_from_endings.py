@@ -140,7 +140,7 @@ def test_a_survival_archive_gives_policy_2_the_excess_and_delta_in_its_units(tmp
     probe = build_sipo_config({**plan.base_config, "delta": 1.0, "diversity_aggregate": "excess", "archives": []})
     chosen = CAL.auto_calibration(probe, archive, policy_returns=[0.0, 12.0])
     gap = abs(chosen.delta - chosen.level)
-    assert chosen.c2 == EXCESS_C2 and chosen.alpha == pytest.approx(12.0 / (EXCESS_C2 * probe.lambda_max * gap * 6))
+    assert chosen.c2 == EXCESS_C2 and chosen.alpha == pytest.approx(12.0 / (EXCESS_C2 * probe.multiplier_max * gap * 6))
     events = [e[M.EVENT_DETAIL] for e in manifest.policy(1)[M.EVENTS] if e[M.EVENT_NAME] == CAL.EVENT_CALIBRATED]
     assert len(events) == 1 and "diversity_aggregate excess: 1 of archive 1's 4 episodes terminated" in events[0]
 

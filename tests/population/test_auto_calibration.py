@@ -59,7 +59,7 @@ def test_chosen_once_after_policy_1_and_used_by_policy_2(auto_run):
     assert again.delta == pytest.approx(calibration["delta"]) and again.alpha == pytest.approx(calibration["alpha"])
     # What delta: auto chose for the settings TINY leaves out (a test below: a value the user writes wins).
     # (TINY scores episode ends: one state per episode, so the aggregate is left to the default.)
-    for name in ("lambda_lr", "lambda_lr_scale"):
+    for name in ("multiplier_lr", "multiplier_lr_scale"):
         assert first[M.CONFIG][name] == second[M.CONFIG][name] == AUTO_DEFAULTS[name]
     assert "diversity_aggregate" not in second[M.CONFIG]
     events = [e for e in first[M.EVENTS] if e[M.EVENT_NAME] == EVENT_CALIBRATED]
@@ -110,24 +110,35 @@ def test_calibrate_command_prints_matrix_spreads_suggestion_and_verdicts(auto_ru
 
 
 def test_auto_defaults_fill_only_what_the_user_left_out():
-    user = {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "mean"}
+    user = {"delta": "auto", "multiplier_lr_scale": "delta", "multiplier_lr": 2.0, "diversity_aggregate": "mean"}
     filled = with_auto_defaults(user)
-    # The user wrote part of the dual step, so auto leaves the rest of it (lambda_decrease_scale) alone.
-    dual_step_left_alone = {k: v for k, v in AUTO_DEFAULTS.items() if k != "lambda_decrease_scale"}
+    # The user wrote part of the dual step, so auto leaves the rest of it (multiplier_decrease_scale) alone.
+    dual_step_left_alone = {k: v for k, v in AUTO_DEFAULTS.items() if k != "multiplier_decrease_scale"}
     assert filled == {**dual_step_left_alone, **AUTO_MEASURE_DEFAULTS["rbf"], **user}
-    assert filled["alpha"] == "auto" and filled["lambda_lr"] == 2.0 and filled["diversity_aggregate"] == "mean"
+    assert filled["alpha"] == "auto" and filled["multiplier_lr"] == 2.0 and filled["diversity_aggregate"] == "mean"
     assert filled["rbf_reward_form"] == "paper"
-    assert user == {"delta": "auto", "lambda_lr_scale": "delta", "lambda_lr": 2.0, "diversity_aggregate": "mean"}
-    # A lambda_lr written alone keeps its absolute scale (the navigation examples' 0.5 and 2.0 with delta: auto).
-    alone = with_auto_defaults({"delta": "auto", "lambda_lr": 2.0})
-    assert "lambda_lr_scale" not in alone and "lambda_decrease_scale" not in alone and alone["lambda_lr"] == 2.0
-    assert with_auto_defaults({"delta": "auto"})["lambda_decrease_scale"] == AUTO_DEFAULTS["lambda_decrease_scale"]
+    assert user == {
+        "delta": "auto",
+        "multiplier_lr_scale": "delta",
+        "multiplier_lr": 2.0,
+        "diversity_aggregate": "mean",
+    }
+    # A multiplier_lr written alone keeps its absolute scale (the navigation examples' 0.5 and 2.0 with delta: auto).
+    alone = with_auto_defaults({"delta": "auto", "multiplier_lr": 2.0})
+    assert (
+        "multiplier_lr_scale" not in alone
+        and "multiplier_decrease_scale" not in alone
+        and alone["multiplier_lr"] == 2.0
+    )
+    assert (
+        with_auto_defaults({"delta": "auto"})["multiplier_decrease_scale"] == AUTO_DEFAULTS["multiplier_decrease_scale"]
+    )
     # Per measure: SIPO-RBF the paper form summed over the episode, SIPO-WD the mean reward per step.
     assert alone["rbf_reward_form"] == "paper" and alone["diversity_aggregate"] == "sum"
     wd = with_auto_defaults({"delta": "auto", "diversity_measure": "wd"})
     assert wd["diversity_aggregate"] == "mean" and "rbf_reward_form" not in wd
-    # The navigation examples' --auto rows: episode-end scoring and their own lambda_lr: only alpha is filled.
-    navigation = {"delta": "auto", "lambda_lr": 0.5, "intrinsic_reward_at": "episode_end"}
+    # The navigation examples' --auto rows: episode-end scoring and their own multiplier_lr: only alpha is filled.
+    navigation = {"delta": "auto", "multiplier_lr": 0.5, "intrinsic_reward_at": "episode_end"}
     assert with_auto_defaults(navigation) == {**navigation, "alpha": "auto"}
     for config in (
         {"delta": 1.0},

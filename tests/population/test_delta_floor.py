@@ -19,7 +19,7 @@ def settings(**overrides) -> MeasureSettings:
         rbf_reward_form="log",
         wd_reward_form="paper",
         rbf_sigma2=None,
-        rbf_gamma=0.02,
+        rbf_variance_per_dim=0.02,
         diversity_aggregate="sum",
         intrinsic_reward_horizon=1.0,
         intrinsic_reward_at="episode_end",
@@ -58,8 +58,8 @@ def test_wd_floor_is_far_above_the_self_spread_of_one_spot_and_below_another_lan
 def test_wd_floor_grows_with_the_kernel_width():
     rng = np.random.default_rng(1)
     archive = one_spot_archive(rng)
-    narrow = delta_floor(archive, settings(rbf_gamma=0.005))  # 2 sigma = 0.2
-    wide = delta_floor(archive, settings(rbf_gamma=0.08))  # 2 sigma = 0.8
+    narrow = delta_floor(archive, settings(rbf_variance_per_dim=0.005))  # 2 sigma = 0.2
+    wide = delta_floor(archive, settings(rbf_variance_per_dim=0.08))  # 2 sigma = 0.8
     assert wide > 2 * narrow > 0
 
 

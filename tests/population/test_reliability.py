@@ -28,14 +28,14 @@ KWARGS = dict(archive_episodes=4, checkpoint_frequency=1)
 #: (config overrides, what the message must say); each is refused by train_population before Ray starts.
 BAD_INPUTS = [
     ({"alpha": -1.0}, "alpha=-1.0 is invalid: it must be a finite number >= 0"),
-    ({"lambda_max": -1.0}, "lambda_max=-1.0 is invalid"),
-    ({"lambda_lr": -0.5}, "lambda_lr=-0.5 is invalid"),
-    ({"lambda_max": 0}, "for unconstrained policies set alpha=0"),
+    ({"multiplier_max": -1.0}, "multiplier_max=-1.0 is invalid"),
+    ({"multiplier_lr": -0.5}, "multiplier_lr=-0.5 is invalid"),
+    ({"multiplier_max": 0}, "for unconstrained policies set alpha=0"),
     ({"diversity_measure": "kl"}, "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd', 'ce', 'mmd']"),
     ({"state_stack": 0}, "state_stack=0 is invalid: it must be an int >= 1"),
     ({"state_stack": 2.0}, "state_stack=2.0 is invalid: it must be an int >= 1"),
-    ({"lambda_warmup_iters": 1.5}, "lambda_warmup_iters=1.5 is invalid"),
-    ({"fixed_lambda": "no"}, "fixed_lambda='no' is invalid: it must be True or False"),
+    ({"multiplier_warmup_iters": 1.5}, "multiplier_warmup_iters=1.5 is invalid"),
+    ({"hold_multipliers": "no"}, "hold_multipliers='no' is invalid: it must be True or False"),
     ({"shared_policy": ""}, "shared_policy='' is invalid"),
     ({"delta": 0.5}, "rbf_reward_form='paper'"),  # TINY uses the paper form: delta must be < 0
     ({"diversity_features": [0, 99]}, "index 99 is out of range for observations of 8 dims"),

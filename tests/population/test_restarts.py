@@ -122,9 +122,9 @@ def test_restarts_are_refused_where_they_cannot_work(tmp_path, overrides, stop, 
 
 
 #: Paper-form RBF novelty is <= 0 and a final position is never farther than a few widths from policy
-#: 1's: D_2 < delta = -1e-6 in every iteration, so with lambda_init = lambda_max the constraint is
+#: 1's: D_2 < delta = -1e-6 in every iteration, so with multiplier_init = multiplier_max the constraint is
 #: infeasible from iteration 1.
-INFEASIBLE = {**TINY, "delta": -1e-6, "lambda_init": 1.0, "lambda_max": 1.0, "seed": 3}
+INFEASIBLE = {**TINY, "delta": -1e-6, "multiplier_init": 1.0, "multiplier_max": 1.0, "seed": 3}
 BUDGET = {STEPS: 1600}  # 8 iterations of 200 steps
 
 
