@@ -39,3 +39,32 @@ def test_results_without_archives_are_ignored():
     tracker.add({C.RESULTS_KEY: {C.NUM_ARCHIVES: 0.0}})
     tracker.add({})
     assert tracker.states() == {}
+
+
+def _row(name, value):
+    """One result["sipo"] with lambda_1 and the diversity under ``name`` ("diversity", or "D" before 0.1.0)."""
+    return {C.NUM_ARCHIVES: 1.0, C.per_archive_key(C.LAMBDA, 1): 1.0, C.per_archive_key(name, 1): value}
+
+
+def test_every_reader_of_results_takes_the_old_diversity_key_of_a_result_written_before_the_rename():
+    """A run directory from before 0.1.0 has ``D_j`` only in its result.json; a new one has both, and
+    ``diversity_j`` wins where they differ (they never do in one result; the test tells which is read)."""
+    from rllib_sipo.population import progress, restarts
+
+    old, new = _row(C.RENAMED_RESULT_NAMES[C.DIVERSITY], 0.25), _row(C.DIVERSITY, 0.5)
+    both = {**old, **new}
+    assert C.per_archive_value(old, C.DIVERSITY, 1) == 0.25 and C.per_archive_value(both, C.DIVERSITY, 1) == 0.5
+    assert C.per_archive_value({}, C.DIVERSITY, 1, default="none") == "none"
+    assert progress.per_archive(old, C.DIVERSITY) == {"1": 0.25} and progress.per_archive(both, C.DIVERSITY) == {
+        "1": 0.5
+    }
+    assert progress.per_archive(progress.flatten_sipo({"member_1": old}), C.DIVERSITY) == {"member_1/1": 0.25}
+    # Infeasible (lambda at its bound 1, D below delta) read from either key.
+    for row in (old, new, both):
+        assert restarts.violated_at_max({C.RESULTS_KEY: row}, delta=1.0, lambda_max=1.0) == [1]
+        tracker = ConstraintTracker(delta=1.0, lambda_max=1.0, infeasible_steps=2)
+        for _ in range(3):
+            tracker.add({C.RESULTS_KEY: row})
+        assert tracker.states() == {"1": INFEASIBLE}, row
+    line = progress.PopulationProgress(2, 2, {"training_iteration": 9}).line({C.RESULTS_KEY: old})
+    assert "lambda_1 1 D_1 0.25" in line

@@ -9,6 +9,7 @@ import hashlib
 import json
 import os
 import shutil
+import warnings
 
 import numpy as np
 import pytest
@@ -206,6 +207,61 @@ def test_changed_config_is_refused_naming_the_keys(finished_run, tmp_path):
         driver.train_population(dict(TINY), 1, run_dir, STOP, **dict(KWARGS, archive_episodes=9))
     with open(os.path.join(run_dir, M.MANIFEST_FILE), "rb") as handle:
         assert handle.read() == before
+
+
+def _renamed_setting_warnings(caught):
+    return [w for w in caught if "is deprecated and is removed in the next release" in str(w.message)]
+
+
+def test_a_run_directory_recorded_with_the_old_setting_names_resumes_under_the_new_ones(finished_run, tmp_path):
+    """Issue 28: a population.json written before the rename records ``lambda_max``. Asked for with
+    ``multiplier_max`` (or still ``lambda_max``), it is the same population: the finished policy is skipped,
+    nothing is retrained, no warning is given for the recorded names; another value is refused by the new name.
+
+    Seen failing: without the manifest read under the new names, the first call raises a mismatch at
+    ``['lambda_max', 'multiplier_max']``."""
+    run_dir = copy_run(finished_run, tmp_path)
+    data = manifest_of(run_dir)
+    data[M.CONFIG]["lambda_max"] = 3.0
+    data[M.POLICIES][0][M.CONFIG]["lambda_max"] = 3.0
+    with open(os.path.join(run_dir, M.MANIFEST_FILE), "w") as handle:
+        json.dump(data, handle, indent=2)
+    trial_dir = os.path.join(run_dir, M.policy_dir(1))
+    digest = tree_digest(trial_dir)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = driver.train_population(dict(TINY, multiplier_max=3.0), 1, run_dir, STOP, **KWARGS)
+    assert not _renamed_setting_warnings(caught)
+    (record,) = result.policies
+    assert record[M.STATUS] == M.STATUS_FINISHED and record[M.EVENTS] == data[M.POLICIES][0][M.EVENTS]
+    assert tree_digest(trial_dir) == digest  # not retrained
+    on_disk = manifest_of(run_dir)  # saved again, under the new names
+    assert on_disk[M.POLICIES][0][M.CONFIG]["multiplier_max"] == 3.0 and "lambda_max" not in on_disk[M.CONFIG]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        driver.train_population(dict(TINY, lambda_max=3.0), 1, run_dir, STOP, **KWARGS)
+    assert len({str(w.message) for w in _renamed_setting_warnings(caught)}) == 1  # the user's own old name
+    with pytest.raises(driver.PopulationConfigMismatch, match=r"multiplier_max.*recorded: multiplier_max=3\.0"):
+        driver.train_population(dict(TINY, multiplier_max=4.0), 1, run_dir, STOP, **KWARGS)
+    assert tree_digest(trial_dir) == digest
+
+
+def test_a_sweep_recorded_with_an_old_setting_name_resumes_in_its_sample_directories(tmp_path):
+    """A sample's directory is named after its swept values (``sample_1_lambda_lr=0.5``): swept under the new
+    name, the same sample trains in the directory sweep.json recorded for it, not in a new one."""
+    sweep_dir = str(tmp_path / "sweep")
+    old_space = {"env": "Navigation2D", "lambda_lr": {"grid_search": [0.5, 2.0]}}
+    old_samples = sweep.resolve_samples(old_space)
+    sweep._open_sweep_manifest(sweep_dir, old_space, old_samples, 1)  # as rllib-sipo wrote it before the rename
+    new_space = {"env": "Navigation2D", "multiplier_lr": {"grid_search": [0.5, 2.0]}}
+    new_samples = sweep.resolve_samples(new_space)
+    assert [s.name for s in old_samples] == ["sample_1_lambda_lr=0.5", "sample_2_lambda_lr=2"]
+    assert [s.name for s in new_samples] == ["sample_1_multiplier_lr=0.5", "sample_2_multiplier_lr=2"]
+    sweep._open_sweep_manifest(sweep_dir, new_space, new_samples, 1)
+    assert [s.name for s in new_samples] == [s.name for s in old_samples]
+    other = {"env": "Navigation2D", "multiplier_lr": {"grid_search": [0.5, 3.0]}}
+    with pytest.raises(driver.PopulationConfigMismatch, match="search space"):
+        sweep._open_sweep_manifest(sweep_dir, other, sweep.resolve_samples(other), 1)
 
 
 def test_replaced_archive_of_finished_policy_is_refused(finished_run, tmp_path):

@@ -75,3 +75,33 @@ def test_unreadable_format_versions_are_refused_naming_the_value(tmp_path, versi
 
 def test_policy_directories_are_named_for_the_policy():
     assert M.policy_dir(3) == "policy_3"
+
+
+def test_a_manifest_written_before_the_settings_were_renamed_loads_with_the_new_names_silently(tmp_path):
+    """Configs (the latest call's and each policy's) and the calibration name the renamed settings by their
+    new names once loaded; the values, every other key and the file on disk stay as they were."""
+    import warnings
+
+    data = M.migrate(format_1())
+    old_config = {"lambda_max": 10.0, "lambda_lr": 2.0, "fixed_lambda": False, "rbf_gamma": 0.05, "delta": -0.1}
+    new_config = {"multiplier_max": 10.0, "multiplier_lr": 2.0, "hold_multipliers": False}
+    new_config.update({"rbf_variance_per_dim": 0.05, "delta": -0.1})
+    data[M.CONFIG] = dict(old_config)
+    for record in data[M.POLICIES]:
+        record[M.CONFIG] = {**old_config, "archives": record[M.CONFIG].get("archives", [])}
+    data[M.CALIBRATION] = {"delta": 1.5, "alpha": 0.2, "c2": 0.9, "lambda_max": 10.0}
+    (tmp_path / M.MANIFEST_FILE).write_text(json.dumps(data))
+    before = (tmp_path / M.MANIFEST_FILE).read_bytes()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)  # the package wrote these names: no warning
+        loaded = M.Manifest.load(str(tmp_path)).data
+    assert loaded[M.CONFIG] == new_config and list(loaded[M.CONFIG]) == list(new_config)
+    for record, recorded in zip(loaded[M.POLICIES], data[M.POLICIES]):
+        assert record[M.CONFIG] == {**new_config, "archives": recorded[M.CONFIG]["archives"]}
+        assert {k: v for k, v in record.items() if k != M.CONFIG} == {
+            k: v for k, v in recorded.items() if k != M.CONFIG
+        }
+    assert loaded[M.CALIBRATION] == {"delta": 1.5, "alpha": 0.2, "c2": 0.9, "multiplier_max": 10.0}
+    assert "multiplier_max=10.0" in progress.calibration_text(loaded[M.CALIBRATION])
+    assert (tmp_path / M.MANIFEST_FILE).read_bytes() == before
+    assert M.with_current_setting_names(loaded) == loaded  # current manifests pass unchanged
