@@ -2,7 +2,7 @@
 
 The multiplier settings were called ``lambda_*`` beside PPO's ``lambda_`` (the GAE lambda) in the same
 config, and ``rbf_gamma`` is a per-dimension variance (``sigma^2 = rbf_gamma x feature dim``) where
-"gamma" usually means an inverse width (issue 28). The old names keep working for one release:
+"gamma" usually means an inverse width. The old names keep working for one release:
 :func:`renamed_settings` maps a config dict (or keyword arguments) to the new names, with a
 ``DeprecationWarning`` per old name, at every entry: ``SIPOConfig.training(...)``, YAML ``config:``
 blocks and ``--config`` (:mod:`rllib_sipo.population.experiment`), the configs of ``train_population``

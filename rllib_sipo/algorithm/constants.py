@@ -57,7 +57,7 @@ ACCEPTED_FRACTION = "accepted_fraction"  # constraint_mode="filter": judged traj
 NOVEL_FRACTION = "novel_fraction"  # constraint_mode="filter", per archive: judged trajectories novel against j
 MMD2 = "mmd2"  # mmd (DIPG): MMD^2 against archive j this iteration
 CLOSEST_FRACTION = "closest_fraction"  # mmd (DIPG): fraction of learner batches that chose archive j
-#: Result names renamed in 0.1.0, new -> old (``D_j`` -> ``diversity_j``, issue 28). The old name is still
+#: Result names renamed in 0.1.0, ``{new: old}`` (``diversity_j`` was ``D_j``). The old name is still
 #: logged beside the new one for one release (so TensorBoard views and stop criteria keep working), and
 #: readers of result rows take the new name, else the old one (results written before the rename).
 RENAMED_RESULT_NAMES = {DIVERSITY: "D"}
