@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 import warnings
@@ -28,6 +29,7 @@ from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import defaults as evaluation_defaults
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, init_ray, shutdown_ray
+from rllib_sipo.setting_names import DEPRECATION_NOTE
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
@@ -587,11 +589,12 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 def _show_deprecations() -> None:
-    """Shows the package's DeprecationWarnings (an old setting name in the YAML file or ``--config``,
-    :mod:`rllib_sipo.setting_names`) once each: Python hides them outside ``__main__``, and the person
-    at the command line is the one who can rename. ``-W`` or ``PYTHONWARNINGS``, where given, decide instead."""
+    """Shows the warnings for an old setting name in the YAML file or ``--config``
+    (:mod:`rllib_sipo.setting_names`) once each: Python hides DeprecationWarnings outside ``__main__``,
+    and the person at the command line is the one who can rename. ``-W`` or ``PYTHONWARNINGS``, where
+    given, decide instead."""
     if not sys.warnoptions:
-        warnings.filterwarnings("default", category=DeprecationWarning, module=r"rllib_sipo(\.|$)")
+        warnings.filterwarnings("default", f"(?s).*{re.escape(DEPRECATION_NOTE)}", DeprecationWarning)
 
 
 def _ray_is_up() -> bool:

@@ -18,10 +18,12 @@ Glue: plain data and one function, importing no layer, so that every layer may c
 
 from __future__ import annotations
 
+import os
+import sys
 import warnings
 from typing import Any, Dict, Mapping
 
-__all__ = ["DEPRECATED_SETTING_NAMES", "SIPOSettingsError", "renamed_settings"]
+__all__ = ["DEPRECATED_SETTING_NAMES", "DEPRECATION_NOTE", "SIPOSettingsError", "renamed_settings"]
 
 #: Old setting name -> new name (renamed in 0.1.0; the old names are removed in the next release).
 DEPRECATED_SETTING_NAMES: Dict[str, str] = {
@@ -36,21 +38,33 @@ DEPRECATED_SETTING_NAMES: Dict[str, str] = {
 }
 
 
+#: What every warning for an old name says (the CLI shows the warnings that say it).
+DEPRECATION_NOTE = "is deprecated and is removed in the next release"
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
+
+
 class SIPOSettingsError(ValueError):
     """A SIPO setting breaks a rule; the message names the value, the rule and the fix."""
 
 
-def renamed_settings(
-    values: Mapping[str, Any], *, where: str = "SIPOConfig", warn: bool = True, stacklevel: int = 2
-) -> Dict[str, Any]:
+def _outside_the_package() -> int:
+    """The ``stacklevel`` of the first frame outside this package, for a ``warnings.warn`` in the caller:
+    the user's call (``SIPOConfig().training(...)``, ``train_population(...)``, their ``__main__``), where
+    Python shows a DeprecationWarning, however deep in the package the old name was read."""
+    frame, level = sys._getframe(2), 2  # the caller of renamed_settings: stacklevel 2 of its warnings.warn
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE_DIR):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def renamed_settings(values: Mapping[str, Any], *, where: str = "SIPOConfig", warn: bool = True) -> Dict[str, Any]:
     """``values`` with every old setting name (:data:`DEPRECATED_SETTING_NAMES`) replaced by its new one.
 
     Each old name warns with a ``DeprecationWarning`` naming both names (``warn=False``: for what the
     package recorded itself). Giving an old name and its new one together is refused with
     :class:`SIPOSettingsError`: which value was meant is not known. The order of the keys is kept, other
-    keys pass unchanged, ``values`` is not changed. ``where`` names the source in the messages;
-    ``stacklevel`` is where the warning points: 1 at the caller of this function, 2 (the default) at its
-    caller (the user's call of ``SIPOConfig.training``, say).
+    keys pass unchanged, ``values`` is not changed. ``where`` names the source in the messages; the
+    warning points at the first caller outside the package.
     """
     renamed: Dict[str, Any] = {}
     for name, value in values.items():
@@ -65,10 +79,10 @@ def renamed_settings(
             )
         if warn:
             warnings.warn(
-                f"{where}: the setting {name!r} is deprecated and is removed in the next release: it is called "
-                f"{new!r} now. Fix: write {new}={value!r}.",
+                f"{where}: the setting {name!r} {DEPRECATION_NOTE}: it is called {new!r} now. "
+                f"Fix: write {new}={value!r}.",
                 DeprecationWarning,
-                stacklevel=stacklevel + 1,
+                stacklevel=_outside_the_package(),
             )
         renamed[new] = value
     return renamed

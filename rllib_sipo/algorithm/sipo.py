@@ -416,7 +416,7 @@ class SIPOConfig(PPOConfig):
             name: value for name, value in locals().items() if name in SIPO_SETTING_NAMES and value is not NotProvided
         }
         old = {name: kwargs.pop(name) for name in DEPRECATED_SETTING_NAMES if name in kwargs}
-        settings = renamed_settings({**given, **old}, where="SIPOConfig.training()", stacklevel=2)
+        settings = renamed_settings({**given, **old}, where="SIPOConfig.training()")
         super().training(**kwargs)
         for name, value in settings.items():
             listed = name in ("archives", "archive_policy_checkpoints") and isinstance(value, tuple)

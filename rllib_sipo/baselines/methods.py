@@ -120,12 +120,12 @@ METHODS: Dict[str, Method] = {
 }
 
 
-def method_config(name: str, config: Mapping[str, Any], *, stacklevel: int = 1) -> Dict[str, Any]:
+def method_config(name: str, config: Mapping[str, Any]) -> Dict[str, Any]:
     """``config`` (without ``method``) as method ``name``: its defining settings, then its paper
     hyperparameters where ``config`` leaves them out; ``config``'s own values win over the hyperparameters.
     The old names of renamed settings are read as their new ones, with a DeprecationWarning
-    (:mod:`rllib_sipo.setting_names`; ``stacklevel`` 1 points the warning at the caller of this function)."""
-    config = renamed_settings(config, where=f"method={name!r}", stacklevel=stacklevel + 1)
+    (:mod:`rllib_sipo.setting_names`)."""
+    config = renamed_settings(config, where=f"method={name!r}")
     method = METHODS.get(name) if isinstance(name, str) else None
     if method is None:
         raise MethodError(
@@ -152,7 +152,7 @@ def method_config(name: str, config: Mapping[str, Any], *, stacklevel: int = 1) 
 def method_settings(name: str, **settings: Any) -> Dict[str, Any]:
     """The SIPO settings of method ``name`` with ``settings`` over its hyperparameters, for ``training()``:
     ``SIPOConfig().training(**method_settings("rspo", delta=1.2))``."""
-    return method_config(name, settings, stacklevel=2)
+    return method_config(name, settings)
 
 
 def expand_method(config: Mapping[str, Any]) -> Dict[str, Any]:

@@ -189,7 +189,7 @@ def with_new_setting_names(config: Mapping[str, Any], where: str) -> Dict[str, A
     """``config`` with the old names of renamed settings replaced by the new ones, each with a
     DeprecationWarning naming ``where``; an old name beside its new one is an :class:`ExperimentSpecError`."""
     try:
-        return renamed_settings(config, where=where, stacklevel=1)
+        return renamed_settings(config, where=where)
     except SIPOSettingsError as error:
         raise ExperimentSpecError(str(error)) from None
 

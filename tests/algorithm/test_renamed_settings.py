@@ -120,3 +120,12 @@ def test_check_settings_names_the_new_name_of_an_old_one():
         SIPOSettingsError, match=r"unknown SIPO setting 'rbf_gamma'\. It is the old name of 'rbf_variance_per_dim'"
     ):
         check_settings({"rbf_gamma": 0.02})
+
+
+def test_the_warning_points_at_the_users_call_however_deep_the_old_name_was_read():
+    """Python shows a DeprecationWarning by default only where it points at ``__main__``: at the user's line."""
+    with pytest.warns(DeprecationWarning) as caught:
+        SIPOConfig().training(lambda_max=2.0)
+        X.build_sipo_config({"lambda_lr": 0.5})  # read three calls down, in rllib_sipo.population.experiment
+        method_settings("fix-l", lambda_init=0.4)
+    assert [w.filename for w in caught] == [__file__] * 3
