@@ -53,7 +53,7 @@ import time
 from typing import Any, Dict, List, Mapping, Optional
 
 from rllib_sipo.archives import storage
-from rllib_sipo.setting_names import renamed_settings
+from rllib_sipo.setting_names import SIPOSettingsError, renamed_settings
 
 MANIFEST_FILE = "population.json"
 FORMAT_VERSION = 2
@@ -339,7 +339,12 @@ class Manifest:
                 f"The manifest {path!r} has format version {version}, newer than this "
                 f"rllib-sipo writes ({FORMAT_VERSION}); upgrade rllib-sipo."
             )
-        data = with_current_setting_names(migrate(data))
+        try:
+            data = with_current_setting_names(migrate(data))
+        except SIPOSettingsError as error:  # an old name beside its new one: the package never writes both
+            raise ManifestError(
+                f"The population manifest {path!r}: {error} It was edited by hand; restore it."
+            ) from None
         check_paths(data, run_dir)
         # Paths inside are relative to the directory holding the manifest; a copied or synced run
         # directory is where it was loaded from now, whatever it recorded when it was written.

@@ -52,7 +52,7 @@ from rllib_sipo.population.experiment import (
     config_to_dict,
 )
 from rllib_sipo.population.signals import StopSignals
-from rllib_sipo.setting_names import renamed_settings
+from rllib_sipo.setting_names import SIPOSettingsError, renamed_settings
 
 SWEEP_MANIFEST_FILE = "sweep.json"
 SWEEP_TABLE_CSV = "sweep.csv"
@@ -218,7 +218,10 @@ def read_sweep_manifest(sweep_dir: str) -> Optional[Dict[str, Any]]:
         )
     for sample in samples:
         storage.inside(sweep_dir, sample.get(SAMPLE_DIR), what=f"{SWEEP_MANIFEST_FILE}'s {SAMPLE_DIR}")
-    return _with_new_setting_names(recorded)
+    try:
+        return _with_new_setting_names(recorded)
+    except SIPOSettingsError as error:  # an old name beside its new one: the package never writes both
+        raise M.ManifestError(f"The sweep manifest {path!r}: {error} It was edited by hand; restore it.") from None
 
 
 def _with_new_setting_names(recorded: Dict[str, Any]) -> Dict[str, Any]:

@@ -105,3 +105,11 @@ def test_a_manifest_written_before_the_settings_were_renamed_loads_with_the_new_
     assert "multiplier_max=10.0" in progress.calibration_text(loaded[M.CALIBRATION])
     assert (tmp_path / M.MANIFEST_FILE).read_bytes() == before
     assert M.with_current_setting_names(loaded) == loaded  # current manifests pass unchanged
+
+
+def test_a_manifest_naming_a_setting_by_its_old_and_its_new_name_is_refused(tmp_path):
+    data = M.migrate(format_1())
+    data[M.CONFIG] = {"lambda_max": 10.0, "multiplier_max": 1.0}
+    (tmp_path / M.MANIFEST_FILE).write_text(json.dumps(data))
+    with pytest.raises(M.ManifestError, match=r"lambda_max=10\.0 is invalid: it is the old name of multiplier_max"):
+        M.Manifest.load(str(tmp_path))
