@@ -19,14 +19,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
+import warnings
 from typing import List, Optional
 
 from rllib_sipo.archives import storage
 from rllib_sipo.evaluation import defaults as evaluation_defaults
 from rllib_sipo.population.hash_seed import with_fixed_hash_seed
 from rllib_sipo.population.signals import RESUME_HINT, DriverStopped, StopSignals, init_ray, shutdown_ray
+from rllib_sipo.setting_names import DEPRECATION_NOTE
 
 EXIT_OK = 0
 EXIT_TRAINING_FAILED = 1
@@ -569,6 +572,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     "rerun to resume" line and returns 130 / 143.
     """
     _working_directory_on_path()
+    _show_deprecations()
     with StopSignals():
         try:
             ray_was_up = _ray_is_up()
@@ -582,6 +586,15 @@ def main(argv: Optional[List[str]] = None) -> int:
         except KeyboardInterrupt:  # a Ctrl-C raised by other code than the driver's handlers
             print(f"rllib-sipo: interrupted: stopped by SIGINT. {RESUME_HINT}", file=sys.stderr)
             return EXIT_INTERRUPTED
+
+
+def _show_deprecations() -> None:
+    """Shows the warnings for an old setting name in the YAML file or ``--config``
+    (:mod:`rllib_sipo.setting_names`) once each: Python hides DeprecationWarnings outside ``__main__``,
+    and the person at the command line is the one who can rename. ``-W`` or ``PYTHONWARNINGS``, where
+    given, decide instead."""
+    if not sys.warnoptions:
+        warnings.filterwarnings("default", f"(?s).*{re.escape(DEPRECATION_NOTE)}", DeprecationWarning)
 
 
 def _ray_is_up() -> bool:

@@ -159,7 +159,7 @@ def test_alpha_from_balance():
     assert alpha_from_balance(0.8, 2.0, 1.0, c2=0.9, level=1.5) == pytest.approx(0.8 / (0.9 * 0.5))
     assert alpha_from_balance(1.08, -10.6, 1.0, c2=0.9, level=-13.8) == pytest.approx(1.08 / (0.9 * 3.2))
     spread = rbf_leave_one_out(EPISODES, sigma2=0.5, form="log", aggregate="mean")
-    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], lambda_max=2.0, c2=0.9)
+    result = calibrate(spread, orientation=1, task_returns=[0.1, 0.9], multiplier_max=2.0, c2=0.9)
     # auto balances the gain from the same-strategy level to the threshold, not |delta| (App. B.6 literal).
     assert result.alpha == pytest.approx(0.8 / (0.9 * 2.0 * (result.delta - spread.mean)))
     assert "delta=" in result.describe() and "alpha=" in result.describe()
@@ -175,13 +175,13 @@ def test_the_excess_balance_is_measured_from_the_forms_lowest_per_step_d():
         spread,
         orientation=ORIENTATION_NEGATIVE,
         task_returns=[20.0, 480.0],
-        lambda_max=1.0,
+        multiplier_max=1.0,
         c2=2.0,
         steps_per_episode=460.0,
         balance_level=-1.0,
     )
     # CartPole seed 1's numbers by hand: delta -0.504 from the level -0.655 gave alpha 3.42 (gap 0.151); from
-    # -1 the gap is 1 + delta, and the cost per step at lambda_max is at most half the task's reward per step.
+    # -1 the gap is 1 + delta, and the cost per step at multiplier_max is at most half the task's reward per step.
     assert result.delta == pytest.approx(spread.mean / 1.3)
     assert result.alpha == pytest.approx(460.0 / (2.0 * 1.0 * (result.delta + 1.0) * 460.0))
     assert result.balance_level == -1.0 and "lowest per-step D -1" in result.describe()

@@ -142,7 +142,7 @@ def test_a_survival_archive_gives_policy_2_the_excess_and_delta_in_its_units(tmp
     chosen = CAL.auto_calibration(probe, archive, policy_returns=[0.0, 12.0])
     assert chosen.balance_level == -1.0 and chosen.level > -1.0
     gap = chosen.delta - (-1.0)
-    assert chosen.c2 == EXCESS_C2 and chosen.alpha == pytest.approx(12.0 / (EXCESS_C2 * probe.lambda_max * gap * 6))
+    assert chosen.c2 == EXCESS_C2 and chosen.alpha == pytest.approx(12.0 / (EXCESS_C2 * probe.multiplier_max * gap * 6))
     events = [e[M.EVENT_DETAIL] for e in manifest.policy(1)[M.EVENTS] if e[M.EVENT_NAME] == CAL.EVENT_CALIBRATED]
     assert len(events) == 1 and "diversity_aggregate excess: 1 of archive 1's 4 episodes terminated" in events[0]
 

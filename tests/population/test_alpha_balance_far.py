@@ -40,17 +40,22 @@ def test_farthest_corner_d_is_the_corners_distance_under_the_exact_potential():
     # farthest corner (-1, -1) is sqrt(1.5^2 + 1.5^2) = 2.121 away (the nearest, (1, 1), only 0.707).
     archive = [np.full((5, 2), 0.5) for _ in range(4)]
     config = settings(
-        wd_estimator="exact", diversity_aggregate="mean", intrinsic_reward_at="every_step", feature_normalization="minmax"
+        wd_estimator="exact",
+        diversity_aggregate="mean",
+        intrinsic_reward_at="every_step",
+        feature_normalization="minmax",
     )
     assert farthest_parked_diversity(archive, config, state_stack=1) == pytest.approx(1.5 * np.sqrt(2), rel=1e-3)
 
 
 def test_the_wd_balance_goes_to_the_far_corner_and_never_short_of_delta():
-    spread = rbf_leave_one_out([np.zeros((2, 1)), np.ones((2, 1)), np.full((2, 1), 0.5)], sigma2=0.5, form="log", aggregate="mean")
-    kwargs = dict(orientation=ORIENTATION_POSITIVE, task_returns=[0.0, 0.9], lambda_max=1.0, c2=0.9)
+    spread = rbf_leave_one_out(
+        [np.zeros((2, 1)), np.ones((2, 1)), np.full((2, 1), 0.5)], sigma2=0.5, form="log", aggregate="mean"
+    )
+    kwargs = dict(orientation=ORIENTATION_POSITIVE, task_returns=[0.0, 0.9], multiplier_max=1.0, c2=0.9)
     near = calibrate(spread, **kwargs)
     far = calibrate(spread, **kwargs, balance_to=near.delta + 3.0)
-    # alpha = J_range / (c2 lambda_max (D_far - level)), by hand; the threshold itself does not move.
+    # alpha = J_range / (c2 multiplier_max (D_far - level)), by hand; the threshold itself does not move.
     assert far.delta == near.delta and far.balance_to == near.delta + 3.0
     assert far.alpha == pytest.approx(0.9 / (0.9 * 1.0 * (near.delta + 3.0 - spread.mean)))
     assert "parked in the farthest corner" in far.describe()
