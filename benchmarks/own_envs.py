@@ -422,7 +422,9 @@ TASKS = {
         make_spread,
         {**PPO_DEFAULTS, "shared_policy": "shared", "diversity_features": f"info:{SPREAD_POSITIONS_KEY}"},
         _spread_episode_strategy,
-        steps_per_policy=150000,
+        # At 100k plain PPO covered no landmark in any archive episode; at 400k (seed 0) all 20 covered them as
+        # "012", the shortest assignment (team return -196 at the start, -69 at 184k, -22.5 at 392k).
+        steps_per_policy=400000,
         num_policies=3,
     ),
     # The slow learning test's small task (not from PyPI, so not one nobody tuned): its own PPO settings.
