@@ -36,7 +36,7 @@ import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -488,6 +488,22 @@ class Calibration:
         return f"|delta - lowest per-step D {level:.4g}|={abs(self.delta - level):.4g}"
 
 
+def balance_ends(
+    delta: float,
+    level: float,
+    orientation: int,
+    *,
+    balance_level: Optional[float] = None,
+    balance_to: Optional[float] = None,
+) -> Tuple[float, float]:
+    """The two ``D`` values whose gap ``alpha: auto`` balances against the task: from ``balance_level``
+    (default: the self-level) to ``balance_to`` (default: ``delta``; a ``balance_to`` on the near side of
+    ``delta`` is raised to it, so a far point can only lower ``alpha``)."""
+    start = float(level) if balance_level is None else float(balance_level)
+    far_side = balance_to is not None and orientation * (float(balance_to) - delta) > 0
+    return start, float(balance_to) if far_side else float(delta)
+
+
 def calibrate(
     spread: SelfSpread,
     *,
@@ -526,9 +542,9 @@ def calibrate(
         if multiplier_max is None:
             raise ValueError("alpha='auto' needs multiplier_max (the multiplier bound) beside policy 1's returns.")
         result.task_return = task_return_range(task_returns)
-        result.balance_level = spread.mean if balance_level is None else float(balance_level)
-        far_side = orientation * (float(balance_to) - delta) > 0 if balance_to is not None else False
-        result.balance_to = float(balance_to) if far_side else delta
+        result.balance_level, result.balance_to = balance_ends(
+            delta, spread.mean, orientation, balance_level=balance_level, balance_to=balance_to
+        )
         result.alpha = alpha_from_balance(
             result.task_return,
             result.balance_to,

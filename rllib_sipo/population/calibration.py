@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -214,6 +214,20 @@ def farthest_parked_diversity(episodes: Sequence[np.ndarray], settings: MeasureS
     return float(np.nanmax(cross_diversity(parked, episodes, settings)))
 
 
+def balance_points(
+    episodes: Sequence[np.ndarray], settings: MeasureSettings, state_stack: int
+) -> Tuple[Optional[float], Optional[float]]:
+    """Where ``alpha: auto``'s balance starts and ends beyond the self-level and ``delta`` (None: those):
+    under ``excess`` from the form's lowest per-step ``D``; for SIPO-WD up to a policy parked in the
+    farthest corner (:func:`farthest_parked_diversity`). Used by ``auto`` and by ``rllib-sipo calibrate``."""
+    excess = settings.diversity_aggregate == "excess"
+    lowest = lowest_per_step_diversity(settings.diversity_measure, settings.rbf_reward_form) if excess else None
+    farthest = (
+        farthest_parked_diversity(episodes, settings, state_stack) if settings.diversity_measure == "wd" else None
+    )
+    return lowest, farthest
+
+
 def self_spread(episodes: Sequence[np.ndarray], settings: MeasureSettings) -> SelfSpread:
     """ "The same strategy again": leave-one-episode-out (RBF) or split-half critic (WD) per episode."""
     horizon = settings.intrinsic_reward_horizon
@@ -408,8 +422,7 @@ def auto_calibration(
     (episodes,) = load_archive_episodes([archive_path], settings)
     spread = self_spread(episodes, settings)
     excess = settings.diversity_aggregate == "excess"
-    lowest = lowest_per_step_diversity(settings.diversity_measure, settings.rbf_reward_form) if excess else None
-    wd_balance = policy_returns is not None and settings.diversity_measure == "wd"
+    lowest, farthest = balance_points(episodes, settings, int(config.state_stack)) if policy_returns else (None, None)
     return calibrate(
         spread,
         orientation=settings.orientation,
@@ -423,7 +436,7 @@ def auto_calibration(
         # from the lowest per-step D the form pays (no policy is charged more than the balance priced).
         steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
         balance_level=lowest,
-        balance_to=farthest_parked_diversity(episodes, settings, int(config.state_stack)) if wd_balance else None,
+        balance_to=farthest,
     )
 
 

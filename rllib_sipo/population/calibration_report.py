@@ -17,6 +17,7 @@ from rllib_sipo.diversity.calibration import (
     EXCESS_C2,
     RULE_TEXT,
     alpha_from_balance,
+    balance_ends,
     task_return_range,
 )
 from rllib_sipo.population import manifest as M
@@ -27,6 +28,7 @@ from rllib_sipo.population.calibration import (
     DIFFERENT,
     SAME,
     MeasureSettings,
+    balance_points,
     diversity_report,
     load_archive_episodes,
     trial_returns,
@@ -93,13 +95,22 @@ def run_directory_report(run_dir: str, *, c1: float = DEFAULT_C1, c2: Optional[f
             # As delta: auto balances it (rllib_sipo.population.calibration.auto_calibration).
             excess = config.diversity_aggregate == "excess"
             c2 = (EXCESS_C2 if excess else DEFAULT_C2) if c2 is None else c2
-            (episodes,) = load_archive_episodes(paths[:1], MeasureSettings.from_config(config))
+            settings = MeasureSettings.from_config(config)
+            (episodes,) = load_archive_episodes(paths[:1], settings)
+            lowest, farthest = balance_points(episodes, settings, int(config.state_stack))
+            start, end = balance_ends(
+                report["delta"][0],
+                report["self_spread"][0]["mean"],
+                settings.orientation,
+                balance_level=lowest,
+                balance_to=farthest,
+            )
             alpha = alpha_from_balance(
                 task_return_range(returns),
-                report["delta"][0],
+                end,
                 config.multiplier_max,
                 c2=c2,
-                level=report["self_spread"][0]["mean"],
+                level=start,
                 steps_per_episode=float(np.mean([len(e) for e in episodes])) if excess else 1.0,
             )
             suggestion += (

@@ -170,3 +170,18 @@ def test_nothing_to_calibrate_from_stops_with_the_fix_and_keeps_policy_1(ray_ses
     first, *later = manifest_of(run_dir)[M.POLICIES]
     assert first[M.STATUS] == M.STATUS_FINISHED and all(r[M.STATUS] != M.STATUS_FINISHED for r in later)
     assert not manifest_of(run_dir).get(CALIBRATION)
+
+
+@pytest.mark.slow
+def test_calibrate_suggests_the_alpha_that_sipo_wd_auto_chose(ray_session, tmp_path, capsys):
+    """SIPO-WD's balance runs to the far-corner ``D`` in ``auto`` and in ``rllib-sipo calibrate`` alike (one
+    function, ``balance_points``): the command's suggestion is the recorded alpha."""
+    from rllib_sipo.cli import main
+
+    run_dir = str(tmp_path / "wd")
+    config = dict(TINY, diversity_measure="wd", intrinsic_reward_at="every_step", delta="auto", alpha="auto")
+    driver.train_population(config, 2, run_dir, STOP, **KWARGS)
+    calibration = manifest_of(run_dir)[CALIBRATION]
+    assert calibration["balance_to"] >= calibration["delta"] and calibration["balance_level"] == calibration["level"]
+    assert main(["calibrate", run_dir]) == 0
+    assert f"alpha={progress.fmt(calibration['alpha'], 4)}" in capsys.readouterr().out
