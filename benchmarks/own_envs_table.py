@@ -13,7 +13,8 @@ succeeded, mean over policies and seeds), then every population.
 
 A row is keyed by task, method, settings and seed: a root listed later replaces the rows of an earlier
 one (and of the data file) with the same key, so list the roots oldest first and a rerun of a seed counts
-once. Each row keeps the name of its run root. Rows from a root named with ``--exclude`` are dropped (e.g.
+once. Each row keeps the name of its run root. Rows from a root named with ``--exclude`` (or, as
+``ROOT:METHOD``, one method's rows of it) are dropped (e.g.
 runs made with code that has since changed).
 """
 
@@ -69,11 +70,16 @@ def key(row: Dict):
     return (row["task"], row["method"], row["settings"], int(row["seed"]))
 
 
+def excluded(row: Dict, exclude: Sequence[str]) -> bool:
+    """Whether ``--exclude`` drops ``row``: a root's name drops all its rows, ``ROOT:METHOD`` one method's."""
+    return row["source"] in exclude or f"{row['source']}:{row['method']}" in exclude
+
+
 def merge(existing: List[Dict], new: List[Dict], exclude: Sequence[str]) -> List[Dict]:
     """``existing`` rows, each replaced by a row of ``new`` with its key (later ones in ``new`` win)."""
     kept = {key(r): r for r in existing}
     kept.update({key(r): r for r in new})
-    return sorted((r for r in kept.values() if r["source"] not in exclude), key=key)
+    return sorted((r for r in kept.values() if not excluded(r, exclude)), key=key)
 
 
 def _fmt(value, digits=3) -> str:
@@ -138,7 +144,12 @@ def main(argv=None):
     parser.add_argument("roots", nargs="*", type=Path, help="own_envs.py --out directories to gather")
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
-    parser.add_argument("--exclude", nargs="*", default=[], help="run roots (by name) whose rows are dropped")
+    parser.add_argument(
+        "--exclude",
+        nargs="*",
+        default=[],
+        help="run roots (by name) whose rows are dropped; ROOT:METHOD drops one method's rows of a root",
+    )
     args = parser.parse_args(argv)
     existing = json.loads(args.data.read_text()) if args.data.exists() else []
     rows = merge(existing, gather(args.roots), args.exclude)

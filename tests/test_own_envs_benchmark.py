@@ -104,6 +104,9 @@ def test_the_results_table_counts_a_rerun_seed_once_and_reports_success(tmp_path
     page = T.render(rows)
     assert "| SIPO-RBF | 2 | 2.50 (0.50) | 3 (seed 0) 2 (seed 1) | 0.88 |" in page
     assert T.merge(rows, [], exclude=["new"]) == []
+    assert (
+        T.merge(rows, [], exclude=["new:ppo"]) == rows and T.merge(rows, [], exclude=[f"new:{rows[0]['method']}"]) == []
+    )
 
 
 def test_the_committed_results_table_is_the_rendering_of_the_committed_rows():
