@@ -90,6 +90,20 @@ def _fmt(value, digits=3) -> str:
     return str(value)
 
 
+def method_label(row: Dict) -> str:
+    """The method's name, with the settings of a research run (``--set``) that are not today's defaults."""
+    name = METHOD_NAMES.get(row["method"], row["method"])
+    return name if row["settings"] == "default" else f"{name}, `{row['settings']}`"
+
+
+def aggregate_label(row: Dict) -> str:
+    """The ``diversity_aggregate`` a population trained with (SIPO-WD's ``auto`` default is ``mean``)."""
+    chosen = row.get("aggregate")
+    if chosen and chosen != "-":
+        return chosen
+    return {"ppo": "-", "wd": "mean"}.get(row["method"], "sum")
+
+
 def render(rows: List[Dict]) -> str:
     """The page section: per task, a summary per method and settings, then every population."""
     from rllib_sipo.population.progress import markdown_table
@@ -108,7 +122,7 @@ def render(rows: List[Dict]) -> str:
             success = [s for r in group for s in r.get("success", [])]
             summary.append(
                 [
-                    METHOD_NAMES.get(method, method) + ("" if settings == "default" else f", `{settings}`"),
+                    method_label(group[0]),
                     len(group),
                     f"{np.mean(scores):.2f} ({np.std(scores):.2f})",
                     " ".join(f"{r['distinct']} (seed {r['seed']})" for r in group),
@@ -121,12 +135,12 @@ def render(rows: List[Dict]) -> str:
         columns += ["aggregate", "delta", "alpha", "constraints", "wall s", "run root"]
         every = [
             [
-                METHOD_NAMES.get(r["method"], r["method"]),
+                method_label(r),
                 r["seed"],
                 r["policy_strategies"],
                 " ".join(f"{s:.2f}" for s in r.get("success", [])),
                 " ".join(_fmt(v, 4) for v in r.get("last_return", [])),
-                r.get("aggregate") or ("-" if r["method"] == "ppo" else "sum"),
+                aggregate_label(r),
                 _fmt(r.get("delta") if r["method"] != "ppo" else None, 4),
                 _fmt(r.get("alpha") if r["method"] != "ppo" else None, 4),
                 r.get("constraints", "-"),
