@@ -76,6 +76,9 @@ def sampling_env_runner(config):
     # num_env_runners=0: an env runner with worker_index 0 only builds its env when the config has no
     # remote env runners (RLlib's local-runner rule), and this one must sample.
     config.env_runners(num_env_runners=0, num_envs_per_env_runner=1)
+    # As RLlib's Algorithm does before it builds its runners: validate() also settles the settings
+    # that follow from SIPO's (SIPOConfig's DERIVED_RLLIB_SETTINGS, e.g. PBT's member to play).
+    config.validate()
     return env_runner_class(config)(config=config, worker_index=0, num_workers=0)
 
 

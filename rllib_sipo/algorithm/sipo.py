@@ -24,6 +24,7 @@ Config and algorithm share this module, as RLlib's ``ppo.py`` does: each refers 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import math
@@ -79,37 +80,10 @@ class MapEveryAgentTo:
         return isinstance(other, MapEveryAgentTo) and other.module_id == self.module_id
 
 
-class _DerivedFromSettings:
-    """A PPO config attribute whose value RLlib reads is derived from the user's value and SIPO's settings.
-
-    The user's value is stored in the instance ``__dict__`` under the attribute's own name, so
-    ``to_dict``, ``get_state``/``from_state``, ``update_from_dict`` (YAML, Tune) and pickling see
-    exactly what the user set, as for any PPO config; reading the attribute (as RLlib's env
-    runners, learners and module-spec code do) returns ``derive(config, user_value)``. Nothing is
-    written into another config section, so the derived value always follows the current settings
-    (e.g. lowering ``state_stack`` again lowers the lookback again).
-    """
-
-    def __init__(self, derive):
-        self.derive = derive
-        self.__doc__ = derive.__doc__
-
-    def __set_name__(self, owner, name) -> None:
-        self.name = name
-
-    def __get__(self, config, owner=None):
-        if config is None:
-            return self
-        return self.derive(config, config.__dict__[self.name])
-
-    def __set__(self, config, value) -> None:
-        config.__dict__[self.name] = value
-
-
 def _stacking_lookback(config: "SIPOConfig", user_value):
     """``max(user value, state_stack - 1)``: stacking k states needs the k - 1 states before an
     episode chunk's first one in the episode's lookback buffer (see ``diversity.features``)."""
-    stack = config.__dict__.get("state_stack")
+    stack = config.state_stack
     if isinstance(stack, int) and not isinstance(stack, bool) and isinstance(user_value, int) and stack >= 1:
         return max(user_value, stack - 1)
     return user_value  # validate() reports a bad state_stack
@@ -117,7 +91,7 @@ def _stacking_lookback(config: "SIPOConfig", user_value):
 
 def _pbt_members(config: "SIPOConfig") -> int:
     """M of PBT (``pbt_members``), 0 for iterative learning (or while the value is still invalid)."""
-    value = config.__dict__.get("pbt_members")
+    value = config.pbt_members
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 2 else 0
 
 
@@ -128,7 +102,7 @@ def _shared_policies(config: "SIPOConfig", user_value):
     members = _pbt_members(config)
     if members:
         return {mid: PolicySpec() for mid in member_ids(members)}
-    shared = config.__dict__.get("shared_policy")
+    shared = config.shared_policy
     if not shared:
         return user_value
     spec = user_value.get(shared) if isinstance(user_value, dict) else None
@@ -141,12 +115,9 @@ def _shared_policy_mapping(config: "SIPOConfig", user_value):
     user's ``policy_mapping_fn``."""
     members = _pbt_members(config)
     if members:
-        # One instance per config: it counts the episodes it dealt (RLlib reads the attribute per episode).
-        mapping = EpisodeMember(members, only=config.__dict__.get(_ROLLOUT_MEMBER))
-        if config.__dict__.get(_EPISODE_MEMBER) != mapping:
-            config.__dict__[_EPISODE_MEMBER] = mapping
-        return config.__dict__[_EPISODE_MEMBER]
-    shared = config.__dict__.get("shared_policy")
+        # One instance per validated config: it counts the episodes it dealt.
+        return EpisodeMember(members, only=config.__dict__.get(_ROLLOUT_MEMBER))
+    shared = config.shared_policy
     return MapEveryAgentTo(shared) if shared else user_value
 
 
@@ -158,9 +129,23 @@ def _joint_env(config: "SIPOConfig", user_value):
 
 def _joint_env_config(config: "SIPOConfig", user_value):
     """With ``pbt_members``: the user's env_config plus the env to wrap (read by ``JointPopulationEnv``)."""
-    if not _pbt_members(config) or config.__dict__.get("env") is None:
+    env = config.user_setting("env")
+    if not _pbt_members(config) or env is None:
         return user_value
-    return {**dict(user_value or {}), INNER_ENV_KEY: config.__dict__["env"]}
+    return {**dict(user_value or {}), INNER_ENV_KEY: env}
+
+
+#: The PPO config attributes RLlib reads whose value follows from SIPO's settings, each with its
+#: derivation ``derive(config, user_value)``. ``SIPOConfig.validate()`` sets them, as RLlib's own
+#: configs settle their values there: RLlib validates the config it builds an algorithm from (its own
+#: copy) before any env runner, learner or module spec reads it.
+DERIVED_RLLIB_SETTINGS = {
+    "episode_lookback_horizon": _stacking_lookback,
+    "policies": _shared_policies,
+    "policy_mapping_fn": _shared_policy_mapping,
+    "env": _joint_env,
+    "env_config": _joint_env_config,
+}
 
 
 #: Private attribute of the archive-metadata cache (kept out of to_dict/get_state, see below).
@@ -170,9 +155,10 @@ _FEATURE_DIM_CACHE = "_sipo_feature_dim_cache"
 #: Private attribute: with ``pbt_members``, the member whose rollouts a copied config samples
 #: (:func:`rllib_sipo.algorithm.collect.collect_archive`); None = every member in turn.
 _ROLLOUT_MEMBER = C.ROLLOUT_MEMBER
-#: Private attribute: the config's one ``EpisodeMember`` (PBT's mapping, which counts episodes).
-_EPISODE_MEMBER = "_sipo_episode_member"
-_PRIVATE_ATTRIBUTES = (_ARCHIVE_METADATA_CACHE, _FEATURE_DIM_CACHE, _EPISODE_MEMBER)
+#: Private attribute: ``{name: (user's value, derived value)}`` of the last ``validate()``, for each of
+#: :data:`DERIVED_RLLIB_SETTINGS` (see :meth:`SIPOConfig.user_setting`).
+_DERIVATION_RECORD = "_sipo_derived_settings"
+_PRIVATE_ATTRIBUTES = (_ARCHIVE_METADATA_CACHE, _FEATURE_DIM_CACHE, _DERIVATION_RECORD)
 
 
 class SIPOConfig(PPOConfig):
@@ -187,19 +173,15 @@ class SIPOConfig(PPOConfig):
         )
         algo = config.build_algo()
 
-    Two PPO settings follow from SIPO's where RLlib reads them, without ever being overwritten:
+    Some PPO settings follow from SIPO's (:data:`DERIVED_RLLIB_SETTINGS`); ``validate()`` sets them:
     ``episode_lookback_horizon`` is at least ``state_stack - 1``, and ``shared_policy`` makes
     ``policies`` one module and ``policy_mapping_fn`` map every agent to it. With ``pbt_members = M``
     (PBT, :mod:`rllib_sipo.algorithm.joint_population`) ``policies`` are the M members, each episode
     maps to one of them, ``env`` is the user's env wrapped in ``JointPopulationEnv`` (``env_config``
-    carries the user's env) and ``train_batch_size_per_learner`` is M x the user's.
+    carries the user's env); ``train_batch_size_per_learner`` is M x the user's at any time.
+    ``to_dict()``, ``get_state()`` (Tune trials, YAML, checkpoints) and :meth:`user_setting` keep the
+    values the user set, so a copy validated again derives from its own current settings.
     """
-
-    episode_lookback_horizon = _DerivedFromSettings(_stacking_lookback)
-    policies = _DerivedFromSettings(_shared_policies)
-    policy_mapping_fn = _DerivedFromSettings(_shared_policy_mapping)
-    env = _DerivedFromSettings(_joint_env)
-    env_config = _DerivedFromSettings(_joint_env_config)
 
     def __init__(self, algo_class=None):
         super().__init__(algo_class=algo_class or SIPO)
@@ -425,10 +407,48 @@ class SIPOConfig(PPOConfig):
 
     @override(PPOConfig)
     def to_dict(self) -> Dict[str, Any]:
-        config = super().to_dict()
+        with self._user_settings_in_place():
+            config = super().to_dict()
         for private in _PRIVATE_ATTRIBUTES:
             config.pop(private, None)
         return config
+
+    def user_setting(self, name: str) -> Any:
+        """The value the user gave the RLlib attribute ``name`` of :data:`DERIVED_RLLIB_SETTINGS`.
+
+        Before ``validate()`` that is the attribute itself. After it, the attribute holds the derived
+        value and this returns the one it was derived from; a value the user set since (e.g. a later
+        ``.multi_agent(policies=...)``) is the user's again. (An int the user set to exactly the derived
+        value cannot be told apart from it and counts as derived.)
+        """
+        current = self.__dict__.get(name)
+        user, derived = self.__dict__.get(_DERIVATION_RECORD, {}).get(name, (current, current))
+        return user if derived is current else current
+
+    def _derive_rllib_settings(self) -> None:
+        """Sets each of :data:`DERIVED_RLLIB_SETTINGS` from the user's value and the current settings.
+
+        All derivations read the user's values (one reads another's: PBT's env_config carries the
+        user's env), so they are computed first and set together. Written into ``__dict__`` as
+        ``validate()`` may run on a config RLlib has frozen.
+        """
+        user = {name: self.user_setting(name) for name in DERIVED_RLLIB_SETTINGS}
+        record = {name: (user[name], derive(self, user[name])) for name, derive in DERIVED_RLLIB_SETTINGS.items()}
+        for name, (_, derived) in record.items():
+            self.__dict__[name] = derived
+        self.__dict__[_DERIVATION_RECORD] = record
+
+    @contextlib.contextmanager
+    def _user_settings_in_place(self):
+        """The user's values in the derived attributes while RLlib's ``to_dict``/``get_state`` read
+        ``vars(self)``; the derived values are back afterwards."""
+        user = {name: self.user_setting(name) for name in DERIVED_RLLIB_SETTINGS if name in self.__dict__}
+        derived = {name: self.__dict__[name] for name in user}
+        self.__dict__.update(user)
+        try:
+            yield
+        finally:
+            self.__dict__.update(derived)
 
     @override(PPOConfig)
     def update_from_dict(self, config_dict: Dict[str, Any]) -> "SIPOConfig":
@@ -520,8 +540,8 @@ class SIPOConfig(PPOConfig):
         if _pbt_members(self):
             if self.feature_bounds is not None:
                 return len(self.feature_bounds[0])
-            user_env = self.__dict__.get("env")
-            user_env_config = self.__dict__.get("env_config")
+            user_env = self.user_setting("env")
+            user_env_config = self.user_setting("env_config")
             key = (repr(user_env), repr(sorted((user_env_config or {}).items())), repr(self.diversity_features))
             key = key + (self.state_stack,)
             cached = self.__dict__.get(_FEATURE_DIM_CACHE)
@@ -560,16 +580,18 @@ class SIPOConfig(PPOConfig):
         RLlib's placeholder for deprecated settings), so ``delta=-1`` (or ``-1.0``) vanished from
         checkpoints and came back as the default ``None``. Real settings that equal ``-1`` are put
         back; RLlib's deprecated placeholders stay out (they are ``-1`` in a fresh config too).
-        The archive-metadata cache stays out (see :meth:`archive_metadata`).
+        The archive-metadata cache stays out (see :meth:`archive_metadata`), and the derived RLlib
+        attributes hold the user's values (:meth:`user_setting`).
         """
-        state = super().get_state()
-        fresh = type(self)().__dict__
-        for key, value in self.__dict__.items():
-            if key in state or key in ("algo_class", "_is_frozen", *_PRIVATE_ATTRIBUTES):
-                continue  # kept by RLlib, or never part of the state
-            placeholder = type(fresh.get(key)) is int and fresh[key] == DEPRECATED_VALUE
-            if not placeholder:
-                state[key] = value
+        with self._user_settings_in_place():
+            state = super().get_state()
+            fresh = type(self)().__dict__
+            for key, value in self.__dict__.items():
+                if key in state or key in ("algo_class", "_is_frozen", *_PRIVATE_ATTRIBUTES):
+                    continue  # kept by RLlib, or never part of the state
+                placeholder = type(fresh.get(key)) is int and fresh[key] == DEPRECATED_VALUE
+                if not placeholder:
+                    state[key] = value
         for private in _PRIVATE_ATTRIBUTES:
             state.pop(private, None)
         return state
@@ -578,10 +600,12 @@ class SIPOConfig(PPOConfig):
     def validate(self) -> None:
         if self._validate_config:  # PPO's ranges first: RLlib's own checks assume them (issue 27)
             check_ppo_settings(ppo_settings_of(self))
+        self._validate_shared_policy()
+        # Before RLlib's checks, which read the policies and the env (DERIVED_RLLIB_SETTINGS).
+        self._derive_rllib_settings()
         super().validate()
         self._validate_sipo_settings()
         self._warn_old_recurrent_layer_key()
-        self._validate_shared_policy()
         if self.env_runner_cls is None and self.is_multi_agent:
             # RLlib's MultiAgentEnvRunner re-validates every finished episode after every env step;
             # ours converts each once (same episodes, faster; rllib_sipo.algorithm.env_runner).
@@ -602,8 +626,8 @@ class SIPOConfig(PPOConfig):
     def _validate_shared_policy(self) -> None:
         """``shared_policy`` replaces ``policies``: a ``multi_agent(policies=...)`` naming other modules
         would be ignored, so it is an error rather than a silent override."""
-        shared = self.__dict__.get("shared_policy")
-        user_policies = set(self.__dict__.get("policies") or ())
+        shared = self.shared_policy
+        user_policies = set(self.user_setting("policies") or ())
         if shared and user_policies - {shared, DEFAULT_POLICY_ID}:
             self._value_error(
                 f"SIPOConfig: shared_policy={shared!r} maps every agent to one module, but "

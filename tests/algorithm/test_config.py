@@ -214,8 +214,8 @@ def test_settings_are_plain_config_attributes_for_yaml_and_tune():
     config = SIPOConfig().update_from_dict({"delta": 0.3, "alpha": 0.5, "diversity_measure": "wd", "state_stack": 6})
     assert (config.delta, config.alpha, config.diversity_measure) == (0.3, 0.5, "wd")
     assert config.sipo_settings() == SIPOSettings(delta=0.3, alpha=0.5, diversity_measure="wd", state_stack=6)
+    config.validate()
     assert config.episode_lookback_horizon >= 5
-    assert SIPOConfig().training(state_stack=8).episode_lookback_horizon == 7
 
 
 # --- training(): RLlib's keyword style, one documented parameter per setting. -------------------------
@@ -271,34 +271,43 @@ def test_training_sets_sipo_settings_and_forwards_ppo_ones():
 
 
 def test_lookback_follows_state_stack_and_keeps_the_users_value():
-    """The env runners' lookback is max(user's value, state_stack - 1), read, never written: breaking
-    the derivation (e.g. returning the user's value) fails the first assert; writing the derived
-    value back fails the round trip (state_stack=1 would keep 7)."""
+    """validate() sets the env runners' lookback to max(user's value, state_stack - 1) and keeps the
+    user's value for to_dict/get_state: breaking the derivation (e.g. keeping the user's value) fails
+    the first assert; reporting the derived value fails the round trip (state_stack=1 would keep 7)."""
     config = SIPOConfig()
+    assert config.episode_lookback_horizon == 1  # RLlib's default until validate() derives
+    config.validate()
     assert config.episode_lookback_horizon == 3  # the default state_stack=4 works with no user action
-    config.training(state_stack=8)
-    assert config.episode_lookback_horizon == 7
+    config.training(state_stack=8).validate()
+    assert config.episode_lookback_horizon == 7 and config.user_setting("episode_lookback_horizon") == 1
     assert config.to_dict()["episode_lookback_horizon"] == 1 == config.get_state()["episode_lookback_horizon"]
-    config.training(state_stack=1)
+    assert config.episode_lookback_horizon == 7  # to_dict/get_state put the derived value back
+    config.training(state_stack=1).validate()
     assert config.episode_lookback_horizon == 1
     config.env_runners(episode_lookback_horizon=5)
+    config.validate()
     assert config.episode_lookback_horizon == 5
-    config.training(state_stack=10)
+    config.training(state_stack=10).validate()
     for copy_ in (
         SIPOConfig.from_state(config.get_state()),
         SIPOConfig().update_from_dict(config.to_dict()),  # Tune trials and YAML config blocks
         pickle.loads(pickle.dumps(config)),
         config.copy(),
     ):
-        assert copy_.episode_lookback_horizon == 9 and copy_.__dict__["episode_lookback_horizon"] == 5
+        assert copy_.user_setting("episode_lookback_horizon") == 5
+        copy_.validate()
+        assert copy_.episode_lookback_horizon == 9
+        copy_.training(state_stack=3).validate()  # a copy derives from its own current settings
+        assert copy_.episode_lookback_horizon == 5
 
 
 def test_shared_policy_maps_every_agent_to_one_module_without_touching_multi_agent():
-    """Fails if shared_policy stopped deriving policies/mapping (e.g. drop the descriptors) or if
-    the derived values leaked into the stored multi_agent() section."""
+    """Fails if validate() stopped deriving policies/mapping from shared_policy or if the derived
+    values leaked into what to_dict/get_state report as the user's multi_agent() section."""
     from ray.rllib.core import DEFAULT_POLICY_ID
 
     config = SIPOConfig().training(shared_policy="shared")
+    config.validate()
     assert set(config.policies) == {"shared"} and config.is_multi_agent
     assert config.policy_mapping_fn("agent_0", None) == config.policy_mapping_fn("agent_7", None) == "shared"
     assert set(config.get_state()["policies"]) == {DEFAULT_POLICY_ID}  # the user's (default) value
@@ -307,13 +316,42 @@ def test_shared_policy_maps_every_agent_to_one_module_without_touching_multi_age
         SIPOConfig().update_from_dict(config.to_dict()),
         pickle.loads(pickle.dumps(config)),
     ):
+        copy_.validate()
         assert set(copy_.policies) == {"shared"} and copy_.policy_mapping_fn("a", None) == "shared"
-    config.training(shared_policy=None)
+    config.training(shared_policy=None).validate()
     assert set(config.policies) == {DEFAULT_POLICY_ID} and not config.is_multi_agent
 
     with pytest.raises(ValueError, match=r"shared_policy='s' maps every agent to one module, but .*\['a', 'b'\]"):
         SIPOConfig().multi_agent(policies={"a", "b"}).training(shared_policy="s").validate()
     SIPOConfig().multi_agent(policies={"s"}).training(shared_policy="s").validate()
+
+
+def test_a_setting_changed_after_validate_is_the_users_again():
+    """multi_agent(policies=...) after validate() replaces the derived value: it is what the next
+    validate() derives from (here: the user's modules, shared_policy off)."""
+    config = SIPOConfig().training(shared_policy="shared")
+    config.validate()
+    config.training(shared_policy=None).multi_agent(
+        policies={"a", "b"}, policy_mapping_fn=lambda agent_id, episode, **kw: "a"
+    )
+    assert set(config.user_setting("policies")) == {"a", "b"}
+    config.validate()
+    assert set(config.policies) == {"a", "b"} and config.policy_mapping_fn("x", None) == "a"
+
+
+def test_sipo_config_declares_no_descriptor_over_rllib_attributes():
+    """RLlib's own attributes stay plain instance attributes: a data descriptor over one (as SIPO's
+    derived settings once were) breaks when RLlib changes how it stores it; the derivation is
+    explicit, in validate(). (Properties RLlib itself declares, overridden, are fine.)"""
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    rllib_names = set(vars(PPOConfig())) | {n for c in PPOConfig.__mro__ for n in vars(c)}
+    shadowing = {
+        name
+        for name, value in vars(SIPOConfig).items()
+        if name in rllib_names and hasattr(value, "__set__") and not isinstance(value, property)
+    }
+    assert not shadowing, shadowing
 
 
 # --- Archive metadata: read once per list of paths. -------------------------------------------------
