@@ -401,6 +401,31 @@ def _check_intrinsic_reward_cap(name: str, value: Any, values: Mapping[str, Any]
         )
 
 
+def _scales_by_horizon(values: Mapping[str, Any]) -> bool:
+    """Whether the configured reward divides by ``H``: Eq. 7's and Eq. 8's "paper" forms and DIPG's witness."""
+    measure = values.get("diversity_measure")
+    return (
+        measure == "mmd"
+        or (measure == "rbf" and values.get("rbf_reward_form") == "paper")
+        or (measure == "wd" and values.get("wd_reward_form") == "paper")
+    )
+
+
+def _check_intrinsic_reward_horizon(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """A number > 0, and other than the default 1 only where the reward divides by it: the authors' RBF
+    "log" form, WD's "td" form and CE have no ``1/H`` (it would be ignored)."""
+    _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)")(name, value, values)
+    if value != SIPOSettings.intrinsic_reward_horizon and not _scales_by_horizon(values):
+        forms = f"rbf_reward_form={values.get('rbf_reward_form')!r}, wd_reward_form={values.get('wd_reward_form')!r}"
+        raise _error(
+            name,
+            value,
+            "only the paper forms of Eq. 7 and 8 and DIPG divide by H, and with "
+            f"diversity_measure={values.get('diversity_measure')!r} ({forms}) it would be ignored",
+            "set rbf_reward_form='paper' (SIPO-RBF) or wd_reward_form='paper' (SIPO-WD), or drop intrinsic_reward_horizon",
+        )
+
+
 def _check_intrinsic_min_return(name: str, value: Any, values: Mapping[str, Any]) -> None:
     if value is not None and not _is_number(value):
         raise _error(
@@ -651,7 +676,7 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "wd_critic_hidden": _only_with_all(_check_wd_critic_hidden, diversity_measure="wd", wd_estimator="critic"),
     "wd_reward_form": _choice(WD_REWARD_FORMS),
     "wd_estimator": _only_with(_choice(WD_ESTIMATORS), "diversity_measure", "wd"),
-    "intrinsic_reward_horizon": _number(0, strict=True, fix="pass a number > 0 (1 = no scaling)"),
+    "intrinsic_reward_horizon": _check_intrinsic_reward_horizon,
     "value_norm_decay": _number(0, strict=False, maximum=1, fix="pass e.g. 0.99"),
     "intrinsic_reward_at": _choice(INTRINSIC_REWARD_AT),
     "diversity_features": _check_diversity_features,

@@ -156,7 +156,7 @@ _FEATURE_DIM_CACHE = "_sipo_feature_dim_cache"
 #: (:func:`rllib_sipo.algorithm.collect.collect_archive`); None = every member in turn.
 _ROLLOUT_MEMBER = C.ROLLOUT_MEMBER
 #: Private attribute: ``{name: (user's value, derived value)}`` of the last ``validate()``, for each of
-#: :data:`DERIVED_RLLIB_SETTINGS` (see :meth:`SIPOConfig.user_setting`).
+#: :data:`DERIVED_RLLIB_SETTINGS` (see ``SIPOConfig.user_setting``).
 _DERIVATION_RECORD = "_sipo_derived_settings"
 _PRIVATE_ATTRIBUTES = (_ARCHIVE_METADATA_CACHE, _FEATURE_DIM_CACHE, _DERIVATION_RECORD)
 
@@ -179,7 +179,7 @@ class SIPOConfig(PPOConfig):
     (PBT, :mod:`rllib_sipo.algorithm.joint_population`) ``policies`` are the M members, each episode
     maps to one of them, ``env`` is the user's env wrapped in ``JointPopulationEnv`` (``env_config``
     carries the user's env); ``train_batch_size_per_learner`` is M x the user's at any time.
-    ``to_dict()``, ``get_state()`` (Tune trials, YAML, checkpoints) and :meth:`user_setting` keep the
+    ``to_dict()``, ``get_state()`` (Tune trials, YAML, checkpoints) and ``user_setting(name)`` keep the
     values the user set, so a copy validated again derives from its own current settings.
     """
 
@@ -325,8 +325,8 @@ class SIPOConfig(PPOConfig):
                 scored states and the archive (POT; rllib_sipo.diversity.wasserstein_exact), which
                 keeps pointing away from an archive the policy overlaps; D_j is then the exact W_1
                 in feature units. Meant for episode-end scoring or small archives (N x M per batch).
-            intrinsic_reward_horizon: H in Eq. 7 and 8 (the "paper" forms divide by it); 1 = no
-                scaling.
+            intrinsic_reward_horizon: H in Eq. 7 and 8 (the "paper" forms and DIPG divide by it); 1 = no
+                scaling. Another value is refused where the reward has no 1/H (RBF "log", WD "td", CE).
             value_norm_decay: EMA decay of the archive heads' value normalization (MAPPO's
                 ValueNorm, App. D.2 "all practical tricks of Yu et al. 2021"); per training
                 iteration.
@@ -581,7 +581,7 @@ class SIPOConfig(PPOConfig):
         checkpoints and came back as the default ``None``. Real settings that equal ``-1`` are put
         back; RLlib's deprecated placeholders stay out (they are ``-1`` in a fresh config too).
         The archive-metadata cache stays out (see :meth:`archive_metadata`), and the derived RLlib
-        attributes hold the user's values (:meth:`user_setting`).
+        attributes hold the user's values (``user_setting``).
         """
         with self._user_settings_in_place():
             state = super().get_state()

@@ -109,6 +109,18 @@ BAD_SETTINGS = [
     ({"wd_critic_hidden": [64, 0]}, "wd_critic_hidden=[64, 0]", "list of positive ints", "[64, 64]"),
     ({"wd_critic_hidden": 64}, "wd_critic_hidden=64", "list of positive ints", "[64, 64]"),
     ({"intrinsic_reward_horizon": 0}, "intrinsic_reward_horizon=0", "finite number > 0", "1 = no scaling"),
+    (  # the authors' log form (the default) has no 1/H
+        {"intrinsic_reward_horizon": 40.0},
+        "intrinsic_reward_horizon=40.0",
+        r"only the paper forms .*\(rbf_reward_form='log'.* would be ignored",
+        "set rbf_reward_form='paper'",
+    ),
+    (
+        {"diversity_measure": "wd", "wd_reward_form": "td", "intrinsic_reward_horizon": 10.0},
+        "intrinsic_reward_horizon=10.0",
+        r"diversity_measure='wd' .*wd_reward_form='td'\) it would be ignored",
+        "wd_reward_form='paper'",
+    ),
     ({"value_norm_decay": 1.0}, "value_norm_decay=1.0", "finite number >= 0 and < 1", "0.99"),
     ({"diversity_features": "obs"}, "diversity_features='obs'", "is not a feature spec", "info:KEY"),
     ({"diversity_features": [-5]}, "diversity_features=[-5]", "index -5 is negative", "use indices >= 0"),
@@ -448,7 +460,7 @@ VALUES = {
     "wd_estimator": st.sampled_from(["critic", "exact"]).map(
         lambda v: ({"wd_estimator": v}, {"diversity_measure": "wd"})
     ),
-    "intrinsic_reward_horizon": st.floats(1e-12, 1e12).map(lambda v: ({"intrinsic_reward_horizon": v}, {})),
+    "intrinsic_reward_horizon": st.floats(1e-12, 1e12).map(lambda v: ({"intrinsic_reward_horizon": v}, PAPER)),
     "value_norm_decay": st.one_of(st.just(0), st.just(0.0), st.floats(0, 0.999999)).map(
         lambda v: ({"value_norm_decay": v}, {})
     ),

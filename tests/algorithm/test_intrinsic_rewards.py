@@ -135,11 +135,11 @@ def _wd_config(two_archives, form, horizon, **settings):
     )
 
 
-@pytest.mark.parametrize("form, horizon", [("paper", 10.0), ("td", 10.0)])
+@pytest.mark.parametrize("form, horizon", [("paper", 10.0), ("td", 1.0)])  # td has no 1/H (another H is refused)
 def test_wd_rewards_are_each_critics_score_of_the_reached_state(two_archives, form, horizon):
     """SIPO-WD in the pipeline: critic j scores s_{t+1} against archive j, divided by H (Eq. 8), or
-    against s_t (TD form, no 1/H). Dropping 1/H from the paper form, or applying it to the TD form,
-    fails."""
+    against s_t (TD form, no 1/H; an H other than 1 is refused with it, see test_config). Dropping 1/H
+    from the paper form fails."""
     import torch
 
     algo = _wd_config(two_archives, form, horizon, delta=1.0).build_algo()
