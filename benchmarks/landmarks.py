@@ -95,11 +95,19 @@ ARCHIVE_EPISODES = {"rbf-step": 2000, "rbf-step-coreset": 2000}
 
 
 def run_population(
-    method: str, num_landmarks: int, seed: int, steps: int, out: Path, archive_episodes: Optional[int] = None
+    method: str,
+    num_landmarks: int,
+    seed: int,
+    steps: int,
+    out: Path,
+    archive_episodes: Optional[int] = None,
+    extra_config: Optional[Dict] = None,
 ) -> Dict:
+    """One population of ``method`` on layout ``seed``; ``extra_config`` (e.g. ``num_gpus_per_learner``, for
+    ``benchmarks/gpu_check.py``) goes on top of the example's config and the method's settings."""
     label, measure, overrides = METHODS[method]
     spec = load_experiment_file(str(EXAMPLES / f"navigation_{num_landmarks}_{measure}.yaml"))
-    config = {**copy.deepcopy(spec.config), **overrides}
+    config = {**copy.deepcopy(spec.config), **overrides, **(extra_config or {})}
     config["env_config"] = {**config.get("env_config", {}), "layout_seed": seed}
     config["seed"] = 1000 * seed
     run_dir = out / f"nl{num_landmarks}" / method / f"seed{seed}"

@@ -169,6 +169,7 @@ EXCUSED = {
     'pip install -e ".[test]"': "installs this package; .ci/run runs exactly this line (checked below)",
     "pytest": "the test suite itself; .ci/run runs exactly this line (checked below)",
     "pytest -m slow": "the slow learning tests (tens of minutes of training); the marker is checked below",
+    "python benchmarks/gpu_check.py": "needs a CUDA device; its refusal without one is tests/test_gpu_check.py",
     'pip install "rllib-sipo[mujoco]"': "installs MuJoCo from the network; the extra is checked below",
     'pip install --no-build-isolation -e ".[football]"': (
         "builds gfootball from source (~30 min, Debian build packages); the extra is checked below"
