@@ -2,19 +2,20 @@
 
 * ``build`` loads the archives once into one :class:`~rllib_sipo.algorithm.archive_states.ArchiveStates`
   (subsampled to ``archive_max_states``, on the learner's device), which both the
-  ``IntrinsicRewards`` connector piece and the WD critic loss use (and, for ``diversity_measure="ce"``,
-  the archived policies: :class:`~rllib_sipo.algorithm.archive_policies.ArchivePolicies`, loaded
-  lazily from ``archive_policy_checkpoints``); sets the normalization bounds
-  and ``multiplier_init`` in the module, and puts SIPO's connector pieces into the learner pipeline
-  (see :mod:`rllib_sipo.algorithm.connectors`).
+  ``IntrinsicRewards`` connector piece and the WD critic loss use; chooses the measure's reward source
+  once (:func:`~rllib_sipo.algorithm.reward_sources.build_reward_source`; for ``diversity_measure="ce"``
+  it holds the archived policies, loaded lazily from ``archive_policy_checkpoints``) and, with
+  ``constraint_mode="filter"``, the reward switch; sets the normalization bounds and ``multiplier_init``
+  in the module, and puts SIPO's connector pieces into the learner pipeline (see
+  :mod:`rllib_sipo.algorithm.connectors`).
 * The loss is RLlib's PPO loss (whose value term covers the env head) plus the value loss of every
   archive head and, for SIPO-WD, the critics' dual objective (Eq. 8, Alg. 1 line 25). The critics
   have their own RMSprop optimizer; their weights are clipped to ``[-wd_clip, wd_clip]`` after
   every step (Sec. 5.2).
 * :meth:`apply_dual_update` is called by the algorithm with the *aggregated* ``D_j`` (the same on
-  every learner), so all learners take the same dual step (not with ``constraint_mode="filter"``,
-  ``hold_multipliers`` or DIPG's ``diversity_measure="mmd"``, whose multipliers are the closest-archive
-  choice the ``IntrinsicRewards`` piece makes per batch).
+  every learner), so all learners take the same dual step (not where the source or the switch takes
+  none, :func:`~rllib_sipo.algorithm.reward_sources.takes_dual_step`: reward switching and DIPG, whose
+  multipliers are the closest-archive choice its source makes per batch; nor with ``hold_multipliers``).
 """
 
 from __future__ import annotations
@@ -29,11 +30,11 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.archive_policies import ArchivePolicies
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.connectors import DiversityFeatures, FeatureRange, IntrinsicRewards, MultiHeadGAE
 from rllib_sipo.algorithm.joint_population import PeerStates, empty_bounds
-from rllib_sipo.diversity import clip_critic_weights_, rbf_sigma2, wasserstein_critic_loss
+from rllib_sipo.algorithm.reward_sources import build_reward_source, build_reward_switch
+from rllib_sipo.diversity import clip_critic_weights_, wasserstein_critic_loss
 from rllib_sipo.diversity.lagrange import dual_ascent_step
 
 
@@ -82,35 +83,17 @@ class SIPOTorchLearner(PPOTorchLearner):
             pipeline.prepend(FeatureRange())
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))
         if self._sipo_archives is not None:
-            sigma2 = (
-                config.rbf_sigma2
-                if config.rbf_sigma2 is not None
-                else rbf_sigma2(self._sipo_archives.feature_dim, gamma=config.rbf_variance_per_dim)
-            )
+            # The measure's reward source and the switch are chosen here, once (reward_sources).
             intrinsic = IntrinsicRewards(
                 archives=self._sipo_archives,
-                diversity_measure=config.diversity_measure,
-                rbf_sigma2=sigma2,
-                rbf_reward_form=config.rbf_reward_form,
-                rbf_chunk_size=config.rbf_chunk_size,
-                rbf_estimator=config.rbf_estimator,
-                rbf_coreset_size=config.rbf_coreset_size,
-                wd_reward_form=config.wd_reward_form,
-                wd_estimator=config.wd_estimator,
-                horizon=config.intrinsic_reward_horizon,
+                source=build_reward_source(config, archives=self._sipo_archives, device=self._device),
                 episode_end_only=config.intrinsic_reward_at == "episode_end",
                 aggregate=config.diversity_aggregate,
                 quantile=config.diversity_quantile,
                 novelty_cap=config.intrinsic_reward_cap,
                 min_return=config.intrinsic_min_return,
-                archive_policies=(
-                    ArchivePolicies(config.archive_policy_checkpoints, self._device, form=config.action_novelty_form)
-                    if config.diversity_measure == "ce"
-                    else None
-                ),
-                constraint_mode=config.constraint_mode,
+                switch=build_reward_switch(config),
                 delta=config.delta,
-                filter_intrinsic=config.filter_intrinsic,
             )
             pipeline.insert_after(AddOneTsToEpisodesAndTruncate, intrinsic)
             pipeline.prepend(DiversityFeatures(feature_spec=config.feature_spec, state_stack=config.state_stack))

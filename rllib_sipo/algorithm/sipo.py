@@ -51,6 +51,13 @@ from rllib_sipo.algorithm.joint_population import (
 )
 from rllib_sipo.algorithm.learner import SIPOTorchLearner
 from rllib_sipo.algorithm.ppo_settings import check_ppo_settings, ppo_settings_of
+from rllib_sipo.algorithm.reward_sources import (
+    RewardSwitch,
+    find_reward_source,
+    reward_source_class,
+    reward_switch_class,
+    takes_dual_step,
+)
 from rllib_sipo.algorithm.rl_module import SIPOTorchRLModule
 from rllib_sipo.algorithm.settings import (
     DEPRECATED_SETTING_NAMES,
@@ -499,14 +506,14 @@ class SIPOConfig(PPOConfig):
         True without archives when ``feature_normalization="minmax"`` has no ``feature_bounds``: the
         driver then takes the population's scale from this range where the observation space gives
         none (:mod:`rllib_sipo.diversity.feature_scale`). Not for PBT (its members need the bounds
-        from the start) nor for "ce", which scores actions.
+        from the start) nor for a source that scores actions ("ce").
         """
         return (
             not self.archives
             and not _pbt_members(self)
             and self.feature_normalization == "minmax"
             and self.feature_bounds is None
-            and self.diversity_measure != "ce"
+            and getattr(find_reward_source(self.diversity_measure), "scores_states", True)
         )
 
     def archive_metadata(self):
@@ -564,10 +571,11 @@ class SIPOConfig(PPOConfig):
     @property
     @override(PPOConfig)
     def _model_config_auto_includes(self) -> Dict[str, Any]:
+        source = find_reward_source(self.diversity_measure)  # None for a measure validate() refuses
         return super()._model_config_auto_includes | {
             C.MODEL_NUM_ARCHIVES: self.num_archives,
             C.MODEL_FEATURE_DIM: self.stacked_feature_dim() if self.num_archives else 0,
-            C.MODEL_USE_WD: self.diversity_measure == "wd" and self.wd_estimator == "critic",
+            C.MODEL_USE_WD: source is not None and source.uses_critics(self),
             C.MODEL_WD_HIDDEN: tuple(self.wd_critic_hidden),
             **({"use_lstm": True, C.MODEL_RECURRENT_LAYER: self.recurrent_layer} if self.recurrent_layer else {}),
         }
@@ -741,12 +749,7 @@ class SIPO(PPO):
         """``constraint_mode="filter"``: this iteration's fraction of judged trajectories that kept their
         task reward (``accepted_fraction``) and that were novel against archive j (``novel_fraction_j``),
         from the learners' summed counts (NaN when none was judged)."""
-        judged = self._peek_learner(module_id, C.NUM_JUDGED_TRAJECTORIES)
-        counts = {C.ACCEPTED_FRACTION: self._peek_learner(module_id, C.NUM_ACCEPTED_TRAJECTORIES)}
-        for j in range(1, self.config.num_archives + 1):
-            key = C.per_archive_key(C.NOVEL_FRACTION, j)
-            counts[key] = self._peek_learner(module_id, C.per_archive_key(C.NUM_NOVEL_TRAJECTORIES, j))
-        return {key: count / judged if judged else math.nan for key, count in counts.items()}
+        return RewardSwitch.result_metrics(lambda key: self._peek_learner(module_id, key), self.config.num_archives)
 
     def _sipo_dual_step(self) -> None:
         config: SIPOConfig = self.config
@@ -758,11 +761,10 @@ class SIPO(PPO):
         current = _every_result(self.learner_group.foreach_learner(lambda learner: learner.get_lambdas()))
         module_ids = sorted(current[0])
         measured = {mid: self.measured_diversities(mid) for mid in module_ids}
-        # GDA only: reward switching (constraint_mode="filter": RSPO and the filter ablation) and DIPG
-        # ("mmd") take no dual step (Sec. 6.3, App. D.3); the multipliers stay.
+        # GDA only: reward switching (RSPO and the filter ablation) and DIPG's source take no dual step
+        # (Sec. 6.3, App. D.3); the multipliers stay.
         step_now = (
-            config.constraint_mode == "lagrangian"
-            and config.diversity_measure != "mmd"
+            takes_dual_step(config)
             and not config.hold_multipliers
             and self.training_iteration >= config.multiplier_warmup_iters
         )
@@ -779,7 +781,7 @@ class SIPO(PPO):
             prefix = (C.RESULTS_KEY,) if len(module_ids) == 1 else (C.RESULTS_KEY, mid)
             skipped = (not step_now) or all(np.isnan(measured[mid]["D"]))
             self.metrics.log_value(prefix + (C.DUAL_UPDATE_SKIPPED,), float(skipped), window=1)
-            if config.constraint_mode == "filter":
+            if reward_switch_class(config.constraint_mode) is not None:
                 for key, value in self.switching_fractions(mid).items():
                     self.metrics.log_value(prefix + (key,), value, window=1)
             for j in range(config.num_archives):
@@ -813,20 +815,11 @@ class SIPO(PPO):
             self.metrics.log_value((C.RESULTS_KEY, range_key(FEATURE_HIGH, d)), float(high), window=1)
 
     def _option_metrics(self, module_id: str, j: int) -> Dict[str, float]:
-        """Per-archive metrics of DIPG, from the learners' summed counts."""
+        """The reward source's own per-archive metrics (DIPG: ``mmd2_j``, ``closest_fraction_j``), from the
+        learners' summed counts (:meth:`~rllib_sipo.algorithm.reward_sources.RewardSource.option_metrics`)."""
         config: SIPOConfig = self.config
-        if config.diversity_measure == "mmd":
-            batches = sum(
-                self._peek_learner(module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, k))
-                for k in range(1, config.num_archives + 1)
-            )
-            mmd2 = self._peek_learner(module_id, C.per_archive_key(C.MMD2_BATCH, j))
-            closest = self._peek_learner(module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j))
-            return {
-                C.MMD2: mmd2 / batches if batches else math.nan,
-                C.CLOSEST_FRACTION: closest / batches if batches else math.nan,
-            }
-        return {}
+        source = reward_source_class(config.diversity_measure)
+        return source.option_metrics(lambda key: self._peek_learner(module_id, key), j, config.num_archives)
 
 
 def register_with_ray() -> None:

@@ -7,42 +7,38 @@ archives (:class:`~rllib_sipo.algorithm.archive_states.ArchiveStates`, shared wi
 WD critic loss), the module's normalization bounds and WD critics.
 Writes, per single-agent episode chunk of T real steps (T + 1 rows):
 
-* ``INTRINSIC_REWARDS`` ``(T + 1, K)``: ``r_int_j`` of step t scores the reached state ``s_{t+1}``
-  against archive j (RBF Eq. 7 or WD Eq. 8, see :mod:`rllib_sipo.diversity`); 0 on the artificial
-  row. With ``intrinsic_reward_at="episode_end"`` only the final state of an ended episode is
-  scored (App. D.1, navigation). With ``diversity_measure="ce"`` (the CE ablation, RSPO) step t scores
-  its action instead: ``-log pi_j(a_t | s_t)`` under archived policy j.
+* ``INTRINSIC_REWARDS`` ``(T + 1, K)``: ``r_int_j`` of step t against archive j, from the learner's
+  reward source (:mod:`rllib_sipo.algorithm.reward_sources`, one per ``diversity_measure``: the reached
+  state ``s_{t+1}`` under RBF Eq. 7, WD Eq. 8 or DIPG's MMD witness; the action ``a_t`` under CE, App.
+  D.3-D.4); 0 on the artificial row. With ``intrinsic_reward_at="episode_end"`` only the final state of
+  an ended episode is scored (App. D.1, navigation).
 * ``TASK_REWARD_MASK`` ``(T + 1,)`` (``constraint_mode="filter"`` only): 1 if the chunk keeps its task
   reward, else 0; ``INTRINSIC_REWARDS`` are then the switched ones
-  (:mod:`rllib_sipo.diversity.reward_switching`).
-* ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (SIPO-WD with critics only): the normalized
-  scored states, so the learner trains each critic on exactly the states it rewards. With
-  ``wd_estimator="exact"`` there is no critic: each archive's potential is solved exactly on the
-  module's scored states of the batch (:mod:`rllib_sipo.diversity.wasserstein_exact`).
+  (:class:`~rllib_sipo.algorithm.reward_sources.RewardSwitch`, after the source, cap and aggregate).
+* ``FEATURES`` ``(T + 1, D)`` and ``SCORED_MASK`` ``(T + 1,)`` (when the source ``trains_critics``:
+  SIPO-WD with critics): the normalized scored states, so the learner trains each critic on exactly the
+  states it rewards.
 
-With ``diversity_measure="mmd"`` (DIPG, :mod:`rllib_sipo.diversity.mmd`) column j is the MMD witness
-reward ``2 (mu_P(s) - mu_Qj(s))`` with ``mu_P`` over this module's scored states of the batch, and the
-module's multipliers are set to the one-hot choice of the closest archive (smallest ``MMD^2``), which
-``MultiHeadGAE`` then reads as the weights: DIPG's loss acts against that archive only. With several
-learners the choice is made from every shard's ``MMD^2`` (:func:`mmd2_over_learners`), the same on all.
+What differs between measures lives in the source: its per-state rewards, its caches and what it does
+after the batch (DIPG sets the multipliers to the closest archive's one-hot weights,
+:mod:`rllib_sipo.algorithm.reward_sources.dipg`). This piece does what every measure shares: which steps
+are scored, the cap, the ``intrinsic_min_return`` gate, the aggregate, the sums behind ``D_j``, the switch.
 
 Metrics (per module, ``reduce="sum"``, so they add up over learners): ``sipo_episode_diversity_sum_j``
 (sum over complete episodes of their intrinsic return against archive j),
 ``sipo_num_complete_episodes``, and the sum/count behind ``sipo_intrinsic_reward_mean_j`` (all
-before any switching); with ``constraint_mode="filter"`` also ``sipo_num_judged_trajectories``,
-``sipo_num_accepted_trajectories`` and ``sipo_num_novel_trajectories_j``; with "mmd" ``sipo_mmd2_j`` and
-``sipo_closest_archive_count_j``.
+before any switching); the switch's and the source's own (``constraint_mode="filter"``:
+``sipo_num_judged_trajectories``, ``sipo_num_accepted_trajectories``, ``sipo_num_novel_trajectories_j``;
+"mmd": ``sipo_mmd2_j`` and ``sipo_closest_archive_count_j``).
 
 The row bookkeeping is plain numpy, unit-tested on hand-built inputs: :func:`scored_rows` (which
 feature row each step reaches, which steps are scored), :func:`pad_chunks` (one zero row per chunk
-for the artificial step) and :func:`diversity_sums` (the sums behind ``D_j``). The rewards of a
-batch of states against every archive come from one method, :meth:`IntrinsicRewards.rewards_for_states`.
+for the artificial step) and :func:`diversity_sums` (the sums behind ``D_j``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 from collections import defaultdict
 from dataclasses import dataclass
@@ -55,22 +51,10 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.archive_policies import ArchivePolicies, episode_observations_and_actions
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.joint_population import PeerStates, member_index
-from rllib_sipo.diversity import (
-    RBF_CORESET_SIZE,
-    RBF_ESTIMATOR_CORESET,
-    RBF_ESTIMATOR_EXACT,
-    build_rbf_coreset,
-    rbf_coreset_intrinsic_reward,
-    rbf_intrinsic_reward,
-    wd_intrinsic_reward,
-)
+from rllib_sipo.algorithm.reward_sources import RewardSource, RewardSwitch, SourceInput
 from rllib_sipo.diversity.episode_diversity import check_aggregate
-from rllib_sipo.diversity.mmd import closest_archive_weights, mmd_witness_rewards, self_similarity
-from rllib_sipo.diversity.reward_switching import reward_switch, trajectory_novelty
-from rllib_sipo.diversity.wasserstein_exact import KantorovichPotential
 
 
 @dataclass(frozen=True)
@@ -288,41 +272,6 @@ def log_diversity_sums(metrics, module_id, sums: DiversitySums) -> None:
                 metrics.log_value((module_id, C.per_archive_key(C.DIVERSITY_QUANTILE, j)), float(value), reduce="mean")
 
 
-def mmd2_over_learners(rl_module, batch_mmd2: Dict[str, Any]) -> Dict[str, torch.Tensor]:
-    """DIPG's ``(K,)`` MMD^2 per module, from this learner's shard alone or, with several learners, agreed on.
-
-    ``batch_mmd2``: module id -> (this shard's MMD^2, its number of scored states). With ``num_learners > 1``
-    each learner's connector sees one shard of the batch, so shards could choose different "closest"
-    archives; here the shards' MMD^2 are averaged, weighted by their scored states, with one
-    ``torch.distributed.all_reduce`` per batch over every SIPO module of the MultiRLModule (the same
-    tensor shape on every learner, also where a shard lacks a module), as RLlib's own update plan syncs.
-    Modules no learner scored a state for get NaNs (their choice is kept).
-    """
-    if not (
-        torch.distributed.is_available()
-        and torch.distributed.is_initialized()
-        and torch.distributed.get_world_size() > 1
-    ):
-        return {mid: mmd2 for mid, (mmd2, _) in batch_mmd2.items()}
-    # Archives per SIPO module, in one order on every learner.
-    archives = {mid: getattr(rl_module[mid].unwrapped(), "num_archives", 0) for mid in sorted(rl_module.keys())}
-    archives = {mid: k for mid, k in archives.items() if k}
-    width = max(archives.values())
-    device = next(iter(rl_module[next(iter(archives))].unwrapped().buffers())).device
-    sums = torch.zeros((len(archives), width + 1), dtype=torch.float64, device=device)
-    for row, mid in enumerate(archives):
-        mmd2, count = batch_mmd2.get(mid, (None, 0))
-        if count:  # a shard without scored states has NaN MMD^2 and adds nothing
-            sums[row, : len(mmd2)] = mmd2.to(torch.float64) * count
-            sums[row, width] = count
-    torch.distributed.all_reduce(sums)
-    agreed = {}
-    for row, (mid, k) in enumerate(archives.items()):
-        count = sums[row, width]
-        agreed[mid] = sums[row, :k] / count if count > 0 else torch.full((k,), math.nan, device=device)
-    return agreed
-
-
 class IntrinsicRewards(ConnectorV2):
     def __init__(
         self,
@@ -330,49 +279,32 @@ class IntrinsicRewards(ConnectorV2):
         input_action_space=None,
         *,
         archives: ArchiveStates | PeerStates,
-        diversity_measure: str,
-        rbf_sigma2: float,
-        rbf_reward_form: str,
-        rbf_chunk_size: int,
-        wd_reward_form: str,
-        horizon: float,
-        wd_estimator: str = "critic",
+        source: RewardSource,
         episode_end_only: bool,
         aggregate: str = "sum",
         quantile: Optional[float] = None,
         novelty_cap: Optional[float] = None,
         min_return: Optional[float] = None,
-        rbf_estimator: str = RBF_ESTIMATOR_EXACT,
-        rbf_coreset_size: int = RBF_CORESET_SIZE,
-        archive_policies: Optional[ArchivePolicies] = None,
-        constraint_mode: str = "lagrangian",
+        switch: Optional[RewardSwitch] = None,
         delta: Optional[float] = None,
-        filter_intrinsic: str = "rejected",
         **kwargs,
     ):
         """``archives``: the learner's :class:`ArchiveStates` (already restricted to final states when
-        ``episode_end_only``); ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by
-        its episode's length, :func:`episode_divisors`); ``quantile``: ``diversity_quantile`` (also log that
-        quantile of the complete episodes' intrinsic returns); ``novelty_cap``: ``intrinsic_reward_cap`` (each
-        state's reward is at most that many ``|delta|``); ``min_return``: ``intrinsic_min_return``
-        (:func:`successful_steps`); the other arguments are the SIPO settings of
-        the same names. With ``rbf_estimator="coreset"`` SIPO-RBF scores against one
-        ``rbf_coreset_size``-cell coreset per normalized archive (:mod:`rllib_sipo.diversity.coreset`),
-        built when the normalized archives are. With ``diversity_measure="ce"`` the rewards are the
-        archived policies' novelty of the taken actions (``archive_policies``, see
-        :mod:`rllib_sipo.algorithm.archive_policies`); with ``constraint_mode="filter"`` each chunk's
-        rewards are switched against ``delta`` (:func:`switch_rewards`). With PBT ``archives`` is the
-        learner's :class:`~rllib_sipo.algorithm.joint_population.PeerStates`: every batch first stores each
-        member's scored states there, then scores each member against the others'."""
+        ``episode_end_only``), used to normalize the features; ``source``: the measure's
+        :class:`~rllib_sipo.algorithm.reward_sources.RewardSource` (built once by the learner,
+        :func:`~rllib_sipo.algorithm.reward_sources.build_reward_source`), which scores the steps against
+        each archive; ``aggregate``: ``diversity_aggregate`` (``"mean"`` divides each reward by its episode's
+        length, :func:`episode_divisors`); ``quantile``: ``diversity_quantile`` (also log that quantile of the
+        complete episodes' intrinsic returns); ``novelty_cap``: ``intrinsic_reward_cap`` (each state's reward
+        is at most that many ``|delta|``); ``min_return``: ``intrinsic_min_return`` (:func:`successful_steps`);
+        ``switch``: with ``constraint_mode="filter"`` the
+        :class:`~rllib_sipo.algorithm.reward_sources.RewardSwitch` applied to each chunk's rewards after all
+        of that (None: no switching); ``delta``: the threshold (the cap's unit, ``"excess"``). With PBT
+        ``archives`` is the learner's :class:`~rllib_sipo.algorithm.joint_population.PeerStates`: every batch
+        first stores each member's scored states there, then scores each member against the others'."""
         super().__init__(input_observation_space, input_action_space, **kwargs)
         self.archives = archives
-        self.diversity_measure = diversity_measure
-        self.rbf_sigma2 = rbf_sigma2
-        self.rbf_reward_form = rbf_reward_form
-        self.rbf_chunk_size = rbf_chunk_size
-        self.wd_reward_form = wd_reward_form
-        self.wd_estimator = wd_estimator
-        self.horizon = horizon
+        self.source = source
         self.episode_end_only = episode_end_only
         check_aggregate(aggregate)
         self.aggregate = aggregate
@@ -383,121 +315,8 @@ class IntrinsicRewards(ConnectorV2):
         #: D_j across batches: per module, the intrinsic sums of the episodes whose chunks did not end yet.
         self._running_diversity: Dict[Any, Dict[Any, Tuple[np.ndarray, int]]] = {}
         self.novelty_cap = None if novelty_cap is None else float(novelty_cap) * abs(float(delta))
-        self.rbf_estimator = rbf_estimator
-        self.rbf_coreset_size = rbf_coreset_size
-        self._coresets: Dict[Any, tuple] = {}
-        if diversity_measure == "ce" and archive_policies is None:
-            raise ValueError("IntrinsicRewards: diversity_measure='ce' needs the archived policies (archive_policies).")
-        if constraint_mode == "filter" and delta is None:
-            raise ValueError("IntrinsicRewards: constraint_mode='filter' needs delta.")
-        self.archive_policies = archive_policies
-        self.constraint_mode = constraint_mode
+        self.switch = switch
         self.delta = delta
-        self.filter_intrinsic = filter_intrinsic
-        self._self_similarities: Dict[Any, tuple] = {}
-
-    def archive_self_similarities(self, module_id, module) -> list:
-        """``mean k(y, y')`` over each normalized archive (the archive-only term of ``MMD^2``), computed once
-        per module and normalized archives (``O(M^2)`` per archive, at the first batch)."""
-        archives = self.archives.normalized(module_id, module)
-        cached = self._self_similarities.get(module_id)
-        if cached is None or cached[0] is not archives:
-            values = [self_similarity(a, sigma2=self.rbf_sigma2, chunk_size=self.rbf_chunk_size) for a in archives]
-            cached = (archives, values)
-            self._self_similarities[module_id] = cached
-        return cached[1]
-
-    def mmd_rewards(self, states: torch.Tensor, module_id, module):
-        """DIPG: ``(N, K)`` witness rewards of the module's scored ``states`` and ``(K,)`` ``MMD^2`` per archive."""
-        with torch.no_grad():
-            return mmd_witness_rewards(
-                states,
-                self.archives.normalized(module_id, module),
-                sigma2=self.rbf_sigma2,
-                archive_self_similarities=self.archive_self_similarities(module_id, module),
-                horizon=self.horizon,
-                chunk_size=self.rbf_chunk_size,
-            )
-
-    def rbf_coresets(self, module_id, module) -> list:
-        """One coreset per normalized archive, rebuilt only when the normalized archives change."""
-        archives = self.archives.normalized(module_id, module)
-        cached = self._coresets.get(module_id)
-        if cached is None or cached[0] is not archives:
-            cached = (archives, [build_rbf_coreset(a, size=self.rbf_coreset_size) for a in archives])
-            self._coresets[module_id] = cached
-        return cached[1]
-
-    def rewards_for_states(self, states: torch.Tensor, prev_states: torch.Tensor, module_id, module) -> torch.Tensor:
-        """``(N, K)`` intrinsic rewards of normalized ``states`` (``prev_states``: TD form of WD). An empty
-        archive (PBT: a member without a scored state in this batch) scores 0."""
-        archives = self.archives.normalized(module_id, module)
-        empty = [len(a) == 0 for a in archives]
-        if any(empty):
-            rewards = self._rewards_against(
-                states, prev_states, module_id, module, [states if e else a for a, e in zip(archives, empty)]
-            )
-            rewards[:, torch.tensor(empty, device=rewards.device)] = 0.0
-            return rewards
-        return self._rewards_against(states, prev_states, module_id, module, archives)
-
-    def _rewards_against(self, states, prev_states, module_id, module, archives) -> torch.Tensor:
-        with torch.no_grad():
-            if self.diversity_measure == "wd" and self.wd_estimator == "exact":
-                return self._exact_wd_rewards(states, prev_states, archives)
-            if self.diversity_measure == "wd":
-                # All K critics at once: scores (K, N) -> rewards (N, K).
-                critics = module.wd_critics
-                archive_means = torch.stack([critics.score(j, archive).mean() for j, archive in enumerate(archives)])
-                prev_scores = critics(prev_states).T if self.wd_reward_form == "td" else None
-                return wd_intrinsic_reward(
-                    critics(states).T,
-                    prev_scores,
-                    archive_means,
-                    form=self.wd_reward_form,
-                    horizon=self.horizon,
-                )
-            if self.rbf_estimator == RBF_ESTIMATOR_CORESET:
-                columns = [
-                    rbf_coreset_intrinsic_reward(
-                        states,
-                        coreset,
-                        sigma2=self.rbf_sigma2,
-                        form=self.rbf_reward_form,
-                        horizon=self.horizon,
-                        chunk_size=self.rbf_chunk_size,
-                    )
-                    for coreset in self.rbf_coresets(module_id, module)
-                ]
-                return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
-            columns = [
-                rbf_intrinsic_reward(
-                    states,
-                    archive,
-                    sigma2=self.rbf_sigma2,
-                    form=self.rbf_reward_form,
-                    horizon=self.horizon,
-                    chunk_size=self.rbf_chunk_size,
-                )
-                for archive in archives
-            ]
-        return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
-
-    def _exact_wd_rewards(self, states, prev_states, archives) -> torch.Tensor:
-        """``(N, K)`` Eq. 8 rewards under each archive's exact potential, fit on these scored ``states``."""
-        columns = []
-        for archive in archives:
-            potential = KantorovichPotential(states, archive)
-            columns.append(
-                wd_intrinsic_reward(
-                    potential(states),
-                    potential(prev_states) if self.wd_reward_form == "td" else None,
-                    potential.archive_mean,
-                    form=self.wd_reward_form,
-                    horizon=self.horizon,
-                )
-            )
-        return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
 
     @override(ConnectorV2)
     def __call__(
@@ -534,7 +353,7 @@ class IntrinsicRewards(ConnectorV2):
                 "IntrinsicRewards must run after AddOneTsToEpisodesAndTruncate."
             )
             states = chosen = None
-            if self.diversity_measure != "ce":
+            if self.source.scores_states:
                 device = module.lambdas.device
                 states = self.archives.normalize(
                     torch.from_numpy(np.concatenate([features[i] for i in indices])).to(device), module
@@ -546,26 +365,15 @@ class IntrinsicRewards(ConnectorV2):
                 {member_index(mid): states[chosen] for mid, (_, _, _, _, states, chosen) in prepared.items()}
             )
 
-        batch_mmd2 = {}  # DIPG: module id -> (K,) MMD^2 of this shard and its number of scored states
+        self.source.begin_batch()
         for module_id, (module, indices, chunks, rows, states, chosen) in prepared.items():
             device = module.lambdas.device
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
-            if self.diversity_measure == "ce":
-                # Step t of a chunk scores its action a_t in s_t under every archived policy.
-                observations, actions = episode_observations_and_actions(chunks)
-                if rows.scored.any():
-                    rewards[torch.from_numpy(rows.scored).to(device)] = self.archive_policies.novelty(
-                        module_id, observations[rows.scored], actions[rows.scored]
-                    ).to(rewards.dtype)
-            else:
-                if self.diversity_measure == "mmd":
-                    scored_rewards, mmd2 = self.mmd_rewards(states[chosen], module_id, module)
-                    rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
-                    batch_mmd2[module_id] = (mmd2, int(chosen.numel()))
-                elif len(chosen):
-                    rewards[torch.from_numpy(rows.scored).to(device)] = self.rewards_for_states(
-                        states[chosen], states[chosen - 1], module_id, module
-                    )
+            scored_rewards = self.source.scored_rewards(
+                SourceInput(module_id, module, chunks, rows.scored, states=states, chosen=chosen)
+            )
+            if scored_rewards is not None:
+                rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
             per_step = rewards.cpu().numpy().astype(np.float32)
             if self.novelty_cap is not None:
                 per_step = np.minimum(per_step, np.float32(self.novelty_cap))
@@ -590,13 +398,15 @@ class IntrinsicRewards(ConnectorV2):
             elif self.aggregate == "excess" and module.num_archives:
                 paid_steps = rows.scored if paid is None else rows.scored & paid
                 rewards_np = excess_rewards(per_step, paid_steps, float(self.delta))
-            if self.constraint_mode == "filter":
-                switched, task_mask = self.switch_rewards(per_step, rewards_np, rows, module_id, metrics)
+            if self.switch is not None:
+                switched, task_mask = self.switch.apply(
+                    per_step, rewards_np, rows.lengths, rows.scored, module_id, metrics
+                )
                 self._add(batch, C.INTRINSIC_REWARDS, switched, rows, chunks)
                 self._add(batch, C.TASK_REWARD_MASK, task_mask, rows, chunks)
             else:
                 self._add(batch, C.INTRINSIC_REWARDS, rewards_np, rows, chunks)
-            if self.diversity_measure == "wd" and self.wd_estimator == "critic":  # only critics train on them
+            if self.source.trains_critics:  # SIPO-WD's critics train on exactly the states they reward
                 reached = states[torch.from_numpy(rows.reached).to(device)].cpu().numpy().astype(np.float32)
                 self._add(batch, C.FEATURES, reached, rows, chunks)
                 self._add(batch, C.SCORED_MASK, rows.scored, rows, chunks)
@@ -615,43 +425,8 @@ class IntrinsicRewards(ConnectorV2):
                     raw = diversity_sums(per_step, rows, complete)
                     sums = dataclasses.replace(sums, intrinsic_reward_sum=raw.intrinsic_reward_sum)
                 log_diversity_sums(metrics, module_id, sums)
-        if self.diversity_measure == "mmd":
-            self._choose_closest(rl_module, batch_mmd2, metrics)
+        self.source.end_batch(rl_module, metrics)
         return batch
-
-    def switch_rewards(self, per_step: np.ndarray, rewards: np.ndarray, rows: ScoredRows, module_id, metrics):
-        """Reward switching of one module's chunks (``constraint_mode="filter"``, RSPO):
-        :func:`~rllib_sipo.diversity.reward_switching.reward_switch` on each chunk's own ``D_j(tau)``
-        (from the unscaled ``per_step`` rewards, aggregated like ``D_j``). Returns the switched
-        intrinsic rewards ``(sum T_i, K)`` and the per-step task-reward mask ``(sum T_i,)`` that
-        :class:`~rllib_sipo.algorithm.connectors.MultiHeadGAE` applies to the env reward."""
-        novelty = trajectory_novelty(per_step, rows.lengths, rows.scored, self.aggregate)
-        masks = reward_switch(novelty, self.delta, intrinsic=self.filter_intrinsic)
-        step_chunk = np.repeat(np.arange(len(rows.lengths)), rows.lengths)
-        if metrics is not None:
-            metrics.log_value((module_id, C.NUM_JUDGED_TRAJECTORIES), int(masks.judged.sum()), reduce="sum")
-            accepted = int((masks.judged & (masks.task > 0)).sum())
-            metrics.log_value((module_id, C.NUM_ACCEPTED_TRAJECTORIES), accepted, reduce="sum")
-            for j in range(masks.novel.shape[1]):
-                key = C.per_archive_key(C.NUM_NOVEL_TRAJECTORIES, j + 1)
-                metrics.log_value((module_id, key), int(masks.novel[:, j].sum()), reduce="sum")
-        switched = (rewards * masks.intrinsic[step_chunk]).astype(np.float32)
-        return switched, masks.task[step_chunk]
-
-    def _choose_closest(self, rl_module, batch_mmd2: Dict[str, Any], metrics) -> None:
-        """DIPG acts against the closest archive: each module's multipliers become the one-hot choice
-        (smallest MMD^2) of :func:`mmd2_over_learners`, so every learner picks the same archive."""
-        for module_id, mmd2 in mmd2_over_learners(rl_module, batch_mmd2).items():
-            module = rl_module[module_id].unwrapped()
-            weights = closest_archive_weights(mmd2)
-            if not bool(weights.any()):
-                continue  # no scored state on any learner: keep the previous choice
-            module.set_lambdas(weights)
-            if metrics is not None and module_id in batch_mmd2:  # each learner reports its own shard's batch
-                own = batch_mmd2[module_id][0].tolist()
-                for j, (value, weight) in enumerate(zip(own, weights.tolist()), start=1):
-                    metrics.log_value((module_id, C.per_archive_key(C.MMD2_BATCH, j)), float(value), reduce="sum")
-                    metrics.log_value((module_id, C.per_archive_key(C.CLOSEST_ARCHIVE_COUNT, j)), weight, reduce="sum")
 
     def _add(self, batch, column: str, values: np.ndarray, rows: ScoredRows, chunks) -> None:
         for chunk, episode in zip(pad_chunks(values, rows.lengths), chunks):
