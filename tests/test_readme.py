@@ -259,6 +259,10 @@ EXCUSED = {
         "gathers the rows of populations trained by own_envs.py (hours on 2 cores) into the committed data file; "
         "tests/test_own_envs_benchmark.py checks the merge, the rendering and that the page is the data's rendering"
     ),
+    "OMP_NUM_THREADS=1 python benchmarks/landmarks.py --landmarks 4 --seeds 0 1 --out runs/landmarks_eq": (
+        "trains six 4-policy navigation populations (about 40 minutes on one of 2 shared cores); the documented "
+        "landmarks.py smoke run (pytest -m slow) runs the same script"
+    ),
     "python benchmarks/landmarks.py --landmarks 4 --methods rbf-auto --seeds 0 --out runs/landmarks_dj": (
         "trains one 4-policy navigation population (about 18 minutes on 2 shared cores); the documented "
         "landmarks.py smoke run (pytest -m slow) runs the same script"
