@@ -255,7 +255,7 @@ EXCUSED = {
     (
         "python benchmarks/own_envs_table.py runs/own400d runs/empty8d runs/empty8e runs/empty8 runs/maze runs/cart300 "
         "runs/wd_far runs/cart_worst runs/cart_def runs/maze_wd runs/cart_ppo2 runs/cart_ppo3 runs/maze_wd_exact "
-        "runs/maze_wd_exact_a runs/maze_wd_stack1 --exclude own_cart cart300:rbf"
+        "runs/maze_wd_exact_a runs/maze_wd_stack1 runs/maze_wd_stack1b --exclude own_cart cart300:rbf"
     ): (
         "gathers the rows of populations trained by own_envs.py (hours on 2 cores) into the committed data file; "
         "tests/test_own_envs_benchmark.py checks the merge, the rendering and that the page is the data's rendering"
