@@ -79,28 +79,13 @@ class RBFSource(StateArchiveSource):
         return cached[1]
 
     def rewards_against(self, states, prev_states, module_id, module, archives) -> torch.Tensor:
+        # The coreset estimator scores against each archive's coreset, the exact one against the archive itself.
         if self.estimator == RBF_ESTIMATOR_CORESET:
-            columns = [
-                rbf_coreset_intrinsic_reward(
-                    states,
-                    coreset,
-                    sigma2=self.sigma2,
-                    form=self.form,
-                    horizon=self.horizon,
-                    chunk_size=self.chunk_size,
-                )
-                for coreset in self.coresets(module_id, module)
-            ]
+            reward, targets = rbf_coreset_intrinsic_reward, self.coresets(module_id, module)
         else:
-            columns = [
-                rbf_intrinsic_reward(
-                    states,
-                    archive,
-                    sigma2=self.sigma2,
-                    form=self.form,
-                    horizon=self.horizon,
-                    chunk_size=self.chunk_size,
-                )
-                for archive in archives
-            ]
+            reward, targets = rbf_intrinsic_reward, archives
+        columns = [
+            reward(states, target, sigma2=self.sigma2, form=self.form, horizon=self.horizon, chunk_size=self.chunk_size)
+            for target in targets
+        ]
         return torch.stack(columns, dim=-1) if columns else states.new_zeros((len(states), 0))
