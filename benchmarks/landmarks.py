@@ -16,7 +16,8 @@ method is the paper's Algorithm 1 (no restarts) but the ``-restart`` ones (:data
     python benchmarks/landmarks.py --methods wd-restart                 # the SIPO-WD examples as shipped (restarts)
 
 Runs are resumable (the driver's manifest): rerunning the same command skips finished populations.
-Writes ``landmarks.csv`` and ``landmarks.md`` into ``--out``. Reference: the paper's iterative
+Writes ``landmarks.csv`` and ``landmarks.md`` into ``--out``; ``--record NAME`` also keeps the rows and
+their provenance for the manual's results page (:mod:`benchmarks.results_record`). Reference: the paper's iterative
 learning finds 3.5 (0.5) of 4 and 4.5 (0.5) of 5 landmarks over 6 seeds.
 """
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Dict, List, Optional
@@ -40,6 +42,10 @@ from rllib_sipo.population.calibration import CALIBRATION
 from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import DEFAULT_RESTART_PATIENCE, load_experiment_file
 from rllib_sipo.population.progress import markdown_table
+
+if __package__ in (None, ""):  # run as a script: make the repository's `benchmarks` package importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.results_record import provenance, record_results, renderer  # noqa: E402 (after the path fix)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 #: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
@@ -92,6 +98,8 @@ for _name, (_base, _settings) in RESTART_METHODS.items():
     METHODS[_name] = (f"{METHODS[_base][0]} restarts", METHODS[_base][1], METHODS[_base][2])
 #: method -> archived episodes per policy, where it differs from the tuned example's.
 ARCHIVE_EPISODES = {"rbf-step": 2000, "rbf-step-coreset": 2000}
+#: A population whose call took less than this (s) was only scored: an earlier call trained it.
+SCORED_ONLY_S = 60.0
 
 
 def run_population(
@@ -189,7 +197,19 @@ def main(argv=None):
         help="archived episodes per policy (default: the example's 20, or 2000 for the rbf-step rows)",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/landmarks"))
+    parser.add_argument(
+        "--record",
+        default=None,
+        help="also keep the rows for the manual: docs/results/data/NAME.json and docs/results/_generated_NAME.md "
+        "(benchmarks/results_record.py; e.g. landmarks_nl4)",
+    )
     args = parser.parse_args(argv)
+    started = time.time()
+    if args.record:
+        try:
+            renderer(args.record)  # an unknown name fails now, not after hours of training
+        except ValueError as error:
+            parser.error(str(error))
     if args.auto:
         args.methods += [
             f"{m}-auto" for m in args.methods if f"{m}-auto" in METHODS and f"{m}-auto" not in args.methods
@@ -215,10 +235,21 @@ def main(argv=None):
                     flush=True,
                 )
     args.out.mkdir(parents=True, exist_ok=True)
-    per_seed = pd.DataFrame(rows)
-    per_seed.to_csv(args.out / "landmarks_per_seed.csv", index=False)
+    pd.DataFrame(rows).to_csv(args.out / "landmarks_per_seed.csv", index=False)
+    summarize(rows).to_csv(args.out / "landmarks.csv", index=False)
+    text = render_tables(rows)
+    (args.out / "landmarks.md").write_text(text)
+    print(text)
+    if args.record:
+        record = provenance("benchmarks/landmarks.py", argv, started)
+        # Populations a previous call trained are scored, not retrained (the driver resumes): say how many.
+        record["populations_trained_by_earlier_calls"] = sum(1 for r in rows if r["this_call_s"] < SCORED_ONLY_S)
+        print(f"recorded in {record_results(args.record, rows, record)}")
+
+
+def render_tables(rows: List[Dict]) -> str:
+    """The benchmark's Markdown: per N_L and method the distinct landmarks over seeds, then every seed."""
     summary = summarize(rows)
-    summary.to_csv(args.out / "landmarks.csv", index=False)
     columns = [
         "N_L",
         "method",
@@ -228,11 +259,10 @@ def main(argv=None):
         "env_steps_per_policy",
         "wall_s_per_population",
     ]
+    per_seed = pd.DataFrame(rows)
     table = markdown_table(columns, summary[columns].astype(str).values.tolist())
     seeds_table = markdown_table(list(per_seed.columns), per_seed.astype(str).values.tolist())
-    text = f"{table}\n\nPer seed:\n\n{seeds_table}\n"
-    (args.out / "landmarks.md").write_text(text)
-    print(text)
+    return f"{table}\n\nPer seed:\n\n{seeds_table}\n"
 
 
 if __name__ == "__main__":
