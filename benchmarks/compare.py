@@ -38,7 +38,8 @@ wall times summed: training plus archive collection). Every seed is reported, no
 
 Resumable: the driver's manifest skips finished populations (rerun the same command); changing
 ``--steps`` for a finished run directory is refused by the driver. Writes ``compare.md``,
-``compare.csv`` and ``compare_per_seed.csv`` into ``--out``.
+``compare.csv`` and ``compare_per_seed.csv`` into ``--out``; ``--record NAME`` also keeps the rows and their
+provenance for the manual's results page (:mod:`benchmarks.results_record`).
 """
 
 from __future__ import annotations
@@ -46,8 +47,8 @@ from __future__ import annotations
 import argparse
 import copy
 import functools
-import json
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,6 +66,11 @@ from rllib_sipo.population.driver import train_population
 from rllib_sipo.population.experiment import deep_merge, load_experiment_file
 from rllib_sipo.population.hash_seed import restart_with_fixed_hash_seed, with_fixed_hash_seed
 from rllib_sipo.population.progress import markdown_table
+
+if __package__ in (None, ""):  # run as a script: make the repository's `benchmarks` package importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks import results_record
+from benchmarks.results_record import add_record_argument, record_run, refuse_unknown_record  # noqa: E402 (after the path fix)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 EVALUATION_EPISODES = 10
@@ -285,6 +291,7 @@ def run_population(
     if config.get("pbt_members"):  # PBT trains all the population's policies as members of one run
         config["pbt_members"] = policies
     run_dir = out / task / method / f"seed{seed}"
+    finished_before = results_record.finished_policies(run_dir)
     start = time.time()
     # Every method runs the paper's Algorithm 1: the SIPO-WD examples' restart_infeasible is not passed on
     # (restarts apply only to the Lagrangian methods and would favour them; benchmarks/landmarks.py compares them).
@@ -313,16 +320,13 @@ def run_population(
         "env_steps_per_policy": int(np.mean([r.get(M.ENV_STEPS) or 0 for r in records])),
         "population_wall_s": round(sum(r.get(M.WALL_TIME_S) or 0.0 for r in records), 1),
         "this_call_s": round(time.time() - start, 1),
+        "policies_trained_here": results_record.finished_policies(run_dir) - finished_before,
     }
 
 
 def finished_policies(method: str, task: str, seed: int, out: Path) -> int:
     """How many policies of the population's run directory are finished (0 if it does not exist yet)."""
-    path = out / task / method / f"seed{seed}" / M.MANIFEST_FILE
-    if not path.is_file():
-        return 0
-    manifest = json.loads(path.read_text())
-    return sum(record.get(M.STATUS) == M.STATUS_FINISHED for record in manifest.get(M.POLICIES, []))
+    return results_record.finished_policies(out / task / method / f"seed{seed}")
 
 
 def summarize(rows: List[Dict[str, Any]]) -> pd.DataFrame:
@@ -383,7 +387,10 @@ def main(argv=None):
         action="store_true",
         help="score the populations that are finished and train nothing (the others are listed as not finished)",
     )
+    add_record_argument(parser, "compare_navigation")
     args = parser.parse_args(argv)
+    started = time.time()
+    refuse_unknown_record(parser, args.record)
 
     import ray
 
@@ -425,15 +432,9 @@ def main(argv=None):
     args.out.mkdir(parents=True, exist_ok=True)
     parts = []
     if rows:
-        per_seed = pd.DataFrame(rows)
-        per_seed.to_csv(args.out / "compare_per_seed.csv", index=False)
-        summary = summarize(rows)
-        summary.to_csv(args.out / "compare.csv", index=False)
-        parts += [
-            markdown_table(COLUMNS, summary[COLUMNS].astype(str).values.tolist()),
-            "Per seed:",
-            markdown_table(list(per_seed.columns), per_seed.astype(str).values.tolist()),
-        ]
+        pd.DataFrame(rows).to_csv(args.out / "compare_per_seed.csv", index=False)
+        summarize(rows).to_csv(args.out / "compare.csv", index=False)
+        parts.append(render_tables(rows).rstrip())
     if pending:
         parts += ["Pending (not run):", markdown_table(["task", "method", "why"], [list(p) for p in pending])]
     if unfinished:
@@ -444,6 +445,20 @@ def main(argv=None):
     text = "\n\n".join(parts) + "\n"
     (args.out / "compare.md").write_text(text)
     print(text)
+    if args.record and rows:
+        print(f"recorded in {record_run(args.record, rows, 'benchmarks/compare.py', argv, started)}")
+
+
+def render_tables(rows: List[Dict[str, Any]]) -> str:
+    """The benchmark's Markdown: per task and method the distinct strategies over seeds, then every seed."""
+    per_seed = pd.DataFrame(rows)
+    summary = summarize(rows)
+    return (
+        markdown_table(COLUMNS, summary[COLUMNS].astype(str).values.tolist())
+        + "\n\nPer seed:\n\n"
+        + markdown_table(list(per_seed.columns), per_seed.astype(str).values.tolist())
+        + "\n"
+    )
 
 
 if __name__ == "__main__":

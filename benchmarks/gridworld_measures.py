@@ -21,7 +21,7 @@ from rllib_sipo.evaluation import gridworld_measures as G
 
 if __package__ in (None, ""):  # run as a script: make the repository's `benchmarks` package importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.results_record import provenance, record_results  # noqa: E402 (after the path fix)
+from benchmarks.results_record import add_record_argument, record_run, refuse_unknown_record  # noqa: E402 (after the path fix)
 
 
 def measure_rows(size: int) -> list[dict]:
@@ -49,21 +49,14 @@ def render(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=DEFAULT_SIZE, help="grid side N_G (the paper uses 5)")
-    parser.add_argument(
-        "--record",
-        default=None,
-        help="also keep the rows for the manual (docs/results/data/NAME.json, docs/results/_generated_NAME.md): gridworld",
-    )
+    add_record_argument(parser, "gridworld")
     args = parser.parse_args(argv)
+    refuse_unknown_record(parser, args.record)
     started = time.time()
     rows = measure_rows(args.size)
     print(render(rows))
     if args.record:
-        try:
-            path = record_results(args.record, rows, provenance("benchmarks/gridworld_measures.py", argv, started))
-        except ValueError as error:
-            parser.error(str(error))
-        print(f"recorded in {path}")
+        print(f"recorded in {record_run(args.record, rows, 'benchmarks/gridworld_measures.py', argv, started)}")
 
 
 if __name__ == "__main__":

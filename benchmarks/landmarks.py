@@ -45,7 +45,12 @@ from rllib_sipo.population.progress import markdown_table
 
 if __package__ in (None, ""):  # run as a script: make the repository's `benchmarks` package importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.results_record import provenance, record_results, renderer  # noqa: E402 (after the path fix)
+from benchmarks.results_record import (  # noqa: E402 (after the path fix)
+    add_record_argument,
+    finished_policies,
+    record_run,
+    refuse_unknown_record,
+)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuned_examples"
 #: Every-step scoring for the estimator parity rows (issue 14): the tuned SIPO-RBF example scores only
@@ -98,8 +103,6 @@ for _name, (_base, _settings) in RESTART_METHODS.items():
     METHODS[_name] = (f"{METHODS[_base][0]} restarts", METHODS[_base][1], METHODS[_base][2])
 #: method -> archived episodes per policy, where it differs from the tuned example's.
 ARCHIVE_EPISODES = {"rbf-step": 2000, "rbf-step-coreset": 2000}
-#: A population whose call took less than this (s) was only scored: an earlier call trained it.
-SCORED_ONLY_S = 60.0
 
 
 def run_population(
@@ -120,6 +123,7 @@ def run_population(
     config["seed"] = 1000 * seed
     run_dir = out / f"nl{num_landmarks}" / method / f"seed{seed}"
     settings = {**ALGORITHM_1, **RESTART_METHODS.get(method, (None, {}))[1]}
+    finished_before = finished_policies(run_dir)
     start = time.time()
     result = train_population(
         config,
@@ -154,6 +158,7 @@ def run_population(
         "alpha": float(f"{calibration.get('alpha', config['alpha']):.4g}"),
         "population_wall_s": round(train_time, 1),
         "this_call_s": round(time.time() - start, 1),
+        "policies_trained_here": finished_policies(run_dir) - finished_before,
     }
 
 
@@ -197,19 +202,10 @@ def main(argv=None):
         help="archived episodes per policy (default: the example's 20, or 2000 for the rbf-step rows)",
     )
     parser.add_argument("--out", type=Path, default=Path("runs/landmarks"))
-    parser.add_argument(
-        "--record",
-        default=None,
-        help="also keep the rows for the manual: docs/results/data/NAME.json and docs/results/_generated_NAME.md "
-        "(benchmarks/results_record.py; e.g. landmarks_nl4)",
-    )
+    add_record_argument(parser, "landmarks_nl4")
     args = parser.parse_args(argv)
     started = time.time()
-    if args.record:
-        try:
-            renderer(args.record)  # an unknown name fails now, not after hours of training
-        except ValueError as error:
-            parser.error(str(error))
+    refuse_unknown_record(parser, args.record)
     if args.auto:
         args.methods += [
             f"{m}-auto" for m in args.methods if f"{m}-auto" in METHODS and f"{m}-auto" not in args.methods
@@ -241,10 +237,7 @@ def main(argv=None):
     (args.out / "landmarks.md").write_text(text)
     print(text)
     if args.record:
-        record = provenance("benchmarks/landmarks.py", argv, started)
-        # Populations a previous call trained are scored, not retrained (the driver resumes): say how many.
-        record["populations_trained_by_earlier_calls"] = sum(1 for r in rows if r["this_call_s"] < SCORED_ONLY_S)
-        print(f"recorded in {record_results(args.record, rows, record)}")
+        print(f"recorded in {record_run(args.record, rows, 'benchmarks/landmarks.py', argv, started)}")
 
 
 def render_tables(rows: List[Dict]) -> str:

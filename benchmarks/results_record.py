@@ -33,6 +33,8 @@ PAGES_DIR = REPO / "docs" / "results"
 #: Recorded table name -> ``module:function`` rendering its rows as Markdown (imported only when used, so
 #: this module loads no benchmark and no Ray).
 RENDERERS: Dict[str, str] = {
+    "compare_cooperative": "benchmarks.compare:render_tables",
+    "compare_navigation": "benchmarks.compare:render_tables",
     "gridworld": "benchmarks.gridworld_measures:render",
     "landmarks_nl4": "benchmarks.landmarks:render_tables",
     "landmarks_nl5": "benchmarks.landmarks:render_tables",
@@ -136,6 +138,48 @@ def record_results(name: str, rows: List[Dict[str, Any]], record: Dict[str, Any]
     out = generated_path(name)
     out.write_text(generated_text(name))
     return out
+
+
+def add_record_argument(parser, example: str) -> None:
+    """The benchmark's ``--record NAME`` option."""
+    parser.add_argument(
+        "--record",
+        default=None,
+        help="also keep the rows for the manual: docs/results/data/NAME.json and docs/results/_generated_NAME.md "
+        f"(benchmarks/results_record.py; e.g. {example})",
+    )
+
+
+def refuse_unknown_record(parser, name: Optional[str]) -> None:
+    """A ``--record`` name the manual does not render fails at once (argparse's error), not after the run."""
+    if name:
+        try:
+            renderer(name)
+        except ValueError as error:
+            parser.error(str(error))
+
+
+def finished_policies(run_dir: Path) -> int:
+    """How many policies of a population's run directory are finished (0 where there is none yet). A resumable
+    benchmark counts them before and after a population, so its row says whether this call trained it."""
+    from rllib_sipo.population import manifest as M
+
+    path = Path(run_dir) / M.MANIFEST_FILE
+    if not path.is_file():
+        return 0
+    policies = json.loads(path.read_text()).get(M.POLICIES, [])
+    return sum(record.get(M.STATUS) == M.STATUS_FINISHED for record in policies)
+
+
+def record_run(
+    name: str, rows: List[Dict[str, Any]], script: str, argv: Optional[Sequence[str]], started: float
+) -> Path:
+    """Record a benchmark run's ``rows`` under ``name``. Rows with ``policies_trained_here`` (the resumable
+    population benchmarks) say how many populations an earlier call trained and this one only scored."""
+    record = provenance(script, argv, started)
+    if rows and "policies_trained_here" in rows[0]:
+        record["populations_trained_by_earlier_calls"] = sum(1 for r in rows if not r["policies_trained_here"])
+    return record_results(name, rows, record)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
