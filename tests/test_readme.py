@@ -169,6 +169,14 @@ EXCUSED = {
     'pip install -e ".[test]"': "installs this package; .ci/run runs exactly this line (checked below)",
     "pytest": "the test suite itself; .ci/run runs exactly this line (checked below)",
     "pytest -m slow": "the slow learning tests (tens of minutes of training); the marker is checked below",
+    "python benchmarks/results_record.py": (
+        "rewrites the repository's generated results tables from their data files; tests/test_results_record.py "
+        "checks each committed one equals that rendering"
+    ),
+    "python benchmarks/gridworld_measures.py --record gridworld": (
+        "writes the repository's results data file; tests/test_results_record.py runs the same --record into a "
+        "scratch directory, and `python benchmarks/gridworld_measures.py` runs here"
+    ),
     "python benchmarks/gpu_check.py": "needs a CUDA device; its refusal without one is tests/test_gpu_check.py",
     'pip install "rllib-sipo[mujoco]"': "installs MuJoCo from the network; the extra is checked below",
     'pip install --no-build-isolation -e ".[football]"': (
