@@ -43,6 +43,11 @@ CLOSEST_ARCHIVE_COUNT = "sipo_closest_archive_count"  # per archive
 FEATURE_RANGE_LOW = "sipo_visited_low"
 FEATURE_RANGE_HIGH = "sipo_visited_high"
 FEATURE_RANGE_MODULE = "sipo_visited_states"
+# diversity_measure="dvd" (DvD), reduce="sum", logged under DVD_MODULE: the population's log det K of each
+# learner batch, and the number of batches that had one.
+DVD_LOG_DET_SUM = "sipo_dvd_log_det_sum"
+DVD_BATCH_COUNT = "sipo_dvd_batches"
+DVD_MODULE = "sipo_population"
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
@@ -57,6 +62,12 @@ ACCEPTED_FRACTION = "accepted_fraction"  # constraint_mode="filter": judged traj
 NOVEL_FRACTION = "novel_fraction"  # constraint_mode="filter", per archive: judged trajectories novel against j
 MMD2 = "mmd2"  # mmd (DIPG): MMD^2 against archive j this iteration
 CLOSEST_FRACTION = "closest_fraction"  # mmd (DIPG): fraction of learner batches that chose archive j
+DVD_WEIGHT = "dvd_weight"  # dvd: the diversity weight w the bandit chose for this iteration
+DVD_ARM = "dvd_arm"  # dvd: the index of that arm in dvd_arms
+DVD_FEEDBACK = "dvd_feedback"  # dvd: 1.0 if the population return beat the last 5 iterations' best, else 0.0
+DVD_LOG_DET = "dvd_log_det"  # dvd: the population's log det K, mean over this iteration's learner batches
+#: Algorithm-state key of DvD's bandit (``SIPO.get_state``): it survives checkpoints and restores.
+DVD_BANDIT_STATE = "sipo_dvd_bandit"
 #: Result names renamed in 0.1.0, ``{new: old}`` (``diversity_j`` was ``D_j``). The old name is still
 #: logged beside the new one for one release (so TensorBoard views and stop criteria keep working), and
 #: readers of result rows take the new name, else the old one (results written before the rename).

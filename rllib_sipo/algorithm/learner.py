@@ -177,6 +177,13 @@ class SIPOTorchLearner(PPOTorchLearner):
     def get_lambdas(self) -> Dict[str, List[float]]:
         return {mid: m.lambdas.cpu().tolist() for mid, m in self._sipo_modules().items()}
 
+    def set_all_lambdas(self, values: List[float]) -> Dict[str, List[float]]:
+        """Every SIPO module's multipliers set to ``values`` (DvD: the bandit's diversity weight, chosen on
+        the driver for the iteration, :class:`~rllib_sipo.algorithm.reward_sources.DvDWeight`)."""
+        for module in self._sipo_modules().values():
+            module.set_lambdas(np.asarray(values, dtype=np.float64))
+        return self.get_lambdas()
+
     def apply_dual_update(self, diversities: Dict[str, List[float]]) -> Dict[str, List[float]]:
         """One dual ascent step per module from the aggregated ``D_j`` (Alg. 1 line 23)."""
         config = self.config

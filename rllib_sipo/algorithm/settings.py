@@ -22,6 +22,7 @@ import numpy as np
 
 from rllib_sipo.diversity.action_novelty import ACTION_NOVELTY_FORMS
 from rllib_sipo.diversity.calibration import AUTO
+from rllib_sipo.diversity.dvd import DVD_ARMS, DVD_EMBEDDINGS
 from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_CORESET, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
@@ -52,7 +53,7 @@ __all__ = [
     "renamed_settings",
 ]
 
-DIVERSITY_MEASURES = ("rbf", "wd", "ce", "mmd")
+DIVERSITY_MEASURES = ("rbf", "wd", "ce", "mmd", "dvd")
 #: The measures that score actions with the archived policies (they need archive_policy_checkpoints).
 ACTION_MEASURES = ("ce",)
 #: The measures whose per-episode D_j is compared with delta (SIPO's constraint); "mmd" (DIPG) has none.
@@ -115,6 +116,10 @@ class SIPOSettings:
     archive_max_states: Optional[int] = 20000
     shared_policy: Optional[str] = None
     pbt_members: int = 0
+    dvd_embedding: str = "actions"
+    dvd_horizon: Optional[int] = None
+    dvd_sigma2: Optional[float] = None
+    dvd_arms: Tuple[float, ...] = DVD_ARMS
     recurrent_layer: Optional[str] = None
 
 
@@ -301,6 +306,8 @@ def _check_diversity_measure(name: str, value: Any, values: Mapping[str, Any]) -
                     f"pass a number for {auto_name} (App. D.4, CE: delta 3.8, alpha 1/1000 of the WD setting's; "
                     "App. D.3, DIPG: alpha 0.1 and no delta)",
                 )
+    if value == "dvd":
+        _check_dvd(name, value, values)
     if value == "mmd" and values.get("rbf_estimator") != RBF_ESTIMATOR_EXACT:
         raise _error(
             name,
@@ -308,6 +315,72 @@ def _check_diversity_measure(name: str, value: Any, values: Mapping[str, Any]) -
             f"DIPG's MMD needs the kernel means of the batch's own states and of the archive's, which only "
             f"rbf_estimator={RBF_ESTIMATOR_EXACT!r} computes (got rbf_estimator={values.get('rbf_estimator')!r})",
             f"set rbf_estimator={RBF_ESTIMATOR_EXACT!r} (and archive_max_states to bound the cost)",
+        )
+
+
+#: The multiplier settings DvD's bandit replaces (it sets every member's weight each iteration).
+DVD_IGNORED_MULTIPLIER_SETTINGS = (
+    "multiplier_init",
+    "multiplier_max",
+    "multiplier_lr",
+    "multiplier_lr_scale",
+    "multiplier_decrease_scale",
+    "hold_multipliers",
+    "multiplier_warmup_iters",
+)
+
+
+def _check_dvd(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """DvD (App. D.3): a population objective (``log det K``) over PBT's members, weighted by a bandit.
+
+    It needs ``pbt_members`` (the population) and episode-end rewards (one per episode), and refuses what
+    it would ignore: a threshold ``delta`` and the multiplier settings (the bandit sets the weight)."""
+    members = values.get("pbt_members")
+    if not (_is_int(members) and members >= 2):
+        raise _error(
+            name,
+            value,
+            f"DvD's diversity is the log det of a kernel over a population trained jointly, and "
+            f"pbt_members={members!r} trains one policy",
+            "set pbt_members to the population size M >= 2 (e.g. method: dvd with pbt_members: 4)",
+        )
+    if values.get("delta") is not None:
+        raise _error(
+            name,
+            value,
+            f"DvD maximizes the population's log det K with no threshold, so delta={values.get('delta')!r} "
+            "would be ignored",
+            "drop delta (DvD's weight comes from its bandit, dvd_arms)",
+        )
+    if values.get("intrinsic_reward_at") != "episode_end":
+        raise _error(
+            name,
+            value,
+            f"DvD pays each whole episode's change of log det K at its last step, and "
+            f"intrinsic_reward_at={values.get('intrinsic_reward_at')!r} asks for a reward at every step",
+            "set intrinsic_reward_at='episode_end' (method: dvd does)",
+        )
+    defaults = SIPOSettings()
+    for setting in DVD_IGNORED_MULTIPLIER_SETTINGS:
+        given = values.get(setting, getattr(defaults, setting))
+        if given != getattr(defaults, setting):
+            raise _error(
+                name,
+                value,
+                f"DvD's bandit sets every member's diversity weight each iteration (dvd_arms), so "
+                f"{setting}={given!r} would be ignored",
+                f"drop {setting}; choose the weights with dvd_arms (and alpha)",
+            )
+
+
+def _check_dvd_arms(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    ok = isinstance(value, (list, tuple)) and len(value) >= 1 and all(_is_number(a) and a >= 0 for a in value)
+    if not ok:
+        raise _error(
+            name,
+            value,
+            "it must be a non-empty list of diversity weights >= 0",
+            f"pass e.g. {list(DVD_ARMS)} (DvD's arms), or one weight for a fixed one",
         )
 
 
@@ -343,12 +416,12 @@ def _check_diversity_aggregate(name: str, value: Any, values: Mapping[str, Any])
     if value != "excess":
         return
     mode, measure = values.get("constraint_mode", "lagrangian"), values.get("diversity_measure", "rbf")
-    if mode != "lagrangian" or measure == "mmd":
+    if mode != "lagrangian" or measure in ("mmd", "dvd"):
         raise _error(
             name,
             value,
             f"'excess' pays each step its reward minus delta under the Lagrangian, and constraint_mode={mode!r}, "
-            f"diversity_measure={measure!r} (the filter switches whole episodes; DIPG has no threshold)",
+            f"diversity_measure={measure!r} (the filter switches whole episodes; DIPG and DvD have no threshold)",
             "use diversity_aggregate='mean' (or 'sum') with these, or constraint_mode='lagrangian'",
         )
 
@@ -537,7 +610,7 @@ def _check_shared_policy(name: str, value: Any, values: Mapping[str, Any]) -> No
 
 
 #: The measures PBT (``pbt_members``) can score the other members' current states with.
-PBT_MEASURES = ("rbf", "wd")
+PBT_MEASURES = ("rbf", "wd", "dvd")
 
 
 def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None:
@@ -574,7 +647,9 @@ def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None
         ),
         (
             "feature_normalization",
-            values.get("feature_normalization") == "minmax" and values.get("feature_bounds") is None,
+            values.get("feature_normalization") == "minmax"
+            and values.get("feature_bounds") is None
+            and not (values.get("diversity_measure") == "dvd" and values.get("dvd_embedding") == "actions"),
             "min-max bounds come from archive files, and PBT has none",
             "set feature_bounds=[[low, ...], [high, ...]] (one per stacked feature), or feature_normalization='none'",
         ),
@@ -588,7 +663,7 @@ def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None
     for setting, conflict, rule, fix in conflicts:
         if conflict:
             raise _error(name, value, f"with {setting}={values.get(setting)!r}: {rule}", fix)
-    for setting in ("delta", "alpha"):
+    for setting in ("delta", "alpha") if values.get("diversity_measure") != "dvd" else ("alpha",):
         if values.get(setting) is None or values.get(setting) == AUTO:
             raise _error(
                 name,
@@ -688,6 +763,18 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "archive_max_states": _integer(1, "pass an int such as 20000", none_means="every state"),
     "shared_policy": _check_shared_policy,
     "pbt_members": _check_pbt_members,
+    "dvd_embedding": _only_with(_choice(DVD_EMBEDDINGS), "diversity_measure", "dvd"),
+    "dvd_horizon": _only_with(
+        _integer(1, "pass the env's episode length, e.g. 200", none_means="the env's time limit"),
+        "diversity_measure",
+        "dvd",
+    ),
+    "dvd_sigma2": _only_with(
+        _number(0, strict=True, fix="pass a number > 0, or None", none_means="the embedding's length, App. D.3"),
+        "diversity_measure",
+        "dvd",
+    ),
+    "dvd_arms": _only_with_all(_check_dvd_arms, diversity_measure="dvd"),
     "recurrent_layer": _optional_choice(RECURRENT_LAYERS, none_means="RLlib's model_config decides: an MLP by default"),
 }
 

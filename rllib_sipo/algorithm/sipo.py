@@ -241,6 +241,10 @@ class SIPOConfig(PPOConfig):
         archive_max_states: Optional[int] = NotProvided,
         shared_policy: Optional[str] = NotProvided,
         pbt_members: int = NotProvided,
+        dvd_embedding: str = NotProvided,
+        dvd_horizon: Optional[int] = NotProvided,
+        dvd_sigma2: Optional[float] = NotProvided,
+        dvd_arms: Tuple[float, ...] = NotProvided,
         recurrent_layer: Optional[str] = NotProvided,
         **kwargs,
     ) -> "SIPOConfig":
@@ -391,6 +395,18 @@ class SIPOConfig(PPOConfig):
                 and WD critics; rllib_sipo.algorithm.joint_population). No archives; delta and alpha
                 numbers; feature_bounds or feature_normalization="none". Give the run M x a policy's
                 IL env steps (the population driver does) for IL's total budget.
+            dvd_embedding: diversity_measure "dvd" only (DvD, App. D.3; rllib_sipo.algorithm.reward_sources.dvd):
+                the behavioural embedding of an episode. "actions": its actions along the trajectory,
+                concatenated (App. D.3: one-hot for discrete actions; the action vector for continuous
+                ones); "states": the diversity features (diversity_features, normalized) of its reached states.
+            dvd_horizon: diversity_measure "dvd" only: the number H of steps an embedding covers (longer
+                episodes are truncated, shorter ones padded with zero rows); None = the env's time limit
+                (spec.max_episode_steps or its max_episode_steps attribute).
+            dvd_sigma2: diversity_measure "dvd" only: sigma^2 of DvD's RBF kernel between the members'
+                embeddings; None = the embedding's length (App. D.3).
+            dvd_arms: diversity_measure "dvd" only: the diversity weights the Thompson-sampling bandit
+                chooses from each iteration (DvD: [0, 0.5]); one arm = a fixed weight. The intrinsic
+                advantage is weighted by alpha x the chosen weight.
             recurrent_layer: None = the encoder RLlib's ``model_config`` asks for (an MLP by default);
                 "gru" = the paper's recurrent policy and critic (App. D.2: a GRU encoder), "lstm" = an LSTM.
                 Sets ``model_config`` ``use_lstm=True`` (its ``lstm_cell_size``, ``max_seq_len`` apply).
@@ -497,7 +513,10 @@ class SIPOConfig(PPOConfig):
     def num_archives(self) -> int:
         """K, the constraints (archive heads) of each module: the archives, or with PBT the other M - 1 members."""
         members = _pbt_members(self)
-        return members - 1 if members else len(self.archives)
+        if members:
+            # DvD has one objective for the whole population (log det K), so one head, not one per peer.
+            return 1 if self.diversity_measure == "dvd" else members - 1
+        return len(self.archives)
 
     @property
     def records_feature_range(self) -> bool:
@@ -714,10 +733,38 @@ class SIPO(PPO):
     def get_default_config(cls) -> SIPOConfig:
         return SIPOConfig()
 
+    def _source_driver(self):
+        """The reward source's driver-side companion (DvD's bandit), built once; None for the other measures."""
+        if not hasattr(self, "_sipo_source_driver"):
+            source = reward_source_class(self.config.diversity_measure)
+            self._sipo_source_driver = source.driver(self.config) if self.config.num_archives else None
+        return self._sipo_source_driver
+
     @override(PPO)
     def training_step(self) -> None:
+        driver = self._source_driver()
+        if driver is not None:
+            driver.before_iteration(self)
         super().training_step()
         self._sipo_dual_step()
+        if driver is not None:
+            driver.after_iteration(self)
+
+    @override(PPO)
+    def get_state(self, *args, **kwargs) -> Dict[str, Any]:
+        """RLlib's state, plus the reward source's driver state (DvD's bandit), so a restore continues it."""
+        state = super().get_state(*args, **kwargs)
+        driver = self._source_driver()
+        if driver is not None:
+            state[C.DVD_BANDIT_STATE] = driver.get_state()
+        return state
+
+    @override(PPO)
+    def set_state(self, state: Dict[str, Any]) -> None:
+        super().set_state(state)
+        driver = self._source_driver()
+        if driver is not None and C.DVD_BANDIT_STATE in state:
+            driver.set_state(state[C.DVD_BANDIT_STATE])
 
     def _peek_learner(self, module_id: str, key: str, default=0.0) -> float:
         return float(self.metrics.peek((LEARNER_RESULTS, module_id, key), default=default))

@@ -111,6 +111,22 @@ METHODS: Dict[str, Method] = {
             needs=("delta",),
         ),
         Method(
+            "dvd",
+            "DvD",
+            "Parker-Holder et al. 2020; App. D.3: log det of an RBF kernel over the members' one-hot action "
+            "embeddings, sigma^2 = the embedding's length, the weight chosen by Thompson sampling",
+            defines={"diversity_measure": "dvd"},
+            defaults={
+                "dvd_embedding": "actions",
+                "dvd_arms": [0.0, 0.5],
+                "intrinsic_reward_at": "episode_end",
+                "alpha": 1.0,
+                "state_stack": 1,
+                "feature_normalization": "none",
+            },
+            needs=("pbt_members",),
+        ),
+        Method(
             "pbt",
             "PBT",
             "Eq. 1, Sec. 4.1, Tables 1 and 5: the M policies trained jointly",
@@ -166,6 +182,8 @@ def expand_method(config: Mapping[str, Any]) -> Dict[str, Any]:
 def method_of(config: Mapping[str, Any]) -> str:
     """The method a config's settings amount to (the flag combinations written before ``method`` existed)."""
     measure = config.get("diversity_measure", "rbf")
+    if measure == "dvd":
+        return "dvd"
     if config.get("pbt_members"):
         return "pbt"
     if config.get("alpha") in (0, 0.0):

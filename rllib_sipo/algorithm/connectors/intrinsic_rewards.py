@@ -360,18 +360,22 @@ class IntrinsicRewards(ConnectorV2):
                 )
                 chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
             prepared[module_id] = (module, indices, chunks, rows, states, chosen)
-        if isinstance(self.archives, PeerStates):  # PBT: this batch's scored states of every member are the archives
+        if isinstance(self.archives, PeerStates) and self.source.scores_states:
+            # PBT: this batch's scored states of every member are the archives.
             self.archives.set_batch(
                 {member_index(mid): states[chosen] for mid, (_, _, _, _, states, chosen) in prepared.items()}
             )
 
+        inputs = {
+            module_id: SourceInput(module_id, module, chunks, rows.scored, states=states, chosen=chosen)
+            for module_id, (module, _, chunks, rows, states, chosen) in prepared.items()
+        }
         self.source.begin_batch()
+        self.source.prepare_batch(inputs)  # a measure over the whole population sees every module first (DvD)
         for module_id, (module, indices, chunks, rows, states, chosen) in prepared.items():
             device = module.lambdas.device
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
-            scored_rewards = self.source.scored_rewards(
-                SourceInput(module_id, module, chunks, rows.scored, states=states, chosen=chosen)
-            )
+            scored_rewards = self.source.scored_rewards(inputs[module_id])
             if scored_rewards is not None:
                 rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
             per_step = rewards.cpu().numpy().astype(np.float32)

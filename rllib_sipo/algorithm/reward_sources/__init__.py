@@ -3,7 +3,8 @@
 * ``"rbf"``: :class:`RBFSource` (module ``sipo_rbf``), SIPO-RBF, Sec. 5.2, Eq. 7;
 * ``"wd"``: :class:`WDSource` (``sipo_wd``), SIPO-WD, Sec. 5.2, Eq. 8;
 * ``"ce"``: :class:`ActionNoveltySource` (``ce``), the CE ablation (Sec. 6.3) and RSPO's novelty (App. D.3);
-* ``"mmd"``: :class:`DIPGSource` (``dipg``), DIPG (App. D.3).
+* ``"mmd"``: :class:`DIPGSource` (``dipg``), DIPG (App. D.3);
+* ``"dvd"``: :class:`DvDSource` (``dvd``), DvD (App. D.3; Parker-Holder et al. 2020), under PBT only.
 
 :func:`build_reward_source` picks the source from the config when the learner is built; the
 ``IntrinsicRewards`` connector piece then calls it for every batch, and the driver reads the class's
@@ -20,13 +21,14 @@ from typing import Dict, Optional, Type
 from rllib_sipo.algorithm.reward_sources.base import RewardSource, SourceInput, StateArchiveSource
 from rllib_sipo.algorithm.reward_sources.ce import ActionNoveltySource
 from rllib_sipo.algorithm.reward_sources.dipg import DIPGSource, mmd2_over_learners
+from rllib_sipo.algorithm.reward_sources.dvd import DvDSource, DvDWeight
 from rllib_sipo.algorithm.reward_sources.sipo_rbf import RBFSource
 from rllib_sipo.algorithm.reward_sources.sipo_wd import WDSource
 from rllib_sipo.algorithm.reward_sources.switching import RewardSwitch, build_reward_switch, reward_switch_class
 
 #: ``diversity_measure`` -> its source class (the values of ``rllib_sipo.algorithm.settings.DIVERSITY_MEASURES``).
 REWARD_SOURCES: Dict[str, Type[RewardSource]] = {
-    source.measure: source for source in (RBFSource, WDSource, ActionNoveltySource, DIPGSource)
+    source.measure: source for source in (RBFSource, WDSource, ActionNoveltySource, DIPGSource, DvDSource)
 }
 
 
@@ -66,6 +68,8 @@ __all__ = [
     "REWARD_SOURCES",
     "ActionNoveltySource",
     "DIPGSource",
+    "DvDSource",
+    "DvDWeight",
     "RBFSource",
     "RewardSource",
     "RewardSwitch",

@@ -73,8 +73,22 @@ class RewardSource:
         """Whether the RLModule needs WD critics under ``config`` (the model config's ``MODEL_USE_WD``)."""
         return False
 
+    @classmethod
+    def driver(cls, config) -> Optional[Any]:
+        """The source's driver-side companion for ``config``, or None (every source but DvD's).
+
+        ``SIPO`` calls its ``before_iteration(algo)`` before and ``after_iteration(algo)`` after each
+        training step, and keeps its ``get_state()`` in the algorithm's checkpoint (DvD: the bandit that
+        chooses the diversity weight)."""
+        return None
+
     def begin_batch(self) -> None:
         """Called once per learner batch, before any module's rewards."""
+
+    def prepare_batch(self, batches: Dict[Any, SourceInput]) -> None:
+        """Called once per learner batch after :meth:`begin_batch`, with every module's input (module id ->
+        :class:`SourceInput`), before any module's :meth:`scored_rewards`: for a measure over the whole
+        population of a batch (DvD's ``log det K``)."""
 
     def scored_rewards(self, batch: SourceInput) -> Optional[torch.Tensor]:
         """``(n_scored, K)`` rewards of the scored steps against every archive, or None (nothing scored)."""
