@@ -22,8 +22,8 @@ import numpy as np
 
 from rllib_sipo.diversity.action_novelty import ACTION_NOVELTY_FORMS
 from rllib_sipo.diversity.calibration import AUTO
-from rllib_sipo.diversity.dvd import DVD_ARMS, DVD_EMBEDDINGS
 from rllib_sipo.diversity.coreset import RBF_CORESET_SIZE, RBF_ESTIMATOR_CORESET, RBF_ESTIMATOR_EXACT, RBF_ESTIMATORS
+from rllib_sipo.diversity.dvd import DVD_ARMS, DVD_EMBEDDINGS
 from rllib_sipo.diversity.episode_diversity import EPISODE_AGGREGATES
 from rllib_sipo.diversity.features import FeatureSpec
 from rllib_sipo.diversity.rbf import RBF_REWARD_FORMS, RBF_SIGMA2_PER_DIM

@@ -372,7 +372,7 @@ class IntrinsicRewards(ConnectorV2):
         }
         self.source.begin_batch()
         self.source.prepare_batch(inputs)  # a measure over the whole population sees every module first (DvD)
-        for module_id, (module, indices, chunks, rows, states, chosen) in prepared.items():
+        for module_id, (module, indices, chunks, rows, states, _) in prepared.items():
             device = module.lambdas.device
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
             scored_rewards = self.source.scored_rewards(inputs[module_id])

@@ -54,6 +54,7 @@ from rllib_sipo.diversity.dvd import (
     trajectory_embedding,
 )
 
+
 def episode_max_steps(env) -> Optional[int]:
     """The env's time limit, where it says one: ``spec.max_episode_steps`` or a ``max_episode_steps``
     attribute (the package's envs), else None."""
@@ -173,7 +174,9 @@ class DvDSource(RewardSource):
         sigma2 = self.sigma2 if self.sigma2 is not None else float(members.shape[1])
         self._log_det = log_det_kernel(members, sigma2, self.jitter)
         for k, mid in enumerate(present):
-            paid = substitution_rewards(members, np.stack(embeddings[mid]), [k] * len(embeddings[mid]), sigma2, self.jitter)
+            paid = substitution_rewards(
+                members, np.stack(embeddings[mid]), [k] * len(embeddings[mid]), sigma2, self.jitter
+            )
             self._rewards[mid] = np.array([0.0 if row is None else paid[row] for row in where[mid]])
 
     def scored_rewards(self, batch: SourceInput) -> Optional[torch.Tensor]:
