@@ -192,6 +192,8 @@ class ThompsonBandit:
     def get_state(self) -> Dict[str, Any]:
         return {
             "arms": list(self.arms),
+            "lookback": self.lookback,
+            "window": self.window,
             "returns": list(self.returns),
             "history": [list(h) for h in self.history],
             "arm": self.arm,
@@ -199,6 +201,8 @@ class ThompsonBandit:
         }
 
     def set_state(self, state: Dict[str, Any]) -> None:
+        self.arms = [float(a) for a in state["arms"]]
+        self.lookback, self.window = int(state["lookback"]), int(state["window"])
         self.returns = [float(r) for r in state["returns"]]
         self.history = [(int(a), float(f)) for a, f in state["history"]]
         self.arm = state["arm"]
