@@ -32,7 +32,7 @@ BAD_SETTINGS = [
     (
         {"diversity_measure": "kl"},
         "diversity_measure='kl'",
-        r"one of \['rbf', 'wd', 'ce', 'mmd'\]",
+        r"one of \['rbf', 'wd', 'ce', 'mmd', 'dvd'\]",
         "set diversity_measure",
     ),
     (
@@ -398,6 +398,13 @@ def test_validate_reads_each_archive_footer_once(two_archives, monkeypatch):
 EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
 PAPER = {"rbf_reward_form": "paper"}
 WD_CRITIC = {"diversity_measure": "wd"}  # the WD critic's settings act only with it (wd_estimator: critic, the default)
+#: DvD's settings act only with it, and DvD needs a population and episode-end rewards.
+DVD = {
+    "diversity_measure": "dvd",
+    "pbt_members": 2,
+    "intrinsic_reward_at": "episode_end",
+    "feature_normalization": "none",
+}
 VALUES = {
     "diversity_measure": st.sampled_from(["rbf", "wd", "ce", "mmd"]).map(lambda v: ({"diversity_measure": v}, {})),
     "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
@@ -483,6 +490,10 @@ VALUES = {
     "pbt_members": st.one_of(st.just(0), st.integers(2, 64)).map(
         lambda v: ({"pbt_members": v}, {"delta": 1.0, "feature_normalization": "none"})
     ),
+    "dvd_embedding": st.sampled_from(["actions", "states"]).map(lambda v: ({"dvd_embedding": v}, DVD)),
+    "dvd_horizon": st.one_of(st.none(), st.integers(1, 2**40)).map(lambda v: ({"dvd_horizon": v}, DVD)),
+    "dvd_sigma2": st.one_of(st.none(), st.floats(1e-12, 1e12)).map(lambda v: ({"dvd_sigma2": v}, DVD)),
+    "dvd_arms": st.lists(st.floats(0, 1e6), min_size=1, max_size=4).map(lambda v: ({"dvd_arms": v}, DVD)),
     "recurrent_layer": st.sampled_from([None, "gru", "lstm"]).map(lambda v: ({"recurrent_layer": v}, {})),
 }
 

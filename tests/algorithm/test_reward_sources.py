@@ -80,9 +80,11 @@ def test_the_registry_has_one_source_per_measure_the_settings_accept():
     assert {m for m, s in REWARD_SOURCES.items() if s.takes_dual_step} == set(CONSTRAINED_MEASURES)
 
 
-@pytest.mark.parametrize("measure", ["dvd", "RBF", None, 3])
+@pytest.mark.parametrize("measure", ["smerl-ish", "RBF", None, 3])
 def test_an_unknown_measure_is_refused_with_the_choices(measure):
-    with pytest.raises(ValueError, match=r"has no intrinsic reward source: choose one of \['ce', 'mmd', 'rbf', 'wd'\]"):
+    with pytest.raises(
+        ValueError, match=r"has no intrinsic reward source: choose one of \['ce', 'dvd', 'mmd', 'rbf', 'wd'\]"
+    ):
         reward_source_class(measure)
 
 
