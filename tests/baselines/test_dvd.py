@@ -295,3 +295,45 @@ def test_dvd_settings_are_refused_without_dvd(setting, value):
 def test_the_states_embedding_with_bounds_and_a_fixed_arm_are_accepted():
     check_settings({**DVD, "dvd_embedding": "states", "feature_normalization": "none", "dvd_arms": [1.0]})
     check_settings({**DVD, "dvd_horizon": 12, "dvd_sigma2": 3.0})
+
+
+# --- training, checkpoints, the driver ------------------------------------------------------------------
+def dvd_grid_config(**overrides):
+    """DvD on the 5 x 5 grid world (Discrete(2) actions, 16-step episodes): 3 members, the weight fixed at 1
+    (one arm) and a large alpha, so the diversity term dominates within a few iterations."""
+    from rllib_sipo.baselines import method_settings
+    from tests.tiny import tiny_config
+
+    settings = method_settings("dvd", pbt_members=3, **{"dvd_arms": [1.0], "alpha": 5.0, **overrides})
+    return tiny_config(env="GridWorld", env_config={"size": 5}, seed=3, **settings).training(lr=1e-3)
+
+
+def test_training_spreads_the_members_apart_and_the_bandit_survives_a_checkpoint(ray_session, tmp_path):
+    """Measured (seed 3): log det K -9.1, -8.1, -5.5, -4.0, -3.1, -2.9 over the first six iterations; with
+    the weight 0 (dvd_arms=[0.0], PPO alone) -9.1, -7.3, -6.1, -5.7, -6.7, -7.7, which fails the rise asked."""
+    from rllib_sipo.algorithm import constants as C
+    from rllib_sipo.algorithm.joint_population import member_id
+    from rllib_sipo.algorithm.sipo import SIPO
+
+    algo = dvd_grid_config().build_algo()
+    try:
+        log_dets = []
+        for _ in range(6):
+            result = algo.train()
+            sipo = result[C.RESULTS_KEY]
+            log_dets.append(sipo[C.DVD_LOG_DET])
+            assert sipo[C.DVD_WEIGHT] == 1.0 and sipo[member_id(2)][C.per_archive_key(C.LAMBDA, 1)] == 1.0
+            assert set(sipo) >= {member_id(k) for k in (1, 2, 3)}
+        # Random initial policies take alike actions (near the identical-members minimum); DvD spreads them.
+        assert log_dets[0] < -6 and np.mean(log_dets[-2:]) > log_dets[0] + 4, log_dets
+        assert algo.config.num_archives == 1  # one head: the population's diversity
+        checkpoint = algo.save_to_path(str(tmp_path / "checkpoint"))
+        state = algo._source_driver().get_state()
+        assert len(state["returns"]) == 6
+    finally:
+        algo.stop()
+    restored = SIPO.from_checkpoint(checkpoint)
+    try:
+        assert restored._source_driver().get_state() == state
+    finally:
+        restored.stop()
