@@ -337,3 +337,62 @@ def test_training_spreads_the_members_apart_and_the_bandit_survives_a_checkpoint
         assert restored._source_driver().get_state() == state
     finally:
         restored.stop()
+
+
+#: A DvD population of 2 members on the tiny navigation run (no delta: DvD has no threshold).
+TINY_DVD = {"method": "dvd", "pbt_members": 2}
+
+
+def test_the_driver_trains_a_dvd_population_and_archives_each_member(tmp_path, ray_session):
+    from rllib_sipo.archives.format import read_archive
+    from rllib_sipo.population import manifest as M
+    from rllib_sipo.population.driver import train_population
+    from tests.tiny import TINY
+
+    config = {**{k: v for k, v in TINY.items() if k != "delta"}, **TINY_DVD}
+    stop = {"num_env_steps_sampled_lifetime": 200}
+    result = train_population(config, 2, str(tmp_path / "run"), stop, archive_episodes=3, progress_output=False)
+    records = result.manifest[M.POLICIES]
+    assert [r[M.MEMBER] for r in records] == ["member_1", "member_2"]
+    assert [r[M.STATUS] for r in records] == [M.STATUS_FINISHED] * 2
+    assert records[0][M.CHECKPOINT_PATH] == records[1][M.CHECKPOINT_PATH]  # one joint trial
+    archives = [read_archive(str(tmp_path / "run" / r[M.ARCHIVE_PATH])) for r in records]
+    assert [a.metadata.policy_index for a in archives] == [1, 2]
+    # One head per member (the population's diversity), its weight one of DvD's arms.
+    assert all(list(r[M.LAMBDA]) == ["1"] and r[M.LAMBDA]["1"] in (0.0, 0.5) for r in records)
+    assert result.manifest[M.CONFIG]["diversity_measure"] == "dvd"
+
+
+@pytest.mark.slow
+def test_a_killed_dvd_population_resumes_its_trial_and_its_bandit(tmp_path):
+    """SIGKILL of the CLI once the joint trial has 2 checkpoints; the rerun restores the trial (not a restart)
+    and the bandit: the final checkpoint's bandit saw every iteration's return, before and after the kill."""
+    import glob
+    import os
+    import pickle
+    import subprocess
+
+    from rllib_sipo.population import manifest as M
+    from tests.test_cli import REPO, TIMEOUT_S, cli_command, kill_when, last_result, load_manifest, write_experiment
+    from tests.tiny import TINY_CONFIG
+
+    config = {**{k: v for k, v in TINY_CONFIG.items() if k != "delta"}, **TINY_DVD}
+    path = write_experiment(tmp_path, name="dvd", stop=1000, num_policies=2, checkpoint_frequency=1, config=config)
+    run_dir = str(tmp_path / "out" / "dvd")
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+
+    def has_checkpoints():
+        return bool(glob.glob(os.path.join(run_dir, M.policy_dir(1), "SIPO_*", "checkpoint_000002")))
+
+    assert kill_when(command, has_checkpoints, log_path=str(tmp_path / "first.log")), "the run ended before the kill"
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    records = load_manifest(run_dir)[M.POLICIES]
+    assert [r[M.STATUS] for r in records] == [M.STATUS_FINISHED] * 2
+    assert all(os.path.isfile(os.path.join(run_dir, r[M.ARCHIVE_PATH])) for r in records)
+    final = last_result(os.path.join(run_dir, records[0][M.TRIAL_PATH]))
+    iterations = final["training_iteration"]  # 2 x 1000 steps in 2 x 200-step iterations
+    assert iterations == 5 and 0 < final["iterations_since_restore"] < iterations
+    with open(os.path.join(run_dir, records[0][M.CHECKPOINT_PATH], "algorithm_state.pkl"), "rb") as handle:
+        bandit = pickle.load(handle)["sipo_dvd_bandit"]
+    assert len(bandit["returns"]) == iterations  # a bandit started afresh would hold only the rerun's
