@@ -39,7 +39,6 @@ for the artificial step) and :func:`diversity_sums` (the sums behind ``D_j``).
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -54,6 +53,7 @@ from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.joint_population import PeerStates, member_index
 from rllib_sipo.algorithm.reward_sources import RewardSource, RewardSwitch, SourceInput
+from rllib_sipo.algorithm.reward_sources.base import episode_key
 from rllib_sipo.diversity.episode_diversity import check_aggregate
 
 
@@ -114,17 +114,6 @@ class DiversitySums:
     #: (K,) with ``diversity_quantile`` q: the q-quantile over complete episodes of their intrinsic return
     #: (NaN without a complete episode); None otherwise.
     episode_diversity_quantile: Optional[np.ndarray] = None
-
-
-#: RLlib's learner pipeline appends ``"_<index in the batch>"`` to an episode id without ``"_"``
-#: (``AddObservationsFromEpisodesToBatch``, "TODO (sven): resolve this hack"), so a chunk of the same episode
-#: in the next batch can carry another suffix. Episode ids are uuid4 hex strings, which have no ``"_"``.
-_LEARNER_ID_SUFFIX = re.compile(r"_\d+$")
-
-
-def episode_key(episode_id: str) -> str:
-    """The id an episode's chunks share across batches: its id without the learner pipeline's index suffix."""
-    return _LEARNER_ID_SUFFIX.sub("", str(episode_id))
 
 
 def chunk_sums(values: np.ndarray, lengths: Sequence[int]) -> np.ndarray:

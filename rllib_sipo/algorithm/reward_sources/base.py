@@ -15,6 +15,7 @@ A new measure (e.g. SMERL's or DvD's) is a new module with one subclass, added t
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar, Dict, Optional, Sequence
 
@@ -38,6 +39,17 @@ class SourceInput:
     scored: np.ndarray
     states: Optional[torch.Tensor] = None
     chosen: Optional[torch.Tensor] = None
+
+
+#: RLlib's learner pipeline appends ``"_<index in the batch>"`` to an episode id without ``"_"``
+#: (``AddObservationsFromEpisodesToBatch``, "TODO (sven): resolve this hack"), so a chunk of the same episode
+#: in the next batch can carry another suffix. Episode ids are uuid4 hex strings, which have no ``"_"``.
+_LEARNER_ID_SUFFIX = re.compile(r"_\d+$")
+
+
+def episode_key(episode_id: str) -> str:
+    """The id an episode's chunks share across batches: its id without the learner pipeline's index suffix."""
+    return _LEARNER_ID_SUFFIX.sub("", str(episode_id))
 
 
 #: Reads one of a module's learner metrics, summed over learners (``SIPO._peek_learner``): key -> value.

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.reward_sources.base import RewardSource, SourceInput
+from rllib_sipo.algorithm.reward_sources.base import RewardSource, SourceInput, episode_key
 from rllib_sipo.diversity.dvd import (
     DVD_EMBEDDINGS,
     DVD_JITTER,
@@ -135,8 +135,6 @@ class DvDSource(RewardSource):
 
     def prepare_batch(self, batches: Dict[Any, SourceInput]) -> None:
         """Embeds every member's ended episodes, then pays each one its ``log det K`` change (module docstring)."""
-        from rllib_sipo.algorithm.connectors.intrinsic_rewards import episode_key
-
         embeddings: Dict[Any, List[np.ndarray]] = {}
         where: Dict[Any, List[Optional[int]]] = {}  # per module, per ended chunk: its embedding's row or None
         seen = set()
