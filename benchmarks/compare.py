@@ -6,7 +6,7 @@ ones), with the same env-step budget per policy on a task, the same seeds and th
 rows of the table differ only by the method. Methods come from :data:`METHODS`: each names, per task, a
 tuned example and an overlay of config values on it. A method whose tuned example or config values do
 not exist on a checkout is listed as pending and skipped; it runs as soon as its YAML and
-settings exist. PBT (``pbt_members``) goes through the same
+settings exist. PBT (``pbt_members``) and DvD (PBT's joint population) go through the same
 driver, which trains its M policies jointly in one trial (M x the per-policy budget, so the same total
 env steps) and archives each member (:class:`~rllib_sipo.population.joint_training.JointTraining`).
 
@@ -197,6 +197,13 @@ METHODS: Dict[str, Method] = {
             # first iteration in an 8000-step run of this source (README, "Baselines and ablations compared").
             "cooperative": Source(COOP_WD, {**RSPO_KEYS, "delta": RSPO_COOPERATIVE_DELTA}),
         },
+    ),
+    "dvd": Method(
+        "DvD",
+        "Parker-Holder et al. 2020; App. D.3 (one-hot actions, sigma^2 = embedding length, bandit arms 0 / 0.5)",
+        # Navigation only: DvD trains the population jointly (pbt_members), and the cooperative example's
+        # delta/alpha are on auto, which no joint run can calibrate; a cooperative DvD overlay is not written yet.
+        {"navigation": Source("navigation_4_dvd.yaml")},
     ),
     "pbt": Method(
         "PBT",

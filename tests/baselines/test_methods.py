@@ -25,6 +25,7 @@ EXAMPLES = {
     "navigation_4_filter.yaml": "filter",
     "navigation_4_fixl.yaml": "fix-l",
     "navigation_4_pbt.yaml": "pbt",
+    "navigation_4_dvd.yaml": "dvd",
     "cooperative_landmarks_wd.yaml": "sipo-wd",
 }
 
