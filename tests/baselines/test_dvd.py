@@ -183,11 +183,11 @@ def test_each_episode_is_paid_its_log_det_change_and_split_episodes_are_joined()
     np.testing.assert_allclose(got["member_3"], [expected(2, embedded["member_3"][0])], rtol=1e-5, atol=1e-6)
 
     # Next batch: c's second chunk ends it; its embedding joins both chunks (truncated to 4 steps). Member 3
-    # has no ended episode, so the population is members 1 and 2, in that order.
+    # (first in the batch) has no ended episode, so the population is members 1 and 2, in that order.
     later = {
+        "member_3": source_input("member_3", [Chunk("i", [0])], [False]),
         "member_1": source_input("member_1", [Chunk("c", [0, 1, 1], t_started=2)], [True]),
         "member_2": source_input("member_2", [Chunk("h", [1, 1, 1])], [True]),
-        "member_3": source_input("member_3", [Chunk("i", [0])], [False]),
     }
     source.prepare_batch(later)
     c = embedding([1, 1, 0, 1], horizon)
@@ -195,7 +195,31 @@ def test_each_episode_is_paid_its_log_det_change_and_split_episodes_are_joined()
     pair = np.stack([c, h])
     assert source._log_det == pytest.approx(brute_log_det(pair.tolist(), sigma2), rel=1e-9)
     assert source.scored_rewards(later["member_1"]).numpy()[0, 0] == pytest.approx(0.0, abs=1e-6)  # phi_e = Phi_k
+    assert source.scored_rewards(later["member_2"]).numpy()[0, 0] == pytest.approx(0.0, abs=1e-6)
     assert source.scored_rewards(later["member_3"]) is None
+
+
+def test_the_states_embedding_uses_each_chunks_reached_states():
+    import torch
+
+    source = DvDSource(horizon=3, embedding="states", sigma2=2.0)
+    assert source.scores_states  # the connector then hands over the normalized features
+    # Chunks of 2 and 1 real steps: rows s_0..s_T per chunk laid end to end (3 + 2 rows).
+    chunks = [Chunk("a", [0, 0]), Chunk("b", [1])]
+    states = torch.tensor([[9.0, 9.0], [1.0, 2.0], [3.0, 4.0], [9.0, 9.0], [5.0, 6.0]])
+    scored = np.array([False, True, True])
+    other = [Chunk("c", [0])]
+    other_states = torch.tensor([[9.0, 9.0], [0.0, 0.0]])
+    batches = {
+        "member_1": SourceInput("member_1", SimpleNamespace(), chunks, scored, states=states),
+        "member_2": SourceInput("member_2", SimpleNamespace(), other, np.array([True]), states=other_states),
+    }
+    source.prepare_batch(batches)
+    a, b = np.array([1.0, 2.0, 3.0, 4.0, 0, 0]), np.array([5.0, 6.0, 0, 0, 0, 0])  # s_0 never, zero padding
+    members = np.stack([(a + b) / 2, np.zeros(6)])
+    assert source._log_det == pytest.approx(brute_log_det(members.tolist(), 2.0), rel=1e-9)
+    expected = substitution_rewards(members, np.stack([a, b]), [0, 0], sigma2=2.0)
+    np.testing.assert_allclose(source.scored_rewards(batches["member_1"]).numpy()[:, 0], expected, rtol=1e-5)
 
 
 def test_a_population_of_one_present_member_is_paid_nothing():
