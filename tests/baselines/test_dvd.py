@@ -370,6 +370,7 @@ TINY_DVD = {"method": "dvd", "pbt_members": 2}
 def test_the_driver_trains_a_dvd_population_and_archives_each_member(tmp_path, ray_session):
     from rllib_sipo.archives.format import read_archive
     from rllib_sipo.population import manifest as M
+    from rllib_sipo.population import progress
     from rllib_sipo.population.driver import train_population
     from tests.tiny import TINY
 
@@ -385,6 +386,9 @@ def test_the_driver_trains_a_dvd_population_and_archives_each_member(tmp_path, r
     # One head per member (the population's diversity), its weight one of DvD's arms.
     assert all(list(r[M.LAMBDA]) == ["1"] and r[M.LAMBDA]["1"] in (0.0, 0.5) for r in records)
     assert result.manifest[M.CONFIG]["diversity_measure"] == "dvd"
+    # The summary names the method and gives no threshold verdict (DvD has no delta).
+    assert "method: DvD" in progress.population_table(result.manifest)
+    assert progress.population_verdict(result.manifest) is None
 
 
 @pytest.mark.slow
