@@ -91,7 +91,7 @@ def dvd_horizon(config) -> int:
 
 
 class DvDSource(RewardSource):
-    """``diversity_measure="dvd"``: one column per member, each episode's change of the population's ``log det K``."""
+    """``diversity_measure="dvd"``: one intrinsic column per member, each ended episode's change of the population's ``log det K``."""
 
     measure = "dvd"
     takes_dual_step = False
