@@ -424,3 +424,22 @@ def test_a_killed_dvd_population_resumes_its_trial_and_its_bandit(tmp_path):
     with open(os.path.join(run_dir, records[0][M.CHECKPOINT_PATH], "algorithm_state.pkl"), "rb") as handle:
         bandit = pickle.load(handle)["sipo_dvd_bandit"]
     assert len(bandit["returns"]) == iterations  # a bandit started afresh would hold only the rerun's
+
+
+def test_a_multi_agent_population_embeds_every_agents_trajectory(ray_session):
+    """CooperativeLandmarks (2 agents, continuous actions): each member plays both agents of its episodes, and
+    each agent's trajectory is one sample of its member's behaviour: the population's log det and every
+    member's D_1 (its ended trajectories' mean reward) are measured."""
+    from rllib_sipo.algorithm import constants as C
+    from rllib_sipo.baselines import method_settings
+    from tests.tiny import tiny_config
+
+    settings = method_settings("dvd", pbt_members=2, dvd_horizon=20)
+    algo = tiny_config(env="CooperativeLandmarks", env_config={"num_landmarks": 3}, **settings).build_algo()
+    try:
+        sipo = algo.train()[C.RESULTS_KEY]
+        assert math.isfinite(sipo[C.DVD_LOG_DET]) and sipo[C.DVD_LOG_DET] < 0
+        for member in ("member_1", "member_2"):
+            assert math.isfinite(sipo[member][C.per_archive_key(C.DIVERSITY, 1)])
+    finally:
+        algo.stop()
