@@ -511,11 +511,12 @@ class SIPOConfig(PPOConfig):
 
     @property
     def num_archives(self) -> int:
-        """K, the constraints (archive heads) of each module: the archives, or with PBT the other M - 1 members."""
+        """K, the constraints (archive heads) of each module: the archives, or with PBT the other M - 1 members
+        (DvD: one head, the population's diversity)."""
         members = _pbt_members(self)
-        if members:
-            # DvD has one objective for the whole population (log det K), so one head, not one per peer.
-            return 1 if self.diversity_measure == "dvd" else members - 1
+        if members:  # one head per peer, or the source's own count (DvD: 1, the population's log det K)
+            source = find_reward_source(self.diversity_measure)
+            return source.pbt_heads(members - 1) if source is not None else members - 1
         return len(self.archives)
 
     @property

@@ -19,8 +19,9 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
   SIPO-WD with critics): the normalized scored states, so the learner trains each critic on exactly the
   states it rewards.
 
-What differs between measures lives in the source: its per-state rewards, its caches and what it does
-after the batch (DIPG sets the multipliers to the closest archive's one-hot weights,
+What differs between measures lives in the source: its per-state rewards, its caches, what it computes
+over every module's input before scoring any (DvD's population ``log det K``, ``prepare_batch``) and what it
+does after the batch (DIPG sets the multipliers to the closest archive's one-hot weights,
 :mod:`rllib_sipo.algorithm.reward_sources.dipg`). This piece does what every measure shares: which steps
 are scored, the cap, the ``intrinsic_min_return`` gate, the aggregate, the sums behind ``D_j``, the switch.
 

@@ -81,6 +81,12 @@ class RewardSource:
         raise NotImplementedError
 
     @classmethod
+    def pbt_heads(cls, num_peers: int) -> int:
+        """K, the intrinsic heads of a PBT member with ``num_peers`` other members: one per peer (a constraint
+        against each), or 1 for a source with one objective over the whole population (DvD's ``log det K``)."""
+        return num_peers
+
+    @classmethod
     def uses_critics(cls, config) -> bool:
         """Whether the RLModule needs WD critics under ``config`` (the model config's ``MODEL_USE_WD``)."""
         return False

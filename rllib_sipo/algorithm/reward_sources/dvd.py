@@ -116,6 +116,10 @@ class DvDSource(RewardSource):
         return cls(horizon=dvd_horizon(config), embedding=config.dvd_embedding, sigma2=config.dvd_sigma2)
 
     @classmethod
+    def pbt_heads(cls, num_peers: int) -> int:
+        return 1  # one objective for the whole population, not one constraint per peer
+
+    @classmethod
     def driver(cls, config) -> Optional["DvDWeight"]:
         return DvDWeight(config)
 
