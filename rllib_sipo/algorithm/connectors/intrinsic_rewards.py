@@ -19,8 +19,9 @@ Writes, per single-agent episode chunk of T real steps (T + 1 rows):
   SIPO-WD with critics): the normalized scored states, so the learner trains each critic on exactly the
   states it rewards.
 
-What differs between measures lives in the source: its per-state rewards, its caches and what it does
-after the batch (DIPG sets the multipliers to the closest archive's one-hot weights,
+What differs between measures lives in the source: its per-state rewards, its caches, what it computes
+over every module's input before scoring any (DvD's population ``log det K``, ``prepare_batch``) and what it
+does after the batch (DIPG sets the multipliers to the closest archive's one-hot weights,
 :mod:`rllib_sipo.algorithm.reward_sources.dipg`). This piece does what every measure shares: which steps
 are scored, the cap, the ``intrinsic_min_return`` gate, the aggregate, the sums behind ``D_j``, the switch.
 
@@ -39,7 +40,6 @@ for the artificial step) and :func:`diversity_sums` (the sums behind ``D_j``).
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence, Tuple
@@ -54,6 +54,7 @@ from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import ArchiveStates
 from rllib_sipo.algorithm.joint_population import PeerStates, member_index
 from rllib_sipo.algorithm.reward_sources import RewardSource, RewardSwitch, SourceInput
+from rllib_sipo.algorithm.reward_sources.base import episode_key
 from rllib_sipo.diversity.episode_diversity import check_aggregate
 
 
@@ -114,17 +115,6 @@ class DiversitySums:
     #: (K,) with ``diversity_quantile`` q: the q-quantile over complete episodes of their intrinsic return
     #: (NaN without a complete episode); None otherwise.
     episode_diversity_quantile: Optional[np.ndarray] = None
-
-
-#: RLlib's learner pipeline appends ``"_<index in the batch>"`` to an episode id without ``"_"``
-#: (``AddObservationsFromEpisodesToBatch``, "TODO (sven): resolve this hack"), so a chunk of the same episode
-#: in the next batch can carry another suffix. Episode ids are uuid4 hex strings, which have no ``"_"``.
-_LEARNER_ID_SUFFIX = re.compile(r"_\d+$")
-
-
-def episode_key(episode_id: str) -> str:
-    """The id an episode's chunks share across batches: its id without the learner pipeline's index suffix."""
-    return _LEARNER_ID_SUFFIX.sub("", str(episode_id))
 
 
 def chunk_sums(values: np.ndarray, lengths: Sequence[int]) -> np.ndarray:
@@ -360,18 +350,22 @@ class IntrinsicRewards(ConnectorV2):
                 )
                 chosen = torch.from_numpy(rows.reached[rows.scored]).to(device)
             prepared[module_id] = (module, indices, chunks, rows, states, chosen)
-        if isinstance(self.archives, PeerStates):  # PBT: this batch's scored states of every member are the archives
+        if isinstance(self.archives, PeerStates) and self.source.scores_states:
+            # PBT: this batch's scored states of every member are the archives.
             self.archives.set_batch(
                 {member_index(mid): states[chosen] for mid, (_, _, _, _, states, chosen) in prepared.items()}
             )
 
+        inputs = {
+            module_id: SourceInput(module_id, module, chunks, rows.scored, states=states, chosen=chosen)
+            for module_id, (module, _, chunks, rows, states, chosen) in prepared.items()
+        }
         self.source.begin_batch()
-        for module_id, (module, indices, chunks, rows, states, chosen) in prepared.items():
+        self.source.prepare_batch(inputs)  # a measure over the whole population sees every module first (DvD)
+        for module_id, (module, indices, chunks, rows, states, _) in prepared.items():
             device = module.lambdas.device
             rewards = torch.zeros((len(rows.reached), module.num_archives), device=device)
-            scored_rewards = self.source.scored_rewards(
-                SourceInput(module_id, module, chunks, rows.scored, states=states, chosen=chosen)
-            )
+            scored_rewards = self.source.scored_rewards(inputs[module_id])
             if scored_rewards is not None:
                 rewards[torch.from_numpy(rows.scored).to(device)] = scored_rewards.to(rewards.dtype)
             per_step = rewards.cpu().numpy().astype(np.float32)

@@ -15,6 +15,7 @@ A new measure (e.g. SMERL's or DvD's) is a new module with one subclass, added t
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar, Dict, Optional, Sequence
 
@@ -38,6 +39,17 @@ class SourceInput:
     scored: np.ndarray
     states: Optional[torch.Tensor] = None
     chosen: Optional[torch.Tensor] = None
+
+
+#: RLlib's learner pipeline appends ``"_<index in the batch>"`` to an episode id without ``"_"``
+#: (``AddObservationsFromEpisodesToBatch``, "TODO (sven): resolve this hack"), so a chunk of the same episode
+#: in the next batch can carry another suffix. Episode ids are uuid4 hex strings, which have no ``"_"``.
+_LEARNER_ID_SUFFIX = re.compile(r"_\d+$")
+
+
+def episode_key(episode_id: str) -> str:
+    """The id an episode's chunks share across batches: its id without the learner pipeline's index suffix."""
+    return _LEARNER_ID_SUFFIX.sub("", str(episode_id))
 
 
 #: Reads one of a module's learner metrics, summed over learners (``SIPO._peek_learner``): key -> value.
@@ -69,12 +81,32 @@ class RewardSource:
         raise NotImplementedError
 
     @classmethod
+    def pbt_heads(cls, num_peers: int) -> int:
+        """K, the intrinsic heads of a PBT member with ``num_peers`` other members: one per peer (a constraint
+        against each), or 1 for a source with one objective over the whole population (DvD's ``log det K``)."""
+        return num_peers
+
+    @classmethod
     def uses_critics(cls, config) -> bool:
         """Whether the RLModule needs WD critics under ``config`` (the model config's ``MODEL_USE_WD``)."""
         return False
 
+    @classmethod
+    def driver(cls, config) -> Optional[Any]:
+        """The source's driver-side companion for ``config``, or None (every source but DvD's).
+
+        ``SIPO`` calls its ``before_iteration(algo)`` before and ``after_iteration(algo)`` after each
+        training step, and keeps its ``get_state()`` in the algorithm's checkpoint (DvD: the bandit that
+        chooses the diversity weight)."""
+        return None
+
     def begin_batch(self) -> None:
         """Called once per learner batch, before any module's rewards."""
+
+    def prepare_batch(self, batches: Dict[Any, SourceInput]) -> None:
+        """Called once per learner batch after :meth:`begin_batch`, with every module's input (module id ->
+        :class:`SourceInput`), before any module's :meth:`scored_rewards`: for a measure over the whole
+        population of a batch (DvD's ``log det K``)."""
 
     def scored_rewards(self, batch: SourceInput) -> Optional[torch.Tensor]:
         """``(n_scored, K)`` rewards of the scored steps against every archive, or None (nothing scored)."""
