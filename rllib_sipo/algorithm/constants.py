@@ -43,6 +43,10 @@ CLOSEST_ARCHIVE_COUNT = "sipo_closest_archive_count"  # per archive
 FEATURE_RANGE_LOW = "sipo_visited_low"
 FEATURE_RANGE_HIGH = "sipo_visited_high"
 FEATURE_RANGE_MODULE = "sipo_visited_states"
+# diversity_measure="smerl" (SMERL): the discriminator's cross-entropy on the minibatch's scored states and the
+# share of them whose most likely latent is their own (chance: 1 / smerl_latents); mean over minibatches.
+SMERL_DISCRIMINATOR_LOSS = "sipo_smerl_discriminator_loss"
+SMERL_DISCRIMINATOR_ACCURACY = "sipo_smerl_discriminator_accuracy"
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
@@ -57,6 +61,7 @@ ACCEPTED_FRACTION = "accepted_fraction"  # constraint_mode="filter": judged traj
 NOVEL_FRACTION = "novel_fraction"  # constraint_mode="filter", per archive: judged trajectories novel against j
 MMD2 = "mmd2"  # mmd (DIPG): MMD^2 against archive j this iteration
 CLOSEST_FRACTION = "closest_fraction"  # mmd (DIPG): fraction of learner batches that chose archive j
+DISCRIMINATOR_ACCURACY = "discriminator_accuracy"  # smerl: the discriminator's accuracy this iteration
 #: Result names renamed in 0.1.0, ``{new: old}`` (``diversity_j`` was ``D_j``). The old name is still
 #: logged beside the new one for one release (so TensorBoard views and stop criteria keep working), and
 #: readers of result rows take the new name, else the old one (results written before the rename).
@@ -67,6 +72,7 @@ MODULE_LAMBDAS = "sipo_lambdas"
 MODULE_FEATURE_LOW = "sipo_feature_low"
 MODULE_FEATURE_HIGH = "sipo_feature_high"
 MODULE_WD_CRITICS = "sipo_wd_critics"
+MODULE_SMERL_DISCRIMINATOR = "sipo_smerl_discriminator"  # SMERL's q(z | s) (training only)
 MODULE_VALUE_MEAN = "sipo_value_mean"  # EMA of archive-head value targets (value normalization)
 MODULE_VALUE_MEAN_SQ = "sipo_value_mean_sq"
 MODULE_VALUE_DEBIAS = "sipo_value_debias"
@@ -77,9 +83,12 @@ MODEL_FEATURE_DIM = "sipo_feature_dim"
 MODEL_WD_HIDDEN = "sipo_wd_critic_hidden"
 MODEL_USE_WD = "sipo_use_wd_critics"
 MODEL_RECURRENT_LAYER = "sipo_recurrent_layer"
+MODEL_SMERL_LATENTS = "sipo_smerl_latents"  # SMERL's M (0: no discriminator)
 
 #: Optimizer name of the WD critics (one optimizer for all critics of a module).
 WD_OPTIMIZER_NAME = "sipo_wd_critics"
+#: Optimizer name of SMERL's discriminator.
+SMERL_OPTIMIZER_NAME = "sipo_smerl_discriminator"
 
 
 def per_archive_key(name: str, archive_index: int) -> str:
@@ -97,6 +106,6 @@ def per_archive_value(results, name: str, archive_index: int, default=None):
 
 
 # --- Private config attributes. ------------------------------------------------------------------
-#: With ``pbt_members``: the member (1-based) whose rollouts a copied config samples (archive
+#: With ``pbt_members`` (or ``smerl_latents``: latent member - 1): the member (1-based) whose rollouts a copied config samples (archive
 #: collection, evaluation); unset = every member in turn.
 ROLLOUT_MEMBER = "_sipo_rollout_member"

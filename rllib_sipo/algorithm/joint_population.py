@@ -35,6 +35,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.algorithm.archive_states import FeatureSpace
+from rllib_sipo.algorithm.latent_policy import unwrap_latent_env
 from rllib_sipo.diversity.features import FeatureSpec
 
 #: The env_config key under which :class:`JointPopulationEnv` receives the user's env descriptor.
@@ -181,7 +182,7 @@ def user_env(config) -> Tuple[Any, Dict[str, Any]]:
     env, env_config = config.env, dict(config.env_config or {})
     if env is JointPopulationEnv:
         env = env_config.pop(INNER_ENV_KEY)
-    return env, env_config
+    return unwrap_latent_env(env, env_config)  # SMERL's LatentEnv (smerl_latents)
 
 
 def play_as_member(config, member: int) -> None:

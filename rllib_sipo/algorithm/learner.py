@@ -11,7 +11,10 @@
 * The loss is RLlib's PPO loss (whose value term covers the env head) plus the value loss of every
   archive head and, for SIPO-WD, the critics' dual objective (Eq. 8, Alg. 1 line 25). The critics
   have their own RMSprop optimizer; their weights are clipped to ``[-wd_clip, wd_clip]`` after
-  every step (Sec. 5.2).
+  every step (Sec. 5.2). SMERL (``diversity_measure="smerl"``): one intrinsic head, the multiplier held
+  at 1, no archives (the features' bounds only), and the discriminator's cross-entropy on the scored
+  states against their episodes' latents, with its own Adam at the policy's ``lr`` (App. D.3: the
+  critic's learning rate).
 * :meth:`apply_dual_update` is called by the algorithm with the *aggregated* ``D_j`` (the same on
   every learner), so all learners take the same dual step (not where the source or the switch takes
   none, :func:`~rllib_sipo.algorithm.reward_sources.takes_dual_step`: reward switching and DIPG, whose
@@ -30,12 +33,13 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
-from rllib_sipo.algorithm.archive_states import ArchiveStates
+from rllib_sipo.algorithm.archive_states import ArchiveStates, FeatureSpace
 from rllib_sipo.algorithm.connectors import DiversityFeatures, FeatureRange, IntrinsicRewards, MultiHeadGAE
 from rllib_sipo.algorithm.joint_population import PeerStates, empty_bounds
 from rllib_sipo.algorithm.reward_sources import build_reward_source, build_reward_switch
 from rllib_sipo.diversity import clip_critic_weights_, wasserstein_critic_loss
 from rllib_sipo.diversity.lagrange import dual_ascent_step
+from rllib_sipo.diversity.smerl import discriminator_accuracy, discriminator_loss, latents_of
 
 
 class SIPOTorchLearner(PPOTorchLearner):
@@ -55,10 +59,17 @@ class SIPOTorchLearner(PPOTorchLearner):
                 normalize=config.feature_normalization == "minmax",
                 max_states=config.archive_max_states,
             )
+        elif config.smerl_latents:
+            # SMERL: no archive, one intrinsic head; only the features' space (feature_bounds or none).
+            dim = config.stacked_feature_dim()
+            bounds = config.feature_bounds if config.feature_bounds is not None else empty_bounds(dim)
+            self._sipo_archives = FeatureSpace(*bounds, normalize=config.feature_normalization == "minmax")
         elif config.archives:
             self._sipo_archives = ArchiveStates.from_config(config, self._device)
+        # SMERL weighs its one head by alpha alone (no constraint, no dual step): its multiplier is 1.
+        multiplier = 1.0 if config.smerl_latents else config.multiplier_init
         for module in self._sipo_modules().values():
-            module.set_lambdas(np.full(module.num_archives, config.multiplier_init))
+            module.set_lambdas(np.full(module.num_archives, multiplier))
             if self._sipo_archives is not None:
                 self._sipo_archives.install(module)
             if module.wd_critics is not None:
@@ -91,7 +102,7 @@ class SIPOTorchLearner(PPOTorchLearner):
                 aggregate=config.diversity_aggregate,
                 quantile=config.diversity_quantile,
                 novelty_cap=config.intrinsic_reward_cap,
-                min_return=config.intrinsic_min_return,
+                min_return=config.smerl_return_threshold if config.smerl_latents else config.intrinsic_min_return,
                 switch=build_reward_switch(config),
                 delta=config.delta,
             )
@@ -109,8 +120,10 @@ class SIPOTorchLearner(PPOTorchLearner):
         module = self._module[module_id].unwrapped()
         critics = getattr(module, "wd_critics", None)
         critic_params = list(critics.parameters()) if critics is not None else []
-        critic_ids = {id(p) for p in critic_params}
-        params = [p for p in self.get_parameters(self._module[module_id]) if id(p) not in critic_ids]
+        discriminator = getattr(module, "smerl_discriminator", None)
+        discriminator_params = list(discriminator.parameters()) if discriminator is not None else []
+        own_ids = {id(p) for p in critic_params + discriminator_params}
+        params = [p for p in self.get_parameters(self._module[module_id]) if id(p) not in own_ids]
         self.register_optimizer(
             module_id=module_id, optimizer=torch.optim.Adam(params), params=params, lr_or_lr_schedule=config.lr
         )
@@ -122,6 +135,15 @@ class SIPOTorchLearner(PPOTorchLearner):
                 optimizer=torch.optim.RMSprop(critic_params),
                 params=critic_params,
                 lr_or_lr_schedule=config.wd_critic_lr,
+            )
+        if discriminator_params:
+            # App. D.3: "the learning rate of the discriminator is the same as the learning rate of the critic".
+            self.register_optimizer(
+                module_id=module_id,
+                optimizer_name=C.SMERL_OPTIMIZER_NAME,
+                optimizer=torch.optim.Adam(discriminator_params),
+                params=discriminator_params,
+                lr_or_lr_schedule=config.lr,
             )
 
     @override(PPOTorchLearner)
@@ -146,7 +168,30 @@ class SIPOTorchLearner(PPOTorchLearner):
             self.metrics.log_value((module_id, C.per_archive_key(C.VALUE_LOSS_PER_HEAD, j + 1)), head_loss[j], window=1)
         if module.wd_critics is not None:
             total_loss = total_loss + self._wd_critic_loss(module_id, module, batch)
+        if module.smerl_discriminator is not None:
+            total_loss = total_loss + self._smerl_discriminator_loss(module_id, module, batch)
         return total_loss
+
+    def _smerl_discriminator_loss(self, module_id, module, batch) -> torch.Tensor:
+        """SMERL's discriminator cross-entropy on this minibatch's scored states (the reached state of each
+        step) against their episodes' latents (the one-hot the step's observation ends with)."""
+        scored = batch[C.SCORED_MASK].reshape(-1).bool()
+        if Columns.LOSS_MASK in batch:
+            scored = scored & batch[Columns.LOSS_MASK].reshape(-1).bool()
+        states = batch[C.FEATURES].reshape(-1, batch[C.FEATURES].shape[-1])[scored]
+        discriminator = module.smerl_discriminator
+        if len(states) == 0:
+            return sum(p.sum() for p in discriminator.parameters()) * 0.0  # keeps every grad defined
+        observations = batch[Columns.OBS].reshape(-1, batch[Columns.OBS].shape[-1])[scored]
+        latents = latents_of(observations, discriminator.num_latents)
+        loss = discriminator_loss(discriminator, states, latents)
+        self.metrics.log_value((module_id, C.SMERL_DISCRIMINATOR_LOSS), loss.detach(), window=1)
+        self.metrics.log_value(
+            (module_id, C.SMERL_DISCRIMINATOR_ACCURACY),
+            discriminator_accuracy(discriminator, states, latents),
+            window=1,
+        )
+        return loss
 
     def _wd_critic_loss(self, module_id, module, batch) -> torch.Tensor:
         """Sum over archives of the critics' loss on this minibatch's scored states vs archive states.

@@ -13,7 +13,9 @@ accurate baseline. The module also owns everything SIPO must checkpoint with the
   includes (App. D.2): archive heads predict *normalized* values, because intrinsic
   returns can be orders of magnitude larger than env returns and PPO's ``vf_clip_param`` (tuned
   for env returns) would otherwise silence their value loss;
-* ``sipo_wd_critics`` (:class:`~rllib_sipo.diversity.WassersteinCritics`, K critics batched, SIPO-WD only).
+* ``sipo_wd_critics`` (:class:`~rllib_sipo.diversity.WassersteinCritics`, K critics batched, SIPO-WD only);
+* ``sipo_smerl_discriminator`` (:class:`~rllib_sipo.diversity.smerl.LatentDiscriminator`, SMERL only:
+  ``q(z | s)`` on the diversity features, App. D.3).
 
 Buffers and submodules are part of ``state_dict``, so ``save_to_path``/``from_checkpoint`` restore
 them exactly. The critics are training-only (``get_non_inference_attributes``) and never shipped to
@@ -35,6 +37,7 @@ from ray.rllib.utils.annotations import override
 
 from rllib_sipo.algorithm import constants as C
 from rllib_sipo.diversity import WassersteinCritics
+from rllib_sipo.diversity.smerl import LatentDiscriminator
 
 
 class SIPOCatalog(PPOCatalog):
@@ -82,6 +85,9 @@ class SIPOTorchRLModule(DefaultPPOTorchRLModule):
         if not self.inference_only and self.model_config.get(C.MODEL_USE_WD) and num_archives:
             hidden = tuple(self.model_config.get(C.MODEL_WD_HIDDEN, (64, 64)))
             setattr(self, C.MODULE_WD_CRITICS, WassersteinCritics(num_archives, feature_dim, hidden))
+        latents = int(self.model_config.get(C.MODEL_SMERL_LATENTS, 0))
+        if not self.inference_only and latents:
+            setattr(self, C.MODULE_SMERL_DISCRIMINATOR, LatentDiscriminator(latents, feature_dim))
 
     @property
     def num_archives(self) -> int:
@@ -90,6 +96,10 @@ class SIPOTorchRLModule(DefaultPPOTorchRLModule):
     @property
     def wd_critics(self) -> Optional[WassersteinCritics]:
         return getattr(self, C.MODULE_WD_CRITICS, None)
+
+    @property
+    def smerl_discriminator(self) -> Optional[LatentDiscriminator]:
+        return getattr(self, C.MODULE_SMERL_DISCRIMINATOR, None)
 
     @property
     def lambdas(self) -> torch.Tensor:
@@ -109,7 +119,10 @@ class SIPOTorchRLModule(DefaultPPOTorchRLModule):
 
     @override(DefaultPPOTorchRLModule)
     def get_non_inference_attributes(self) -> List[str]:
-        return super().get_non_inference_attributes() + ([C.MODULE_WD_CRITICS] if self.wd_critics is not None else [])
+        training_only = [C.MODULE_WD_CRITICS] if self.wd_critics is not None else []
+        if self.smerl_discriminator is not None:
+            training_only.append(C.MODULE_SMERL_DISCRIMINATOR)
+        return super().get_non_inference_attributes() + training_only
 
     def value_statistics(self):
         """Debiased running (mean, std) of the archive heads' value targets, each ``(K,)``."""

@@ -52,7 +52,7 @@ __all__ = [
     "renamed_settings",
 ]
 
-DIVERSITY_MEASURES = ("rbf", "wd", "ce", "mmd")
+DIVERSITY_MEASURES = ("rbf", "wd", "ce", "mmd", "smerl")
 #: The measures that score actions with the archived policies (they need archive_policy_checkpoints).
 ACTION_MEASURES = ("ce",)
 #: The measures whose per-episode D_j is compared with delta (SIPO's constraint); "mmd" (DIPG) has none.
@@ -115,6 +115,8 @@ class SIPOSettings:
     archive_max_states: Optional[int] = 20000
     shared_policy: Optional[str] = None
     pbt_members: int = 0
+    smerl_latents: int = 0
+    smerl_return_threshold: Optional[float] = None
     recurrent_layer: Optional[str] = None
 
 
@@ -599,6 +601,115 @@ def _check_pbt_members(name: str, value: Any, values: Mapping[str, Any]) -> None
             )
 
 
+#: Settings SMERL (``smerl_latents``) would ignore: its one intrinsic head has no threshold, no constraint and
+#: no multiplier (held at 1), no archive and no per-episode aggregate; each other than its default is refused.
+SMERL_IGNORED = (
+    "delta",
+    "constraint_mode",
+    "multiplier_max",
+    "multiplier_lr",
+    "multiplier_lr_scale",
+    "multiplier_decrease_scale",
+    "multiplier_init",
+    "hold_multipliers",
+    "multiplier_warmup_iters",
+    "diversity_aggregate",
+    "diversity_quantile",
+    "intrinsic_reward_cap",
+    "intrinsic_min_return",
+    "intrinsic_reward_horizon",
+    "archives",
+    "archive_start_fraction",
+    "archive_max_states",
+    "pbt_members",
+    "shared_policy",
+)
+
+
+def _check_smerl_latents(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    """SMERL (Kumar et al. 2020, App. D.3): 0 = not SMERL, M >= 2 = one policy conditioned on M latents, with
+    ``diversity_measure="smerl"`` (either without the other is refused) and no setting it would ignore."""
+    if not _is_int(value) or value < 0 or value == 1:
+        raise _error(
+            name,
+            value,
+            "it must be 0 (no latent) or an int M >= 2 (SMERL: one policy conditioned on M one-hot latents, each "
+            "latent one policy of the population)",
+            "pass e.g. smerl_latents=4 (= num_policies), or 0",
+        )
+    measure = values.get("diversity_measure")
+    if bool(value) != (measure == "smerl"):
+        raise _error(
+            name,
+            value,
+            f"SMERL's latents and diversity_measure='smerl' go together, and diversity_measure={measure!r}",
+            "write method: smerl with smerl_latents=M and smerl_return_threshold, or drop smerl_latents"
+            if value
+            else "set smerl_latents=M (the population's num_policies), or another diversity_measure",
+        )
+    if not value:
+        return
+    defaults = SIPOSettings()
+    for setting in SMERL_IGNORED:
+        given, default = values.get(setting), getattr(defaults, setting)
+        if given != default and not (isinstance(given, (list, tuple)) and list(given) == list(default or [])):
+            raise _error(
+                name,
+                value,
+                f"SMERL's intrinsic reward alpha * log q(z | s) has no threshold, constraint, multiplier or archive, "
+                f"so {setting}={given!r} would be ignored",
+                f"drop {setting} (its default is {default!r})",
+            )
+    if values.get("alpha") == AUTO:
+        raise _error(
+            name,
+            value,
+            "alpha='auto' is calibrated for SIPO's constraint, which SMERL has not",
+            "pass alpha=0.1 (App. D.3)",
+        )
+    if values.get("diversity_features") is None:
+        raise _error(
+            name,
+            value,
+            "SMERL appends the latent's one-hot to the observation, so the whole observation (diversity_features=None) "
+            "would show the discriminator z itself",
+            "set diversity_features to the env's own observation indices, e.g. [0, 1] (Navigation2D's position), "
+            "{'slice': [0, d]}, or an 'info:KEY'",
+        )
+    if values.get("feature_normalization") == "minmax" and values.get("feature_bounds") is None:
+        raise _error(
+            name,
+            value,
+            "min-max bounds come from archive files, and SMERL has none",
+            "set feature_bounds=[[low, ...], [high, ...]] (one per stacked feature), or feature_normalization='none'",
+        )
+    if values.get("smerl_return_threshold") is None:
+        raise _error(
+            name,
+            value,
+            "SMERL pays its intrinsic reward only to episodes whose task return reaches smerl_return_threshold, "
+            "and none is given (no value fits every task)",
+            "set smerl_return_threshold to 0.9 x the task's success return (App. D.3; e.g. 0.9 on Navigation2D, "
+            "whose goal pays 1)",
+        )
+
+
+def _check_smerl_return_threshold(name: str, value: Any, values: Mapping[str, Any]) -> None:
+    if value is None:
+        return
+    if not _is_number(value):
+        raise _error(
+            name, value, "it must be a finite number (a task return) or None", "pass 0.9 x the task's success return"
+        )
+    if not values.get("smerl_latents"):
+        raise _error(
+            name,
+            value,
+            f"only SMERL reads it, and smerl_latents={values.get('smerl_latents')!r}",
+            "drop smerl_return_threshold (intrinsic_min_return gates the other measures), or write method: smerl",
+        )
+
+
 def _check_alpha(name: str, value: Any, values: Mapping[str, Any]) -> None:
     """A number >= 0 whose largest advantage weight ``alpha * multiplier_max`` is a float32: beyond that the
     combined advantage overflows once a constraint binds and the policy loss is 0 from then on."""
@@ -688,6 +799,8 @@ SETTING_RULES: Dict[str, Callable[[str, Any, Mapping[str, Any]], None]] = {
     "archive_max_states": _integer(1, "pass an int such as 20000", none_means="every state"),
     "shared_policy": _check_shared_policy,
     "pbt_members": _check_pbt_members,
+    "smerl_latents": _check_smerl_latents,
+    "smerl_return_threshold": _check_smerl_return_threshold,
     "recurrent_layer": _optional_choice(RECURRENT_LAYERS, none_means="RLlib's model_config decides: an MLP by default"),
 }
 
@@ -712,6 +825,14 @@ def check_settings(values: Mapping[str, Any]) -> None:
     merged = {name: values.get(name, getattr(defaults, name)) for name in SIPO_SETTING_NAMES}
     # Settings that others' rules read (the archives, for delta; the reward form) go first; PBT first of all
     # (it explains why archives or an "auto" value cannot be used).
-    first = ("pbt_members", "archives", "diversity_measure", "constraint_mode", "rbf_reward_form", "multiplier_max")
+    first = (
+        "smerl_latents",
+        "pbt_members",
+        "archives",
+        "diversity_measure",
+        "constraint_mode",
+        "rbf_reward_form",
+        "multiplier_max",
+    )
     for name in (*first, *(n for n in SIPO_SETTING_NAMES if n not in first)):
         SETTING_RULES[name](name, merged[name], merged)

@@ -49,6 +49,7 @@ from rllib_sipo.algorithm.joint_population import (
     member_ids,
     probe_feature_dim,
 )
+from rllib_sipo.algorithm.latent_policy import LatentEnv, latent_env_config
 from rllib_sipo.algorithm.learner import SIPOTorchLearner
 from rllib_sipo.algorithm.ppo_settings import check_ppo_settings, ppo_settings_of
 from rllib_sipo.algorithm.reward_sources import (
@@ -102,6 +103,12 @@ def _pbt_members(config: "SIPOConfig") -> int:
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 2 else 0
 
 
+def _smerl_latents(config: "SIPOConfig") -> int:
+    """M of SMERL (``smerl_latents``), 0 otherwise (or while the value is still invalid)."""
+    value = config.smerl_latents
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 2 else 0
+
+
 def _shared_policies(config: "SIPOConfig", user_value):
     """With ``shared_policy`` set: one module, ``{shared_policy: spec}`` (the user's spec for that id if
     given, else a default one); with ``pbt_members = M``: the M member modules; otherwise the user's
@@ -130,14 +137,24 @@ def _shared_policy_mapping(config: "SIPOConfig", user_value):
 
 def _joint_env(config: "SIPOConfig", user_value):
     """With ``pbt_members``: :class:`~rllib_sipo.algorithm.joint_population.JointPopulationEnv` around the
-    user's env (so M member modules share the run); otherwise the user's env."""
-    return JointPopulationEnv if _pbt_members(config) and user_value is not None else user_value
+    user's env (so M member modules share the run); with ``smerl_latents``:
+    :class:`~rllib_sipo.algorithm.latent_policy.LatentEnv` (the latent appended); otherwise the user's env."""
+    if user_value is None:
+        return user_value
+    if _smerl_latents(config):
+        return LatentEnv
+    return JointPopulationEnv if _pbt_members(config) else user_value
 
 
 def _joint_env_config(config: "SIPOConfig", user_value):
-    """With ``pbt_members``: the user's env_config plus the env to wrap (read by ``JointPopulationEnv``)."""
+    """With ``pbt_members``: the user's env_config plus the env to wrap (read by ``JointPopulationEnv``); with
+    ``smerl_latents``: plus the env, M and the fixed latent of a copy that plays one member (``LatentEnv``)."""
     env = config.user_setting("env")
-    if not _pbt_members(config) or env is None:
+    if env is None:
+        return user_value
+    if _smerl_latents(config):
+        return latent_env_config(env, user_value, _smerl_latents(config), config.__dict__.get(_ROLLOUT_MEMBER))
+    if not _pbt_members(config):
         return user_value
     return {**dict(user_value or {}), INNER_ENV_KEY: env}
 
@@ -241,6 +258,8 @@ class SIPOConfig(PPOConfig):
         archive_max_states: Optional[int] = NotProvided,
         shared_policy: Optional[str] = NotProvided,
         pbt_members: int = NotProvided,
+        smerl_latents: int = NotProvided,
+        smerl_return_threshold: Optional[float] = NotProvided,
         recurrent_layer: Optional[str] = NotProvided,
         **kwargs,
     ) -> "SIPOConfig":
@@ -391,6 +410,17 @@ class SIPOConfig(PPOConfig):
                 and WD critics; rllib_sipo.algorithm.joint_population). No archives; delta and alpha
                 numbers; feature_bounds or feature_normalization="none". Give the run M x a policy's
                 IL env steps (the population driver does) for IL's total budget.
+            smerl_latents: 0 = not SMERL. M >= 2 = the SMERL baseline (Kumar et al. 2020; App. D.3), with
+                diversity_measure "smerl" (``method: smerl``): one policy conditioned on a one-hot latent z
+                of M values appended to the observation (drawn per episode; rllib_sipo.algorithm.latent_policy),
+                a discriminator q(z | s) on the diversity features (2 layers of 64, Adam at lr), and the
+                intrinsic reward alpha * log q(z | s) (alpha 0.1) on one extra value head, paid only to
+                episodes whose task return reaches smerl_return_threshold. Each latent is one policy of the
+                population (archives, evaluation); train_batch_size_per_learner is M x the user's, and the
+                driver gives the run M x a policy's env steps. diversity_features must exclude the latent.
+            smerl_return_threshold: SMERL only, required: the task return an episode must reach for its
+                intrinsic reward to be paid (App. D.3: 0.9 x the task's success return, e.g. 0.9 on
+                Navigation2D).
             recurrent_layer: None = the encoder RLlib's ``model_config`` asks for (an MLP by default);
                 "gru" = the paper's recurrent policy and critic (App. D.2: a GRU encoder), "lstm" = an LSTM.
                 Sets ``model_config`` ``use_lstm=True`` (its ``lstm_cell_size``, ``max_seq_len`` apply).
@@ -486,7 +516,7 @@ class SIPOConfig(PPOConfig):
         """RLlib's, times M with ``pbt_members = M``: each member then trains on about the user's batch per
         iteration (IL's per-policy batch), so an iteration takes one IL iteration's steps per member."""
         value = PPOConfig.train_batch_size_per_learner.fget(self)
-        members = _pbt_members(self)
+        members = _pbt_members(self) or _smerl_latents(self)
         return value * members if members and isinstance(value, int) else value
 
     @train_batch_size_per_learner.setter
@@ -496,6 +526,8 @@ class SIPOConfig(PPOConfig):
     @property
     def num_archives(self) -> int:
         """K, the constraints (archive heads) of each module: the archives, or with PBT the other M - 1 members."""
+        if _smerl_latents(self):
+            return 1  # SMERL's one intrinsic head, log q(z | s)
         members = _pbt_members(self)
         return members - 1 if members else len(self.archives)
 
@@ -511,6 +543,7 @@ class SIPOConfig(PPOConfig):
         return (
             not self.archives
             and not _pbt_members(self)
+            and not _smerl_latents(self)
             and self.feature_normalization == "minmax"
             and self.feature_bounds is None
             and getattr(find_reward_source(self.diversity_measure), "scores_states", True)
@@ -544,11 +577,13 @@ class SIPOConfig(PPOConfig):
     def stacked_feature_dim(self) -> int:
         """Dimension of one (stacked) feature vector, from the archives; 0 without archives. With PBT:
         from ``feature_bounds`` if given, else from one reset of the env (cached like the metadata)."""
-        if _pbt_members(self):
+        if _pbt_members(self) or _smerl_latents(self):
             if self.feature_bounds is not None:
                 return len(self.feature_bounds[0])
             user_env = self.user_setting("env")
-            user_env_config = self.user_setting("env_config")
+            user_env_config = {
+                k: v for k, v in (self.user_setting("env_config") or {}).items() if not str(k).startswith("_sipo_")
+            }
             key = (repr(user_env), repr(sorted((user_env_config or {}).items())), repr(self.diversity_features))
             key = key + (self.state_stack,)
             cached = self.__dict__.get(_FEATURE_DIM_CACHE)
@@ -577,6 +612,7 @@ class SIPOConfig(PPOConfig):
             C.MODEL_FEATURE_DIM: self.stacked_feature_dim() if self.num_archives else 0,
             C.MODEL_USE_WD: source is not None and source.uses_critics(self),
             C.MODEL_WD_HIDDEN: tuple(self.wd_critic_hidden),
+            C.MODEL_SMERL_LATENTS: _smerl_latents(self),
             **({"use_lstm": True, C.MODEL_RECURRENT_LAYER: self.recurrent_layer} if self.recurrent_layer else {}),
         }
 

@@ -111,6 +111,14 @@ METHODS: Dict[str, Method] = {
             needs=("delta",),
         ),
         Method(
+            "smerl",
+            "SMERL",
+            "Kumar et al. 2020; App. D.3: one latent-conditioned policy, alpha log q(z | s) above a return threshold",
+            defines={"diversity_measure": "smerl"},
+            defaults={"alpha": 0.1},
+            needs=("smerl_latents", "smerl_return_threshold"),
+        ),
+        Method(
             "pbt",
             "PBT",
             "Eq. 1, Sec. 4.1, Tables 1 and 5: the M policies trained jointly",
@@ -168,6 +176,8 @@ def method_of(config: Mapping[str, Any]) -> str:
     measure = config.get("diversity_measure", "rbf")
     if config.get("pbt_members"):
         return "pbt"
+    if measure == "smerl":
+        return "smerl"
     if config.get("alpha") in (0, 0.0):
         return "ppo"
     if measure == "mmd":

@@ -3,7 +3,8 @@
 * ``"rbf"``: :class:`RBFSource` (module ``sipo_rbf``), SIPO-RBF, Sec. 5.2, Eq. 7;
 * ``"wd"``: :class:`WDSource` (``sipo_wd``), SIPO-WD, Sec. 5.2, Eq. 8;
 * ``"ce"``: :class:`ActionNoveltySource` (``ce``), the CE ablation (Sec. 6.3) and RSPO's novelty (App. D.3);
-* ``"mmd"``: :class:`DIPGSource` (``dipg``), DIPG (App. D.3).
+* ``"mmd"``: :class:`DIPGSource` (``dipg``), DIPG (App. D.3);
+* ``"smerl"``: :class:`SMERLSource` (``smerl``), SMERL's ``log q(z | s)`` (Kumar et al. 2020, App. D.3).
 
 :func:`build_reward_source` picks the source from the config when the learner is built; the
 ``IntrinsicRewards`` connector piece then calls it for every batch, and the driver reads the class's
@@ -22,11 +23,12 @@ from rllib_sipo.algorithm.reward_sources.ce import ActionNoveltySource
 from rllib_sipo.algorithm.reward_sources.dipg import DIPGSource, mmd2_over_learners
 from rllib_sipo.algorithm.reward_sources.sipo_rbf import RBFSource
 from rllib_sipo.algorithm.reward_sources.sipo_wd import WDSource
+from rllib_sipo.algorithm.reward_sources.smerl import SMERLSource
 from rllib_sipo.algorithm.reward_sources.switching import RewardSwitch, build_reward_switch, reward_switch_class
 
 #: ``diversity_measure`` -> its source class (the values of ``rllib_sipo.algorithm.settings.DIVERSITY_MEASURES``).
 REWARD_SOURCES: Dict[str, Type[RewardSource]] = {
-    source.measure: source for source in (RBFSource, WDSource, ActionNoveltySource, DIPGSource)
+    source.measure: source for source in (RBFSource, WDSource, ActionNoveltySource, DIPGSource, SMERLSource)
 }
 
 
@@ -69,6 +71,7 @@ __all__ = [
     "RBFSource",
     "RewardSource",
     "RewardSwitch",
+    "SMERLSource",
     "SourceInput",
     "StateArchiveSource",
     "WDSource",
