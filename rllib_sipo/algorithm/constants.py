@@ -43,10 +43,13 @@ CLOSEST_ARCHIVE_COUNT = "sipo_closest_archive_count"  # per archive
 FEATURE_RANGE_LOW = "sipo_visited_low"
 FEATURE_RANGE_HIGH = "sipo_visited_high"
 FEATURE_RANGE_MODULE = "sipo_visited_states"
-# diversity_measure="smerl" (SMERL): the discriminator's cross-entropy on the minibatch's scored states and the
-# share of them whose most likely latent is their own (chance: 1 / smerl_latents); mean over minibatches.
+# diversity_measure="smerl" (SMERL): the discriminator's cross-entropy and accuracy on the last minibatch's
+# scored states it trained on (window 1), and (reduce="sum") the batch's scored states it assigned to their own
+# latent before training on them, out of all of them.
 SMERL_DISCRIMINATOR_LOSS = "sipo_smerl_discriminator_loss"
 SMERL_DISCRIMINATOR_ACCURACY = "sipo_smerl_discriminator_accuracy"
+SMERL_NUM_CORRECT = "sipo_smerl_num_correct"
+SMERL_NUM_JUDGED = "sipo_smerl_num_judged"
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"

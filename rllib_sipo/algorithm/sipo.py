@@ -414,7 +414,7 @@ class SIPOConfig(PPOConfig):
                 diversity_measure "smerl" (``method: smerl``): one policy conditioned on a one-hot latent z
                 of M values appended to the observation (drawn per episode; rllib_sipo.algorithm.latent_policy),
                 a discriminator q(z | s) on the diversity features (2 layers of 64, Adam at lr), and the
-                intrinsic reward alpha * log q(z | s) (alpha 0.1) on one extra value head, paid only to
+                intrinsic reward alpha * (log q(z | s) + log M) (alpha 0.1; + log M = -log p(z), as DIAYN and the authors' code) on one extra value head, paid only to
                 episodes whose task return reaches smerl_return_threshold. Each latent is one policy of the
                 population (archives, evaluation); train_batch_size_per_learner is M x the user's, and the
                 driver gives the run M x a policy's env steps. diversity_features must exclude the latent.

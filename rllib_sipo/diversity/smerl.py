@@ -4,9 +4,12 @@ Pure torch, no Ray; unit-tested in ``tests/diversity/test_smerl.py``.
 
 SMERL trains one policy ``pi(a | s, z)`` conditioned on a one-hot latent ``z`` of ``M`` values, and a
 discriminator ``q(z | s)`` that guesses the latent from a visited state. The policy's intrinsic reward is
-``alpha * log q(z | s)`` (the DIAYN lower bound of the mutual information ``I(S; Z)``, up to the constant
-``log p(z)``), paid only to the episodes whose task return reaches a threshold (SMERL's "structured"
-max-ent: diversity among near-optimal policies). App. D.3: the discriminator is a feed-forward network of
+``alpha * (log q(z | s) - log p(z))`` with the uniform ``p(z) = 1 / M`` (DIAYN's lower bound of the mutual
+information ``I(S; Z)``; the authors' code adds the same ``log M``), paid only to the episodes whose task
+return reaches a threshold (SMERL's "structured" max-ent: diversity among near-optimal policies). The
+constant matters under the threshold: without it every paid reward would be negative, so reaching the goal
+would cost a successful episode what a failed one never pays; with it a state pays when the discriminator
+tells its latent better than chance. App. D.3: the discriminator is a feed-forward network of
 2 layers of 64 units on SIPO-WD's input (the diversity features), trained at the critic's learning rate;
 alpha is 0.1 and the threshold is 0.9 x the task's success return.
 
@@ -17,6 +20,7 @@ states and latents; :func:`discriminator_loss` is its cross-entropy on them (wha
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -66,9 +70,11 @@ def _check_latents(latents: Tensor, num_latents: int) -> Tensor:
 
 
 def smerl_intrinsic_reward(discriminator: LatentDiscriminator, states: Tensor, latents: Tensor) -> Tensor:
-    """``log q(z_n | s_n)`` ``(N,)``: SMERL's reward before ``alpha`` and the return threshold (always <= 0)."""
+    """``log q(z_n | s_n) + log M`` ``(N,)``: SMERL's reward before ``alpha`` and the return threshold (at most
+    ``log M``; positive where the discriminator assigns the state's own latent more than chance, ``1 / M``)."""
     latents = _check_latents(latents, discriminator.num_latents).to(states.device)
-    return discriminator.log_probs(states).gather(-1, latents[:, None])[:, 0]
+    log_q = discriminator.log_probs(states).gather(-1, latents[:, None])[:, 0]
+    return log_q + math.log(discriminator.num_latents)
 
 
 def discriminator_loss(discriminator: LatentDiscriminator, states: Tensor, latents: Tensor) -> Tensor:
