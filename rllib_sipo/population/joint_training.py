@@ -14,6 +14,11 @@ directory looks like an iterative one (``population.json`` with M policy records
   Together with ``train_batch_size_per_learner`` scaled by M (SIPOConfig), each member sees IL's
   per-policy batch per iteration and IL's per-policy iterations.
 
+SMERL (``smerl_latents = M``, :mod:`rllib_sipo.algorithm.latent_policy`) takes the same path: its one
+latent-conditioned policy trains in policy 1's trial (M x the per-policy env steps, its batch M x the user's),
+and policy ``k`` is latent ``k - 1``: its record's ``member`` (``member_<k>``) makes its archive and its
+evaluation roll out the one module with ``z = k - 1`` fixed.
+
 Resume: as for IL; an interrupted joint trial resumes from its latest checkpoint, and members whose
 archive is recorded are skipped. :class:`JointTraining` is the strategy the loop calls for it.
 """
@@ -50,11 +55,18 @@ SHARED_TRAINING_KEYS = (
     M.ARCHIVES_USED,
 )
 PBT_MEMBERS = "pbt_members"
+SMERL_LATENTS = "smerl_latents"
+
+
+def joint_key(config) -> str:
+    """The setting that makes ``config`` a joint run: ``smerl_latents`` where it is set, else ``pbt_members``."""
+    return SMERL_LATENTS if config_to_dict(config).get(SMERL_LATENTS) else PBT_MEMBERS
 
 
 def is_joint(config) -> bool:
-    """Whether ``config`` (a SIPOConfig or a dict) asks for PBT (``pbt_members >= 2``)."""
-    members = config_to_dict(config).get(PBT_MEMBERS) or 0
+    """Whether ``config`` (a SIPOConfig or a dict) trains its policies in one trial: PBT (``pbt_members >= 2``)
+    or SMERL (``smerl_latents >= 2``)."""
+    members = config_to_dict(config).get(joint_key(config)) or 0
     return isinstance(members, int) and not isinstance(members, bool) and members >= 2
 
 
@@ -64,12 +76,14 @@ def joint_stop(stop: Mapping[str, Any], members: int) -> Dict[str, Any]:
 
 
 def check_members(config, num_policies: int) -> int:
-    """PBT's members are the population's policies: ``pbt_members`` must equal ``num_policies``."""
-    members = config_to_dict(config).get(PBT_MEMBERS)
+    """PBT's members (SMERL's latents) are the population's policies: ``pbt_members`` (``smerl_latents``) must
+    equal ``num_policies``."""
+    key = joint_key(config)
+    members = config_to_dict(config).get(key)
     if members != num_policies:
         raise ExperimentSpecError(
-            f"pbt_members={members!r} trains {members} policies jointly, but num_policies={num_policies}. "
-            f"Fix: set num_policies to {members} (sipo.num_policies in YAML), or pbt_members to {num_policies}."
+            f"{key}={members!r} trains {members} policies jointly, but num_policies={num_policies}. "
+            f"Fix: set num_policies to {members} (sipo.num_policies in YAML), or {key} to {num_policies}."
         )
     return members
 

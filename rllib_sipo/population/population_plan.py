@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Mapping
 
+from rllib_sipo.algorithm.settings import CONSTRAINED_MEASURES
 from rllib_sipo.baselines.methods import MethodError, expand_method
 from rllib_sipo.diversity.calibration import AUTO
 from rllib_sipo.population import calibration as CAL
@@ -81,8 +82,8 @@ def plan_population(config, stop, settings: SIPOPopulationSettings) -> Populatio
         )
     settings.validate()
     stop = validate_stop(stop, custom_metrics=any(base_config.get(k) for k in X.CALLBACK_KEYS))
-    # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive: it has no threshold.
-    thresholded = base_config.get("diversity_measure") != "mmd"
+    # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive, SMERL ("smerl") log q(z | s): no threshold.
+    thresholded = base_config.get("diversity_measure", "rbf") in CONSTRAINED_MEASURES
     if num_policies >= 2 and thresholded and base_config.get(X.CONFIG_DELTA) is None:
         raise ExperimentSpecError(
             f"delta is not set, but num_policies={num_policies} means policies 2..{num_policies} train under "
