@@ -32,7 +32,7 @@ BAD_SETTINGS = [
     (
         {"diversity_measure": "kl"},
         "diversity_measure='kl'",
-        r"one of \['rbf', 'wd', 'ce', 'mmd'\]",
+        r"one of \['rbf', 'wd', 'ce', 'mmd', 'smerl'\]",
         "set diversity_measure",
     ),
     (
@@ -398,6 +398,14 @@ def test_validate_reads_each_archive_footer_once(two_archives, monkeypatch):
 EDGE = st.sampled_from([-1, -1.0, 0, 0.0, 1, 1.0, 1e12, -1e12])
 PAPER = {"rbf_reward_form": "paper"}
 WD_CRITIC = {"diversity_measure": "wd"}  # the WD critic's settings act only with it (wd_estimator: critic, the default)
+#: What SMERL needs beside its own settings (tests/algorithm/test_smerl.py tests its refusals).
+SMERL_COMPANIONS = {
+    "diversity_measure": "smerl",
+    "smerl_latents": 3,
+    "smerl_return_threshold": 0.9,
+    "diversity_features": [0, 1],
+    "feature_normalization": "none",
+}
 VALUES = {
     "diversity_measure": st.sampled_from(["rbf", "wd", "ce", "mmd"]).map(lambda v: ({"diversity_measure": v}, {})),
     "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
@@ -482,6 +490,10 @@ VALUES = {
     "shared_policy": st.one_of(st.none(), st.text(min_size=1, max_size=10)).map(lambda v: ({"shared_policy": v}, {})),
     "pbt_members": st.one_of(st.just(0), st.integers(2, 64)).map(
         lambda v: ({"pbt_members": v}, {"delta": 1.0, "feature_normalization": "none"})
+    ),
+    "smerl_latents": st.integers(2, 64).map(lambda v: ({"smerl_latents": v}, SMERL_COMPANIONS)),
+    "smerl_return_threshold": st.floats(-1e12, 1e12).map(
+        lambda v: ({"smerl_return_threshold": v}, {**SMERL_COMPANIONS, "smerl_return_threshold": None})
     ),
     "recurrent_layer": st.sampled_from([None, "gru", "lstm"]).map(lambda v: ({"recurrent_layer": v}, {})),
 }

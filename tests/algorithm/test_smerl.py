@@ -156,7 +156,9 @@ def test_complete_episodes_above_the_threshold_get_log_q_plus_log_m_and_the_othe
                 paid_episodes += 1
         steps = sum(len(e) for e in episodes)  # before the pipeline adds its artificial step to each
         metrics = MetricsLogger()
-        learner._learner_connector(rl_module=learner.module, batch={}, episodes=episodes, shared_data={}, metrics=metrics)
+        learner._learner_connector(
+            rl_module=learner.module, batch={}, episodes=episodes, shared_data={}, metrics=metrics
+        )
         assert metrics.peek(("default_policy", C.NUM_COMPLETE_EPISODES)) == len(episodes)
         logged = metrics.peek(("default_policy", C.per_archive_key(C.DIVERSITY_SUM, 1)))
         assert 0 < paid_episodes < len(episodes) and logged == pytest.approx(expected, rel=1e-4, abs=1e-4)

@@ -31,7 +31,10 @@ BAD_INPUTS = [
     ({"multiplier_max": -1.0}, "multiplier_max=-1.0 is invalid"),
     ({"multiplier_lr": -0.5}, "multiplier_lr=-0.5 is invalid"),
     ({"multiplier_max": 0}, "for unconstrained policies set alpha=0"),
-    ({"diversity_measure": "kl"}, "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd', 'ce', 'mmd']"),
+    (
+        {"diversity_measure": "kl"},
+        "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd', 'ce', 'mmd', 'smerl']",
+    ),
     ({"state_stack": 0}, "state_stack=0 is invalid: it must be an int >= 1"),
     ({"state_stack": 2.0}, "state_stack=2.0 is invalid: it must be an int >= 1"),
     ({"multiplier_warmup_iters": 1.5}, "multiplier_warmup_iters=1.5 is invalid"),
