@@ -8,7 +8,8 @@ tuned example and an overlay of config values on it. A method whose tuned exampl
 not exist on a checkout is listed as pending and skipped; it runs as soon as its YAML and
 settings exist. PBT (``pbt_members``) goes through the same
 driver, which trains its M policies jointly in one trial (M x the per-policy budget, so the same total
-env steps) and archives each member (:class:`~rllib_sipo.population.joint_training.JointTraining`).
+env steps) and archives each member (:class:`~rllib_sipo.population.joint_training.JointTraining`); so does
+SMERL (``smerl_latents``), whose one latent-conditioned policy is archived once per latent.
 
 Tasks (:data:`TASKS`):
 
@@ -123,6 +124,20 @@ RSPO_KEY_NAMES = (
 RSPO_KEYS = {name: load_example(NAV_RSPO).config[name] for name in RSPO_KEY_NAMES}
 RSPO_COOPERATIVE_DELTA = 1.65  # 1.3 x D_1 = 1.27, policy 2's first iteration, 8000-step run of seed 0
 
+
+def smerl_overlay(example: str, **smerl: Any) -> Dict[str, Any]:
+    """SMERL (App. D.3) on a SIPO example: its settings, and each setting SMERL would ignore (the constraint's,
+    the multipliers', the WD critic's) back at its default, so the PPO settings, features and budget stay the
+    example's. alpha 0.1 and the return threshold are App. D.3's; M is the population's (run_population)."""
+    from rllib_sipo.algorithm.settings import SMERL_IGNORED, SIPOSettings
+
+    config = load_example(example).config
+    defaults = SIPOSettings()
+    reset = {k: getattr(defaults, k) for k in config if k in SMERL_IGNORED or k.startswith("wd_")}
+    reset.update(delta=None, gym_env_vectorize_mode="sync")  # SMERL wraps each env copy (no vector entry point)
+    return {**reset, "diversity_measure": "smerl", "alpha": 0.1, **smerl}
+
+
 #: The methods, by command-line name. Overlays on the cooperative task map each navigation variant onto the
 #: cooperative SIPO-WD example (its ``delta``/``alpha`` are on auto, see its header); nothing was tuned per method.
 METHODS: Dict[str, Method] = {
@@ -196,6 +211,15 @@ METHODS: Dict[str, Method] = {
             # the authors' repository): App. B.6's 1.3 x D_1, as navigation's, with D_1 measured at policy 2's
             # first iteration in an 8000-step run of this source (README, "Baselines and ablations compared").
             "cooperative": Source(COOP_WD, {**RSPO_KEYS, "delta": RSPO_COOPERATIVE_DELTA}),
+        },
+    ),
+    "smerl": Method(
+        "SMERL",
+        "Kumar et al. 2020; App. D.3 (alpha 0.1, threshold 0.9 x the success return)",
+        {
+            # SIPO-WD's navigation settings; a landmark pays 1, so the threshold is 0.9. smerl_latents is the
+            # population's size (run_population); the driver trains the one policy for M x the per-policy steps.
+            "navigation": Source(NAV_WD, smerl_overlay(NAV_WD, smerl_latents=4, smerl_return_threshold=0.9)),
         },
     ),
     "pbt": Method(
@@ -284,6 +308,8 @@ def run_population(
     policies = num_policies or default_policies
     if config.get("pbt_members"):  # PBT trains all the population's policies as members of one run
         config["pbt_members"] = policies
+    if config.get("smerl_latents"):  # SMERL: one latent per policy of the population
+        config["smerl_latents"] = policies
     run_dir = out / task / method / f"seed{seed}"
     start = time.time()
     # Every method runs the paper's Algorithm 1: the SIPO-WD examples' restart_infeasible is not passed on

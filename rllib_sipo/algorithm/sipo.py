@@ -700,6 +700,12 @@ class SIPOConfig(PPOConfig):
                 f"pbt_members={self.pbt_members}: PBT runs the env as a multi-agent env, which RLlib vectorizes "
                 "itself. Fix: drop gym_env_vectorize_mode (or set it to 'sync')."
             )
+        if _smerl_latents(self) and mode == "vector_entry_point":
+            self._value_error(
+                f"SIPOConfig: gym_env_vectorize_mode={self.gym_env_vectorize_mode!r} cannot be used with "
+                f"smerl_latents={self.smerl_latents}: SMERL wraps each env copy to append its latent, and the env's "
+                "vector entry point builds unwrapped copies. Fix: drop gym_env_vectorize_mode (or set it to 'sync')."
+            )
 
     def _validate_archives(self) -> None:
         metas = self.archive_metadata()

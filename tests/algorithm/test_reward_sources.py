@@ -82,7 +82,9 @@ def test_the_registry_has_one_source_per_measure_the_settings_accept():
 
 @pytest.mark.parametrize("measure", ["dvd", "RBF", None, 3])
 def test_an_unknown_measure_is_refused_with_the_choices(measure):
-    with pytest.raises(ValueError, match=r"has no intrinsic reward source: choose one of \['ce', 'mmd', 'rbf', 'wd'\]"):
+    with pytest.raises(
+        ValueError, match=r"has no intrinsic reward source: choose one of \['ce', 'mmd', 'rbf', 'smerl', 'wd'\]"
+    ):
         reward_source_class(measure)
 
 
