@@ -277,10 +277,10 @@ def population_table(manifest: Mapping[str, Any]) -> str:
 def population_verdict(manifest: Mapping[str, Any]) -> Optional[str]:
     """One line: how many finished policies differ from every policy before them by SIPO's own measure
     (their final ``D_j >= delta`` against every earlier archive; policy 1 is the first strategy), and which
-    did not. None before two policies finished, or without a threshold (DIPG)."""
+    did not. None before two policies finished, or without a threshold (DIPG, SMERL)."""
     finished = [r for r in manifest.get(M.POLICIES, []) if r.get(M.STATUS) == M.STATUS_FINISHED]
     later = [r for r in finished if r.get(M.POLICY, 0) >= 2]
-    if len(finished) < 2 or not later or (later[0].get(M.CONFIG) or {}).get("diversity_measure") == "mmd":
+    if len(finished) < 2 or not later or (later[0].get(M.CONFIG) or {}).get("diversity_measure") in ("mmd", "smerl"):
         return None
     distinct, close = 1 if any(r.get(M.POLICY) == 1 for r in finished) else 0, []
     for record in later:

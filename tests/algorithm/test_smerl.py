@@ -31,6 +31,7 @@ from rllib_sipo.archives.format import read_archive
 from rllib_sipo.baselines.methods import MethodError, method_config, method_of, method_settings
 from rllib_sipo.envs.registration import register_envs
 from rllib_sipo.population import manifest as M
+from rllib_sipo.population import progress
 from rllib_sipo.population.driver import train_population
 from tests.tiny import NAV_ENV_CONFIG, TINY, tiny_config
 
@@ -208,6 +209,8 @@ def test_population_driver_writes_one_archive_per_latent_and_resumes_after_a_kil
         # Every state of archive k was played with latent k - 1, and its features are the position only.
         assert (observations[:, -2:].argmax(axis=1) == k - 1).all() and archive.features.shape[1] == 2
     checksums = [r[M.ARCHIVE_CHECKSUM] for r in records]
+    table = progress.population_table(result.manifest)
+    assert "method: SMERL" in table and "verdict" not in table  # no delta to judge the latents by
 
     # A kill after policy 1's archive: policy 2 trained (the joint trial) but its archive not recorded.
     manifest_path = os.path.join(run_dir, "population.json")
