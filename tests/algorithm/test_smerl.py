@@ -228,3 +228,34 @@ def test_population_driver_writes_one_archive_per_latent_and_resumes_after_a_kil
     archive = read_archive(os.path.join(run_dir, records[1][M.ARCHIVE_PATH]))
     observations = np.stack(archive.table.column("observation").to_pylist())
     assert (observations[:, -2:].argmax(axis=1) == 1).all()  # collected again with latent 1
+
+
+@pytest.mark.slow
+def test_the_cli_resumes_a_smerl_run_killed_mid_training(tmp_path):
+    """A real SIGKILL of ``rllib-sipo train file`` during the joint trial, then the same command again."""
+    import glob
+    import subprocess
+
+    from tests.test_cli import REPO, TIMEOUT_S, cli_command, kill_when, load_manifest, write_experiment
+
+    config = {k: v for k, v in DRIVER.items() if k != "env"}
+    path = write_experiment(tmp_path, name="smerl", stop=1000, num_policies=2, checkpoint_frequency=1, config=config)
+    run_dir = str(tmp_path / "out" / "smerl")
+    command = cli_command("train", "file", path, "--storage-path", str(tmp_path / "out"), "--num-cpus", "2")
+
+    def has_checkpoints():
+        return bool(glob.glob(os.path.join(run_dir, M.policy_dir(1), "SIPO_*", "checkpoint_000001")))
+
+    assert kill_when(command, has_checkpoints, log_path=str(tmp_path / "first.log")), "the run ended before the kill"
+    assert load_manifest(run_dir)[M.POLICIES][0][M.STATUS] == M.STATUS_RUNNING
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    records = load_manifest(run_dir)[M.POLICIES]
+    assert [r[M.STATUS] for r in records] == [M.STATUS_FINISHED] * 2
+    events = [e[M.EVENT_NAME] for e in records[0][M.EVENTS]]
+    assert events[1] in (M.EVENT_RESUMED, M.EVENT_RESTARTED) and records[0][M.ATTEMPTS] == 2, events
+    assert records[0][M.ENV_STEPS] >= 1000  # policy 1's share of the joint trial's 2 x 1000 steps
+    for k, record in enumerate(records, start=1):
+        archive = read_archive(os.path.join(run_dir, record[M.ARCHIVE_PATH]))
+        observations = np.stack(archive.table.column("observation").to_pylist())
+        assert (observations[:, -2:].argmax(axis=1) == k - 1).all()
