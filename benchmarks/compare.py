@@ -59,6 +59,7 @@ import pandas as pd
 
 import rllib_sipo  # noqa: F401
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettingsError, check_settings
+from rllib_sipo.baselines.methods import expand_method
 from rllib_sipo.envs import Navigation2D
 from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts
 from rllib_sipo.population import manifest as M
@@ -123,19 +124,6 @@ RSPO_KEY_NAMES = (
 )
 RSPO_KEYS = {name: load_example(NAV_RSPO).config[name] for name in RSPO_KEY_NAMES}
 RSPO_COOPERATIVE_DELTA = 1.65  # 1.3 x D_1 = 1.27, policy 2's first iteration, 8000-step run of seed 0
-
-
-def smerl_overlay(example: str, **smerl: Any) -> Dict[str, Any]:
-    """SMERL (App. D.3) on a SIPO example: its settings, and each setting SMERL would ignore (the constraint's,
-    the multipliers', the WD critic's) back at its default, so the PPO settings, features and budget stay the
-    example's. alpha 0.1 and the return threshold are App. D.3's; M is the population's (run_population)."""
-    from rllib_sipo.algorithm.settings import SMERL_IGNORED, SIPOSettings
-
-    config = load_example(example).config
-    defaults = SIPOSettings()
-    reset = {k: getattr(defaults, k) for k in config if k in SMERL_IGNORED or k.startswith("wd_")}
-    reset.update(delta=None, gym_env_vectorize_mode="sync")  # SMERL wraps each env copy (no vector entry point)
-    return {**reset, "diversity_measure": "smerl", "alpha": 0.1, **smerl}
 
 
 #: The methods, by command-line name. Overlays on the cooperative task map each navigation variant onto the
@@ -217,9 +205,9 @@ METHODS: Dict[str, Method] = {
         "SMERL",
         "Kumar et al. 2020; App. D.3 (alpha 0.1, threshold 0.9 x the success return)",
         {
-            # SIPO-WD's navigation settings; a landmark pays 1, so the threshold is 0.9. smerl_latents is the
-            # population's size (run_population); the driver trains the one policy for M x the per-policy steps.
-            "navigation": Source(NAV_WD, smerl_overlay(NAV_WD, smerl_latents=4, smerl_return_threshold=0.9)),
+            # SIPO-WD's navigation settings (its header); smerl_latents is set to the population's size
+            # (run_population); the driver trains the one policy for M x the per-policy steps.
+            "navigation": Source("navigation_4_smerl.yaml"),
         },
     ),
     "pbt": Method(
@@ -251,6 +239,7 @@ def pending_reason(method: str, task: str) -> Optional[str]:
     if not (EXAMPLES / source.example).is_file():
         return f"tuned_examples/{source.example} does not exist yet"
     config, _, _ = method_spec(method, task)
+    config = expand_method(config)  # "method: smerl" in the example -> its settings
     sipo_values = {k: v for k, v in config.items() if k in SIPO_SETTING_NAMES}
     try:
         check_settings(sipo_values)

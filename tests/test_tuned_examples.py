@@ -25,6 +25,7 @@ def test_there_are_examples_for_every_env():
         "navigation_4_fixl.yaml",
         "navigation_4_filter.yaml",
         "navigation_4_dipg.yaml",
+        "navigation_4_smerl.yaml",
     ):
         assert expected in names
 
@@ -39,4 +40,4 @@ def test_example_builds_a_valid_config(path):
         return  # a sweep: its samples are validated by the sweep tests
     config = build_sipo_config(spec.config)
     config.validate()
-    assert config.delta is not None or config.diversity_measure == "mmd"  # DIPG has no threshold
+    assert config.delta is not None or config.diversity_measure in ("mmd", "smerl")  # DIPG, SMERL: no threshold

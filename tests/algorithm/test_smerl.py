@@ -259,3 +259,26 @@ def test_the_cli_resumes_a_smerl_run_killed_mid_training(tmp_path):
         archive = read_archive(os.path.join(run_dir, record[M.ARCHIVE_PATH]))
         observations = np.stack(archive.table.column("observation").to_pylist())
         assert (observations[:, -2:].argmax(axis=1) == k - 1).all()
+
+
+@pytest.mark.slow
+def test_every_latent_reaches_a_landmark_with_the_papers_alpha_and_threshold(ray_session, tmp_path):
+    """App. D.3's SMERL (alpha 0.1, threshold 0.9 x the landmark's reward) on the tiny navigation task: after
+    training, each latent's own rollouts (z fixed, as its archive) end on a landmark in most episodes."""
+    from rllib_sipo.algorithm.collect import collect_archive
+
+    algo = smerl_config(intrinsic_reward_at="episode_end").training(lr=1e-3).build_algo()
+    try:
+        for _ in range(45):  # measured: every latent >= 0.9 at iterations 40 and 45 (seed 7)
+            algo.train()
+        for k in range(1, LATENTS + 1):
+            path = str(tmp_path / f"archive_{k}.parquet")
+            collect_archive(algo, path, num_episodes=20, policy_index=k, member=k, explore=True)
+            table = read_archive(path).table
+            last = np.asarray(table.column("is_last").to_pylist())
+            returns = np.asarray(table.column("episode_return").to_pylist())[last]
+            observations = np.stack(table.column("observation").to_pylist())
+            assert (observations[:, -LATENTS:].argmax(axis=1) == k - 1).all()
+            assert np.mean(returns >= THRESHOLD) >= 0.75, (k, returns)
+    finally:
+        algo.stop()
