@@ -185,6 +185,40 @@ def test_training_raises_the_discriminators_accuracy_above_chance(ray_session):
         algo.stop()
 
 
+def test_the_discriminator_and_its_optimizer_survive_a_checkpoint(ray_session, tmp_path):
+    import torch
+    from ray.rllib.algorithms.algorithm import Algorithm
+
+    def state(algo):
+        learner = algo.learner_group._learner
+        module = learner.module["default_policy"].unwrapped()
+        weights = {k: v.clone() for k, v in module.state_dict().items() if k.startswith(C.MODULE_SMERL_DISCRIMINATOR)}
+        return weights, learner.get_optimizer("default_policy", C.SMERL_OPTIMIZER_NAME).state_dict()
+
+    algo = smerl_config().build_algo()
+    try:
+        initial, _ = state(algo)
+        algo.train()
+        weights, optimizer = state(algo)
+        checkpoint = algo.save_to_path(str(tmp_path / "ckpt"))
+    finally:
+        algo.stop()
+    assert weights and optimizer["state"]  # it exists and it trained
+    assert any(not torch.equal(weights[k], initial[k]) for k in weights)
+    restored = Algorithm.from_checkpoint(checkpoint)
+    try:
+        new_weights, new_optimizer = state(restored)
+        for key, value in weights.items():
+            torch.testing.assert_close(new_weights[key], value, rtol=0, atol=0, msg=key)
+        for param_id, entries in optimizer["state"].items():
+            for name, value in entries.items():
+                torch.testing.assert_close(new_optimizer["state"][param_id][name], value, rtol=0, atol=0)
+        # The env runners' modules are inference-only: no discriminator is shipped to them.
+        assert restored.env_runner.module.smerl_discriminator is None
+    finally:
+        restored.stop()
+
+
 # --- the driver ---------------------------------------------------------------------------------------------
 DRIVER = {
     **{k: v for k, v in TINY.items() if k not in ("delta", "rbf_reward_form")},
