@@ -119,9 +119,12 @@ class PopulationProgress(Callback):
         delta: Optional[float] = None,
         lambda_max: Optional[float] = None,
         joint_members: int = 0,
+        latents: int = 0,
     ):
-        """``joint_members``: PBT's M (``pbt_members``): the trial trains policies 1..M jointly."""
+        """``joint_members``: PBT's M (``pbt_members``): the trial trains policies 1..M jointly; ``latents``:
+        SMERL's M (``smerl_latents``): the trial trains one policy whose M latents are policies 1..M."""
         self.joint_members = joint_members
+        self.latents = latents
         self.policy = policy
         self.num_policies = num_policies
         self.stop = dict(stop)
@@ -140,6 +143,8 @@ class PopulationProgress(Callback):
         what = (
             f"training all {self.joint_members} policies jointly (PBT: each against the other {self.joint_members - 1})"
             if self.joint_members
+            else f"training all {self.latents} policies as the latents of one (SMERL)"
+            if self.latents
             else f"training against {archives} archive(s)"
         )
         self._print(f"{self.label}[policy {self.policy}/{self.num_policies}] {what}; stop at {self._stop_text()}")

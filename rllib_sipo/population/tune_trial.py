@@ -205,6 +205,7 @@ class PolicyTrials:
                     delta=config.delta,
                     lambda_max=config.multiplier_max,
                     joint_members=config.pbt_members,
+                    latents=config.smerl_latents,
                 ),
             )
         run_config = tune.RunConfig(

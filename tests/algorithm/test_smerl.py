@@ -316,3 +316,9 @@ def test_every_latent_reaches_a_landmark_with_the_papers_alpha_and_threshold(ray
             assert np.mean(returns >= THRESHOLD) >= 0.75, (k, returns)
     finally:
         algo.stop()
+
+
+def test_the_progress_line_says_the_trial_trains_every_latent(capsys):
+    line = progress.PopulationProgress(1, 3, {"num_env_steps_sampled_lifetime": 600}, latents=3)
+    line.on_trial_start(0, [], None)
+    assert "[policy 1/3] training all 3 policies as the latents of one (SMERL)" in capsys.readouterr().out
