@@ -228,7 +228,7 @@ DRIVER = {
 }
 
 
-def test_population_driver_writes_one_archive_per_latent_and_resumes_after_a_kill(tmp_path, ray_session):
+def test_population_driver_writes_one_archive_per_latent_and_resumes_after_a_kill(tmp_path, ray_session, monkeypatch):
     run_dir = str(tmp_path / "run")
     stop = {"num_env_steps_sampled_lifetime": 200}
     result = train_population(DRIVER, 2, run_dir, stop, archive_episodes=3, progress_output=False)
@@ -245,6 +245,20 @@ def test_population_driver_writes_one_archive_per_latent_and_resumes_after_a_kil
     checksums = [r[M.ARCHIVE_CHECKSUM] for r in records]
     table = progress.population_table(result.manifest)
     assert "method: SMERL" in table and "verdict" not in table  # no delta to judge the latents by
+    # `evaluate` rolls each policy out with its own latent fixed (the rollouts run in this process).
+    from rllib_sipo.evaluation.rollouts import evaluate_population
+
+    played, reset = [], LatentEnv.reset
+
+    def recording_reset(self, **kwargs):
+        out = reset(self, **kwargs)
+        played.append(self.latent)
+        return out
+
+    monkeypatch.setattr(LatentEnv, "reset", recording_reset)
+    evaluation = evaluate_population(run_dir, episodes=6, policies=[2])
+    assert evaluation.policies == [2] and len(played) >= 6 and set(played) == {1}  # by chance: 2^-6
+    monkeypatch.undo()
 
     # A kill after policy 1's archive: policy 2 trained (the joint trial) but its archive not recorded.
     manifest_path = os.path.join(run_dir, "population.json")
