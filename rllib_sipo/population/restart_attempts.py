@@ -39,8 +39,8 @@ def check_restart_settings(
     where = f"sipo.{X.RESTART_INFEASIBLE}={settings.restart_infeasible}"
     if joint:
         raise ExperimentSpecError(
-            f"{where}: PBT (pbt_members) trains all members in one trial, so one member cannot be restarted. "
-            f"Fix: set sipo.{X.RESTART_INFEASIBLE}: 0 for PBT."
+            f"{where}: PBT (pbt_members) and SMERL (smerl_latents) train all the population's policies in one "
+            f"trial, so one of them cannot be restarted. Fix: set sipo.{X.RESTART_INFEASIBLE}: 0 for PBT and SMERL."
         )
     if not thresholded or base_config.get("constraint_mode") == "filter":
         raise ExperimentSpecError(

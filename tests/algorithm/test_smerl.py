@@ -336,3 +336,20 @@ def test_the_progress_line_says_the_trial_trains_every_latent(capsys):
     line = progress.PopulationProgress(1, 3, {"num_env_steps_sampled_lifetime": 600}, latents=3)
     line.on_trial_start(0, [], None)
     assert "[policy 1/3] training all 3 policies as the latents of one (SMERL)" in capsys.readouterr().out
+
+
+def test_a_population_size_other_than_the_latents_is_refused(tmp_path):
+    from rllib_sipo.population.experiment import ExperimentSpecError
+
+    with pytest.raises(ExperimentSpecError, match=r"smerl_latents=2 trains 2 policies jointly, but num_policies=3"):
+        train_population(DRIVER, 3, str(tmp_path / "run"), {"num_env_steps_sampled_lifetime": 200})
+    assert not (tmp_path / "run").exists()
+
+
+def test_restarts_are_refused_for_smerl(tmp_path):
+    from rllib_sipo.population.experiment import ExperimentSpecError
+
+    with pytest.raises(ExperimentSpecError, match=r"SMERL \(smerl_latents\) train all the population's policies"):
+        train_population(
+            DRIVER, 2, str(tmp_path / "run"), {"num_env_steps_sampled_lifetime": 200}, restart_infeasible=2
+        )
