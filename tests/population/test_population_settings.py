@@ -14,7 +14,7 @@ from rllib_sipo.population.experiment import ExperimentSpecError, SIPOPopulation
 from tests.tiny import TINY
 
 STOP = {"num_env_steps_sampled_lifetime": 400}
-REFUSED = "PBT \\(pbt_members\\) trains all members in one trial"
+REFUSED = "PBT \\(pbt_members\\) and SMERL \\(smerl_latents\\) train all the population's policies in one trial"
 
 
 def test_the_settings_object_and_the_keywords_are_checked_alike():
