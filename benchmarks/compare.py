@@ -8,7 +8,8 @@ tuned example and an overlay of config values on it. A method whose tuned exampl
 not exist on a checkout is listed as pending and skipped; it runs as soon as its YAML and
 settings exist. PBT (``pbt_members``) and DvD (PBT's joint population) go through the same
 driver, which trains its M policies jointly in one trial (M x the per-policy budget, so the same total
-env steps) and archives each member (:class:`~rllib_sipo.population.joint_training.JointTraining`).
+env steps) and archives each member (:class:`~rllib_sipo.population.joint_training.JointTraining`); so does
+SMERL (``smerl_latents``), whose one latent-conditioned policy is archived once per latent.
 
 Tasks (:data:`TASKS`):
 
@@ -59,6 +60,7 @@ import pandas as pd
 
 import rllib_sipo  # noqa: F401
 from rllib_sipo.algorithm.settings import SIPO_SETTING_NAMES, SIPOSettingsError, check_settings
+from rllib_sipo.baselines.methods import expand_method
 from rllib_sipo.envs import Navigation2D
 from rllib_sipo.evaluation.archive_landmarks import archive_landmark_counts
 from rllib_sipo.population import manifest as M
@@ -128,6 +130,7 @@ RSPO_KEY_NAMES = (
 )
 RSPO_KEYS = {name: load_example(NAV_RSPO).config[name] for name in RSPO_KEY_NAMES}
 RSPO_COOPERATIVE_DELTA = 1.65  # 1.3 x D_1 = 1.27, policy 2's first iteration, 8000-step run of seed 0
+
 
 #: The methods, by command-line name. Overlays on the cooperative task map each navigation variant onto the
 #: cooperative SIPO-WD example (its ``delta``/``alpha`` are on auto, see its header); nothing was tuned per method.
@@ -211,6 +214,15 @@ METHODS: Dict[str, Method] = {
         # delta/alpha are on auto, which no joint run can calibrate; a cooperative DvD overlay is not written yet.
         {"navigation": Source("navigation_4_dvd.yaml")},
     ),
+    "smerl": Method(
+        "SMERL",
+        "Kumar et al. 2020; App. D.3 (alpha 0.1, threshold 0.9 x the success return)",
+        {
+            # SIPO-WD's navigation settings (its header); smerl_latents is set to the population's size
+            # (run_population); the driver trains the one policy for M x the per-policy steps.
+            "navigation": Source("navigation_4_smerl.yaml"),
+        },
+    ),
     "pbt": Method(
         "PBT",
         "Eq. 1, Sec. 4.1, Tables 1 and 5",
@@ -240,6 +252,7 @@ def pending_reason(method: str, task: str) -> Optional[str]:
     if not (EXAMPLES / source.example).is_file():
         return f"tuned_examples/{source.example} does not exist yet"
     config, _, _ = method_spec(method, task)
+    config = expand_method(config)  # "method: smerl" in the example -> its settings
     sipo_values = {k: v for k, v in config.items() if k in SIPO_SETTING_NAMES}
     try:
         check_settings(sipo_values)
@@ -297,6 +310,8 @@ def run_population(
     policies = num_policies or default_policies
     if config.get("pbt_members"):  # PBT trains all the population's policies as members of one run
         config["pbt_members"] = policies
+    if config.get("smerl_latents"):  # SMERL: one latent per policy of the population
+        config["smerl_latents"] = policies
     run_dir = out / task / method / f"seed{seed}"
     finished_before = results_record.finished_policies(run_dir)
     start = time.time()

@@ -111,6 +111,8 @@ RUN_HERE = [
     "rllib-sipo train file tuned_examples/navigation_4_ce.yaml",
     "rllib-sipo train file tuned_examples/navigation_4_rspo.yaml",
     "rllib-sipo train file tuned_examples/navigation_4_pbt.yaml",
+    "rllib-sipo train file tuned_examples/navigation_4_dvd.yaml",
+    "rllib-sipo train file tuned_examples/navigation_4_smerl.yaml",
     "rllib-sipo evaluate RUN_DIR [--episodes N] [--explore]",
     "OMP_NUM_THREADS=1 python benchmarks/chaos.py --trials 20 --seed 0",
     "OMP_NUM_THREADS=1 python benchmarks/compare.py --out runs/compare",

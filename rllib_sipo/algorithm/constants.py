@@ -48,6 +48,13 @@ FEATURE_RANGE_MODULE = "sipo_visited_states"
 DVD_LOG_DET_SUM = "sipo_dvd_log_det_sum"
 DVD_BATCH_COUNT = "sipo_dvd_batches"
 DVD_MODULE = "sipo_population"
+# diversity_measure="smerl" (SMERL): the discriminator's cross-entropy and accuracy on the last minibatch's
+# scored states it trained on (window 1), and (reduce="sum") the batch's scored states it assigned to their own
+# latent before training on them, out of all of them.
+SMERL_DISCRIMINATOR_LOSS = "sipo_smerl_discriminator_loss"
+SMERL_DISCRIMINATOR_ACCURACY = "sipo_smerl_discriminator_accuracy"
+SMERL_NUM_CORRECT = "sipo_smerl_num_correct"
+SMERL_NUM_JUDGED = "sipo_smerl_num_judged"
 
 # --- Driver-side result keys (under ``result["sipo"]``). ---------------------------------------------
 RESULTS_KEY = "sipo"
@@ -68,6 +75,7 @@ DVD_FEEDBACK = "dvd_feedback"  # dvd: 1.0 if the population return beat the last
 DVD_LOG_DET = "dvd_log_det"  # dvd: the population's log det K, mean over this iteration's learner batches
 #: Algorithm-state key of DvD's bandit (``SIPO.get_state``): it survives checkpoints and restores.
 DVD_BANDIT_STATE = "sipo_dvd_bandit"
+DISCRIMINATOR_ACCURACY = "discriminator_accuracy"  # smerl: the discriminator's accuracy this iteration
 #: Result names renamed in 0.1.0, ``{new: old}`` (``diversity_j`` was ``D_j``). The old name is still
 #: logged beside the new one for one release (so TensorBoard views and stop criteria keep working), and
 #: readers of result rows take the new name, else the old one (results written before the rename).
@@ -78,6 +86,7 @@ MODULE_LAMBDAS = "sipo_lambdas"
 MODULE_FEATURE_LOW = "sipo_feature_low"
 MODULE_FEATURE_HIGH = "sipo_feature_high"
 MODULE_WD_CRITICS = "sipo_wd_critics"
+MODULE_SMERL_DISCRIMINATOR = "sipo_smerl_discriminator"  # SMERL's q(z | s) (training only)
 MODULE_VALUE_MEAN = "sipo_value_mean"  # EMA of archive-head value targets (value normalization)
 MODULE_VALUE_MEAN_SQ = "sipo_value_mean_sq"
 MODULE_VALUE_DEBIAS = "sipo_value_debias"
@@ -88,9 +97,12 @@ MODEL_FEATURE_DIM = "sipo_feature_dim"
 MODEL_WD_HIDDEN = "sipo_wd_critic_hidden"
 MODEL_USE_WD = "sipo_use_wd_critics"
 MODEL_RECURRENT_LAYER = "sipo_recurrent_layer"
+MODEL_SMERL_LATENTS = "sipo_smerl_latents"  # SMERL's M (0: no discriminator)
 
 #: Optimizer name of the WD critics (one optimizer for all critics of a module).
 WD_OPTIMIZER_NAME = "sipo_wd_critics"
+#: Optimizer name of SMERL's discriminator.
+SMERL_OPTIMIZER_NAME = "sipo_smerl_discriminator"
 
 
 def per_archive_key(name: str, archive_index: int) -> str:
@@ -108,6 +120,6 @@ def per_archive_value(results, name: str, archive_index: int, default=None):
 
 
 # --- Private config attributes. ------------------------------------------------------------------
-#: With ``pbt_members``: the member (1-based) whose rollouts a copied config samples (archive
+#: With ``pbt_members`` (or ``smerl_latents``: latent member - 1): the member (1-based) whose rollouts a copied config samples (archive
 #: collection, evaluation); unset = every member in turn.
 ROLLOUT_MEMBER = "_sipo_rollout_member"

@@ -127,6 +127,14 @@ METHODS: Dict[str, Method] = {
             needs=("pbt_members",),
         ),
         Method(
+            "smerl",
+            "SMERL",
+            "Kumar et al. 2020; App. D.3: one latent-conditioned policy, alpha log q(z | s) above a return threshold",
+            defines={"diversity_measure": "smerl"},
+            defaults={"alpha": 0.1},
+            needs=("smerl_latents", "smerl_return_threshold"),
+        ),
+        Method(
             "pbt",
             "PBT",
             "Eq. 1, Sec. 4.1, Tables 1 and 5: the M policies trained jointly",
@@ -186,6 +194,8 @@ def method_of(config: Mapping[str, Any]) -> str:
         return "dvd"
     if config.get("pbt_members"):
         return "pbt"
+    if measure == "smerl":
+        return "smerl"
     if config.get("alpha") in (0, 0.0):
         return "ppo"
     if measure == "mmd":

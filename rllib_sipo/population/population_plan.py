@@ -82,8 +82,8 @@ def plan_population(config, stop, settings: SIPOPopulationSettings) -> Populatio
         )
     settings.validate()
     stop = validate_stop(stop, custom_metrics=any(base_config.get(k) for k in X.CALLBACK_KEYS))
-    # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive and DvD ("dvd") the population's
-    # log det K: neither has a threshold.
+    # DIPG ("mmd", App. D.3) maximizes the MMD to the closest archive, DvD ("dvd") the population's log det K
+    # and SMERL ("smerl") log q(z | s): none has a threshold.
     thresholded = base_config.get("diversity_measure", "rbf") in CONSTRAINED_MEASURES
     if num_policies >= 2 and thresholded and base_config.get(X.CONFIG_DELTA) is None:
         raise ExperimentSpecError(

@@ -120,9 +120,12 @@ class PopulationProgress(Callback):
         delta: Optional[float] = None,
         lambda_max: Optional[float] = None,
         joint_members: int = 0,
+        latents: int = 0,
     ):
-        """``joint_members``: PBT's M (``pbt_members``): the trial trains policies 1..M jointly."""
+        """``joint_members``: PBT's M (``pbt_members``): the trial trains policies 1..M jointly; ``latents``:
+        SMERL's M (``smerl_latents``): the trial trains one policy whose M latents are policies 1..M."""
         self.joint_members = joint_members
+        self.latents = latents
         self.policy = policy
         self.num_policies = num_policies
         self.stop = dict(stop)
@@ -141,6 +144,8 @@ class PopulationProgress(Callback):
         what = (
             f"training all {self.joint_members} policies jointly (PBT: each against the other {self.joint_members - 1})"
             if self.joint_members
+            else f"training all {self.latents} policies as the latents of one (SMERL)"
+            if self.latents
             else f"training against {archives} archive(s)"
         )
         self._print(f"{self.label}[policy {self.policy}/{self.num_policies}] {what}; stop at {self._stop_text()}")
@@ -278,7 +283,7 @@ def population_table(manifest: Mapping[str, Any]) -> str:
 def population_verdict(manifest: Mapping[str, Any]) -> Optional[str]:
     """One line: how many finished policies differ from every policy before them by SIPO's own measure
     (their final ``D_j >= delta`` against every earlier archive; policy 1 is the first strategy), and which
-    did not. None before two policies finished, or without a threshold (DIPG, DvD)."""
+    did not. None before two policies finished, or without a threshold (DIPG, DvD, SMERL)."""
     finished = [r for r in manifest.get(M.POLICIES, []) if r.get(M.STATUS) == M.STATUS_FINISHED]
     later = [r for r in finished if r.get(M.POLICY, 0) >= 2]
     measure = (later[0].get(M.CONFIG) or {}).get("diversity_measure", "rbf") if later else None

@@ -32,7 +32,7 @@ BAD_SETTINGS = [
     (
         {"diversity_measure": "kl"},
         "diversity_measure='kl'",
-        r"one of \['rbf', 'wd', 'ce', 'mmd', 'dvd'\]",
+        r"one of \['rbf', 'wd', 'ce', 'mmd', 'dvd', 'smerl'\]",
         "set diversity_measure",
     ),
     (
@@ -405,6 +405,14 @@ DVD = {
     "intrinsic_reward_at": "episode_end",
     "feature_normalization": "none",
 }
+#: What SMERL needs beside its own settings (tests/algorithm/test_smerl.py tests its refusals).
+SMERL_COMPANIONS = {
+    "diversity_measure": "smerl",
+    "smerl_latents": 3,
+    "smerl_return_threshold": 0.9,
+    "diversity_features": [0, 1],
+    "feature_normalization": "none",
+}
 VALUES = {
     "diversity_measure": st.sampled_from(["rbf", "wd", "ce", "mmd"]).map(lambda v: ({"diversity_measure": v}, {})),
     "constraint_mode": st.sampled_from(["lagrangian", "filter"]).map(lambda v: ({"constraint_mode": v}, {})),
@@ -494,6 +502,10 @@ VALUES = {
     "dvd_horizon": st.one_of(st.none(), st.integers(1, 2**40)).map(lambda v: ({"dvd_horizon": v}, DVD)),
     "dvd_sigma2": st.one_of(st.none(), st.floats(1e-12, 1e12)).map(lambda v: ({"dvd_sigma2": v}, DVD)),
     "dvd_arms": st.lists(st.floats(0, 1e6), min_size=1, max_size=4).map(lambda v: ({"dvd_arms": v}, DVD)),
+    "smerl_latents": st.integers(2, 64).map(lambda v: ({"smerl_latents": v}, SMERL_COMPANIONS)),
+    "smerl_return_threshold": st.floats(-1e12, 1e12).map(
+        lambda v: ({"smerl_return_threshold": v}, {**SMERL_COMPANIONS, "smerl_return_threshold": None})
+    ),
     "recurrent_layer": st.sampled_from([None, "gru", "lstm"]).map(lambda v: ({"recurrent_layer": v}, {})),
 }
 

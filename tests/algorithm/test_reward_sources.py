@@ -83,7 +83,7 @@ def test_the_registry_has_one_source_per_measure_the_settings_accept():
 @pytest.mark.parametrize("measure", ["smerl-ish", "RBF", None, 3])
 def test_an_unknown_measure_is_refused_with_the_choices(measure):
     with pytest.raises(
-        ValueError, match=r"has no intrinsic reward source: choose one of \['ce', 'dvd', 'mmd', 'rbf', 'wd'\]"
+        ValueError, match=r"has no intrinsic reward source: choose one of \['ce', 'dvd', 'mmd', 'rbf', 'smerl', 'wd'\]"
     ):
         reward_source_class(measure)
 
