@@ -35,6 +35,7 @@ PAGES_DIR = REPO / "docs" / "results"
 RENDERERS: Dict[str, str] = {
     "compare_cooperative": "benchmarks.compare:render_tables",
     "compare_navigation": "benchmarks.compare:render_tables",
+    "compare_navigation_smerl_dvd": "benchmarks.compare:render_tables",
     "gridworld": "benchmarks.gridworld_measures:render",
     "landmarks_nl4": "benchmarks.landmarks:render_tables",
     "landmarks_nl5": "benchmarks.landmarks:render_tables",
