@@ -49,7 +49,7 @@ SMOKE_STOP = {"num_env_steps_sampled_lifetime": 200}
 """Replaces the ``--stop`` of every documented ``rllib-sipo train``: one tiny iteration per policy."""
 SMOKE_POLICIES = "2"
 """The ``--num-policies`` of every documented ``rllib-sipo train`` (the documented ones ask for 2 to 4)
-but PBT's, whose members train jointly in one trial and must number ``num_policies``: policy 2 trains
+but PBT's and SMERL's, whose members (latents) train jointly in one trial and must number ``num_policies``: policy 2 trains
 against archive 1, which exercises each option's mechanism; every further policy only adds its
 start-up time (about 20 s on 2 cores)."""
 SMOKE_EPISODES = "2"
@@ -453,10 +453,14 @@ def smoke_version(command: str) -> list[str]:
 
 
 def _trains_jointly(words: list[str]) -> bool:
-    """Whether ``rllib-sipo train file PATH ...`` names a PBT experiment (``pbt_members`` in its config)."""
+    """Whether ``rllib-sipo train file PATH ...`` names a joint experiment (``pbt_members`` or SMERL's
+    ``smerl_latents`` in its config: its policies train in one trial and must number its members)."""
     from rllib_sipo.population.experiment import load_experiment_file
 
-    return words[2] == "file" and bool(load_experiment_file(str(REPO / words[3])).config.get("pbt_members"))
+    if words[2] != "file":
+        return False
+    config = load_experiment_file(str(REPO / words[3])).config
+    return bool(config.get("pbt_members") or config.get("smerl_latents"))
 
 
 def _option(words: list[str], name: str):

@@ -73,6 +73,13 @@ _LEARNER_KEYS = (
     f"{C.VALUE_LOSS_PER_HEAD}_<j>",
     f"{C.WD_CRITIC_LOSS}_<j>",
     f"{C.WD_OPTIMIZER_NAME}_learning_rate",
+    C.DVD_LOG_DET_SUM,
+    C.DVD_BATCH_COUNT,
+    C.SMERL_DISCRIMINATOR_LOSS,
+    C.SMERL_DISCRIMINATOR_ACCURACY,
+    C.SMERL_NUM_CORRECT,
+    C.SMERL_NUM_JUDGED,
+    f"{C.SMERL_OPTIMIZER_NAME}_learning_rate",
 )
 _SIPO_KEYS = (
     C.NUM_ARCHIVES,
@@ -89,6 +96,11 @@ _SIPO_KEYS = (
     f"{C.CLOSEST_FRACTION}_<j>",
     f"{FEATURE_LOW}_<j>",
     f"{FEATURE_HIGH}_<j>",
+    C.DVD_WEIGHT,
+    C.DVD_ARM,
+    C.DVD_FEEDBACK,
+    C.DVD_LOG_DET,
+    f"{C.DISCRIMINATOR_ACCURACY}_<j>",
 )
 
 #: Every result key a stop may name (see the module docstring): ``{key pattern: COUNT or METRIC}``.

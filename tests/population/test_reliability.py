@@ -33,7 +33,7 @@ BAD_INPUTS = [
     ({"multiplier_max": 0}, "for unconstrained policies set alpha=0"),
     (
         {"diversity_measure": "kl"},
-        "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd', 'ce', 'mmd', 'smerl']",
+        "diversity_measure='kl' is invalid: it must be one of ['rbf', 'wd', 'ce', 'mmd', 'dvd', 'smerl']",
     ),
     ({"state_stack": 0}, "state_stack=0 is invalid: it must be an int >= 1"),
     ({"state_stack": 2.0}, "state_stack=2.0 is invalid: it must be an int >= 1"),
