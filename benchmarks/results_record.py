@@ -82,11 +82,18 @@ def provenance_sentence(record: Dict[str, Any]) -> str:
     """The provenance as the sentence above a generated table."""
     load = " ".join(f"{x:.1f}" for x in record.get("load_average_at_end") or [])
     versions = ", ".join(f"{name} {record[name]}" for name in ("python", "ray", "torch") if record.get(name))
-    return (
+    sentence = (
         f"`{record['command']}` at commit `{record['commit']}`, {record['started_utc']} to "
         f"{record['finished_utc'][-5:]} UTC, on {record['cpu_cores']} cores of a {record['machine']} machine "
         f"(load average at the end {load}; {versions})."
     )
+    earlier = record.get("populations_trained_by_earlier_calls")
+    if earlier:
+        sentence += (
+            f" {earlier} of the populations were trained by an earlier call of the same command into the same "
+            "run directories and only scored by this one (their rows' `policies_trained_here` is 0 or absent)."
+        )
+    return sentence
 
 
 def data_path(name: str) -> Path:

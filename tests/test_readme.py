@@ -175,10 +175,6 @@ EXCUSED = {
         "rewrites the repository's generated results tables from their data files; tests/test_results_record.py "
         "checks each committed one equals that rendering"
     ),
-    "python benchmarks/gridworld_measures.py --record gridworld": (
-        "writes the repository's results data file; tests/test_results_record.py runs the same --record into a "
-        "scratch directory, and `python benchmarks/gridworld_measures.py` runs here"
-    ),
     "python benchmarks/gpu_check.py": "needs a CUDA device; its refusal without one is tests/test_gpu_check.py",
     'pip install "rllib-sipo[mujoco]"': "installs MuJoCo from the network; the extra is checked below",
     'pip install --no-build-isolation -e ".[football]"': (
@@ -373,8 +369,18 @@ def test_finds_block_and_inline_commands():
     ]
 
 
+def recorded_table_commands() -> set[str]:
+    """The commands in the provenance lines of the recorded results tables (benchmarks/results_record.py): the
+    benchmark runs that wrote them; tests/test_results_record.py checks the tables, and the record path runs
+    there and in tests/test_compare_benchmark.py."""
+    from benchmarks import results_record
+
+    names = [name for name in results_record.RENDERERS if results_record.data_path(name).exists()]
+    return {_normalized(results_record.read_record(name)[1]["command"]) for name in names}
+
+
 def test_every_documented_command_is_run_here_or_excused():
-    documented = documented_commands()
+    documented = [c for c in documented_commands() if c not in recorded_table_commands()]
     run_here, excused = [_normalized(c) for c in RUN_HERE], {_normalized(c) for c in EXCUSED}
     unlisted = [c for c in documented if c not in run_here and c not in excused]
     assert not unlisted, "documented commands neither run by tests/test_readme.py nor excused:\n" + "\n".join(unlisted)
@@ -661,6 +667,13 @@ def results_summary(text: str) -> list[tuple[str, str, list[str]]]:
     return bullets
 
 
+def page_with_includes(path: Path) -> str:
+    """A results page's text with the files it ``{include}``\\ s (the generated tables) appended."""
+    text = path.read_text()
+    included = re.findall(r"^```\{include\} (\S+)$", text, re.M)
+    return "\n".join([text, *((path.parent / name).read_text() for name in included)])
+
+
 def numbers_missing(numbers: list[str], source: str) -> list[str]:
     return [n for n in numbers if not re.search(rf"(?<![\w.]){re.escape(n)}(?![\d])", source)]
 
@@ -670,7 +683,7 @@ def test_every_readme_result_number_is_in_the_results_file_it_links():
     assert len(summary) >= 5 and sum(len(numbers) for _, _, numbers in summary) >= 15, summary
     wrong = []
     for bullet, file, numbers in summary:
-        missing = numbers_missing(numbers, (REPO / file).read_text())
+        missing = numbers_missing(numbers, page_with_includes(REPO / file))
         if missing:
             wrong.append(f"{file}: {missing} (README: {bullet.strip()[:120]}...)")
     assert not wrong, "README results summary numbers not in the results file they link:\n" + "\n".join(wrong)
@@ -680,7 +693,7 @@ def test_the_results_check_fails_on_a_changed_number():
     """The check above fails when a summary number is changed by one digit, or a count altered."""
     text = README.read_text()
     bullet, file, numbers = results_summary(text)[0]
-    source = (REPO / file).read_text()
+    source = page_with_includes(REPO / file)
     assert not numbers_missing(numbers, source)
     changed = numbers[0][:-1] + str((int(numbers[0][-1]) + 1) % 10)
     assert numbers_missing([changed], source) == [changed] or changed in numbers
