@@ -90,8 +90,9 @@ def provenance_sentence(record: Dict[str, Any]) -> str:
     earlier = record.get("populations_trained_by_earlier_calls")
     if earlier:
         sentence += (
-            f" {earlier} of the populations were trained by an earlier call of the same command into the same "
-            "run directories and only scored by this one (their rows' `policies_trained_here` is 0 or absent)."
+            f" {earlier} of the populations were trained by earlier calls of this benchmark into the same run "
+            "directories (the driver resumed them) and only scored by this one (their rows' `policies_trained_here` "
+            "is 0 or absent)."
         )
     return sentence
 

@@ -171,6 +171,13 @@ EXCUSED = {
     'pip install -e ".[test]"': "installs this package; .ci/run runs exactly this line (checked below)",
     "pytest": "the test suite itself; .ci/run runs exactly this line (checked below)",
     "pytest -m slow": "the slow learning tests (tens of minutes of training); the marker is checked below",
+    (
+        "OMP_NUM_THREADS=1 python benchmarks/compare.py --tasks navigation --methods smerl dvd --seeds 0 1 2 3 "
+        "--out runs/compare_new"
+    ): (
+        "trains 8 populations (about an hour of one core); tests/algorithm/test_smerl.py and tests/baselines/"
+        "test_dvd.py train both methods under the driver; the documented compare.py commands run here on a smoke budget"
+    ),
     "python benchmarks/results_record.py": (
         "rewrites the repository's generated results tables from their data files; tests/test_results_record.py "
         "checks each committed one equals that rendering"
