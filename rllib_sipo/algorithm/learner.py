@@ -127,24 +127,21 @@ class SIPOTorchLearner(PPOTorchLearner):
         self.register_optimizer(
             module_id=module_id, optimizer=torch.optim.Adam(params), params=params, lr_or_lr_schedule=config.lr
         )
-        if critic_params:
+        own_optimizers = (
             # RMSprop, as WGAN's weight-clipped critic (Arjovsky et al. 2017), at Table 12's lr.
-            self.register_optimizer(
-                module_id=module_id,
-                optimizer_name=C.WD_OPTIMIZER_NAME,
-                optimizer=torch.optim.RMSprop(critic_params),
-                params=critic_params,
-                lr_or_lr_schedule=config.wd_critic_lr,
-            )
-        if discriminator_params:
+            (C.WD_OPTIMIZER_NAME, torch.optim.RMSprop, critic_params, config.wd_critic_lr),
             # App. D.3: "the learning rate of the discriminator is the same as the learning rate of the critic".
-            self.register_optimizer(
-                module_id=module_id,
-                optimizer_name=C.SMERL_OPTIMIZER_NAME,
-                optimizer=torch.optim.Adam(discriminator_params),
-                params=discriminator_params,
-                lr_or_lr_schedule=config.lr,
-            )
+            (C.SMERL_OPTIMIZER_NAME, torch.optim.Adam, discriminator_params, config.lr),
+        )
+        for name, optimizer_class, own_params, lr in own_optimizers:
+            if own_params:
+                self.register_optimizer(
+                    module_id=module_id,
+                    optimizer_name=name,
+                    optimizer=optimizer_class(own_params),
+                    params=own_params,
+                    lr_or_lr_schedule=lr,
+                )
 
     @override(PPOTorchLearner)
     def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
